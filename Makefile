@@ -1,0 +1,34 @@
+# Vantage: `make run` and `make test` do all set-up on a fresh machine.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+SCENARIO ?= scenarios/multi_target_2cams.yaml
+
+.PHONY: run test bench scenes clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+run: $(STAMP)
+	mkdir -p out
+	$(BIN)/vantage features $(SCENARIO) --out out/features.npz
+	$(BIN)/vantage greedy $(SCENARIO) --out out/greedy.json > /dev/null
+	$(BIN)/vantage evaluate $(SCENARIO) out/greedy.json
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+bench: $(STAMP)
+	$(BIN)/python bench/visibility.py
+
+scenes: $(STAMP)
+	$(BIN)/python scenarios/generate.py
+
+clean:
+	rm -rf out $(VENV)

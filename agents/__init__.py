@@ -1,0 +1,1 @@
+"""Camera agents: one OS process per camera (thesis figure 4.4)."""

@@ -1,0 +1,1 @@
+"""Per-agent case bases for case-based learning (thesis 4.9)."""

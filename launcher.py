@@ -1,0 +1,128 @@
+"""The Vantage command line (``python launcher.py ...`` or ``vantage ...``).
+
+Exit codes: 0 success, 2 bad input (one line: file, field, problem),
+3 stopped before convergence, 4 infrastructure failure.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+EXIT_OK, EXIT_INPUT, EXIT_UNCONVERGED, EXIT_INFRA = 0, 2, 3, 4
+
+
+class ProgressLine:
+    """One self-overwriting status line on stderr for long work (plain lines when not a tty)."""
+
+    def __init__(self, label: str, stream=sys.stderr):
+        self.label, self.stream, self.started = label, stream, time.monotonic()
+        self._last = 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.monotonic()
+        if done < total and now - self._last < 0.2:
+            return
+        self._last = now
+        text = f"{self.label}: {done}/{total} ({100.0 * done / max(total, 1):.0f}%) {now - self.started:.1f}s"
+        if self.stream.isatty():
+            self.stream.write("\r" + text + ("\n" if done >= total else ""))
+        elif done >= total:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def _problem(scenario_path: str, agents: int | None = None):
+    from scene.problem import build_problem
+    from scene.scenario import load_scenario
+
+    scenario = load_scenario(scenario_path, agents=agents)
+    return build_problem(scenario)
+
+
+def cmd_features(args: argparse.Namespace) -> int:
+    from scene.output import write_feature_table
+
+    problem = _problem(args.scenario)
+    out = Path(args.out)
+    theta = problem.scenario.utility.orientation_threshold_deg
+    targets = problem.scene.targets
+    for entry, model in problem.models.items():
+        table = problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+        path = out if len(problem.models) == 1 else out.with_name(f"{out.stem}.entry{entry}{out.suffix}")
+        rows = write_feature_table(path, table, targets, theta)
+        mu = table.local_utility(problem.scenario.utility.beta)
+        best = int(mu.argmax())
+        c, t = divmod(best, table.n_targets)
+        print(f"{path}: {table.n_candidates} candidates x {table.n_targets} targets x {table.n_faces} facets "
+              f"= {rows} rows; best action: candidate {c} at {table.positions[c].round(4).tolist()} "
+              f"looking at {targets.names[t]}, utility {mu.flat[best]:.2f}")
+    return EXIT_OK
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from scene.evaluation import evaluate, read_placements
+    from scene.problem import build_problem
+    from scene.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario)
+    placements = read_placements(args.result, scenario)
+    print(json.dumps(evaluate(build_problem(scenario), placements), indent=2))
+    return EXIT_OK
+
+
+def cmd_greedy(args: argparse.Namespace) -> int:
+    from scene.evaluation import evaluate
+    from scene.greedy import greedy_placement
+    from scene.output import write_json
+
+    problem = _problem(args.scenario, args.agents)
+    for entry in problem.models:
+        problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+    report = evaluate(problem, greedy_placement(problem)) | {"method": "sequential-greedy"}
+    if args.out:
+        write_json(args.out, report)
+    print(json.dumps(report, indent=2))
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    features = commands.add_parser("features", help="write the per-action, per-facet feature table (thesis table 4.1)")
+    features.add_argument("scenario")
+    features.add_argument("--out", required=True, help="output file: .csv (one row per action and facet) or .npz")
+    features.set_defaults(handler=cmd_features)
+
+    evaluate = commands.add_parser("evaluate", help="recompute utilities and coverage of a placement in a result file")
+    evaluate.add_argument("scenario")
+    evaluate.add_argument("result", help="JSON file with agents[].id/position/target")
+    evaluate.set_defaults(handler=cmd_evaluate)
+
+    greedy = commands.add_parser("greedy", help="centralised sequential greedy placement (a baseline)")
+    greedy.add_argument("scenario")
+    greedy.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    greedy.add_argument("--out", help="also write the placement as JSON here")
+    greedy.set_defaults(handler=cmd_greedy)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from scene.errors import InputError
+
+    try:
+        return args.handler(args)
+    except InputError as error:
+        print(f"vantage: error: {error.line()}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("vantage: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

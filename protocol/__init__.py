@@ -1,0 +1,1 @@
+"""Typed messages of the negotiation protocol (SPEC section 5)."""

@@ -1,0 +1,1 @@
+"""Zenoh-backed registry of live agents."""

@@ -1,0 +1,1 @@
+"""Scene: scenario files, meshes, candidate viewpoints and the geometry engine."""

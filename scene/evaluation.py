@@ -1,0 +1,91 @@
+"""Evaluate a placement: utilities and coverage of given camera positions (``vantage evaluate``)."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from scene.candidates import feasible_mask
+from scene.errors import InputError
+from scene.problem import Problem
+from scene.scenario import Point3, Scenario, first_problem
+from scene.utility import adjusted_utility, coverage, local_utility, shared_counts
+
+
+@dataclass(frozen=True)
+class Placement:
+    """One camera's pose: its id, position (metres) and the target it looks at."""
+
+    camera_id: str
+    position: tuple[float, float, float]
+    target: str
+
+
+class _AgentEntry(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    id: str
+    position: Point3
+    target: str
+
+
+class _ResultFile(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    agents: list[_AgentEntry]
+
+
+def read_placements(path: str | Path, scenario: Scenario) -> list[Placement]:
+    """The ``agents[].id/position/target`` of a result file, checked against the scenario."""
+    try:
+        result = _ResultFile.model_validate(json.loads(Path(path).read_text(encoding="utf-8")))
+    except FileNotFoundError:
+        raise InputError(path, "(file)", "no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise InputError(path, "(file)", f"not a readable JSON file: {error}") from None
+    except ValidationError as error:
+        raise InputError(path, *first_problem(error)) from None
+    ids = {camera.id for camera in scenario.cameras}
+    for index, agent in enumerate(result.agents):
+        if agent.id not in ids:
+            raise InputError(path, f"agents[{index}].id", f"no camera {agent.id!r} in {scenario.path}")
+    return [Placement(agent.id, agent.position, agent.target) for agent in result.agents]
+
+
+def evaluate(problem: Problem, placements: list[Placement]) -> dict:
+    """Per-camera utility, adjusted utility (P_c = 0: it depends on history), global utility, coverage."""
+    targets = problem.scene.targets
+    cameras = {camera.id: camera for camera in problem.scenario.cameras}
+    utility_spec = problem.scenario.utility
+    rows, visible, inspected = [], [], []
+    for index, placement in enumerate(placements):
+        if placement.target not in targets.names:
+            raise InputError("(placement)", f"agents[{index}].target", f"no target {placement.target!r} in the scene")
+        camera = cameras[placement.camera_id]
+        model = problem.model_of(camera)
+        t = targets.target_index(placement.target)
+        table = problem.features_at(model, np.asarray([placement.position], dtype=np.float64))
+        visible.append(table.bits("visible", 0, t))
+        inspected.append(table.bits("inspected", 0, t))
+        rows.append((camera, model, table.counts[0, t], t))
+    shared = shared_counts(np.array(visible)) if visible else np.zeros(0, dtype=int)
+    agents, global_thesis = [], 0.0
+    for (camera, model, counts, t), shared_k, placement in zip(rows, shared, placements):
+        mu = float(local_utility(counts, targets, utility_spec.beta))
+        mu_adj = adjusted_utility(mu, int(shared_k), targets, utility_spec.gamma, 0.0)
+        global_thesis += camera.weight * mu_adj
+        agents.append({
+            "id": camera.id, "position": list(map(float, placement.position)), "target": placement.target,
+            "look_at": targets.centroids[t].tolist(), "utility": round(mu, 6), "adjusted_utility": round(mu_adj, 6),
+            "feasible": _feasible(problem, camera.body_radius, placement.position),
+        })
+    union = np.any(inspected, axis=0) if inspected else np.zeros(targets.n_faces, dtype=bool)
+    cover = coverage(targets, union)
+    global_utility = global_thesis if utility_spec.mode == "thesis" else 100.0 * cover["all"]
+    return {"scenario": problem.scenario.name, "utility_mode": utility_spec.mode, "agents": agents,
+            "global_utility": round(global_utility, 6), "coverage": cover}
+
+
+def _feasible(problem: Problem, body_radius: float, position) -> bool:
+    return bool(feasible_mask(problem.scene, problem.collisions, np.asarray([position], dtype=np.float64), body_radius)[0])

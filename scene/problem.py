@@ -1,0 +1,78 @@
+"""A planning problem: the scenario with its scene, candidates and feature tables built.
+
+Cameras of the same scenario entry share optics and range of motion, hence
+one candidate set and one feature table per entry.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from scene.candidates import CollisionWorld, candidate_positions
+from scene.errors import InputError
+from scene.features import FeatureTable, Progress, compute_features
+from scene.model import SceneModel, load_scene
+from scene.optics import OpticsModel
+from scene.scenario import Camera, Scenario
+from scene.types import FloatArray
+from scene.visibility import SegmentOccluder
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """What one scenario camera entry can do: optics and feasible candidates."""
+
+    entry: int
+    optics: OpticsModel
+    body_radius: float
+    weight: float
+    candidates: FloatArray
+    """(C, 3) float, metres."""
+
+
+@dataclass
+class Problem:
+    scenario: Scenario
+    scene: SceneModel
+    occluder: SegmentOccluder
+    collisions: CollisionWorld
+    models: dict[int, CameraModel]
+    _features: dict[int, FeatureTable]
+
+    def model_of(self, camera: Camera) -> CameraModel:
+        return self.models[camera.entry]
+
+    def features(self, entry: int, progress: Progress | None = None) -> FeatureTable:
+        """The feature table of a camera entry, computed on first use."""
+        if entry not in self._features:
+            model = self.models[entry]
+            self._features[entry] = self.features_at(model, model.candidates, progress)
+        return self._features[entry]
+
+    def features_at(self, model: CameraModel, positions: FloatArray, progress: Progress | None = None) -> FeatureTable:
+        """Feature table of arbitrary positions (n, 3) for a camera model."""
+        theta = self.scenario.utility.orientation_threshold_deg
+        return compute_features(self.scene.targets, model.optics, self.occluder, positions, theta, progress=progress)
+
+
+def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | None = None) -> Problem:
+    """Load the scene and the feasible candidates of every camera entry; raises InputError."""
+    scene = load_scene(scenario)
+    collisions = CollisionWorld.from_scene(scene)
+    models: dict[int, CameraModel] = {}
+    for camera in scenario.cameras:
+        if camera.entry in models:
+            continue
+        candidates = candidate_positions(scene, collisions, camera.range_of_motion, camera.voxel_size, camera.body_radius)
+        if len(candidates) == 0:
+            raise InputError(
+                scenario.path,
+                f"cameras[{camera.entry}].range_of_motion",
+                "no feasible candidate viewpoint: the box holds no voxel centre clear of the scene",
+            )
+        models[camera.entry] = CameraModel(
+            camera.entry, OpticsModel.from_spec(camera.optics), camera.body_radius, camera.weight, candidates
+        )
+        if on_entry is not None:
+            on_entry(camera.entry, len(candidates))
+    return Problem(scenario, scene, SegmentOccluder(scene), collisions, models, {})

@@ -1,0 +1,292 @@
+"""Scenario files (SPEC section 2): pydantic models, loading and validation.
+
+A scenario is checked completely before anything starts; every problem
+becomes one :class:`~scene.errors.InputError` naming the file, the field and
+what is wrong.
+"""
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+import yaml
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
+
+from scene.errors import InputError
+
+SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf")
+DEFAULT_TARGET_PATTERN = re.compile(r"^Target\d*$")
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Point3 = tuple[Finite, Finite, Finite]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Transform(_Strict):
+    """Rigid transform of the whole scene: rotate about x, y, z, then translate."""
+
+    translate: Point3 = (0.0, 0.0, 0.0)
+    rotate_deg: Point3 = (0.0, 0.0, 0.0)
+
+
+class SceneSpec(_Strict):
+    file: str
+    targets: list[str] | None = None
+    transform: Transform | None = None
+
+    @field_validator("file")
+    @classmethod
+    def _known_suffix(cls, value: str) -> str:
+        if not value.lower().endswith(SCENE_SUFFIXES):
+            raise ValueError(f"unsupported mesh format {Path(value).suffix!r}; use one of {', '.join(SCENE_SUFFIXES)}")
+        return value
+
+    @field_validator("targets")
+    @classmethod
+    def _non_empty(cls, value: list[str] | None) -> list[str] | None:
+        if value is not None and not value:
+            raise ValueError("list is empty; leave it out to use every object named Target<N>")
+        return value
+
+
+class Box(_Strict):
+    min: Point3
+    max: Point3
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "Box":
+        for axis, lo, hi in zip("xyz", self.min, self.max):
+            if lo > hi:
+                raise ValueError(f"min {axis} = {lo} is greater than max {axis} = {hi}")
+        return self
+
+
+class Optics(_Strict):
+    """Camera optics, metres (thesis 4.5.1)."""
+
+    focal_length: Positive
+    aperture: Positive
+    image_distance: Positive
+    image_min_dim: Positive
+    blur_circle: Positive
+    pixel_size: Positive
+    min_edge_pixels: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 2
+
+    @model_validator(mode="after")
+    def _image_behind_focus(self) -> "Optics":
+        if self.image_distance <= self.focal_length:
+            raise ValueError(
+                f"image_distance ({self.image_distance}) must be greater than focal_length "
+                f"({self.focal_length}), or nothing is ever in focus"
+            )
+        return self
+
+
+class CameraSpec(_Strict):
+    id: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
+    count: Annotated[int, Field(ge=1)] | None = None
+    range_of_motion: Box
+    voxel_size: Positive
+    body_radius: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.05
+    weight: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    optics: Optics
+
+
+class UtilitySpec(_Strict):
+    mode: Literal["thesis", "coverage"] = "thesis"
+    beta: tuple[Finite, Finite, Finite, Finite, Finite] = (0.4, 0.15, 0.15, 0.15, 0.15)
+    gamma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    phi: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.5
+    epsilon: Annotated[float, Field(gt=0, lt=1)] = 0.1
+    orientation_threshold_deg: Annotated[float, Field(ge=0, lt=90)] = 75.0
+    min_separation: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.3
+    conflict_scale: Positive = 1.0
+
+    @field_validator("beta")
+    @classmethod
+    def _weights(cls, beta: tuple[float, ...]) -> tuple[float, ...]:
+        if any(b < 0 for b in beta):
+            raise ValueError("weights must not be negative")
+        if not math.isclose(sum(beta), 1.0, abs_tol=1e-6):
+            raise ValueError(f"weights must sum to 1, they sum to {sum(beta):g}")
+        return beta
+
+
+class NegotiationSpec(_Strict):
+    max_rounds: Annotated[int, Field(ge=1)] = 200
+    timeout_s: Positive = 60.0
+    liveness_timeout_s: Positive = 2.0
+
+
+class KillFault(_Strict):
+    kind: Literal["kill"]
+    agent: str
+    round: Annotated[int, Field(ge=0)] | None = None
+    after_s: Annotated[float, Field(ge=0)] | None = None
+
+    @model_validator(mode="after")
+    def _one_trigger(self) -> "KillFault":
+        if (self.round is None) == (self.after_s is None):
+            raise ValueError("give exactly one of round or after_s")
+        return self
+
+
+class DelayFault(_Strict):
+    kind: Literal["delay"]
+    ms: tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]]
+
+
+class DropFault(_Strict):
+    kind: Literal["drop"]
+    p: Annotated[float, Field(ge=0, le=1)]
+
+
+class DuplicateFault(_Strict):
+    kind: Literal["duplicate"]
+    p: Annotated[float, Field(ge=0, le=1)]
+
+
+class RestartSceneServerFault(_Strict):
+    kind: Literal["restart-scene-server"]
+    round: Annotated[int, Field(ge=0)]
+
+
+Fault = Annotated[
+    Union[KillFault, DelayFault, DropFault, DuplicateFault, RestartSceneServerFault],
+    Field(discriminator="kind"),
+]
+
+
+class ScenarioSpec(_Strict):
+    """The scenario file as written (before ``count`` expansion)."""
+
+    name: Annotated[str, Field(min_length=1)]
+    seed: Annotated[int, Field(ge=0)] = 0
+    task: Literal["inspect"] = "inspect"
+    scene: SceneSpec
+    cameras: Annotated[list[CameraSpec], Field(min_length=1)]
+    utility: UtilitySpec = UtilitySpec()
+    negotiation: NegotiationSpec = NegotiationSpec()
+    faults: list[Fault] = []
+
+
+class Camera(_Strict):
+    """One expanded camera: an entry of ``cameras`` with its final id."""
+
+    id: str
+    entry: int
+    range_of_motion: Box
+    voxel_size: float
+    body_radius: float
+    weight: float
+    optics: Optics
+
+
+class Scenario(_Strict):
+    """A validated scenario with cameras expanded and the scene path resolved."""
+
+    spec: ScenarioSpec
+    path: Path
+    scene_path: Path
+    cameras: tuple[Camera, ...]
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    @property
+    def seed(self) -> int:
+        return self.spec.seed
+
+    @property
+    def utility(self) -> UtilitySpec:
+        return self.spec.utility
+
+
+def expand_cameras(entries: list[CameraSpec], agents: int | None = None) -> tuple[Camera, ...]:
+    """``count: N`` repeats an entry as ``id-1 .. id-N``; ``agents`` overrides the first count."""
+    cameras: list[Camera] = []
+    for index, entry in enumerate(entries):
+        count = entry.count
+        if index == 0 and agents is not None:
+            count = agents
+        fields = entry.model_dump(exclude={"id", "count"})
+        ids = [entry.id] if count is None else [f"{entry.id}-{k}" for k in range(1, count + 1)]
+        cameras.extend(Camera(id=cam_id, entry=index, **fields) for cam_id in ids)
+    return tuple(cameras)
+
+
+def _field_path(loc: tuple) -> str:
+    path = ""
+    for part in loc:
+        if isinstance(part, int):
+            path += f"[{part}]"
+        elif part in ("kill", "delay", "drop", "duplicate", "restart-scene-server"):
+            continue  # discriminator tags pydantic inserts into the location
+        else:
+            path += f".{part}" if path else str(part)
+    return path or "(top level)"
+
+
+def first_problem(error: ValidationError) -> tuple[str, str]:
+    detail = error.errors(include_url=False)[0]
+    message = detail["msg"]
+    if detail["type"] == "extra_forbidden":
+        message = "unknown key"
+    elif message.startswith("Value error, "):
+        message = message[len("Value error, "):]
+    return _field_path(tuple(detail["loc"])), message
+
+
+def parse_scenario(data: object, path: Path, agents: int | None = None) -> Scenario:
+    """Validate already-parsed YAML ``data`` read from ``path``."""
+    if not isinstance(data, dict):
+        raise InputError(path, "(top level)", "a scenario must be a mapping of keys to values")
+    try:
+        spec = ScenarioSpec.model_validate(data)
+    except ValidationError as error:
+        field, message = first_problem(error)
+        raise InputError(path, field, message) from None
+    if agents is not None and agents < 1:
+        raise InputError(path, "cameras[0].count", f"--agents must be at least 1, got {agents}")
+    cameras = expand_cameras(spec.cameras, agents)
+    seen: set[str] = set()
+    for camera in cameras:
+        if camera.id in seen:
+            raise InputError(path, f"cameras[{camera.entry}].id", f"camera id {camera.id!r} is used twice")
+        seen.add(camera.id)
+    scene_path = (path.parent / spec.scene.file).resolve()
+    if not scene_path.is_file():
+        raise InputError(path, "scene.file", f"no such file: {scene_path}")
+    return Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
+
+
+def load_scenario(path: str | Path, agents: int | None = None) -> Scenario:
+    """Read and validate a scenario YAML file; raises :class:`InputError`."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(path, "(file)", "no such file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise InputError(path, "(file)", f"cannot read: {error}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        mark = getattr(error, "problem_mark", None)
+        where = f"line {mark.line + 1}" if mark is not None else "(file)"
+        raise InputError(path, where, f"not valid YAML: {getattr(error, 'problem', error)}") from None
+    return parse_scenario(data, path, agents)

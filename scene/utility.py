@@ -1,0 +1,53 @@
+"""Utilities and coverage (SPEC section 4).
+
+Local utility (eq 4.3), the overlap-adjusted utility (eqs 4.5/4.6 as SPEC
+reads them), the global utility (eq 4.4) and inspected-area coverage.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from scene.model import TargetSet
+from scene.types import BoolArray, FloatArray
+
+
+def local_utility(counts: np.ndarray, targets: TargetSet, beta: tuple[float, ...]) -> FloatArray:
+    """mu = 100 sum_k beta_k count_k / total_k; counts (..., 5) as :data:`scene.features.COUNT_NAMES`."""
+    totals = np.array([targets.n_vertices] * 3 + [targets.n_edges, targets.n_faces], dtype=np.float64)
+    return 100.0 * (np.asarray(counts, dtype=np.float64) / totals) @ np.asarray(beta, dtype=np.float64)
+
+
+def conflict_probability(mean_separation: float, n_conflicts: int, n_live: int) -> float:
+    """P_c of eq 4.6: N_c / (s (N_total - 1)) if s >= 1 else 1 - s, clipped to [0, 1].
+
+    mean_separation : s, in units of ``conflict_scale``
+    """
+    s = mean_separation
+    if s >= 1.0:
+        value = n_conflicts / (s * max(n_live - 1, 1))
+    else:
+        value = 1.0 - s
+    return float(min(max(value, 0.0), 1.0))
+
+
+def adjusted_utility(mu: float, shared_visible: int, targets: TargetSet, gamma: float, p_conflict: float) -> float:
+    """mu_adj = (1 - P_c) (mu - gamma 100 V_int / V_total)."""
+    return (1.0 - p_conflict) * (mu - gamma * 100.0 * shared_visible / targets.n_vertices)
+
+
+def shared_counts(visible: BoolArray) -> np.ndarray:
+    """(n,) int: for each row of ``visible`` (n, V), vertices some other row also sees."""
+    visible = np.asarray(visible, dtype=bool)
+    seen_by = visible.sum(axis=0)
+    return (visible & ((seen_by[None, :] - visible) > 0)).sum(axis=1)
+
+
+def coverage(targets: TargetSet, inspected: BoolArray) -> dict[str, float]:
+    """Share of target area inspected, per target and ``all``; ``inspected`` is (F,) bool."""
+    area = targets.face_areas
+    result = {}
+    for index, name in enumerate(targets.names):
+        mine = targets.face_target == index
+        result[name] = float(area[mine & inspected].sum() / area[mine].sum())
+    result["all"] = float(area[inspected].sum() / area.sum())
+    return result
