@@ -85,7 +85,7 @@ class FeatureTable:
         return sum(a.nbytes for a in arrays) + self.positions.nbytes
 
 
-def _view_geometry(targets: TargetSet, optics: OpticsModel, r0: FloatArray):
+def view_geometry(targets: TargetSet, optics: OpticsModel, r0: FloatArray):
     """Depths (m, T, V), in-view and in-focus bits of a chunk of candidates r0 (m, 3)."""
     rel = targets.vertices[None, :, :] - r0[:, None, :]
     distance = np.linalg.norm(rel, axis=2)
@@ -98,20 +98,29 @@ def _view_geometry(targets: TargetSet, optics: OpticsModel, r0: FloatArray):
     return look, depth, in_view, in_focus
 
 
-def _resolved(targets: TargetSet, optics: OpticsModel, r0: FloatArray, look: FloatArray, depth: FloatArray) -> BoolArray:
-    """(m, T, E) bool: eq 3.13, image length d l |v x (e x (r0 - A))| / (z_A z_B) >= min length."""
+def edge_image_lengths(targets: TargetSet, optics: OpticsModel, r0: FloatArray, look: FloatArray,
+                       depth: FloatArray) -> FloatArray:
+    """(m, T, E) float, metres on the sensor: eq 3.13, d l |v x (e x (r0 - A))| / (z_A z_B).
+
+    r0 : (m, 3) camera centres; look : (m, T, 3) unit viewing directions;
+    depth : (m, T, V) vertex depths along ``look``. NaN or inf where a depth is 0.
+    """
     a_index, b_index = targets.edges[:, 0], targets.edges[:, 1]
     edge = targets.vertices[b_index] - targets.vertices[a_index]
     length = np.linalg.norm(edge, axis=1)
     unit = edge / length[:, None]
     cross = np.cross(unit[None, :, :], r0[:, None, :] - targets.vertices[a_index][None, :, :])  # (m, E, 3)
     along = np.einsum("mek,mtk->mte", cross, look)
+    # |v x w|^2 = |w|^2 - (v . w)^2 for a unit v: no (m, T, E, 3) temporary
     perpendicular = np.sqrt(np.maximum(np.einsum("mek,mek->me", cross, cross)[:, None, :] - along**2, 0.0))
-    z_a, z_b = depth[:, :, a_index], depth[:, :, b_index]
-    positive = (z_a > 0) & (z_b > 0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        image = optics.image_distance * length * perpendicular / (z_a * z_b)
-    return positive & (image >= optics.min_image_length)
+        return optics.image_distance * length * perpendicular / (depth[:, :, a_index] * depth[:, :, b_index])
+
+
+def _resolved(targets: TargetSet, optics: OpticsModel, r0: FloatArray, look: FloatArray, depth: FloatArray) -> BoolArray:
+    """(m, T, E) bool: both end depths positive and the image at least ``min_image_length``."""
+    positive = (depth[:, :, targets.edges[:, 0]] > 0) & (depth[:, :, targets.edges[:, 1]] > 0)
+    return positive & (edge_image_lengths(targets, optics, r0, look, depth) >= optics.min_image_length)
 
 
 def orientation_bits(targets: TargetSet, r0: FloatArray, theta_deg: float) -> BoolArray:
@@ -129,7 +138,7 @@ def _chunk_features(
     targets: TargetSet, optics: OpticsModel, occluder: SegmentOccluder, r0: FloatArray, theta_deg: float
 ) -> dict[str, np.ndarray]:
     """Packed bit rows and counts of a chunk of candidates r0 (m, 3); packing per chunk bounds memory."""
-    look, depth, in_view, in_focus = _view_geometry(targets, optics, r0)
+    look, depth, in_view, in_focus = view_geometry(targets, optics, r0)
     any_view = in_view.any(axis=1)
     cand, vert = np.nonzero(any_view)
     blocked = np.zeros_like(any_view)

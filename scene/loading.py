@@ -107,8 +107,10 @@ def read_trimesh_scene(path: Path) -> list[RawObject]:
         if not isinstance(mesh, trimesh.Trimesh):
             continue
         vertices = trimesh.transform_points(np.asarray(mesh.vertices, dtype=np.float64), world_from_node)
-        name = geometry_name if node == geometry_name or str(node).startswith(geometry_name) else str(node)
-        objects.append(RawObject(str(name), vertices, np.asarray(mesh.faces, dtype=np.int64)))
+        name = str(geometry_name if node == geometry_name or str(node).startswith(geometry_name) else node)
+        if name == path.name:  # single-mesh formats are named after the file: Target1.stl -> Target1
+            name = path.stem
+        objects.append(RawObject(name, vertices, np.asarray(mesh.faces, dtype=np.int64)))
     return objects
 
 

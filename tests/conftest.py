@@ -1,0 +1,78 @@
+"""Shared helpers: write scenes and scenarios into a temporary folder."""
+from __future__ import annotations
+
+import copy
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+OPTICS = {
+    "focal_length": 0.012, "aperture": 0.003, "image_distance": 0.01207, "image_min_dim": 0.0048,
+    "blur_circle": 0.00001, "pixel_size": 0.00001, "min_edge_pixels": 2,
+}
+
+# the unit cube of the analytic tests: vertex k has coordinates from the bits of k
+CUBE_VERTICES = np.array([[x, y, z] for z in (-0.5, 0.5) for y in (-0.5, 0.5) for x in (-0.5, 0.5)])
+CUBE_FACES = np.array([
+    [0, 2, 1], [1, 2, 3],  # z = -0.5
+    [4, 5, 6], [5, 7, 6],  # z = +0.5
+    [0, 1, 4], [1, 5, 4],  # y = -0.5
+    [2, 6, 3], [3, 6, 7],  # y = +0.5
+    [0, 4, 2], [2, 4, 6],  # x = -0.5
+    [1, 3, 5], [3, 7, 5],  # x = +0.5
+])
+
+
+def obj_text(objects: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:
+    lines, offset = [], 1
+    for name, (vertices, faces) in objects.items():
+        lines.append(f"o {name}")
+        lines += [f"v {float(x)!r} {float(y)!r} {float(z)!r}" for x, y, z in np.asarray(vertices, dtype=float)]
+        lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in faces]
+        offset += len(vertices)
+    return "\n".join(lines) + "\n"
+
+
+def base_scenario(scene_file: str = "scene.obj") -> dict:
+    return {
+        "name": "test",
+        "seed": 1,
+        "scene": {"file": scene_file},
+        "cameras": [{
+            "id": "cam", "count": 2,
+            "range_of_motion": {"min": [-3.0, -3.0, -1.0], "max": [3.0, 3.0, 1.0]},
+            "voxel_size": 1.0, "body_radius": 0.05, "optics": copy.deepcopy(OPTICS),
+        }],
+    }
+
+
+class ScenarioFactory:
+    def __init__(self, folder: Path):
+        self.folder = folder
+
+    def scene(self, objects: dict, name: str = "scene.obj") -> Path:
+        path = self.folder / name
+        path.write_text(obj_text(objects))
+        return path
+
+    def scenario(self, data: dict, name: str = "scenario.yaml") -> Path:
+        path = self.folder / name
+        path.write_text(yaml.safe_dump(data))
+        return path
+
+
+@pytest.fixture
+def factory(tmp_path: Path) -> ScenarioFactory:
+    return ScenarioFactory(tmp_path)
+
+
+@pytest.fixture
+def cube_scenario(factory: ScenarioFactory) -> Path:
+    factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
+    return factory.scenario(base_scenario())

@@ -1,0 +1,83 @@
+"""The features, evaluate and greedy commands on the analytic cube."""
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+import launcher
+from conftest import ROOT, base_scenario, CUBE_FACES, CUBE_VERTICES
+
+
+def test_help_works_both_ways():
+    for command in ([sys.executable, str(ROOT / "launcher.py"), "--help"], [str(ROOT / ".venv" / "bin" / "vantage"), "--help"]):
+        done = subprocess.run(command, capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0 and "features" in done.stdout and "evaluate" in done.stdout
+
+
+def test_features_csv_rows(cube_scenario, tmp_path, capsys):
+    out = tmp_path / "features.csv"
+    assert launcher.main(["features", str(cube_scenario), "--out", str(out)]) == 0
+    rows = list(csv.DictReader(out.open()))
+    # range [-3, 3]^2 x [-1, 1] with voxel 1: 6 x 6 x 2 centres, the 4 x 2 next to the cube are too close
+    candidates = {row["candidate"] for row in rows}
+    assert len(rows) == len(candidates) * 12
+    for row in rows:
+        assert 0 <= int(row["VIS"]) <= int(row["FOV"]) <= 3 and 0 <= int(row["RES"]) <= 3
+        if row["inspected"] == "1":
+            assert row["VIS"] == row["DOF"] == row["RES"] == row["FOR"] == "3"
+
+
+def test_evaluate_hand_placement(factory, tmp_path, capsys):
+    factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
+    scenario = factory.scenario(base_scenario())
+    result = tmp_path / "result.json"
+    # one camera in front (sees face y-), one behind (sees face y+): 2 of 6 faces
+    result.write_text(json.dumps({"agents": [
+        {"id": "cam-1", "position": [0.0, -5.0, 0.0], "target": "Target1"},
+        {"id": "cam-2", "position": [0.0, 5.0, 0.0], "target": "Target1"}]}))
+    capsys.readouterr()
+    assert launcher.main(["evaluate", str(scenario), str(result)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["coverage"]["all"] == pytest.approx(2 / 6)
+    assert [a["utility"] for a in report["agents"]] == pytest.approx([60.0, 60.0])
+    # nothing seen twice: the adjusted utilities equal the local ones, the global is their sum
+    assert report["global_utility"] == pytest.approx(120.0)
+
+
+def test_evaluate_overlap_is_subtracted(factory, tmp_path, capsys):
+    factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
+    scenario = factory.scenario(base_scenario())
+    result = tmp_path / "result.json"
+    result.write_text(json.dumps({"agents": [
+        {"id": "cam-1", "position": [0.0, -5.0, 0.0], "target": "Target1"},
+        {"id": "cam-2", "position": [0.0, -4.5, 0.0], "target": "Target1"}]}))
+    capsys.readouterr()
+    assert launcher.main(["evaluate", str(scenario), str(result)]) == 0
+    report = json.loads(capsys.readouterr().out)
+    # both see the same 4 vertices: mu_adj = mu - 100 x 4/8
+    for agent in report["agents"]:
+        assert agent["adjusted_utility"] == pytest.approx(agent["utility"] - 50.0)
+
+
+def test_evaluate_rejects_unknown_camera(cube_scenario, tmp_path, capsys):
+    result = tmp_path / "result.json"
+    result.write_text(json.dumps({"agents": [{"id": "cam-9", "position": [0, -5, 0], "target": "Target1"}]}))
+    assert launcher.main(["evaluate", str(cube_scenario), str(result)]) == 2
+    assert "agents[0].id" in capsys.readouterr().err
+
+
+def test_greedy_covers_more_with_more_cameras(factory, tmp_path, capsys):
+    factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
+    data = base_scenario()
+    data["cameras"][0]["range_of_motion"] = {"min": [-5, -5, -1], "max": [5, 5, 1]}  # far enough to focus
+    cube_scenario = factory.scenario(data)
+    covers = []
+    for n in (1, 2, 4):
+        out = tmp_path / f"greedy{n}.json"
+        assert launcher.main(["greedy", str(cube_scenario), "--agents", str(n), "--out", str(out)]) == 0
+        covers.append(json.loads(out.read_text())["coverage"]["all"])
+    assert covers[0] < covers[1] <= covers[2]
