@@ -142,7 +142,7 @@ def _chunk_features(
     any_view = in_view.any(axis=1)
     cand, vert = np.nonzero(any_view)
     blocked = np.zeros_like(any_view)
-    blocked[cand, vert] = occluder.occluded(r0[cand], targets.vertices[vert], vert)
+    blocked[cand, vert] = occluder.occluded(r0, cand, vert)
     visible = in_view & ~blocked[:, None, :]
     resolved = _resolved(targets, optics, r0, look, depth)
     oriented = orientation_bits(targets, r0, theta_deg).all(axis=2)

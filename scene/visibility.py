@@ -6,9 +6,12 @@ camera (coherent origins) as an Embree ``OCCLUDED`` query with
 ``tfar = |p - r0| - 2 tol``, tol = 1e-6 of the scene diagonal. trimesh's
 ``intersects_any`` is unbounded and so answers a different question.
 
-A ray can only hit a triangle incident to p away from p when it runs in that
-triangle's plane (a grazing ray); those hits are found with ``INTERSECT`` and
-the ray continues behind them, so incident triangles never occlude.
+A ray can only hit a triangle incident to p away from p when it runs in (or,
+with float32 rounding, close to) that triangle's plane. Only rays within
+``GRAZING_SINE`` of an incident plane are re-examined with ``INTERSECT``: hits
+on incident triangles are skipped and the ray continues behind them, so
+incident triangles never occlude. Every other ray takes the plain
+``OCCLUDED`` answer.
 
 Coordinates are shifted to the scene's centre in float64 before the cast to
 Embree's float32, so translating the whole scene (cameras included) does not
@@ -24,6 +27,9 @@ from scene.types import BoolArray, FloatArray, IntArray
 
 RELATIVE_TOLERANCE = 1e-6
 MAX_GRAZING_STEPS = 8
+GRAZING_SINE = 0.05
+"""Rays closer than ~3 deg to an incident triangle's plane are re-examined: at that angle float32
+rounding of the plane hit (~1e-7 m) stays within the 2 tol end margin."""
 
 
 class SegmentOccluder:
@@ -33,6 +39,7 @@ class SegmentOccluder:
         low, high = scene.bounds
         self.origin = (low + high) / 2.0
         self.tolerance = RELATIVE_TOLERANCE * max(scene.diagonal, 1e-9)
+        # robust (watertight) mode: the fast mode lets rays through shared edges (seen on an icosphere)
         self._embree = rtcore_scene.EmbreeScene(robust=True)
         triangles = (scene.triangles - self.origin).astype(np.float32)
         self._mesh = mesh_construction.TriangleMesh(self._embree, triangles)
@@ -42,6 +49,8 @@ class SegmentOccluder:
         vertices = np.repeat(np.arange(len(counts)), counts)
         self._n_prims = n_prims
         self._incident_keys = np.sort(vertices * n_prims + scene.incident_prims)
+        self._incident_normals = _padded_incident_normals(scene)
+        self._vertices32 = (scene.targets.vertices - self.origin).astype(np.float32)
 
     def _is_incident(self, vertex: IntArray, prim: IntArray) -> BoolArray:
         keys = vertex.astype(np.int64) * self._n_prims + prim.astype(np.int64)
@@ -49,36 +58,69 @@ class SegmentOccluder:
         where = np.minimum(where, len(self._incident_keys) - 1)
         return self._incident_keys[where] == keys
 
-    def occluded(self, cameras: FloatArray, points: FloatArray, vertex_ids: IntArray) -> BoolArray:
-        """(n,) bool: segment ``cameras[k] -> points[k]`` is blocked.
+    def occluded(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
+        """(n,) bool: segment ``cameras[camera_index[k]] -> target vertex vertex_ids[k]`` is blocked.
 
-        cameras : (n, 3) float, metres, camera centres
-        points : (n, 3) float, metres, target vertex positions
-        vertex_ids : (n,) int, target-set vertex id of each point
+        cameras : (m, 3) float, metres, camera centres
+        camera_index : (n,) int, into ``cameras``
+        vertex_ids : (n,) int, target-set vertex ids
         """
-        start = cameras - self.origin
-        delta = points - cameras
-        length = np.linalg.norm(delta, axis=1)
-        direction = delta / np.maximum(length, 1e-300)[:, None]
-        origins = (start + self.tolerance * direction).astype(np.float32)
-        directions = direction.astype(np.float32)
-        tfar = (length - 2.0 * self.tolerance).astype(np.float32)
-        blocked = np.zeros(len(cameras), dtype=bool)
-        live = tfar > 0
-        hits = self._embree.run(origins[live], directions[live], dists=tfar[live], query="OCCLUDED") >= 0
-        pending = np.flatnonzero(live)[hits]
+        # centred in float64, then float32 like Embree: a shift of the whole scene changes nothing
+        camera32 = (np.asarray(cameras, dtype=np.float64) - self.origin).astype(np.float32)[camera_index]
+        delta = self._vertices32[vertex_ids] - camera32
+        length = np.sqrt(np.einsum("nk,nk->n", delta, delta))
+        direction = delta / np.maximum(length, np.float32(1e-30))[:, None]
+        tolerance = np.float32(self.tolerance)
+        origins = camera32 + tolerance * direction
+        tfar = length - 2 * tolerance
+        blocked = np.zeros(len(vertex_ids), dtype=bool)
+        live = np.flatnonzero(tfar > 0)  # a vertex at the camera centre cannot be blocked
+        if len(live) < len(tfar):
+            origins, direction, tfar, vertex_ids = origins[live], direction[live], tfar[live], vertex_ids[live]
+        # from here on indices are positions among the live segments
+        hit = np.zeros(len(live), dtype=bool)
+        pending = np.flatnonzero(self._embree.run(origins, direction, dists=tfar, query="OCCLUDED") >= 0)
+        normals, ray = self._incident_normals[vertex_ids[pending]], direction[pending][:, None, :]
+        sines = np.abs(normals[..., 0] * ray[..., 0] + normals[..., 1] * ray[..., 1] + normals[..., 2] * ray[..., 2])
+        near_plane = sines.min(axis=1) < GRAZING_SINE
+        hit[pending[~near_plane]] = True
+        pending = pending[near_plane]
         for _ in range(MAX_GRAZING_STEPS):
             if len(pending) == 0:
                 break
-            found = self._embree.run(origins[pending], directions[pending], dists=tfar[pending], query="INTERSECT", output=1)
+            found = self._embree.run(origins[pending], direction[pending], dists=tfar[pending], query="INTERSECT", output=1)
             prim = found["primID"].astype(np.int64)
             grazing = (prim >= 0) & self._is_incident(vertex_ids[pending], prim)
-            blocked[pending[(prim >= 0) & ~grazing]] = True
+            hit[pending[(prim >= 0) & ~grazing]] = True
             # continue grazing rays just behind the incident triangle they touched
             pending = pending[grazing]
-            step = found["tfar"][grazing] + np.float32(self.tolerance)
-            origins[pending] = origins[pending] + directions[pending] * step[:, None]
+            step = found["tfar"][grazing] + tolerance
+            origins[pending] = origins[pending] + direction[pending] * step[:, None]
             tfar[pending] = tfar[pending] - step
             pending = pending[tfar[pending] > 0]
-        blocked[pending] = True  # still grazing after many steps: treat as blocked, deterministically
+        hit[pending] = True  # still grazing after many steps: treat as blocked, deterministically
+        blocked[live] = hit
         return blocked
+
+
+def _padded_incident_normals(scene: SceneModel) -> np.ndarray:
+    """(V, D, 3) float32: the distinct unit normals of the triangles incident to each target vertex.
+
+    Rows are padded by repeating a normal; D is the largest number of distinct normals (3 at a box
+    corner, 1 inside a flat face), which keeps the grazing test cheap.
+    """
+    edges_a = scene.triangles[:, 1] - scene.triangles[:, 0]
+    edges_b = scene.triangles[:, 2] - scene.triangles[:, 0]
+    normals = np.cross(edges_a, edges_b)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    counts = np.diff(scene.incident_offsets)
+    vertex = np.repeat(np.arange(len(counts)), counts)
+    keys = np.column_stack([vertex, np.round(normals[scene.incident_prims], 6)])
+    distinct = np.unique(keys, axis=0)  # sorted by vertex first
+    per_vertex = np.bincount(distinct[:, 0].astype(np.int64), minlength=len(counts))
+    offsets = np.concatenate([[0], np.cumsum(per_vertex)])
+    degree = max(int(per_vertex.max(initial=1)), 1)
+    slot = np.minimum(np.arange(degree)[None, :], np.maximum(per_vertex[:, None] - 1, 0))
+    rows = np.minimum(offsets[:-1, None] + slot, len(distinct) - 1)
+    padded = distinct[rows, 1:]
+    return (padded / np.linalg.norm(padded, axis=2, keepdims=True)).astype(np.float32)
