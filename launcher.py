@@ -88,6 +88,36 @@ def cmd_greedy(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+"""Zenoh's usual port, for a router a user starts by hand; runs and tests always pick a free port."""
+
+
+def cmd_bus(args: argparse.Namespace) -> int:
+    from protocol.bus import main as bus_main
+
+    return bus_main(args.listen, args.lease_s, args.zenoh_config)
+
+
+def cmd_registry(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from protocol.transport import client_config
+    from registry.registry import list_agents
+
+    with zenoh.open(client_config(args.connect, config_file=args.zenoh_config)) as session:
+        records = list_agents(session, args.session, timeout_s=args.timeout)
+    if args.json:
+        print(json.dumps([record.model_dump() for record in records], indent=2))
+        return EXIT_OK
+    print(f"{'session':<14}{'agent':<12}{'pid':>8}  {'host':<16}{'up':>8}  sensor")
+    for record in records:
+        sensor = ", ".join(f"{key}={value}" for key, value in record.sensor.items())
+        print(f"{record.session:<14}{record.id:<12}{record.pid:>8}  {record.host:<16}"
+              f"{time.time() - record.started:>7.1f}s  {sensor}")
+    print(f"{len(records)} live agent(s)")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -107,6 +137,20 @@ def build_parser() -> argparse.ArgumentParser:
     greedy.add_argument("--agents", type=int, help="override the count of the first camera entry")
     greedy.add_argument("--out", help="also write the placement as JSON here")
     greedy.set_defaults(handler=cmd_greedy)
+
+    bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
+    bus.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
+    bus.add_argument("--lease-s", type=float, default=2.0, help="Zenoh link lease, seconds")
+    bus.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    bus.set_defaults(handler=cmd_bus)
+
+    registry = commands.add_parser("registry", help="list the live agents known to a router")
+    registry.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    registry.add_argument("--session", default="*", help="only this session (default: all)")
+    registry.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers")
+    registry.add_argument("--json", action="store_true", help="print the records as JSON")
+    registry.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
+    registry.set_defaults(handler=cmd_registry)
     return parser
 
 

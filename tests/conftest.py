@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import copy
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -76,3 +77,37 @@ def factory(tmp_path: Path) -> ScenarioFactory:
 def cube_scenario(factory: ScenarioFactory) -> Path:
     factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
     return factory.scenario(base_scenario())
+
+
+@pytest.fixture(autouse=True)
+def no_process_left_behind():
+    """Every test must stop what it started: no child process may outlive it."""
+    import psutil
+
+    before = {child.pid for child in psutil.Process().children(recursive=True)}
+    yield
+    deadline = time.monotonic() + 5.0
+    while True:
+        left = [c for c in psutil.Process().children(recursive=True) if c.pid not in before and c.is_running()
+                and c.status() != psutil.STATUS_ZOMBIE]
+        if not left or time.monotonic() > deadline:
+            break
+        time.sleep(0.05)
+    for child in left:
+        child.kill()
+    assert not left, f"processes left behind: {[(c.pid, c.cmdline()) for c in left]}"
+
+
+@pytest.fixture
+def router():
+    """A real Zenoh router (``vantage bus``) on a free loopback port; yields its endpoint."""
+    from agents.process import ChildProcess, vantage_command
+    from protocol.transport import free_endpoint
+
+    endpoint = free_endpoint()
+    bus = ChildProcess(vantage_command("bus", "--listen", endpoint), "bus")
+    try:
+        bus.wait_ready(30)
+        yield endpoint
+    finally:
+        bus.stop()

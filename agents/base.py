@@ -1,0 +1,132 @@
+"""The agent base: a fixed lifecycle with hooks, liveness and presence built in.
+
+``start()`` opens the Zenoh session, registers the agent, subscribes to its
+messages, then calls ``on_start``, prints ``READY agent <id>`` and runs the
+loop until ``stop()``; ``on_stop`` runs on the way out, whatever the reason.
+Messages that arrive before the loop runs wait in the bus inbox, so none is
+lost to a slow start. PINGs are answered here; silent peers are PINGed and,
+after three unanswered PINGs, dropped, as are peers whose liveliness token
+vanishes.
+"""
+from __future__ import annotations
+
+import os
+import queue
+import time
+
+import zenoh
+
+from agents.liveness import LivenessMonitor
+from protocol.bus import MessageBus
+from protocol.messages import ACK, BROADCAST, PING, Envelope
+from protocol.transport import client_config, exit_on_sigterm
+from registry.registry import PresenceWatcher, Registration, new_record
+
+TICK_S = 0.02
+
+
+class AgentBase:
+    def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
+                 lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None):
+        self.agent_id, self.session_id, self.connect = agent_id, session_id, connect
+        self.lease_s = lease_s if lease_s is not None else liveness_timeout_s
+        self.config_file = config_file
+        self.sensor = sensor or {}
+        self.liveness = LivenessMonitor(liveness_timeout_s)
+        self.peers: set[str] = set()
+        self.round = 0
+        self.exit_code = 0
+        self._next_msg_id = 0
+        self._running = False
+        self.bus: MessageBus | None = None
+
+    # ---- hooks ---------------------------------------------------------------------------
+    def on_start(self) -> None: ...
+    def on_message(self, envelope: Envelope) -> None: ...
+    def on_tick(self, now: float) -> None: ...
+    def on_peer_joined(self, peer: str) -> None: ...
+    def on_peer_lost(self, peer: str, reason: str) -> None: ...
+    def on_stop(self) -> None: ...
+
+    # ---- fixed lifecycle -------------------------------------------------------------------
+    def start(self) -> int:
+        exit_on_sigterm()
+        config = client_config(self.connect, self.lease_s, self.config_file)
+        with zenoh.open(config) as session:
+            self.session = session
+            self.bus = MessageBus(session, self.session_id, self.agent_id)
+            record = new_record(self.agent_id, self.session_id, os.getpid(), self.sensor)
+            registration = Registration(session, record)
+            presence = PresenceWatcher(session, self.session_id)
+            try:
+                self.on_start()
+                self._running = True
+                print(f"READY agent {self.agent_id}", flush=True)
+                while self._running:
+                    self._step(presence)
+            finally:
+                self._running = False
+                self.on_stop()
+                presence.close()
+                registration.close()
+                self.bus.close()
+        return self.exit_code
+
+    def stop(self, exit_code: int = 0) -> None:
+        self.exit_code = exit_code
+        self._running = False
+
+    def send(self, receiver: str, content) -> Envelope:
+        envelope = Envelope(msg_id=self._next_msg_id, sender=self.agent_id, receiver=receiver,
+                            session=self.session_id, round=self.round, content=content)
+        self._next_msg_id += 1
+        self.bus.send(envelope)
+        return envelope
+
+    def broadcast(self, content) -> Envelope:
+        return self.send(BROADCAST, content)
+
+    # ---- the loop --------------------------------------------------------------------------
+    def _step(self, presence: PresenceWatcher) -> None:
+        now = time.monotonic()
+        while True:
+            try:
+                event = presence.events.get_nowait()
+            except queue.Empty:
+                break
+            if event.agent_id == self.agent_id:
+                continue
+            if event.joined and event.agent_id not in self.peers:
+                self.peers.add(event.agent_id)
+                self.liveness.heard(event.agent_id, now)
+                self.on_peer_joined(event.agent_id)
+            elif not event.joined and event.agent_id in self.peers:
+                self._lose(event.agent_id, "liveliness token vanished")
+        try:
+            envelope = self.bus.inbox.get(timeout=TICK_S)
+        except queue.Empty:
+            envelope = None
+        now = time.monotonic()
+        if envelope is not None:
+            self._receive(envelope, now)
+        to_ping, to_drop = self.liveness.due(now)
+        for peer in to_drop:
+            self._lose(peer, "3 PINGs unanswered")
+        for peer in to_ping:
+            if peer in self.peers:
+                self.send(peer, PING())
+        self.on_tick(now)
+
+    def _receive(self, envelope: Envelope, now: float) -> None:
+        if envelope.receiver not in (BROADCAST, self.agent_id):
+            return
+        if envelope.sender in self.peers:
+            self.liveness.heard(envelope.sender, now)
+        if envelope.type == "PING":
+            self.send(envelope.sender, ACK(in_reply_to=envelope.msg_id))
+        self.on_message(envelope)
+
+    def _lose(self, peer: str, reason: str) -> None:
+        self.peers.discard(peer)
+        self.liveness.forget(peer)
+        self.on_peer_lost(peer, reason)

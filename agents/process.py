@@ -1,0 +1,81 @@
+"""Child processes of Vantage (bus, scene server, agents): started in their own process group,
+ready when they print a ``READY`` line, stopped by group with a bounded wait."""
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def vantage_command(*args: str) -> list[str]:
+    """The command line of a ``vantage`` subcommand, run with this interpreter."""
+    return [sys.executable, str(ROOT / "launcher.py"), *args]
+
+
+class ChildProcess:
+    """A process in its own session; its stdout lines are queued as they arrive."""
+
+    def __init__(self, command: list[str], name: str, stderr=None, env: dict | None = None):
+        self.name = name
+        self.popen = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL, text=True,
+            start_new_session=True, env={**os.environ, **(env or {})}, cwd=ROOT,
+        )
+        self.lines: queue.Queue[str | None] = queue.Queue()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def _read(self) -> None:
+        for line in self.popen.stdout:
+            self.lines.put(line.rstrip("\n"))
+        self.lines.put(None)
+
+    def wait_for(self, prefix: str, timeout_s: float) -> str:
+        """The first stdout line starting with ``prefix``; raises TimeoutError or RuntimeError."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"{self.name} printed no {prefix!r} line within {timeout_s:.0f} s")
+            try:
+                line = self.lines.get(timeout=remaining)
+            except queue.Empty:
+                continue
+            if line is None:
+                raise RuntimeError(f"{self.name} exited (code {self.popen.wait()}) before printing {prefix!r}")
+            if line.startswith(prefix):
+                return line
+
+    def wait_ready(self, timeout_s: float = 60.0) -> str:
+        return self.wait_for("READY", timeout_s)
+
+    def signal(self, signum: int) -> None:
+        try:
+            os.killpg(self.popen.pid, signum)
+        except ProcessLookupError:
+            pass
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """SIGTERM the process group, then SIGKILL what is left after ``timeout_s``."""
+        if self.popen.poll() is None:
+            self.signal(signal.SIGCONT)  # a stopped process cannot act on SIGTERM
+            self.signal(signal.SIGTERM)
+            try:
+                self.popen.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.signal(signal.SIGKILL)
+                self.popen.wait(timeout_s)
+        else:
+            self.signal(signal.SIGKILL)  # the leader is gone; reap anything it left in its group
+        return self.popen.returncode

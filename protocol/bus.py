@@ -1,0 +1,68 @@
+"""The message bus: the Zenoh router process, and an agent's endpoint on it.
+
+``vantage bus --listen tcp/127.0.0.1:PORT`` runs the router. An agent's
+:class:`MessageBus` publishes envelopes under ``vantage/<session>/msg/<to>/<from>``
+and queues every valid message addressed to it or to all; everything else is
+dropped and counted by its :class:`~protocol.codec.Decoder`.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import zenoh
+
+from protocol import keys
+from protocol.codec import Decoder, encode
+from protocol.messages import Envelope
+from protocol.transport import exit_on_sigterm, zenoh_config
+
+READY = "READY"
+
+
+def main(listen: str, lease_s: float = 2.0, config_file: str | None = None) -> int:
+    """Run a Zenoh router on ``listen`` until SIGTERM or SIGINT."""
+    exit_on_sigterm()
+    try:
+        with zenoh.open(zenoh_config("router", listen=[listen], lease_s=lease_s, config_file=config_file)):
+            print(f"{READY} bus {listen}", flush=True)
+            while True:
+                time.sleep(3600)
+    except KeyboardInterrupt:
+        return 0
+
+
+class MessageBus:
+    """One agent's endpoint: send envelopes, receive decoded ones in arrival order.
+
+    Received messages wait in :attr:`inbox` (a thread-safe queue) so that the
+    agent's own thread, never a Zenoh callback thread, acts on them.
+    """
+
+    def __init__(self, session: zenoh.Session, session_id: str, agent_id: str):
+        self.session, self.session_id, self.agent_id = session, session_id, agent_id
+        self.decoder = Decoder(session_id)
+        self.inbox: queue.Queue[Envelope] = queue.Queue()
+        self.sent = 0
+        self._lock = threading.Lock()
+        self._subscribers = [
+            session.declare_subscriber(keys.inbox(session_id, agent_id), self._on_sample),
+            session.declare_subscriber(keys.broadcasts(session_id), self._on_sample),
+        ]
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        with self._lock:  # the two subscribers' callbacks may run on different threads
+            envelope = self.decoder.decode(sample.payload.to_bytes())
+        if envelope is not None and envelope.sender != self.agent_id:
+            self.inbox.put(envelope)
+
+    def send(self, envelope: Envelope) -> None:
+        key = keys.message(self.session_id, envelope.receiver, envelope.sender)
+        self.session.put(key, encode(envelope), congestion_control=zenoh.CongestionControl.BLOCK)
+        self.sent += 1
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self._subscribers.clear()

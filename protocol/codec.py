@@ -1,0 +1,79 @@
+"""JSON wire format of the envelope, and a decoder that never raises.
+
+On the wire ``type`` stands in the envelope, beside ``content`` (SPEC 5):
+``{"msg_id", "sender", "receiver", "type", "session", "round", "content"}``.
+"""
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+
+from pydantic import ValidationError
+
+from protocol.messages import MAX_MESSAGE_BYTES, MESSAGE_TYPES, Envelope
+
+DROP_REASONS = ("malformed", "unknown_type", "foreign_session", "oversize", "out_of_order")
+
+
+def to_wire(envelope: Envelope) -> dict:
+    """The envelope as the JSON object of the wire and of ``trace.jsonl``."""
+    data = envelope.model_dump(mode="json")
+    content = data.pop("content")
+    kind = content.pop("type")
+    return {"msg_id": data["msg_id"], "sender": data["sender"], "receiver": data["receiver"], "type": kind,
+            "session": data["session"], "round": data["round"], "content": content}
+
+
+def encode(envelope: Envelope) -> bytes:
+    return json.dumps(to_wire(envelope), separators=(",", ":")).encode()
+
+
+def parse(payload: bytes) -> Envelope:
+    """Strict parse of one message; raises ``ValueError`` for anything that is not a valid message."""
+    data = json.loads(payload)
+    if not isinstance(data, dict) or not isinstance(data.get("content"), dict):
+        raise ValueError("not an envelope")
+    if data.get("type") not in MESSAGE_TYPES:
+        raise LookupError(f"unknown type {data.get('type')!r}")
+    data = dict(data)
+    data["content"] = {**data["content"], "type": data.pop("type")}
+    return Envelope.model_validate(data)
+
+
+@dataclass
+class Decoder:
+    """Decodes messages for one session, dropping and counting what must not reach an agent.
+
+    Order is per sender: a ``msg_id`` not above the last accepted one from that
+    sender is a repeat or arrived late, and is dropped.
+    """
+
+    session: str
+    dropped: Counter = field(default_factory=Counter)
+    accepted: int = 0
+    _last: dict[str, int] = field(default_factory=dict)
+
+    def decode(self, payload: bytes | bytearray | memoryview) -> Envelope | None:
+        try:
+            if len(payload) > MAX_MESSAGE_BYTES:
+                return self._drop("oversize")
+            envelope = parse(bytes(payload))
+        except LookupError:
+            return self._drop("unknown_type")
+        except (ValueError, ValidationError, TypeError, RecursionError, UnicodeDecodeError):
+            return self._drop("malformed")
+        if envelope.session != self.session:
+            return self._drop("foreign_session")
+        if envelope.msg_id <= self._last.get(envelope.sender, -1):
+            return self._drop("out_of_order")
+        self._last[envelope.sender] = envelope.msg_id
+        self.accepted += 1
+        return envelope
+
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] += 1
+        return None
+
+    def counters(self) -> dict[str, int]:
+        return {reason: self.dropped.get(reason, 0) for reason in DROP_REASONS}

@@ -1,0 +1,47 @@
+"""Zenoh key-expression layout, scoped by session id (documented in docs/protocol.md)."""
+from __future__ import annotations
+
+ROOT = "vantage"
+ALL = "all"
+"""Receiver segment of broadcast messages (receiver ``*`` in the envelope)."""
+
+
+def message(session: str, receiver: str, sender: str) -> str:
+    return f"{ROOT}/{session}/msg/{ALL if receiver == '*' else receiver}/{sender}"
+
+
+def inbox(session: str, agent_id: str) -> str:
+    """Messages addressed to one agent."""
+    return f"{ROOT}/{session}/msg/{agent_id}/*"
+
+
+def broadcasts(session: str) -> str:
+    return f"{ROOT}/{session}/msg/{ALL}/*"
+
+
+def all_messages(session: str) -> str:
+    return f"{ROOT}/{session}/msg/**"
+
+
+def alive(session: str, agent_id: str = "*") -> str:
+    """Liveliness token of a live agent."""
+    return f"{ROOT}/{session}/alive/{agent_id}"
+
+
+def record(session: str, agent_id: str = "*") -> str:
+    """Queryable answering with the agent's registry record."""
+    return f"{ROOT}/{session}/registry/{agent_id}"
+
+
+def scene(session: str, query: str) -> str:
+    """Scene-server queryables: ``info``, ``features``, ``focus``, ``collision``."""
+    return f"{ROOT}/{session}/scene/{query}"
+
+
+def scene_alive(session: str) -> str:
+    return f"{ROOT}/{session}/scene-server"
+
+
+def session_of(key: str) -> str | None:
+    parts = key.split("/")
+    return parts[1] if len(parts) > 2 and parts[0] == ROOT else None

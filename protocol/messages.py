@@ -1,0 +1,112 @@
+"""The nine message types of the negotiation (SPEC section 5, thesis 4.5.4).
+
+Every message is an :class:`Envelope` with KQML-style fields and a typed
+``content``; the ``type`` field selects the content model.
+"""
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+MAX_MESSAGE_BYTES = 1 << 20
+BROADCAST = "*"
+
+AgentId = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$|^\*$")]
+Coordinate = Annotated[float, Field(allow_inf_nan=False)]
+Position = tuple[Coordinate, Coordinate, Coordinate]
+MsgId = Annotated[int, Field(ge=0, lt=2**63)]
+
+
+class _Content(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FVL(_Content):
+    """Unsolicited: the sender's intended action and what it sees from there."""
+
+    type: Literal["FVL"] = "FVL"
+    position: Position
+    target: Annotated[str, Field(min_length=1, max_length=256)]
+    visible: list[Annotated[int, Field(ge=0)]]
+    inspected: list[Annotated[int, Field(ge=0)]]
+    utility: Coordinate
+
+
+class ALU(_Content):
+    """Unsolicited: adjusted local utility and contribution of the current intention."""
+
+    type: Literal["ALU"] = "ALU"
+    position: Position
+    adjusted_utility: Coordinate
+    contribution: Coordinate
+
+
+class FP(_Content):
+    """Query: the sender wants ``position`` as its final position."""
+
+    type: Literal["FP"] = "FP"
+    position: Position
+
+
+class ACK(_Content):
+    """Solicited: agreement, answering a PING or an FP."""
+
+    type: Literal["ACK"] = "ACK"
+    in_reply_to: MsgId
+
+
+class NAK(_Content):
+    """Solicited: disagreement with an FP or a senior's choice."""
+
+    type: Literal["NAK"] = "NAK"
+    in_reply_to: MsgId
+    reason: Annotated[str, Field(max_length=1024)] = ""
+
+
+class RNR(_Content):
+    """Query: asks for a seniority random number."""
+
+    type: Literal["RNR"] = "RNR"
+
+
+class RND(_Content):
+    """Solicited: the seniority random number answering an RNR."""
+
+    type: Literal["RND"] = "RND"
+    in_reply_to: MsgId
+    value: Coordinate
+
+
+class PING(_Content):
+    """Query: are you alive? Answered by ACK."""
+
+    type: Literal["PING"] = "PING"
+
+
+class TERM(_Content):
+    """Unsolicited: the sender stops negotiating; ``position`` is final."""
+
+    type: Literal["TERM"] = "TERM"
+    position: Position
+
+
+Content = Annotated[Union[FVL, ALU, FP, ACK, NAK, RNR, RND, PING, TERM], Field(discriminator="type")]
+MESSAGE_TYPES = ("FVL", "ALU", "FP", "ACK", "NAK", "RNR", "RND", "PING", "TERM")
+
+
+class Envelope(BaseModel):
+    """One message on the bus: ``(sender, msg_id)`` identifies it uniquely."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    msg_id: MsgId
+    sender: AgentId
+    receiver: AgentId
+    session: Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9_.-]+$")]
+    round: Annotated[int, Field(ge=0)]
+    content: Content
+
+    @property
+    def type(self) -> str:
+        return self.content.type

@@ -1,0 +1,60 @@
+"""Zenoh sessions for Vantage: explicit endpoints, no multicast scouting, lease from the scenario.
+
+Every process of a run is a Zenoh client of one router (``vantage bus``); the
+router is the only process that listens. Zenoh config values are JSON5 text.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import socket
+import sys
+from pathlib import Path
+
+import zenoh
+
+DEFAULT_LEASE_S = 2.0
+
+
+def free_endpoint(host: str = "127.0.0.1") -> str:
+    """A TCP endpoint on a port the OS says is free now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind((host, 0))
+        port = probe.getsockname()[1]
+    return f"tcp/{host}:{port}"
+
+
+def zenoh_config(
+    mode: str,
+    listen: list[str] | tuple[str, ...] = (),
+    connect: list[str] | tuple[str, ...] = (),
+    lease_s: float = DEFAULT_LEASE_S,
+    config_file: str | Path | None = None,
+) -> zenoh.Config:
+    """A Zenoh config; ``config_file`` (JSON5, e.g. TLS or access control) is the base when given.
+
+    The lease decides how soon a hung peer's liveliness token vanishes (about
+    0.75 of it), so it follows the scenario's ``liveness_timeout_s``.
+    """
+    config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5("transport/link/tx/lease", json.dumps(int(lease_s * 1000)))
+    config.insert_json5("transport/link/tx/keep_alive", "4")
+    return config
+
+
+def client_config(connect: str, lease_s: float = DEFAULT_LEASE_S, config_file: str | Path | None = None) -> zenoh.Config:
+    return zenoh_config("client", connect=[connect], lease_s=lease_s, config_file=config_file)
+
+
+def exit_on_sigterm() -> None:
+    """Turn SIGTERM into SystemExit so ``with zenoh.open(...)`` blocks close their sessions.
+
+    A process that exits with a callback subscriber or queryable still
+    declared hangs (zenoh's callback threads are not daemons).
+    """
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))

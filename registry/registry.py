@@ -1,0 +1,108 @@
+"""The Zenoh-backed registry: who is alive in a session, and what they are.
+
+An agent holds a liveliness token at ``vantage/<session>/alive/<id>`` while it
+lives and answers ``vantage/<session>/registry/<id>`` with its record. The
+token vanishes within milliseconds when the process dies (its socket
+closes), or after ~0.75 of the lease when it hangs.
+"""
+from __future__ import annotations
+
+import queue
+import socket
+import time
+from dataclasses import dataclass
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from protocol import keys
+
+
+class AgentRecord(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    id: str
+    session: str
+    pid: int
+    host: str
+    started: float
+    """Unix time, seconds."""
+    sensor: dict
+    """Summary of the sensor model: optics, range of motion, body radius, candidates."""
+
+
+def new_record(agent_id: str, session_id: str, pid: int, sensor: dict) -> AgentRecord:
+    return AgentRecord(id=agent_id, session=session_id, pid=pid, host=socket.gethostname(), started=time.time(),
+                       sensor=sensor)
+
+
+class Registration:
+    """Presence of one agent: its liveliness token and its record queryable, for a ``with`` block."""
+
+    def __init__(self, session: zenoh.Session, record: AgentRecord):
+        self.record = record
+        self._payload = record.model_dump_json().encode()
+        self._key = keys.record(record.session, record.id)
+        self._queryable = session.declare_queryable(self._key, self._answer)
+        self._token = session.liveliness().declare_token(keys.alive(record.session, record.id))
+
+    def _answer(self, query: zenoh.Query) -> None:
+        query.reply(self._key, self._payload)
+
+    def close(self) -> None:
+        self._token.undeclare()
+        self._queryable.undeclare()
+
+    def __enter__(self) -> "Registration":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def agent_of(key: str) -> str:
+    return key.rsplit("/", 1)[-1]
+
+
+def list_agents(session: zenoh.Session, session_id: str = "*", timeout_s: float = 2.0) -> list[AgentRecord]:
+    """Records of the live agents of one session (``*``: all sessions), sorted by session and id."""
+    live = set()
+    for reply in session.liveliness().get(keys.alive(session_id), timeout=timeout_s):
+        if reply.ok is not None:
+            key = str(reply.ok.key_expr)
+            live.add((keys.session_of(key), agent_of(key)))
+    records = {}
+    for reply in session.get(keys.record(session_id), timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            record = AgentRecord.model_validate_json(reply.ok.payload.to_bytes())
+        except ValidationError:
+            continue  # a foreign or broken record is not an agent of ours
+        if (record.session, record.id) in live:
+            records[(record.session, record.id)] = record
+    return [records[key] for key in sorted(records)]
+
+
+@dataclass(frozen=True)
+class PresenceEvent:
+    agent_id: str
+    joined: bool
+    at: float
+    """time.monotonic() when the event reached this process."""
+
+
+class PresenceWatcher:
+    """Join and leave events of a session's agents, queued for the owner's thread."""
+
+    def __init__(self, session: zenoh.Session, session_id: str):
+        self.events: queue.Queue[PresenceEvent] = queue.Queue()
+        self._subscriber = session.liveliness().declare_subscriber(keys.alive(session_id), self._on_sample,
+                                                                   history=True)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        joined = sample.kind == zenoh.SampleKind.PUT
+        self.events.put(PresenceEvent(agent_of(str(sample.key_expr)), joined, time.monotonic()))
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
