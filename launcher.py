@@ -118,6 +118,12 @@ def cmd_registry(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_scene_server(args: argparse.Namespace) -> int:
+    from scene.server import main as server_main
+
+    return server_main(args.scenario, args.connect, args.session, args.agents, args.zenoh_config)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -151,6 +157,14 @@ def build_parser() -> argparse.ArgumentParser:
     registry.add_argument("--json", action="store_true", help="print the records as JSON")
     registry.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
     registry.set_defaults(handler=cmd_registry)
+
+    server = commands.add_parser("scene-server", help="answer visibility, focus and collision queries for a scene")
+    server.add_argument("scenario")
+    server.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    server.add_argument("--session", default="default", help="session id the queries are scoped by")
+    server.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    server.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
+    server.set_defaults(handler=cmd_scene_server)
     return parser
 
 

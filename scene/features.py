@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from scene.model import TargetSet
 from scene.optics import OpticsModel
+from scene.npz import dataclass_to_npz, npz_fields
 from scene.types import BoolArray, FloatArray, PackedBits
 from scene.visibility import SegmentOccluder
 
@@ -78,6 +79,24 @@ class FeatureTable:
         """(C * T, F) bool: inspected facets of action ``c * T + t``."""
         flat = self.inspected.reshape(self.n_candidates * self.n_targets, -1)
         return np.unpackbits(flat, axis=1, count=self.n_faces).astype(bool)
+
+    def subset(self, candidates: np.ndarray) -> "FeatureTable":
+        """The rows of some candidates (ids into :attr:`positions`)."""
+        rows = np.asarray(candidates, dtype=np.int64)
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in ("positions", *PACKED_NAMES, "counts"):
+            values[name] = values[name][rows]
+        return FeatureTable(**values)
+
+    def to_bytes(self) -> bytes:
+        return dataclass_to_npz(self)
+
+    @classmethod
+    def from_bytes(cls, payload: bytes) -> "FeatureTable":
+        values = npz_fields(cls, payload)
+        for name in ("n_vertices", "n_edges", "n_faces"):
+            values[name] = int(values[name])
+        return cls(**values)
 
     @property
     def nbytes(self) -> int:

@@ -14,6 +14,7 @@ import trimesh
 from scene.errors import InputError
 from scene.loading import RawObject, read_scene_file
 from scene.scenario import DEFAULT_TARGET_PATTERN, Scenario, Transform
+from scene.npz import dataclass_to_npz, npz_fields
 from scene.types import FloatArray, IntArray
 
 MERGE_DIGITS = 8
@@ -112,6 +113,15 @@ class TargetSet:
 
     def target_index(self, name: str) -> int:
         return self.names.index(name)
+
+    def to_bytes(self) -> bytes:
+        return dataclass_to_npz(self)
+
+    @classmethod
+    def from_bytes(cls, payload: bytes) -> "TargetSet":
+        values = npz_fields(cls, payload)
+        values["names"] = tuple(str(name) for name in values["names"])
+        return cls(**values)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,167 @@
+"""The scene server: loads a scenario's scene once and answers geometry queries over Zenoh.
+
+``vantage scene-server SCENARIO --connect ENDPOINT --session ID``. Queryables
+under ``vantage/<session>/scene/``:
+
+- ``targets``: the target set (npz of :class:`~scene.model.TargetSet`).
+- ``candidates``: JSON ``{"entry": e}`` -> npz ``positions`` of that entry's candidates.
+- ``features``: JSON ``{"entry": e, "candidates": [ids]}`` or ``{"entry": e, "positions": [[x, y, z]]}``
+  -> npz of a :class:`~scene.features.FeatureTable` (per vertex in view / visible / in focus, per
+  edge resolved, per facet oriented / inspected, counts for the utilities).
+- ``focus``: JSON ``{"entry": e, "camera": [x, y, z], "look_at": [x, y, z], "points": [[x, y, z]]}``
+  -> JSON depths and in-focus flags.
+- ``collision``: JSON ``{"positions": [[x, y, z]], "body_radius": r}`` -> JSON feasible flags (python-fcl).
+
+Every failure is a typed error reply ``{"error": KIND, "message": TEXT}``, never a timeout.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from protocol import keys
+from protocol.transport import client_config, exit_on_sigterm
+from scene.candidates import feasible_mask
+from scene.npz import arrays_to_npz
+from scene.problem import Problem, build_problem
+from scene.scenario import Point3, load_scenario
+
+MAX_BATCH = 4096
+
+
+class _Request(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class CandidatesRequest(_Request):
+    entry: int = 0
+
+
+class FeaturesRequest(_Request):
+    entry: int = 0
+    candidates: list[int] | None = Field(default=None, max_length=MAX_BATCH)
+    positions: list[Point3] | None = Field(default=None, max_length=MAX_BATCH)
+
+
+class FocusRequest(_Request):
+    entry: int = 0
+    camera: Point3
+    look_at: Point3
+    points: list[Point3] = Field(max_length=100_000)
+
+
+class CollisionRequest(_Request):
+    positions: list[Point3] = Field(max_length=100_000)
+    body_radius: float = Field(ge=0)
+
+
+class RequestError(Exception):
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+class SceneService:
+    """The answers, independent of Zenoh (the queryables only move bytes)."""
+
+    def __init__(self, problem: Problem):
+        self.problem = problem
+
+    def _model(self, entry: int):
+        if entry not in self.problem.models:
+            raise RequestError("bad_request", f"no camera entry {entry}; entries are {sorted(self.problem.models)}")
+        return self.problem.models[entry]
+
+    def targets(self, _: bytes) -> bytes:
+        return self.problem.scene.targets.to_bytes()
+
+    def candidates(self, payload: bytes) -> bytes:
+        request = CandidatesRequest.model_validate_json(payload or b"{}")
+        return arrays_to_npz(positions=self._model(request.entry).candidates)
+
+    def features(self, payload: bytes) -> bytes:
+        request = FeaturesRequest.model_validate_json(payload)
+        model = self._model(request.entry)
+        if (request.candidates is None) == (request.positions is None):
+            raise RequestError("bad_request", "give exactly one of candidates or positions")
+        if request.positions is not None:
+            return self.problem.features_at(model, np.asarray(request.positions, dtype=np.float64)).to_bytes()
+        ids = np.asarray(request.candidates, dtype=np.int64)
+        if len(ids) and (ids.min() < 0 or ids.max() >= len(model.candidates)):
+            raise RequestError("bad_request", f"candidate ids must lie in [0, {len(model.candidates)})")
+        return self.problem.features(request.entry).subset(ids).to_bytes()
+
+    def focus(self, payload: bytes) -> bytes:
+        request = FocusRequest.model_validate_json(payload)
+        optics = self._model(request.entry).optics
+        camera, look_at = np.asarray(request.camera), np.asarray(request.look_at)
+        axis = look_at - camera
+        if not np.linalg.norm(axis) > 0:
+            raise RequestError("bad_request", "camera and look_at coincide")
+        depth = (np.asarray(request.points).reshape(-1, 3) - camera) @ (axis / np.linalg.norm(axis))
+        in_focus = (depth >= optics.near) & (depth <= optics.far)
+        return json.dumps({"near": optics.near, "far": optics.far, "depth": depth.tolist(),
+                           "in_focus": in_focus.tolist()}).encode()
+
+    def collision(self, payload: bytes) -> bytes:
+        request = CollisionRequest.model_validate_json(payload)
+        positions = np.asarray(request.positions, dtype=np.float64).reshape(-1, 3)
+        feasible = feasible_mask(self.problem.scene, self.problem.collisions, positions, request.body_radius)
+        return json.dumps({"feasible": feasible.tolist()}).encode()
+
+    def answer(self, name: str, payload: bytes) -> tuple[bool, bytes]:
+        """(ok, reply bytes) for one query; never raises."""
+        try:
+            return True, getattr(self, name)(payload)
+        except RequestError as error:
+            kind, message = error.kind, str(error)
+        except ValidationError as error:
+            kind, message = "bad_request", error.errors(include_url=False)[0]["msg"]
+        except Exception as error:  # a geometry failure must reach the asker, not kill the server
+            kind, message = "internal", f"{type(error).__name__}: {error}"
+        return False, json.dumps({"error": kind, "message": message}).encode()
+
+
+QUERIES = ("targets", "candidates", "features", "focus", "collision")
+
+
+def serve(session: zenoh.Session, session_id: str, service: SceneService) -> list:
+    """Declare one queryable per query; returns them (undeclared when the session closes)."""
+    queryables = []
+    for name in QUERIES:
+        def handler(query: zenoh.Query, name=name) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            ok, reply = service.answer(name, payload)
+            if ok:
+                query.reply(keys.scene(session_id, name), reply)
+            else:
+                query.reply_err(reply)
+        queryables.append(session.declare_queryable(keys.scene(session_id, name), handler))
+    return queryables
+
+
+def main(scenario_path: str, connect: str, session_id: str, agents: int | None = None,
+         config_file: str | None = None) -> int:
+    exit_on_sigterm()
+    scenario = load_scenario(scenario_path, agents=agents)
+    problem = build_problem(scenario)
+    started = time.monotonic()
+    for entry in problem.models:
+        problem.features(entry)  # computed once, before anyone asks
+    lease = scenario.spec.negotiation.liveness_timeout_s
+    with zenoh.open(client_config(connect, lease, config_file)) as session:
+        serve(session, session_id, SceneService(problem))
+        token = session.liveliness().declare_token(keys.scene_alive(session_id))
+        print(f"READY scene-server {session_id} features in {time.monotonic() - started:.2f}s", flush=True)
+        try:
+            while True:
+                time.sleep(3600)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            token.undeclare()
+    return 0

@@ -1,0 +1,75 @@
+"""The scene server in its own process answers what the in-process engine computes, and errors come
+back as typed replies, not timeouts."""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from agents.process import ChildProcess, vantage_command
+from conftest import ROOT
+from protocol.transport import client_config
+from scene.client import SceneClient, SceneError
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+
+SCENARIO = ROOT / "scenarios" / "dxf_cell.yaml"
+
+
+@pytest.fixture(scope="module")
+def local_problem():
+    problem = build_problem(load_scenario(SCENARIO))
+    problem.features(0)
+    return problem
+
+
+@pytest.fixture
+def scene_client(router):
+    server = ChildProcess(vantage_command("scene-server", str(SCENARIO), "--connect", router, "--session", "t1"),
+                          "scene-server")
+    try:
+        server.wait_ready(120)
+        with zenoh.open(client_config(router)) as session:
+            yield SceneClient(session, "t1", timeout_s=20)
+    finally:
+        server.stop()
+
+
+def test_answers_equal_the_engine(scene_client, local_problem):
+    targets = scene_client.targets()
+    assert targets.names == local_problem.scene.targets.names
+    np.testing.assert_array_equal(targets.faces, local_problem.scene.targets.faces)
+    candidates = scene_client.candidates(0)
+    np.testing.assert_array_equal(candidates, local_problem.models[0].candidates)
+    table = scene_client.features(0, len(candidates))
+    local = local_problem.features(0)
+    for name in ("visible", "in_view", "in_focus", "resolved", "oriented", "inspected", "counts"):
+        np.testing.assert_array_equal(getattr(table, name), getattr(local, name), err_msg=name)
+
+
+def test_collision_and_focus(scene_client, local_problem):
+    inside = local_problem.scene.targets.centroids[0].tolist()
+    assert scene_client.feasible([inside, [0.0, 0.0, 2.0]], 0.05) == [False, True]
+    optics = local_problem.models[0].optics
+    answer = json.loads(scene_client.ask("focus", {"camera": [0, -3, 0.15], "look_at": [0, 0, 0.15],
+                                                    "points": [[0, 0, 0.15], [0, -2.9, 0.15]]}))
+    assert answer["near"] == pytest.approx(optics.near) and answer["depth"] == pytest.approx([3.0, 0.1])
+    assert answer["in_focus"] == [True, False]
+
+
+@pytest.mark.parametrize("name,request_body,kind", [
+    ("features", {"entry": 7, "candidates": [0]}, "bad_request"),
+    ("features", {"entry": 0, "candidates": [10**9]}, "bad_request"),
+    ("features", {"entry": 0}, "bad_request"),
+    ("collision", {"positions": "nowhere"}, "bad_request"),
+    ("focus", {"camera": [0, 0, 0], "look_at": [0, 0, 0], "points": []}, "bad_request"),
+])
+def test_errors_are_typed_replies(scene_client, name, request_body, kind):
+    started = time.monotonic()
+    with pytest.raises(SceneError) as error:
+        scene_client.ask(name, request_body)
+    assert error.value.kind == kind
+    assert time.monotonic() - started < 5.0  # an answer, not a timeout
