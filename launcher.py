@@ -121,7 +121,35 @@ def cmd_registry(args: argparse.Namespace) -> int:
 def cmd_scene_server(args: argparse.Namespace) -> int:
     from scene.server import main as server_main
 
-    return server_main(args.scenario, args.connect, args.session, args.agents, args.zenoh_config)
+    return server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from agents.camera_agent import main as agent_main
+
+    return agent_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from agents.launch import run
+
+    code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=args.connect,
+               config_file=args.zenoh_config)
+    result = Path(args.out) / "result.json"
+    if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
+        summary = json.loads(result.read_text())
+        print(f"{'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
+              f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}, "
+              f"global utility {summary['global_utility']:.2f}; wrote {result} and {result.with_name('trace.jsonl')}")
+    return code
+
+
+def cmd_trace(args: argparse.Namespace) -> int:
+    from agents.trace import read_trace, table
+
+    for row in table(read_trace(args.trace)):
+        print(row)
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -163,8 +191,32 @@ def build_parser() -> argparse.ArgumentParser:
     server.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
     server.add_argument("--session", default="default", help="session id the queries are scoped by")
     server.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    server.add_argument("--seed", type=int, help="override the scenario's seed")
     server.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
     server.set_defaults(handler=cmd_scene_server)
+
+    agent = commands.add_parser("agent", help="run one camera agent (the launcher starts them this way)")
+    agent.add_argument("--scenario", required=True)
+    agent.add_argument("--id", required=True, help="camera id, e.g. cam-2")
+    agent.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    agent.add_argument("--session", default="default", help="session id to join")
+    agent.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    agent.add_argument("--seed", type=int, help="override the scenario's seed")
+    agent.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
+    agent.set_defaults(handler=cmd_agent)
+
+    run = commands.add_parser("run", help="negotiate a placement: bus, scene server and one process per camera")
+    run.add_argument("scenario")
+    run.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    run.add_argument("--seed", type=int, help="override the scenario's seed")
+    run.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
+    run.add_argument("--connect", help="join this existing router instead of starting one")
+    run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    run.set_defaults(handler=cmd_run)
+
+    trace = commands.add_parser("trace", help="print a trace.jsonl as thesis table 5.7")
+    trace.add_argument("trace")
+    trace.set_defaults(handler=cmd_trace)
     return parser
 
 

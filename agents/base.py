@@ -76,9 +76,12 @@ class AgentBase:
         self.exit_code = exit_code
         self._running = False
 
-    def send(self, receiver: str, content) -> Envelope:
+    def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
+        """Send ``content``; replies pass the round of the message they answer, so that a trace does not
+        depend on when the answer happened to be sent."""
         envelope = Envelope(msg_id=self._next_msg_id, sender=self.agent_id, receiver=receiver,
-                            session=self.session_id, round=self.round, content=content)
+                            session=self.session_id, round=self.round if round_ is None else round_,
+                            content=content)
         self._next_msg_id += 1
         self.bus.send(envelope)
         return envelope
@@ -123,7 +126,7 @@ class AgentBase:
         if envelope.sender in self.peers:
             self.liveness.heard(envelope.sender, now)
         if envelope.type == "PING":
-            self.send(envelope.sender, ACK(in_reply_to=envelope.msg_id))
+            self.send(envelope.sender, ACK(in_reply_to=envelope.msg_id), envelope.round)
         self.on_message(envelope)
 
     def _lose(self, peer: str, reason: str) -> None:

@@ -40,6 +40,8 @@ class ALU(_Content):
     position: Position
     adjusted_utility: Coordinate
     contribution: Coordinate
+    gain: Coordinate = 0.0
+    """Expected improvement of the sender's best alternative (eq 4.7); decides the round's mover."""
 
 
 class FP(_Content):

@@ -251,10 +251,12 @@ def first_problem(error: ValidationError) -> tuple[str, str]:
     return _field_path(tuple(detail["loc"])), message
 
 
-def parse_scenario(data: object, path: Path, agents: int | None = None) -> Scenario:
-    """Validate already-parsed YAML ``data`` read from ``path``."""
+def parse_scenario(data: object, path: Path, agents: int | None = None, seed: int | None = None) -> Scenario:
+    """Validate already-parsed YAML ``data`` read from ``path``; ``agents``/``seed`` override the file."""
     if not isinstance(data, dict):
         raise InputError(path, "(top level)", "a scenario must be a mapping of keys to values")
+    if seed is not None:
+        data = {**data, "seed": seed}
     try:
         spec = ScenarioSpec.model_validate(data)
     except ValidationError as error:
@@ -274,7 +276,7 @@ def parse_scenario(data: object, path: Path, agents: int | None = None) -> Scena
     return Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
 
 
-def load_scenario(path: str | Path, agents: int | None = None) -> Scenario:
+def load_scenario(path: str | Path, agents: int | None = None, seed: int | None = None) -> Scenario:
     """Read and validate a scenario YAML file; raises :class:`InputError`."""
     path = Path(path)
     try:
@@ -289,4 +291,4 @@ def load_scenario(path: str | Path, agents: int | None = None) -> Scenario:
         mark = getattr(error, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "(file)"
         raise InputError(path, where, f"not valid YAML: {getattr(error, 'problem', error)}") from None
-    return parse_scenario(data, path, agents)
+    return parse_scenario(data, path, agents, seed)

@@ -1,0 +1,349 @@
+"""A camera agent: the coordination algorithm of thesis 4.7 in synchronous rounds.
+
+Round 0: every agent takes its selfish best action and broadcasts FVL. Round
+r >= 1 starts once every live peer's status of round r - 1 (FVL, ALU or FP)
+has arrived, so every decision sees the same messages whatever the timing:
+messages of later rounds wait in a buffer until their round comes. In each
+round an agent
+
+- resolves conflicts (SPEC 3.6) by confidence (eqs 4.8-4.10); a conflict that
+  persists is settled by seniority (RNR/RND): the least senior moves, or, if
+  it cannot, NAKs the most senior, who must move next;
+- otherwise moves only if it is the round's designated mover: the agent with
+  the largest reported gain above phi in the previous round (one mover per
+  round keeps the others' information exact);
+- sends FVL when it moves, ALU when it could gain more than phi (or is in
+  conflict), FP when it cannot improve.
+
+FPs are answered ACK by agents that sent FP in the same round and NAK by the
+others (only when the answer changes). When every live agent sent FP in one
+round, each waits for all ACKs of its FP and sends TERM.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.action import ActionMechanism, SimulatedMechanism
+from agents.action_history import ActionHistory
+from agents.base import AgentBase
+from agents.decision import Evaluation, confidence, evaluate_actions
+from agents.knowledge import KnowledgeBase
+from agents.mental_model import Intention, MentalModel
+from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, TERM, Envelope
+from scene.client import SceneClient
+from scene.errors import InputError
+from scene.optics import OpticsModel
+from scene.scenario import Camera, Scenario, load_scenario
+
+START_TIMEOUT_S = 30.0
+STATUS_TYPES = ("FVL", "ALU", "FP", "TERM")
+
+
+@dataclass
+class Status:
+    kind: str
+    gain: float = 0.0
+
+
+class CameraAgent(AgentBase):
+    def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
+                 mechanism: ActionMechanism | None = None, config_file: str | None = None,
+                 initial_action=None):
+        negotiation = scenario.spec.negotiation
+        optics = OpticsModel.from_spec(camera.optics)
+        sensor = {"entry": camera.entry, "fov_deg": round(math.degrees(optics.fov_full_angle), 3),
+                  "focus_m": [round(optics.near, 3), round(optics.far, 3)], "body_radius": camera.body_radius,
+                  "weight": camera.weight}
+        super().__init__(camera.id, session_id, connect, negotiation.liveness_timeout_s, sensor=sensor,
+                         config_file=config_file)
+        self.scenario, self.camera, self.spec = scenario, camera, scenario.utility
+        ids = [c.id for c in scenario.cameras]
+        self.expected = set(ids) - {camera.id}
+        self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
+        self.rng = np.random.default_rng([scenario.seed, ids.index(camera.id)])
+        self.seniority = float(self.rng.random())
+        self.mechanism = mechanism or SimulatedMechanism()
+        self.initial_action = initial_action
+        self.history = ActionHistory()
+        self.action: int | None = None
+        self.status: dict[int, Status] = {}
+        self.buffer: list[Envelope] = []
+        self.pending_fp: list[Envelope] = []
+        self.answers: dict[str, tuple[str, tuple]] = {}
+        self.answered: dict[str, tuple[str, tuple]] = {}
+        self.rnr_id: int | None = None
+        self.rnd_from: set[str] = set()
+        self.last_conflicts: set[str] = set()
+        self.forced = False
+        self.phase = "waiting"
+        self.lost: set[str] = set()
+        self.reported = 0.0
+        """The contribution this agent last told the others (FVL utility or ALU contribution)."""
+        self.fp_positions: dict[int, tuple] = {}
+        """msg_id of each FP this agent sent -> the position it proposed."""
+
+    # ---- lifecycle hooks -----------------------------------------------------------------
+    def on_start(self) -> None:
+        client = SceneClient(self.session, self.session_id)
+        self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
+        self.model = MentalModel(self.kb.targets.n_vertices, self.kb.targets.n_faces)
+        self.waiting_since = time.monotonic()
+
+    def on_peer_lost(self, peer: str, reason: str) -> None:
+        self.lost.add(peer)
+        self.model.drop(peer)
+        print(f"LOST {peer} {reason}", flush=True)
+
+    def on_message(self, envelope: Envelope) -> None:
+        if envelope.type == "RNR":  # the answer is fixed: reply at once
+            self.send(envelope.sender, RND(in_reply_to=envelope.msg_id, value=self.seniority), envelope.round)
+        elif envelope.type == "RND":  # seniority numbers never change: no need to wait for the round
+            self.model.peer(envelope.sender).seniority = envelope.content.value
+            if self.rnr_id is not None and envelope.content.in_reply_to == self.rnr_id:
+                self.rnd_from.add(envelope.sender)
+        elif envelope.type in ("ACK", "NAK") and envelope.receiver == self.agent_id:
+            self._on_answer(envelope)
+        elif envelope.type == "FP":  # a status of its round, and a query to answer
+            self.pending_fp.append(envelope)
+            self.buffer.append(envelope)
+        elif envelope.type != "PING":
+            self.buffer.append(envelope)
+
+    def on_tick(self, now: float) -> None:
+        self._answer_fps()
+        if self.phase == "waiting":
+            if self.expected <= self.peers or now - self.waiting_since > START_TIMEOUT_S:
+                self.started = now
+                self._round_zero()
+        elif self.phase == "negotiating":
+            negotiation = self.scenario.spec.negotiation
+            if now - self.started > negotiation.timeout_s or self.round >= negotiation.max_rounds:
+                self._finish(3)
+            elif self._round_complete():
+                self.round += 1
+                self._play_round()
+        elif self.phase == "finishing" and all(self.answers.get(p) == ("ACK", self._position_key()) for p in self._live()):
+            self.broadcast(TERM(position=self._position()))
+            self._finish(0)
+
+    def on_stop(self) -> None:
+        if self.action is not None:
+            self.mechanism.finish(self.agent_id)
+
+    # ---- bookkeeping ---------------------------------------------------------------------
+    def _live(self) -> list[str]:
+        return sorted(p for p in (self.peers | self.expected) - self.lost if p in self.peers)
+
+    def _active(self) -> list[str]:
+        return [p for p in self._live() if not self.model.peer(p).terminated]
+
+    def _position(self) -> tuple[float, float, float]:
+        return tuple(map(float, self.kb.positions[self.action]))
+
+    def _position_key(self) -> tuple:
+        return tuple(round(v, 9) for v in self._position())
+
+    def _round_complete(self) -> bool:
+        arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
+        arrived |= {p for p in self._live() if self.model.peer(p).terminated}
+        if not set(self._active()) <= arrived:
+            return False
+        return self.rnr_id is None or set(self._live()) <= self.rnd_from
+
+    def _apply_buffer(self, up_to_round: int) -> None:
+        """Apply buffered messages of rounds <= ``up_to_round`` in (round, sender, msg_id) order."""
+        ready = sorted((e for e in self.buffer if e.round <= up_to_round), key=lambda e: (e.round, e.sender, e.msg_id))
+        self.buffer = [e for e in self.buffer if e.round > up_to_round]
+        for envelope in ready:
+            self._apply(envelope)
+
+    def _apply(self, envelope: Envelope) -> None:
+        if envelope.sender in self.lost:
+            return
+        peer, content = self.model.peer(envelope.sender), envelope.content
+        if envelope.type in STATUS_TYPES:
+            peer.status[envelope.round] = envelope.type
+        if envelope.type == "FVL":
+            visible = np.zeros(self.model.n_vertices, dtype=bool)
+            visible[[v for v in content.visible if v < self.model.n_vertices]] = True
+            inspected = np.zeros(self.model.n_faces, dtype=bool)
+            inspected[[f for f in content.inspected if f < self.model.n_faces]] = True
+            peer.intention = Intention(np.asarray(content.position), content.target, visible, inspected)
+            peer.contribution, peer.gain = content.utility, 0.0
+        elif envelope.type == "ALU":
+            peer.contribution, peer.gain = content.contribution, content.gain
+        elif envelope.type == "FP":
+            peer.gain = 0.0
+        elif envelope.type == "TERM":
+            peer.terminated = True
+        elif envelope.type == "NAK" and content.reason == "blocked":
+            self.forced = True
+
+    def _on_answer(self, envelope: Envelope) -> None:
+        if envelope.type == "NAK" and envelope.content.reason == "blocked":
+            self.buffer.append(envelope)  # a forced move, decided at the next round like any state change
+            return
+        key = self.fp_positions.get(envelope.content.in_reply_to)
+        if key is not None:
+            self.answers[envelope.sender] = (envelope.type, key)
+
+    def _answer_fps(self) -> None:
+        """Answer each FP once my status for its round is known; only answers that changed are sent."""
+        still = []
+        for fp in self.pending_fp:
+            if fp.round > self.round or fp.round not in self.status:
+                still.append(fp)
+                continue
+            mine = self.status[fp.round].kind
+            answer = "ACK" if mine == "FP" else "NAK"
+            key = (answer, tuple(round(v, 9) for v in fp.content.position))
+            if self.answered.get(fp.sender) != key:
+                self.answered[fp.sender] = key
+                content = ACK(in_reply_to=fp.msg_id) if answer == "ACK" else NAK(in_reply_to=fp.msg_id, reason=f"{mine.lower()}")
+                self.send(fp.sender, content, fp.round)
+        self.pending_fp = still
+
+    # ---- the coordination algorithm --------------------------------------------------------
+    def _evaluate(self) -> Evaluation:
+        radius = max(self.radius_of.values())
+        return evaluate_actions(self.kb, self.model, self.history, self.spec, self.camera.body_radius, radius,
+                                len(self._live()) + 1)
+
+    def _round_zero(self) -> None:
+        self.phase = "negotiating"
+        self.round = 0
+        evaluation = self._evaluate()
+        start = self.initial_action if self.initial_action is not None else evaluation.best()
+        if start is None:
+            self._finish(3)
+            return
+        self._move(start, float(evaluation.utility[start]))
+
+    def _contribution(self, utility: float) -> float:
+        return utility * (self.camera.weight if self.spec.mode == "thesis" else 1.0)
+
+    def _designated_mover(self) -> str | None:
+        """The agent with the largest gain above phi reported in the previous round (ties: lowest id)."""
+        bids = [(self.model.peer(p).gain, p) for p in self._active()
+                if self.model.peer(p).status.get(self.round - 1) == "ALU"]
+        mine = self.status.get(self.round - 1)
+        if mine is not None and mine.kind == "ALU":
+            bids.append((mine.gain, self.agent_id))
+        bids = [(gain, name) for gain, name in bids if gain > self.spec.phi]
+        return min(bids, key=lambda bid: (-bid[0], bid[1]))[1] if bids else None
+
+    def _all_final(self) -> bool:
+        mine = self.status.get(self.round - 1)
+        return (mine is not None and mine.kind == "FP"
+                and all(self.model.peer(p).status.get(self.round - 1) in ("FP", "TERM") for p in self._active()))
+
+    def _play_round(self) -> None:
+        self._apply_buffer(self.round - 1)
+        if self.rnr_id is not None and set(self._live()) <= self.rnd_from:
+            self.rnr_id = None
+        if self._all_final():
+            self.phase = "finishing"
+            return
+        evaluation = self._evaluate()
+        current = float(evaluation.utility[self.action])
+        best = evaluation.best()
+        gain = float(evaluation.utility[best]) - current if best is not None else 0.0
+        conflicts = self._conflicts()
+        self.history.note_conflicts(conflicts)
+        move = self._resolve(conflicts, best) if conflicts else None
+        if not conflicts and (self.forced or self._designated_mover() == self.agent_id) and best is not None:
+            if self.forced or gain > self.spec.phi:
+                move = best
+        self.forced = False
+        self.last_conflicts = conflicts
+        if move is not None and move != self.action:
+            self._move(move, float(evaluation.utility[move]))
+        elif conflicts or gain > self.spec.phi:
+            self._status(ALU(position=self._position(), adjusted_utility=current,
+                             contribution=self._contribution(current), gain=gain), Status("ALU", gain))
+        else:
+            self._status(FP(position=self._position()), Status("FP"))
+
+    def _conflicts(self) -> set[str]:
+        mine = self.kb.positions[self.action]
+        found = set()
+        for name, intention in self.model.intentions().items():
+            if name in self.lost:
+                continue
+            distance = float(np.linalg.norm(intention.position - mine))
+            if distance < self.spec.min_separation or distance < self.camera.body_radius + self.radius_of.get(name, 0.0):
+                found.add(name)
+        return found
+
+    def _resolve(self, conflicts: set[str], best: int | None) -> int | None:
+        """The action to take because of a conflict, or None to stay (eqs 4.8-4.10, seniority)."""
+        alpha = float(self.rng.random())
+        verdict = "undecided"
+        if not conflicts & self.last_conflicts:
+            # like against like: what each agent last reported, not my fresh estimate against their old one
+            verdict = confidence(self.reported, alpha, [self.model.peer(p).contribution for p in sorted(conflicts)],
+                                 self.spec.epsilon)
+        if verdict == "confident":
+            return None
+        if verdict == "lacking":
+            return best if best is not None else self._blocked(conflicts)
+        unknown = [p for p in sorted(conflicts) if self.model.peer(p).seniority is None]
+        if unknown:
+            if self.rnr_id is None:
+                self.rnr_id = self.broadcast(RNR()).msg_id
+                self.rnd_from = set()
+            return None
+        ranking = sorted([(self.seniority, self.agent_id)] + [(self.model.peer(p).seniority, p) for p in conflicts])
+        if ranking[0][1] != self.agent_id:
+            return None
+        return best if best is not None else self._blocked(conflicts, ranking[-1][1])
+
+    def _blocked(self, conflicts: set[str], senior: str | None = None) -> None:
+        senior = senior or max(sorted(conflicts), key=lambda p: self.model.peer(p).contribution)
+        self.send(senior, NAK(in_reply_to=0, reason="blocked"))
+        return None
+
+    def _move(self, action: int, utility: float) -> None:
+        self.action = action
+        self.history.record(self.round, action, self.kb.positions[action], utility)
+        self.mechanism.move_to(self.kb.positions[action], self.kb.look_at(action))
+        content = FVL(position=self._position(), target=self.kb.target_name(action),
+                      visible=np.flatnonzero(self.kb.visible[action]).tolist(),
+                      inspected=np.flatnonzero(self.kb.inspected[action]).tolist(), utility=utility)
+        self._status(content, Status("FVL"))
+
+    def _status(self, content, status: Status) -> None:
+        self.status[self.round] = status
+        if isinstance(content, FVL):
+            self.reported = content.utility
+        elif isinstance(content, ALU):
+            self.reported = content.contribution
+        envelope = self.broadcast(content)
+        if status.kind == "FP":
+            self.fp_positions[envelope.msg_id] = self._position_key()
+
+    def _finish(self, code: int) -> None:
+        self.phase = "done"
+        if self.action is not None:
+            evaluation = self._evaluate()
+            print("FINAL " + json.dumps({
+                "id": self.agent_id, "status": "final" if code == 0 else "stopped", "round": self.round,
+                "position": list(self._position()), "target": self.kb.target_name(self.action),
+                "look_at": self.kb.look_at(self.action).tolist(), "action": int(self.action),
+                "expected_utility": float(evaluation.utility[self.action]), "sent": self.bus.sent,
+            }), flush=True)
+        self.stop(code)
+
+
+def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
+         seed: int | None = None, config_file: str | None = None) -> int:
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed)
+    cameras = {camera.id: camera for camera in scenario.cameras}
+    if agent_id not in cameras:
+        raise InputError(scenario_path, "cameras", f"no camera {agent_id!r}; cameras are {', '.join(cameras)}")
+    return CameraAgent(scenario, cameras[agent_id], session_id, connect, config_file=config_file).start()

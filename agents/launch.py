@@ -1,0 +1,187 @@
+"""``vantage run``: the router, the scene server and one agent process per camera, then the results.
+
+Bad input is found before anything starts (exit 2). Every process started
+here is stopped here, whatever happens (exit 4 if one of them fails to come
+up). ``result.json`` and ``trace.jsonl`` are written atomically at the end.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from agents.process import ChildProcess, vantage_command
+from agents.trace import TraceRecorder, counts, write_trace
+from protocol.transport import client_config, free_endpoint
+from scene.evaluation import Placement, evaluate
+from scene.output import write_json
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+
+EXIT_OK, EXIT_UNCONVERGED, EXIT_INFRA = 0, 3, 4
+STARTUP_S = 300.0
+
+
+class InfrastructureError(Exception):
+    """A process of the run could not be started or died unexpectedly."""
+
+
+def _common_args(scenario_path: str, agents: int | None, seed: int | None) -> list[str]:
+    extra = []
+    if agents is not None:
+        extra += ["--agents", str(agents)]
+    if seed is not None:
+        extra += ["--seed", str(seed)]
+    return extra
+
+
+class Progress:
+    """The live status line: round, live agents, global utility estimate, messages."""
+
+    def __init__(self, problem, stream=sys.stderr):
+        self.problem, self.stream, self._last = problem, stream, 0.0
+
+    def update(self, messages: list[dict], live: int, final: bool = False) -> None:
+        now = time.monotonic()
+        if not final and now - self._last < 0.25:
+            return
+        self._last = now
+        targets = self.problem.scene.targets
+        latest: dict[str, dict] = {}
+        for message in messages:
+            if message["type"] == "FVL":
+                latest[message["sender"]] = message["content"]
+        covered = np.zeros(targets.n_faces, dtype=bool)
+        for content in latest.values():
+            covered[[f for f in content["inspected"] if f < targets.n_faces]] = True
+        share = float(targets.face_areas[covered].sum() / targets.face_areas.sum())
+        rounds = max((m["round"] for m in messages), default=0)
+        text = f"round {rounds:>4}  live agents {live:>3}  coverage {share:6.1%}  messages {len(messages):>6}"
+        if self.stream.isatty():
+            self.stream.write("\r" + text + ("\n" if final else ""))
+        elif final:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def run(scenario_path: str, agents: int | None = None, seed: int | None = None, out: str = "out",
+        connect: str | None = None, config_file: str | None = None) -> int:
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed)
+    problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
+    session_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+    negotiation = scenario.spec.negotiation
+    extra = _common_args(scenario_path, agents, seed)
+    processes: list[ChildProcess] = []
+    agent_processes: dict[str, ChildProcess] = {}
+    finals: dict[str, dict] = {}
+    started = time.monotonic()
+    try:
+        if connect is None:
+            connect = free_endpoint()
+            bus = ChildProcess(vantage_command("bus", "--listen", connect, "--lease-s", str(negotiation.liveness_timeout_s)), "bus")
+            processes.append(bus)
+            _ready(bus, 30)
+        with zenoh.open(client_config(connect, negotiation.liveness_timeout_s, config_file)) as session:
+            recorder = TraceRecorder(session, session_id)
+            server = ChildProcess(vantage_command("scene-server", scenario_path, "--connect", connect, "--session",
+                                                  session_id, *extra), "scene-server")
+            processes.append(server)
+            _ready(server, STARTUP_S)
+            for camera in scenario.cameras:
+                command = vantage_command("agent", "--scenario", scenario_path, "--id", camera.id, "--connect", connect,
+                                          "--session", session_id, *extra)
+                agent_processes[camera.id] = ChildProcess(command, camera.id)
+                processes.append(agent_processes[camera.id])
+            for process in agent_processes.values():
+                _ready(process, STARTUP_S)
+            negotiation_started = time.monotonic()
+            progress = Progress(problem)
+            deadline = negotiation_started + negotiation.timeout_s + 30.0
+            while time.monotonic() < deadline:
+                live = [p for p in agent_processes.values() if p.popen.poll() is None]
+                progress.update(recorder.snapshot(), len(live))
+                if not live:
+                    break
+                time.sleep(0.05)
+            for name, process in agent_processes.items():
+                finals[name] = _final_line(process)
+            _await_trace(recorder, finals)
+            messages = recorder.snapshot()
+            progress.update(messages, 0, final=True)
+            recorder.close()
+    except InfrastructureError as error:
+        print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
+        return EXIT_INFRA
+    finally:
+        for process in reversed(processes):
+            process.stop()
+    elapsed = time.monotonic() - negotiation_started
+    converged = all(f is not None and f["status"] == "final" for f in finals.values())
+    result = _result(problem, scenario, agent_processes, finals, messages, converged, elapsed)
+    write_trace(Path(out) / "trace.jsonl", messages)
+    write_json(Path(out) / "result.json", result)
+    return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def _ready(process: ChildProcess, timeout_s: float) -> None:
+    try:
+        process.wait_ready(timeout_s)
+    except (TimeoutError, RuntimeError) as error:
+        raise InfrastructureError(str(error)) from None
+
+
+def _final_line(process: ChildProcess) -> dict | None:
+    try:
+        return json.loads(process.wait_for("FINAL ", 5.0)[len("FINAL "):])
+    except (TimeoutError, RuntimeError, ValueError):
+        return None
+
+
+def _await_trace(recorder: TraceRecorder, finals: dict, timeout_s: float = 3.0) -> None:
+    """Wait until the recorder holds every message the agents say they sent (bounded)."""
+    expected = sum(f.get("sent", 0) for f in finals.values() if f)
+    deadline = time.monotonic() + timeout_s
+    while len(recorder.snapshot()) < expected and time.monotonic() < deadline:
+        time.sleep(0.02)
+
+
+def _placement_of(camera_id: str, final: dict | None, messages: list[dict]) -> Placement | None:
+    if final is not None:
+        return Placement(camera_id, tuple(final["position"]), final["target"])
+    fvls = [m for m in messages if m["sender"] == camera_id and m["type"] == "FVL"]
+    if not fvls:
+        return None
+    content = fvls[-1]["content"]
+    return Placement(camera_id, tuple(content["position"]), content["target"])
+
+
+def _result(problem, scenario, agent_processes, finals, messages, converged, elapsed) -> dict:
+    placements = {}
+    for camera in scenario.cameras:
+        placement = _placement_of(camera.id, finals.get(camera.id), messages)
+        if placement is not None:
+            placements[camera.id] = placement
+    report = evaluate(problem, list(placements.values()))
+    by_type, by_agent = counts(messages)
+    evaluated = {agent["id"]: agent for agent in report["agents"]}
+    agents = []
+    for camera in scenario.cameras:
+        final = finals.get(camera.id)
+        entry = {"id": camera.id, "pid": agent_processes[camera.id].pid,
+                 "status": final["status"] if final else "failed"}
+        if camera.id in evaluated:
+            e = evaluated[camera.id]
+            entry |= {"position": e["position"], "target": e["target"], "look_at": e["look_at"],
+                      "utility": e["utility"], "adjusted_utility": e["adjusted_utility"]}
+        entry["messages_sent"] = dict(sorted(by_agent.get(camera.id, {}).items()))
+        agents.append(entry)
+    rounds = max((m["round"] for m in messages), default=0)
+    return {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
+            "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
+            "global_utility": report["global_utility"], "coverage": report["coverage"],
+            "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items()))}}

@@ -1,0 +1,108 @@
+"""The trace of a run: every message on the session's bus, recorded by the launcher, written as
+``trace.jsonl`` and printed as thesis table 5.7 by ``vantage trace``."""
+from __future__ import annotations
+
+import json
+import threading
+from collections import Counter
+from pathlib import Path
+
+import zenoh
+
+from protocol import keys
+from protocol.codec import Decoder, to_wire
+from scene.output import atomic_write
+
+TYPE_ORDER = {kind: k for k, kind in enumerate(("FVL", "ALU", "RNR", "RND", "FP", "ACK", "NAK", "PING", "TERM"))}
+
+
+class TraceRecorder:
+    """Subscribes to every message of a session; keeps the valid ones as wire dicts."""
+
+    def __init__(self, session: zenoh.Session, session_id: str):
+        self.decoder = Decoder(session_id)
+        self.messages: list[dict] = []
+        self._lock = threading.Lock()
+        self._subscriber = session.declare_subscriber(keys.all_messages(session_id), self._on_sample)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            envelope = self.decoder.decode(sample.payload.to_bytes())
+            if envelope is not None:
+                self.messages.append(to_wire(envelope))
+
+    def snapshot(self) -> list[dict]:
+        with self._lock:
+            return list(self.messages)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+def ordered(messages: list[dict]) -> list[dict]:
+    """Messages in (round, sender, msg_id) order: the same file for the same run, whatever the timing."""
+    return sorted(messages, key=lambda m: (m["round"], m["sender"], m["msg_id"]))
+
+
+def write_trace(path: str | Path, messages: list[dict]) -> None:
+    with atomic_write(path) as stream:
+        for message in ordered(messages):
+            stream.write(json.dumps(message, separators=(",", ":")) + "\n")
+
+
+def counts(messages: list[dict]) -> tuple[Counter, dict[str, Counter]]:
+    by_type, by_agent = Counter(), {}
+    for message in messages:
+        by_type[message["type"]] += 1
+        by_agent.setdefault(message["sender"], Counter())[message["type"]] += 1
+    return by_type, by_agent
+
+
+def read_trace(path: str | Path) -> list[dict]:
+    from scene.errors import InputError
+
+    messages = []
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except OSError as error:
+        raise InputError(path, "(file)", f"cannot read: {error}") from None
+    for number, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            message = json.loads(line)
+            message["type"], message["sender"], message["receiver"], message["content"]
+        except (ValueError, KeyError, TypeError):
+            raise InputError(path, f"line {number}", "not a trace record") from None
+        messages.append(message)
+    return messages
+
+
+def _data(message: dict) -> str:
+    content = message["content"]
+    parts = []
+    if "position" in content:
+        parts.append(",".join(f"{v:.4f}" for v in content["position"]))
+    for key in ("utility", "adjusted_utility", "value"):
+        if key in content:
+            parts.append(f"{content[key]:.4f}")
+    if "reason" in content and content["reason"]:
+        parts.append(content["reason"])
+    return " ".join(parts) or message["type"]
+
+
+def table(messages: list[dict]) -> list[str]:
+    """Thesis table 5.7: line, type, from, to, message data; a message repeating the sender's previous
+    message of the same type and data is left out."""
+    rows = [f"{'line':>5}  {'type':<5} {'from':<10} {'to':<10} message data"]
+    last: dict[tuple[str, str], str] = {}
+    line = 0
+    for message in ordered(messages):
+        data = _data(message)
+        key = (message["sender"], message["type"])
+        if last.get(key) == data and message["type"] not in ("RNR",):
+            continue
+        last[key] = data
+        line += 1
+        rows.append(f"{line:>5}  {message['type']:<5} {message['sender']:<10} {message['receiver']:<10} {data}")
+    return rows
