@@ -16,10 +16,8 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 run: $(STAMP)
-	mkdir -p out
-	$(BIN)/vantage features $(SCENARIO) --out out/features.npz
-	$(BIN)/vantage greedy $(SCENARIO) --out out/greedy.json > /dev/null
-	$(BIN)/vantage evaluate $(SCENARIO) out/greedy.json
+	$(BIN)/vantage run $(SCENARIO) --out out
+	$(BIN)/vantage trace out/trace.jsonl
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

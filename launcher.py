@@ -121,20 +121,22 @@ def cmd_registry(args: argparse.Namespace) -> int:
 def cmd_scene_server(args: argparse.Namespace) -> int:
     from scene.server import main as server_main
 
-    return server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
+    return server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.mode,
+                       args.zenoh_config)
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
     from agents.camera_agent import main as agent_main
 
-    return agent_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
+    return agent_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.mode,
+                      args.zenoh_config)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from agents.launch import run
 
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=args.connect,
-               config_file=args.zenoh_config)
+               config_file=args.zenoh_config, mode=args.mode)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -192,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     server.add_argument("--session", default="default", help="session id the queries are scoped by")
     server.add_argument("--agents", type=int, help="override the count of the first camera entry")
     server.add_argument("--seed", type=int, help="override the scenario's seed")
+    server.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
     server.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
     server.set_defaults(handler=cmd_scene_server)
 
@@ -202,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--session", default="default", help="session id to join")
     agent.add_argument("--agents", type=int, help="override the count of the first camera entry")
     agent.add_argument("--seed", type=int, help="override the scenario's seed")
+    agent.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
     agent.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
     agent.set_defaults(handler=cmd_agent)
 
@@ -209,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario")
     run.add_argument("--agents", type=int, help="override the count of the first camera entry")
     run.add_argument("--seed", type=int, help="override the scenario's seed")
+    run.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
     run.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
     run.add_argument("--connect", help="join this existing router instead of starting one")
     run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")

@@ -341,8 +341,8 @@ class CameraAgent(AgentBase):
 
 
 def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
-         seed: int | None = None, config_file: str | None = None) -> int:
-    scenario = load_scenario(scenario_path, agents=agents, seed=seed)
+         seed: int | None = None, mode: str | None = None, config_file: str | None = None) -> int:
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     cameras = {camera.id: camera for camera in scenario.cameras}
     if agent_id not in cameras:
         raise InputError(scenario_path, "cameras", f"no camera {agent_id!r}; cameras are {', '.join(cameras)}")

@@ -31,8 +31,8 @@ class InfrastructureError(Exception):
     """A process of the run could not be started or died unexpectedly."""
 
 
-def _common_args(scenario_path: str, agents: int | None, seed: int | None) -> list[str]:
-    extra = []
+def _common_args(agents: int | None, seed: int | None, mode: str | None) -> list[str]:
+    extra = [] if mode is None else ["--mode", mode]
     if agents is not None:
         extra += ["--agents", str(agents)]
     if seed is not None:
@@ -70,12 +70,15 @@ class Progress:
 
 
 def run(scenario_path: str, agents: int | None = None, seed: int | None = None, out: str = "out",
-        connect: str | None = None, config_file: str | None = None) -> int:
-    scenario = load_scenario(scenario_path, agents=agents, seed=seed)
+        connect: str | None = None, config_file: str | None = None, mode: str | None = None,
+        start_delays: dict[str, float] | None = None, reverse: bool = False) -> int:
+    """Run one negotiation. ``start_delays`` (seconds per camera) and ``reverse`` start order exist to show
+    that neither changes the outcome."""
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
     session_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     negotiation = scenario.spec.negotiation
-    extra = _common_args(scenario_path, agents, seed)
+    extra = _common_args(agents, seed, mode)
     processes: list[ChildProcess] = []
     agent_processes: dict[str, ChildProcess] = {}
     finals: dict[str, dict] = {}
@@ -92,7 +95,8 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
                                                   session_id, *extra), "scene-server")
             processes.append(server)
             _ready(server, STARTUP_S)
-            for camera in scenario.cameras:
+            for camera in reversed(scenario.cameras) if reverse else scenario.cameras:
+                time.sleep((start_delays or {}).get(camera.id, 0.0))
                 command = vantage_command("agent", "--scenario", scenario_path, "--id", camera.id, "--connect", connect,
                                           "--session", session_id, *extra)
                 agent_processes[camera.id] = ChildProcess(command, camera.id)

@@ -46,13 +46,15 @@ class MessageBus:
         self.inbox: queue.Queue[Envelope] = queue.Queue()
         self.sent = 0
         self._lock = threading.Lock()
-        self._subscribers = [
-            session.declare_subscriber(keys.inbox(session_id, agent_id), self._on_sample),
-            session.declare_subscriber(keys.broadcasts(session_id), self._on_sample),
-        ]
+        # one subscriber for the whole session: two (inbox and broadcasts) deliver on separate threads, so a
+        # sender's unicast and broadcast could arrive swapped, and the later one be dropped as out of order
+        self._mine = (keys.inbox(session_id, agent_id)[:-1], keys.broadcasts(session_id)[:-1])
+        self._subscribers = [session.declare_subscriber(keys.all_messages(session_id), self._on_sample)]
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        with self._lock:  # the two subscribers' callbacks may run on different threads
+        if not str(sample.key_expr).startswith(self._mine):
+            return  # another agent's unicast
+        with self._lock:
             envelope = self.decoder.decode(sample.payload.to_bytes())
         if envelope is not None and envelope.sender != self.agent_id:
             self.inbox.put(envelope)

@@ -251,12 +251,16 @@ def first_problem(error: ValidationError) -> tuple[str, str]:
     return _field_path(tuple(detail["loc"])), message
 
 
-def parse_scenario(data: object, path: Path, agents: int | None = None, seed: int | None = None) -> Scenario:
-    """Validate already-parsed YAML ``data`` read from ``path``; ``agents``/``seed`` override the file."""
+def parse_scenario(data: object, path: Path, agents: int | None = None, seed: int | None = None,
+                   mode: str | None = None) -> Scenario:
+    """Validate already-parsed YAML ``data`` read from ``path``; ``agents``/``seed``/``mode`` override the file."""
     if not isinstance(data, dict):
         raise InputError(path, "(top level)", "a scenario must be a mapping of keys to values")
     if seed is not None:
         data = {**data, "seed": seed}
+    if mode is not None:
+        utility = data.get("utility") if isinstance(data.get("utility"), dict) else {}
+        data = {**data, "utility": {**utility, "mode": mode}}
     try:
         spec = ScenarioSpec.model_validate(data)
     except ValidationError as error:
@@ -276,7 +280,8 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     return Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
 
 
-def load_scenario(path: str | Path, agents: int | None = None, seed: int | None = None) -> Scenario:
+def load_scenario(path: str | Path, agents: int | None = None, seed: int | None = None,
+                  mode: str | None = None) -> Scenario:
     """Read and validate a scenario YAML file; raises :class:`InputError`."""
     path = Path(path)
     try:
@@ -291,4 +296,4 @@ def load_scenario(path: str | Path, agents: int | None = None, seed: int | None 
         mark = getattr(error, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "(file)"
         raise InputError(path, where, f"not valid YAML: {getattr(error, 'problem', error)}") from None
-    return parse_scenario(data, path, agents, seed)
+    return parse_scenario(data, path, agents, seed, mode)

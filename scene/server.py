@@ -145,9 +145,9 @@ def serve(session: zenoh.Session, session_id: str, service: SceneService) -> lis
 
 
 def main(scenario_path: str, connect: str, session_id: str, agents: int | None = None,
-         seed: int | None = None, config_file: str | None = None) -> int:
+         seed: int | None = None, mode: str | None = None, config_file: str | None = None) -> int:
     exit_on_sigterm()
-    scenario = load_scenario(scenario_path, agents=agents, seed=seed)
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)
     started = time.monotonic()
     for entry in problem.models:

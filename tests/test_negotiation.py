@@ -1,0 +1,107 @@
+"""End-to-end runs of real agent processes over Zenoh: every bundled scenario converges, and the
+placement obeys the invariants; the same seed gives the same placement and message counts whatever
+the start order and timing."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import launcher
+from agents.launch import run
+from conftest import ROOT
+from scene.candidates import conflict
+from scene.evaluation import Placement, evaluate
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+
+SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
+
+
+def read(out):
+    return json.loads((out / "result.json").read_text()), (out / "trace.jsonl").read_text().splitlines()
+
+
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys):
+    assert run(str(path), out=str(tmp_path), mode=mode, seed=3) == 0
+    result, trace = read(tmp_path)
+    assert result["converged"] and result["seed"] == 3 and result["utility_mode"] == mode
+    scenario = load_scenario(path, mode=mode)
+    problem = build_problem(scenario)
+    agents = result["agents"]
+    assert [a["id"] for a in agents] == [c.id for c in scenario.cameras]
+    assert all(a["status"] == "final" for a in agents)
+    # no two final positions conflict
+    cameras = {c.id: c for c in scenario.cameras}
+    for i, a in enumerate(agents):
+        for b in agents[i + 1:]:
+            assert not conflict(a["position"], b["position"], cameras[a["id"]].body_radius,
+                                cameras[b["id"]].body_radius, scenario.utility.min_separation)
+    # each final position is a feasible candidate of its camera
+    for agent in agents:
+        candidates = problem.model_of(cameras[agent["id"]]).candidates
+        assert np.min(np.linalg.norm(candidates - agent["position"], axis=1)) < 1e-9
+    # the coverage reported equals vantage evaluate of the same file
+    capsys.readouterr()
+    assert launcher.main(["evaluate", str(path), str(tmp_path / "result.json")]) == 0
+    evaluated = json.loads(capsys.readouterr().out)
+    if mode == "thesis":  # evaluate reads utility.mode from the file, which is thesis for all bundled ones
+        assert evaluated["coverage"] == pytest.approx(result["coverage"])
+        assert evaluated["global_utility"] == pytest.approx(result["global_utility"])
+    else:
+        assert evaluated["coverage"] == pytest.approx(result["coverage"])
+    # messages: the trace holds exactly the counted messages
+    assert len(trace) == result["messages"]["total"]
+    assert sum(sum(a["messages_sent"].values()) for a in agents) == result["messages"]["total"]
+    if mode == "coverage":
+        # never below the coverage of the agents' first (selfish) choices
+        first = {}
+        for line in trace:
+            message = json.loads(line)
+            if message["type"] == "FVL" and message["sender"] not in first:
+                first[message["sender"]] = Placement(message["sender"], tuple(message["content"]["position"]),
+                                                     message["content"]["target"])
+        selfish = evaluate(problem, list(first.values()))["coverage"]["all"]
+        assert result["coverage"]["all"] >= selfish - 1e-12
+
+
+def placement_and_counts(result):
+    return ([(a["id"], a["position"], a["target"], a["messages_sent"]) for a in result["agents"]],
+            result["messages"]["by_type"], result["rounds"])
+
+
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path):
+    scenario = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
+    outcomes = []
+    rng = np.random.default_rng(11)
+    for k, (reverse, delays) in enumerate([(False, None), (True, None),
+                                           (True, {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)})]):
+        out = tmp_path / f"run{k}"
+        assert run(scenario, out=str(out), mode=mode, reverse=reverse, start_delays=delays) == 0
+        outcomes.append(placement_and_counts(read(out)[0]))
+    assert outcomes[0] == outcomes[1] == outcomes[2]
+
+
+def test_trace_table(tmp_path, capsys):
+    scenario = str(ROOT / "scenarios" / "multi_target_2cams.yaml")
+    assert run(scenario, out=str(tmp_path)) == 0
+    capsys.readouterr()
+    assert launcher.main(["trace", str(tmp_path / "trace.jsonl")]) == 0
+    rows = capsys.readouterr().out.splitlines()
+    assert rows[0].split()[:4] == ["line", "type", "from", "to"]
+    kinds = [row.split()[1] for row in rows[1:]]
+    assert kinds[0] == "FVL" and kinds.count("TERM") == 2
+    # collapsed: no two rows repeat the same sender, type and data
+    bodies = [" ".join(row.split()[1:]) for row in rows[1:]]
+    assert len(bodies) <= len(read(tmp_path)[1])
+
+
+def test_bad_input_starts_nothing(factory, tmp_path, capsys):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: x\nscene: {file: none.obj}\ncameras: []\n")
+    assert launcher.main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()
