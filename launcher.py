@@ -154,6 +154,20 @@ def cmd_trace(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _overrides(parser: argparse.ArgumentParser) -> None:
+    """Flags that override the scenario file; every process of a run gets the same ones."""
+    parser.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    parser.add_argument("--seed", type=int, help="override the scenario's seed")
+    parser.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
+
+
+def _bus_client(parser: argparse.ArgumentParser, session: bool = True) -> None:
+    parser.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    if session:
+        parser.add_argument("--session", default="default", help="session id to join")
+    parser.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -181,39 +195,28 @@ def build_parser() -> argparse.ArgumentParser:
     bus.set_defaults(handler=cmd_bus)
 
     registry = commands.add_parser("registry", help="list the live agents known to a router")
-    registry.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    _bus_client(registry, session=False)
     registry.add_argument("--session", default="*", help="only this session (default: all)")
     registry.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers")
     registry.add_argument("--json", action="store_true", help="print the records as JSON")
-    registry.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
     registry.set_defaults(handler=cmd_registry)
 
     server = commands.add_parser("scene-server", help="answer visibility, focus and collision queries for a scene")
     server.add_argument("scenario")
-    server.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
-    server.add_argument("--session", default="default", help="session id the queries are scoped by")
-    server.add_argument("--agents", type=int, help="override the count of the first camera entry")
-    server.add_argument("--seed", type=int, help="override the scenario's seed")
-    server.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
-    server.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
+    _bus_client(server)
+    _overrides(server)
     server.set_defaults(handler=cmd_scene_server)
 
     agent = commands.add_parser("agent", help="run one camera agent (the launcher starts them this way)")
     agent.add_argument("--scenario", required=True)
     agent.add_argument("--id", required=True, help="camera id, e.g. cam-2")
-    agent.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
-    agent.add_argument("--session", default="default", help="session id to join")
-    agent.add_argument("--agents", type=int, help="override the count of the first camera entry")
-    agent.add_argument("--seed", type=int, help="override the scenario's seed")
-    agent.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
-    agent.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from")
+    _bus_client(agent)
+    _overrides(agent)
     agent.set_defaults(handler=cmd_agent)
 
     run = commands.add_parser("run", help="negotiate a placement: bus, scene server and one process per camera")
     run.add_argument("scenario")
-    run.add_argument("--agents", type=int, help="override the count of the first camera entry")
-    run.add_argument("--seed", type=int, help="override the scenario's seed")
-    run.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
+    _overrides(run)
     run.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
     run.add_argument("--connect", help="join this existing router instead of starting one")
     run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
