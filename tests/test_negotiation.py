@@ -105,3 +105,9 @@ def test_bad_input_starts_nothing(factory, tmp_path, capsys):
     path.write_text("name: x\nscene: {file: none.obj}\ncameras: []\n")
     assert launcher.main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
     assert not (tmp_path / "out").exists()
+
+
+def test_run_joins_an_existing_router(router, tmp_path):
+    """With --connect the run starts no router of its own and negotiates through the given one."""
+    assert run(str(ROOT / "scenarios" / "cube_two_cameras.yaml"), out=str(tmp_path), connect=router) == 0
+    assert read(tmp_path)[0]["converged"]
