@@ -75,7 +75,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_greedy(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
-    from scene.greedy import greedy_placement
+    from scene.baselines import greedy_placement
     from scene.output import write_json
 
     problem = _problem(args.scenario, args.agents)
@@ -168,6 +168,30 @@ def _bus_client(parser: argparse.ArgumentParser, session: bool = True) -> None:
     parser.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
 
 
+def cmd_optimum(args: argparse.Namespace) -> int:
+    from scene.evaluation import evaluate
+    from scene.exhaustive import solve_thesis
+    from scene.optimum import instance_of, optimum_placements, solve_coverage
+
+    problem = _problem(args.scenario, args.agents)
+    for entry in problem.models:
+        problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+    if args.objective == "thesis":
+        solution = solve_thesis(problem)
+        placements, extra = solution.placements, {"objective": "thesis", "global_utility_optimum": solution.value,
+                                                  "solve_time_s": round(solution.seconds, 3),
+                                                  "evaluated": solution.evaluated, "enumeration": solution.enumeration}
+    else:
+        solution = solve_coverage(instance_of(problem), time_limit_s=args.time_limit)
+        placements = optimum_placements(problem, solution)
+        extra = {"objective": "coverage", "optimal": solution.optimal, "gap": solution.gap,
+                 "solve_time_s": round(solution.seconds, 3)}
+    report = evaluate(problem, placements)
+    print(json.dumps({"agents": report["agents"], "coverage": report["coverage"],
+                      "global_utility": report["global_utility"], **extra}, indent=2))
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -187,6 +211,13 @@ def build_parser() -> argparse.ArgumentParser:
     greedy.add_argument("--agents", type=int, help="override the count of the first camera entry")
     greedy.add_argument("--out", help="also write the placement as JSON here")
     greedy.set_defaults(handler=cmd_greedy)
+
+    optimum = commands.add_parser("optimum", help="the best placement: exact MILP (coverage) or exhaustive (thesis)")
+    optimum.add_argument("scenario")
+    optimum.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    optimum.add_argument("--objective", choices=("coverage", "thesis"), default="coverage")
+    optimum.add_argument("--time-limit", type=float, default=120.0, help="HiGHS time limit, seconds")
+    optimum.set_defaults(handler=cmd_optimum)
 
     bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
     bus.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
