@@ -171,7 +171,8 @@ def _bus_client(parser: argparse.ArgumentParser, session: bool = True) -> None:
 def cmd_optimum(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
     from scene.exhaustive import solve_thesis
-    from scene.optimum import instance_of, optimum_placements, solve_coverage
+    from scene.coverage_instance import instance_of, placements_of
+    from scene.optimum import solve_coverage
 
     problem = _problem(args.scenario, args.agents)
     for entry in problem.models:
@@ -183,7 +184,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
                                                   "evaluated": solution.evaluated, "enumeration": solution.enumeration}
     else:
         solution = solve_coverage(instance_of(problem), time_limit_s=args.time_limit)
-        placements = optimum_placements(problem, solution)
+        placements = placements_of(problem, solution.actions)
         extra = {"objective": "coverage", "optimal": solution.optimal, "gap": solution.gap,
                  "solve_time_s": round(solution.seconds, 3)}
     report = evaluate(problem, placements)

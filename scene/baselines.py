@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from scene.coverage_instance import greedy_actions, instance_of, placements_of
 from scene.evaluation import Placement
 from scene.problem import Problem
 
@@ -41,17 +42,7 @@ class _Chooser:
 
 
 def greedy_placement(problem: Problem) -> list[Placement]:
-    chooser = _Chooser(problem)
-    areas = problem.scene.targets.face_areas
-    covered = np.zeros(len(areas), dtype=bool)
-    for camera in problem.scenario.cameras:
-        inspected = problem.features(camera.entry).inspected_matrix()
-        positions, ok = chooser.clear(camera)
-        gain = np.where(ok, (inspected & ~covered) @ areas, -np.inf)
-        best = int(np.argmax(gain))  # ties: the lowest action id, so the result is reproducible
-        covered |= inspected[best]
-        chooser.take(camera, positions, best)
-    return chooser.placements
+    return placements_of(problem, greedy_actions(instance_of(problem)))
 
 
 def random_placement(problem: Problem, seed: int) -> list[Placement]:

@@ -18,27 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, milp
 from scipy.sparse import coo_matrix, csr_matrix, hstack, vstack
-from scipy.spatial import cKDTree
 
-from scene.evaluation import Placement
-from scene.problem import Problem
-
-
-@dataclass(frozen=True)
-class Instance:
-    """What the MILP needs, independent of scenes: per entry, candidate positions and inspected sets.
-
-    positions[e] : (C_e, 3) float; inspected[e] : (C_e * T, F) bool (action c * T + t);
-    radius[e], count[e]: body radius and number of cameras; areas : (F,) float.
-    """
-
-    positions: list[np.ndarray]
-    inspected: list[np.ndarray]
-    radius: list[float]
-    count: list[int]
-    areas: np.ndarray
-    n_targets: int
-    min_separation: float
+from scene.coverage_instance import Instance, conflicting_pairs
 
 
 @dataclass(frozen=True)
@@ -50,35 +31,6 @@ class Solution:
     gap: float
     seconds: float
     optimal: bool
-
-
-def instance_of(problem: Problem) -> Instance:
-    entries = sorted(problem.models)
-    counts = {e: sum(1 for c in problem.scenario.cameras if c.entry == e) for e in entries}
-    tables = [problem.features(e) for e in entries]
-    return Instance(
-        positions=[problem.models[e].candidates for e in entries],
-        inspected=[t.inspected_matrix() for t in tables],
-        radius=[problem.models[e].body_radius for e in entries],
-        count=[counts[e] for e in entries],
-        areas=problem.scene.targets.face_areas,
-        n_targets=len(problem.scene.targets.names),
-        min_separation=problem.scenario.utility.min_separation,
-    )
-
-
-def _conflicting_pairs(instance: Instance) -> np.ndarray:
-    """(k, 2) int: pairs of candidate nodes (global ids over all entries) that conflict."""
-    positions = np.concatenate(instance.positions)
-    entry = np.concatenate([np.full(len(p), e) for e, p in enumerate(instance.positions)])
-    radius = np.asarray(instance.radius)[entry]
-    reach = max(instance.min_separation, 2 * max(instance.radius))
-    pairs = np.array(sorted(cKDTree(positions).query_pairs(reach)), dtype=np.int64).reshape(-1, 2)
-    if len(pairs) == 0:
-        return pairs
-    distance = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
-    limit = np.maximum(instance.min_separation, radius[pairs[:, 0]] + radius[pairs[:, 1]])
-    return pairs[distance < limit]
 
 
 def solve_coverage(instance: Instance, time_limit_s: float = 120.0) -> Solution:
@@ -105,7 +57,7 @@ def solve_coverage(instance: Instance, time_limit_s: float = 120.0) -> Solution:
     n_nodes = n_actions // T
     node_of_action = np.arange(n_actions) // T
     node = coo_matrix((np.ones(n_actions), (node_of_action, np.arange(n_actions))), shape=(n_nodes, n_actions)).tocsr()
-    pairs = _conflicting_pairs(instance)
+    pairs = conflicting_pairs(instance)
     pair_rows = (node[pairs[:, 0]] + node[pairs[:, 1]]) if len(pairs) else csr_matrix((0, n_actions))
     usage = vstack([node, pair_rows]).tocsr()
     constraints.append(LinearConstraint(hstack([usage, csr_matrix((usage.shape[0], n_groups))]).tocsr(), -np.inf, 1.0))
@@ -127,17 +79,3 @@ def solve_coverage(instance: Instance, time_limit_s: float = 120.0) -> Solution:
 
 def _identity(n: int) -> csr_matrix:
     return coo_matrix((np.ones(n), (np.arange(n), np.arange(n))), shape=(n, n)).tocsr()
-
-
-def optimum_placements(problem: Problem, solution: Solution) -> list[Placement]:
-    """Assign the chosen actions of each entry to its cameras, in camera order."""
-    targets = problem.scene.targets
-    T = len(targets.names)
-    placements = []
-    for e, entry in enumerate(sorted(problem.models)):
-        cameras = [c for c in problem.scenario.cameras if c.entry == entry]
-        candidates = problem.models[entry].candidates
-        for camera, action in zip(cameras, solution.actions[e]):
-            c, t = divmod(action, T)
-            placements.append(Placement(camera.id, tuple(map(float, candidates[c])), targets.names[t]))
-    return placements

@@ -1,0 +1,108 @@
+"""A coverage instance: per camera entry, candidate positions and the facets each action inspects.
+
+Scene-independent, so that the exact optimum, the greedy baseline and brute force can be compared on
+small random instances as well as on bundled scenarios.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from scene.evaluation import Placement
+from scene.problem import Problem
+
+
+@dataclass(frozen=True)
+class Instance:
+    """What the MILP needs, independent of scenes: per entry, candidate positions and inspected sets.
+
+    positions[e] : (C_e, 3) float; inspected[e] : (C_e * T, F) bool (action c * T + t);
+    radius[e], count[e]: body radius and number of cameras; areas : (F,) float.
+    """
+
+    positions: list[np.ndarray]
+    inspected: list[np.ndarray]
+    radius: list[float]
+    count: list[int]
+    areas: np.ndarray
+    n_targets: int
+    min_separation: float
+
+
+def instance_of(problem: Problem) -> Instance:
+    entries = sorted(problem.models)
+    counts = {e: sum(1 for c in problem.scenario.cameras if c.entry == e) for e in entries}
+    tables = [problem.features(e) for e in entries]
+    return Instance(
+        positions=[problem.models[e].candidates for e in entries],
+        inspected=[t.inspected_matrix() for t in tables],
+        radius=[problem.models[e].body_radius for e in entries],
+        count=[counts[e] for e in entries],
+        areas=problem.scene.targets.face_areas,
+        n_targets=len(problem.scene.targets.names),
+        min_separation=problem.scenario.utility.min_separation,
+    )
+
+
+def conflicting_pairs(instance: Instance) -> np.ndarray:
+    """(k, 2) int: pairs of candidate nodes (global ids over all entries) that conflict."""
+    positions = np.concatenate(instance.positions)
+    entry = np.concatenate([np.full(len(p), e) for e, p in enumerate(instance.positions)])
+    radius = np.asarray(instance.radius)[entry]
+    reach = max(instance.min_separation, 2 * max(instance.radius))
+    pairs = np.array(sorted(cKDTree(positions).query_pairs(reach)), dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return pairs
+    distance = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
+    limit = np.maximum(instance.min_separation, radius[pairs[:, 0]] + radius[pairs[:, 1]])
+    return pairs[distance < limit]
+
+
+def greedy_actions(instance: Instance) -> list[list[int]]:
+    """Sequential greedy: camera by camera (entries in order), the clear action of largest marginal area;
+    ties go to the lowest action id."""
+    T = instance.n_targets
+    covered = np.zeros(len(instance.areas), dtype=bool)
+    taken: list[tuple[np.ndarray, float]] = []
+    chosen: list[list[int]] = []
+    for e, count in enumerate(instance.count):
+        positions = np.repeat(instance.positions[e], T, axis=0)
+        mine = []
+        for _ in range(count):
+            ok = np.ones(len(positions), dtype=bool)
+            for position, radius in taken:
+                distance = np.linalg.norm(positions - position, axis=1)
+                ok &= (distance >= instance.min_separation) & (distance >= instance.radius[e] + radius)
+            if not ok.any():
+                break
+            gain = np.where(ok, (instance.inspected[e] & ~covered) @ instance.areas, -np.inf)
+            best = int(np.argmax(gain))
+            covered |= instance.inspected[e][best]
+            taken.append((positions[best], instance.radius[e]))
+            mine.append(best)
+        chosen.append(sorted(mine))
+    return chosen
+
+
+def covered_share(instance: Instance, actions: list[list[int]]) -> float:
+    covered = np.zeros(len(instance.areas), dtype=bool)
+    for e, ids in enumerate(actions):
+        for action in ids:
+            covered |= instance.inspected[e][action]
+    return float(instance.areas[covered].sum() / instance.areas.sum())
+
+
+def placements_of(problem: Problem, actions: list[list[int]]) -> list[Placement]:
+    """Assign the chosen actions of each entry (ids c * T + t) to its cameras, in camera order."""
+    targets = problem.scene.targets
+    T = len(targets.names)
+    placements = []
+    for e, entry in enumerate(sorted(problem.models)):
+        cameras = [c for c in problem.scenario.cameras if c.entry == entry]
+        candidates = problem.models[entry].candidates
+        for camera, action in zip(cameras, actions[e]):
+            c, t = divmod(action, T)
+            placements.append(Placement(camera.id, tuple(map(float, candidates[c])), targets.names[t]))
+    return placements

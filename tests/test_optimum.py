@@ -1,0 +1,109 @@
+"""The MILP optimum equals brute force on small random instances; greedy reaches (1 - 1/e) of it and no
+method beats it; on the bundled scenarios the optimum tops every baseline and the agents."""
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import ROOT
+from scene.baselines import random_placement, selfish_placement
+from scene.coverage_instance import Instance, conflicting_pairs, covered_share, greedy_actions, instance_of, placements_of
+from scene.evaluation import evaluate
+from scene.exhaustive import solve_thesis
+from scene.optimum import solve_coverage
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+
+
+@st.composite
+def instances(draw):
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+    n_targets = draw(st.integers(1, 2))
+    n_faces = draw(st.integers(3, 12))
+    entries = draw(st.integers(1, 2))
+    positions, inspected, counts = [], [], []
+    for _ in range(entries):
+        n_candidates = draw(st.integers(2, 5))
+        positions.append(rng.integers(0, 4, size=(n_candidates, 3)).astype(float) * 0.2)  # some coincide
+        inspected.append(rng.random((n_candidates * n_targets, n_faces)) < draw(st.floats(0.1, 0.6)))
+        counts.append(draw(st.integers(1, 2)))
+    spaced = draw(st.booleans())  # False: nothing conflicts, the setting of the (1 - 1/e) guarantee
+    return Instance(positions, inspected, [0.05 if spaced else 0.0] * entries, counts, rng.uniform(0.1, 2.0, n_faces),
+                    n_targets, 0.3 if spaced else 0.0)
+
+
+def brute_force(instance: Instance) -> float | None:
+    """Best covered share over every assignment that respects the conflict rule."""
+    T = instance.n_targets
+    node_offsets = np.cumsum([0] + [len(p) for p in instance.positions])
+    conflicts = {tuple(p) for p in conflicting_pairs(instance)}
+    per_entry = [list(itertools.combinations(range(len(instance.inspected[e])), count))
+                 for e, count in enumerate(instance.count)]
+    best = None
+    for choice in itertools.product(*per_entry):
+        nodes = [node_offsets[e] + a // T for e, actions in enumerate(choice) for a in actions]
+        if len(set(nodes)) < len(nodes):
+            continue
+        if any((min(a, b), max(a, b)) in conflicts for a, b in itertools.combinations(nodes, 2)):
+            continue
+        share = covered_share(instance, [list(actions) for actions in choice])
+        best = share if best is None else max(best, share)
+    return best
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances())
+def test_milp_equals_brute_force_and_bounds_greedy(instance):
+    expected = brute_force(instance)
+    if expected is None:
+        return  # no feasible placement at all
+    solution = solve_coverage(instance, time_limit_s=30)
+    assert solution.optimal
+    assert solution.share == pytest.approx(expected, abs=1e-9)
+    actions = greedy_actions(instance)
+    if [len(a) for a in actions] != list(instance.count):
+        return  # greedy painted itself into a corner: no full placement to compare
+    greedy = covered_share(instance, actions)
+    assert greedy <= solution.share + 1e-9
+    if len(conflicting_pairs(instance)) == 0:  # the (1 - 1/e) guarantee is for a plain cardinality constraint
+        assert greedy >= (1 - 1 / math.e) * solution.share - 1e-9
+
+
+@pytest.fixture(scope="module")
+def multi_target():
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_2cams.yaml"))
+    for entry in problem.models:
+        problem.features(entry)
+    return problem
+
+
+def test_no_baseline_beats_the_optimum(multi_target):
+    optimum = solve_coverage(instance_of(multi_target))
+    share = evaluate(multi_target, placements_of(multi_target, optimum.actions))["coverage"]["all"]
+    assert share == pytest.approx(optimum.share)
+    others = [selfish_placement(multi_target), placements_of(multi_target, greedy_actions(instance_of(multi_target)))]
+    others += [random_placement(multi_target, seed) for seed in range(5)]
+    for placement in others:
+        assert evaluate(multi_target, placement)["coverage"]["all"] <= optimum.share + 1e-9
+
+
+def test_thesis_optimum_two_cameras_by_enumeration(multi_target):
+    """Branch-and-bound must find what scoring every conflict-free pair finds."""
+    solution = solve_thesis(multi_target)
+    table = multi_target.features(0)
+    spec = multi_target.scenario.utility
+    mu = table.local_utility(spec.beta).reshape(-1)
+    visible = np.unpackbits(table.visible.reshape(len(mu), -1), axis=1, count=table.n_vertices).astype(np.int32)
+    positions = np.repeat(table.positions, table.n_targets, axis=0)
+    shared = visible @ visible.T  # |v_a & v_b|
+    value = mu[:, None] + mu[None, :] - 2 * spec.gamma * 100.0 * shared / table.n_vertices
+    distance = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+    value[(distance < spec.min_separation) | (distance < 0.1)] = -np.inf
+    assert solution.value == pytest.approx(float(value.max()))
+    assert solution.evaluated < solution.enumeration / 100
+    assert evaluate(multi_target, solution.placements)["global_utility"] == pytest.approx(solution.value, abs=1e-5)
