@@ -35,6 +35,7 @@ from agents.decision import Evaluation, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, TERM, Envelope
+from scene.candidates import conflict
 from scene.client import SceneClient
 from scene.errors import InputError
 from scene.optics import OpticsModel
@@ -275,8 +276,8 @@ class CameraAgent(AgentBase):
         for name, intention in self.model.intentions().items():
             if name in self.lost:
                 continue
-            distance = float(np.linalg.norm(intention.position - mine))
-            if distance < self.spec.min_separation or distance < self.camera.body_radius + self.radius_of.get(name, 0.0):
+            if conflict(intention.position, mine, self.camera.body_radius, self.radius_of.get(name, 0.0),
+                        self.spec.min_separation):
                 found.add(name)
         return found
 

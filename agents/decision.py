@@ -10,6 +10,7 @@ import numpy as np
 from agents.action_history import ActionHistory
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
+from scene.candidates import conflict_limit
 from scene.scenario import UtilitySpec
 from scene.types import BoolArray, FloatArray
 
@@ -38,7 +39,7 @@ def conflict_mask(positions: FloatArray, others: FloatArray, spec: UtilitySpec, 
     if len(others) == 0:
         return np.zeros(len(positions), dtype=bool)
     distance = np.linalg.norm(positions[:, None, :] - others[None, :, :], axis=2)
-    return np.any((distance < spec.min_separation) | (distance < radius + other_radii[None, :]), axis=1)
+    return np.any(distance < conflict_limit(spec.min_separation, radius, other_radii[None, :]), axis=1)
 
 
 def conflict_probability(positions: FloatArray, others: FloatArray, n_conflicts: np.ndarray, n_live: int,

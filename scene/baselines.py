@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from scene.candidates import conflict_limit
 from scene.coverage_instance import greedy_actions, instance_of, placements_of
 from scene.evaluation import Placement
 from scene.problem import Problem
@@ -32,7 +33,7 @@ class _Chooser:
         radius = self.problem.model_of(camera).body_radius
         for position, other in self.chosen:
             distance = np.linalg.norm(positions - position, axis=1)
-            ok &= (distance >= self.spec.min_separation) & (distance >= radius + other)
+            ok &= distance >= conflict_limit(self.spec.min_separation, radius, other)
         return positions, ok
 
     def take(self, camera, positions: np.ndarray, action: int) -> None:

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from scene.candidates import conflict_limit
 from scene.evaluation import Placement
 from scene.problem import Problem
 
@@ -51,12 +52,12 @@ def conflicting_pairs(instance: Instance) -> np.ndarray:
     positions = np.concatenate(instance.positions)
     entry = np.concatenate([np.full(len(p), e) for e, p in enumerate(instance.positions)])
     radius = np.asarray(instance.radius)[entry]
-    reach = max(instance.min_separation, 2 * max(instance.radius))
+    reach = float(conflict_limit(instance.min_separation, max(instance.radius), max(instance.radius)))
     pairs = np.array(sorted(cKDTree(positions).query_pairs(reach)), dtype=np.int64).reshape(-1, 2)
     if len(pairs) == 0:
         return pairs
     distance = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)
-    limit = np.maximum(instance.min_separation, radius[pairs[:, 0]] + radius[pairs[:, 1]])
+    limit = conflict_limit(instance.min_separation, radius[pairs[:, 0]], radius[pairs[:, 1]])
     return pairs[distance < limit]
 
 
@@ -74,7 +75,7 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
             ok = np.ones(len(positions), dtype=bool)
             for position, radius in taken:
                 distance = np.linalg.norm(positions - position, axis=1)
-                ok &= (distance >= instance.min_separation) & (distance >= instance.radius[e] + radius)
+                ok &= distance >= conflict_limit(instance.min_separation, instance.radius[e], radius)
             if not ok.any():
                 break
             gain = np.where(ok, (instance.inspected[e] & ~covered) @ instance.areas, -np.inf)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scene.candidates import conflict_limit
 from scene.evaluation import Placement
 from scene.problem import Problem
 
@@ -77,7 +78,7 @@ class _Search:
         for k, index in chosen:
             other = self.cameras[k]
             distance = np.linalg.norm(camera.positions - other.positions[index], axis=1)
-            ok &= (distance >= self.spec.min_separation) & (distance >= camera.radius + other.radius)
+            ok &= distance >= conflict_limit(self.spec.min_separation, camera.radius, other.radius)
         return ok
 
     def _score_last(self, chosen: list[tuple[int, int]], partial_mu: float) -> None:
