@@ -193,6 +193,20 @@ def cmd_optimum(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from agents.benchmark import scenario_rows, write
+
+    root = Path(__file__).resolve().parent
+    paths = [Path(p) for p in args.scenarios] or sorted((root / "scenarios").glob("*.yaml"))
+    rows = []
+    for path in paths:
+        rows += scenario_rows(path, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    docs = root / "docs" / "results.md" if args.docs else None
+    write(rows, Path(args.out), docs)
+    print((Path(args.out) / "bench.md").read_text(), end="")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -219,6 +233,12 @@ def build_parser() -> argparse.ArgumentParser:
     optimum.add_argument("--objective", choices=("coverage", "thesis"), default="coverage")
     optimum.add_argument("--time-limit", type=float, default=120.0, help="HiGHS time limit, seconds")
     optimum.set_defaults(handler=cmd_optimum)
+
+    bench = commands.add_parser("bench", help="every placement method on bundled scenarios, as one table")
+    bench.add_argument("scenarios", nargs="*", help="scenario files (default: every bundled one)")
+    bench.add_argument("--out", default="out/bench", help="folder for bench.csv and bench.md")
+    bench.add_argument("--docs", action="store_true", help="also regenerate docs/results.md")
+    bench.set_defaults(handler=cmd_bench)
 
     bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
     bus.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")

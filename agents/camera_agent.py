@@ -16,7 +16,8 @@ round an agent
   conflict), FP when it cannot improve.
 
 FPs are answered ACK by agents that sent FP in the same round and NAK by the
-others (only when the answer changes). When every live agent sent FP in one
+others; each (asker, position) gets at most one NAK and one ACK, and never a
+NAK after its ACK (a later change of mind shows in the status messages). When every live agent sent FP in one
 round, each waits for all ACKs of its FP and sends TERM.
 """
 from __future__ import annotations
@@ -75,8 +76,10 @@ class CameraAgent(AgentBase):
         self.status: dict[int, Status] = {}
         self.buffer: list[Envelope] = []
         self.pending_fp: list[Envelope] = []
-        self.answers: dict[str, tuple[str, tuple]] = {}
-        self.answered: dict[str, tuple[str, tuple]] = {}
+        self.answers: dict[tuple[str, tuple], str] = {}
+        """(peer, position of my FP) -> the peer's latest answer."""
+        self.answered: dict[tuple[str, tuple], set[str]] = {}
+        """(asker, position of its FP) -> the answers I sent."""
         self.rnr_id: int | None = None
         self.rnd_from: set[str] = set()
         self.last_conflicts: set[str] = set()
@@ -128,7 +131,8 @@ class CameraAgent(AgentBase):
             elif self._round_complete():
                 self.round += 1
                 self._play_round()
-        elif self.phase == "finishing" and all(self.answers.get(p) == ("ACK", self._position_key()) for p in self._live()):
+        elif self.phase == "finishing" and all(self.answers.get((p, self._position_key())) == "ACK"
+                                               for p in self._live()):
             self.broadcast(TERM(position=self._position()))
             self._finish(0)
 
@@ -191,10 +195,10 @@ class CameraAgent(AgentBase):
             return
         key = self.fp_positions.get(envelope.content.in_reply_to)
         if key is not None:
-            self.answers[envelope.sender] = (envelope.type, key)
+            self.answers[(envelope.sender, key)] = envelope.type
 
     def _answer_fps(self) -> None:
-        """Answer each FP once my status for its round is known; only answers that changed are sent."""
+        """Answer each FP once my status for its round is known (see the module docstring for which)."""
         still = []
         for fp in self.pending_fp:
             if fp.round > self.round or fp.round not in self.status:
@@ -202,9 +206,9 @@ class CameraAgent(AgentBase):
                 continue
             mine = self.status[fp.round].kind
             answer = "ACK" if mine == "FP" else "NAK"
-            key = (answer, tuple(round(v, 9) for v in fp.content.position))
-            if self.answered.get(fp.sender) != key:
-                self.answered[fp.sender] = key
+            sent = self.answered.setdefault((fp.sender, tuple(round(v, 9) for v in fp.content.position)), set())
+            if answer not in sent and "ACK" not in sent:
+                sent.add(answer)
                 content = ACK(in_reply_to=fp.msg_id) if answer == "ACK" else NAK(in_reply_to=fp.msg_id, reason=f"{mine.lower()}")
                 self.send(fp.sender, content, fp.round)
         self.pending_fp = still

@@ -147,6 +147,20 @@ def learning_scene() -> dict[str, trimesh.Trimesh]:
     }
 
 
+def cell_scene() -> dict[str, trimesh.Trimesh]:
+    """An inspection cell: four parts on a table among fixtures, for 16 cameras (scaling, issue 5)."""
+    return {
+        "Target1": box((0.4, 0.3, 0.25), (-0.8, -0.6, 0.925), 0.08),
+        "Target2": cylinder(0.15, 0.4, (0.7, -0.5, 1.0), 16, 0.1),
+        "Target3": sphere(0.2, (0.6, 0.7, 1.0), 2),
+        "Target4": box((0.2, 0.5, 0.3), (-0.6, 0.7, 0.95), 0.08),
+        "Table": box((2.4, 2.2, 0.1), (0.0, 0.0, 0.75), 1.0),
+        "FixtureA": box((0.1, 0.8, 0.6), (0.0, -0.4, 1.1), 1.0),
+        "FixtureB": box((0.8, 0.1, 0.5), (0.1, 0.3, 1.05), 1.0),
+        "Column": cylinder(0.15, 3.0, (-1.6, 1.5, 1.5)),
+    }
+
+
 def dxf_scene() -> tuple[dict[str, trimesh.Trimesh], dict[str, list]]:
     """A round part behind a half-height wall, the wall drawn as 3DFACE quads."""
     objects = {"Target1": cylinder(0.25, 0.3, (0.0, 0.0, 0.15), 16, 0.08)}
@@ -173,6 +187,8 @@ def main(out: Path = HERE) -> None:
     write_scenario(out, "learning", "learning.obj", [camera(3, room["low"], room["high"], 0.4)])
     write_scenario(out, "learning_translated", "learning.obj", [camera(3, room["low"], room["high"], 0.4)],
                    scene={"transform": {"translate": [0.8, 0.6, 0.0], "rotate_deg": [0, 0, 0]}})
+    write_obj(scenes / "cell.obj", cell_scene())
+    write_scenario(out, "cell_16cams", "cell.obj", [camera(16, (-2.4, -2.4, 1.0), (2.4, 2.4, 3.0), 0.2)])
     objects, quads = dxf_scene()
     write_dxf(scenes / "dxf_cell.dxf", objects, quads)
     write_scenario(out, "dxf_cell", "dxf_cell.dxf", [camera(2, (-2.0, -2.0, 0.3), (2.0, 2.0, 2.4), 0.4)])

@@ -107,3 +107,18 @@ def test_thesis_optimum_two_cameras_by_enumeration(multi_target):
     assert solution.value == pytest.approx(float(value.max()))
     assert solution.evaluated < solution.enumeration / 100
     assert evaluate(multi_target, solution.placements)["global_utility"] == pytest.approx(solution.value, abs=1e-5)
+
+
+def test_bench_table(tmp_path, capsys):
+    import launcher
+
+    assert launcher.main(["bench", str(ROOT / "scenarios" / "cube_two_cameras.yaml"), "--out", str(tmp_path)]) == 0
+    import csv
+
+    rows = list(csv.DictReader((tmp_path / "bench.csv").open()))
+    methods = [row["method"] for row in rows]
+    assert methods[0].startswith("optimum") and "greedy" in methods and "selfish" in methods
+    assert any(m.startswith("random") for m in methods) and sum(m.startswith("agents") for m in methods) == 2
+    for row in rows:
+        assert float(row["coverage"]) <= float(rows[0]["coverage"]) + 1e-9
+    assert (tmp_path / "bench.md").read_text().startswith("| scenario |")
