@@ -111,3 +111,17 @@ def test_run_joins_an_existing_router(router, tmp_path):
     """With --connect the run starts no router of its own and negotiates through the given one."""
     assert run(str(ROOT / "scenarios" / "cube_two_cameras.yaml"), out=str(tmp_path), connect=router) == 0
     assert read(tmp_path)[0]["converged"]
+
+
+def test_max_rounds_stops_with_exit_3_and_a_result(tmp_path):
+    import yaml
+
+    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data["negotiation"] = {"max_rounds": 2}
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert run(str(path), out=str(tmp_path / "out")) == 3
+    result, _ = read(tmp_path / "out")
+    assert not result["converged"] and all(a["status"] == "stopped" for a in result["agents"])
+    assert result["coverage"]["all"] > 0 and result["rounds"] <= 2
