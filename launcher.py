@@ -194,15 +194,16 @@ def cmd_optimum(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from agents.benchmark import scenario_rows, write
+    from agents.benchmark import scenario_rows, thesis_row, write
 
     root = Path(__file__).resolve().parent
     paths = [Path(p) for p in args.scenarios] or sorted((root / "scenarios").glob("*.yaml"))
     rows = []
     for path in paths:
         rows += scenario_rows(path, progress=lambda line: print(line, file=sys.stderr, flush=True))
+    thesis = [row for row in map(thesis_row, paths) if row is not None]
     docs = root / "docs" / "results.md" if args.docs else None
-    write(rows, Path(args.out), docs)
+    write(rows, Path(args.out), docs, thesis)
     print((Path(args.out) / "bench.md").read_text(), end="")
     return EXIT_OK
 

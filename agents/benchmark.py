@@ -19,6 +19,7 @@ from agents.launch import run
 from scene.baselines import random_placement, selfish_placement
 from scene.coverage_instance import greedy_actions, instance_of, placements_of
 from scene.evaluation import evaluate, read_placements
+from scene.exhaustive import enumerate_pairs, solve_thesis
 from scene.optimum import solve_coverage
 from scene.output import atomic_write
 from scene.problem import build_problem
@@ -74,6 +75,29 @@ def scenario_rows(path: Path, progress=print) -> list[dict]:
     return rows
 
 
+def thesis_row(path: Path) -> dict | None:
+    """Thesis objective on a 2-camera scenario: branch-and-bound against plain enumeration."""
+    problem = build_problem(load_scenario(path))
+    cameras = problem.scenario.cameras
+    if len(cameras) != 2 or cameras[0].entry != cameras[1].entry:
+        return None
+    problem.features(0)
+    solution = solve_thesis(problem)
+    best, plain_s = enumerate_pairs(problem)
+    return {"scenario": problem.scenario.name, "optimum": solution.value, "bnb_s": solution.seconds,
+            "scored": solution.evaluated, "pairs": solution.enumeration, "plain_s": plain_s,
+            "agree": abs(best - solution.value) < 1e-3}
+
+
+def thesis_markdown(rows: list[dict]) -> str:
+    lines = ["| scenario | thesis optimum | B&B s | pairs scored | all pairs | plain enumeration s | speed-up | agree |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['scenario']} | {r['optimum']:.2f} | {r['bnb_s']:.3f} | {r['scored']:,} | {r['pairs']:,} "
+                     f"| {r['plain_s']:.2f} | {r['plain_s'] / r['bnb_s']:.0f}x | {r['agree']} |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(rows: list[dict]) -> str:
     lines = ["| scenario | N | method | coverage | ratio to optimum | global utility | messages | wall s |",
              "|---|---|---|---|---|---|---|---|"]
@@ -83,7 +107,7 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(rows: list[dict], out: Path, docs: Path | None) -> None:
+def write(rows: list[dict], out: Path, docs: Path | None, thesis: list[dict] | None = None) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, COLUMNS)
     writer.writeheader()
@@ -91,6 +115,8 @@ def write(rows: list[dict], out: Path, docs: Path | None) -> None:
     with atomic_write(out / "bench.csv") as stream:
         stream.write(buffer.getvalue())
     table = markdown(rows)
+    if thesis:
+        table += THESIS_HEADER + thesis_markdown(thesis)
     with atomic_write(out / "bench.md") as stream:
         stream.write(table)
     if docs is not None:
@@ -105,6 +131,11 @@ is the share of target area inspected by at least one camera (SPEC 4.5); the rat
 optimum of that coverage (a MILP solved by HiGHS). Global utility is eq 4.4 with the overlap adjustment
 (thesis reading, P_c = 0), as `vantage evaluate` computes it, for every method's final placement.
 Agents' wall time is the negotiation time; messages count every message in the trace.
+
+"""
+THESIS_HEADER = """
+Thesis objective (eq 4.4 with the overlap of eq 4.5, no P_c), two-camera scenarios: the exhaustive
+branch-and-bound of `vantage optimum --objective thesis` against scoring every pair at once.
 
 """
 RESULTS_FOOTER = """

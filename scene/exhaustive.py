@@ -139,3 +139,25 @@ def solve_thesis(problem: Problem) -> ThesisSolution:
         placements.append(Placement(camera.id, tuple(map(float, camera.positions[index])), names[action % len(names)]))
     enumeration = math.prod(len(c.mu) for c in cameras)
     return ThesisSolution(placements, search.best_value, time.perf_counter() - started, search.evaluated, enumeration)
+
+
+def enumerate_pairs(problem: Problem) -> tuple[float, float]:
+    """Plain enumeration for two cameras of one entry: every pair scored at once (matrix products).
+
+    Returns (best value, seconds); the baseline the branch-and-bound is measured against.
+    """
+    cameras = problem.scenario.cameras
+    if len(cameras) != 2 or cameras[0].entry != cameras[1].entry:
+        raise ValueError("plain pair enumeration takes exactly two cameras of one entry")
+    started = time.perf_counter()
+    spec, table = problem.scenario.utility, problem.features(cameras[0].entry)
+    mu = table.local_utility(spec.beta).reshape(-1)
+    visible = np.unpackbits(table.visible.reshape(len(mu), -1), axis=1, count=table.n_vertices).astype(np.float32)
+    shared = visible @ visible.T  # |v_a & v_b|, which both cameras count once each
+    weight = cameras[0].weight
+    value = weight * (mu[:, None] + mu[None, :] - 2 * spec.gamma * 100.0 * shared / table.n_vertices)
+    positions = np.repeat(table.positions, table.n_targets, axis=0)
+    distance = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+    radius = problem.model_of(cameras[0]).body_radius
+    value[distance < conflict_limit(spec.min_separation, radius, radius)] = -np.inf
+    return float(value.max()), time.perf_counter() - started

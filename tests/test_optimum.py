@@ -14,7 +14,7 @@ from conftest import ROOT
 from scene.baselines import random_placement, selfish_placement
 from scene.coverage_instance import Instance, conflicting_pairs, covered_share, greedy_actions, instance_of, placements_of
 from scene.evaluation import evaluate
-from scene.exhaustive import solve_thesis
+from scene.exhaustive import enumerate_pairs, solve_thesis
 from scene.optimum import solve_coverage
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -95,16 +95,8 @@ def test_no_baseline_beats_the_optimum(multi_target):
 def test_thesis_optimum_two_cameras_by_enumeration(multi_target):
     """Branch-and-bound must find what scoring every conflict-free pair finds."""
     solution = solve_thesis(multi_target)
-    table = multi_target.features(0)
-    spec = multi_target.scenario.utility
-    mu = table.local_utility(spec.beta).reshape(-1)
-    visible = np.unpackbits(table.visible.reshape(len(mu), -1), axis=1, count=table.n_vertices).astype(np.int32)
-    positions = np.repeat(table.positions, table.n_targets, axis=0)
-    shared = visible @ visible.T  # |v_a & v_b|
-    value = mu[:, None] + mu[None, :] - 2 * spec.gamma * 100.0 * shared / table.n_vertices
-    distance = np.linalg.norm(positions[:, None] - positions[None], axis=2)
-    value[(distance < spec.min_separation) | (distance < 0.1)] = -np.inf
-    assert solution.value == pytest.approx(float(value.max()))
+    best, _ = enumerate_pairs(multi_target)
+    assert solution.value == pytest.approx(best, abs=1e-3)
     assert solution.evaluated < solution.enumeration / 100
     assert evaluate(multi_target, solution.placements)["global_utility"] == pytest.approx(solution.value, abs=1e-5)
 
