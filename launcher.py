@@ -283,8 +283,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from protocol.transport import exit_on_sigterm
     from scene.errors import InputError
 
+    if args.command in ("run", "bench"):
+        exit_on_sigterm(128 + 15)  # SIGTERM unwinds through the finally blocks that stop every child
     try:
         return args.handler(args)
     except InputError as error:

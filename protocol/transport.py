@@ -51,10 +51,10 @@ def client_config(connect: str, lease_s: float = DEFAULT_LEASE_S, config_file: s
     return zenoh_config("client", connect=[connect], lease_s=lease_s, config_file=config_file)
 
 
-def exit_on_sigterm() -> None:
-    """Turn SIGTERM into SystemExit so ``with zenoh.open(...)`` blocks close their sessions.
+def exit_on_sigterm(code: int = 0) -> None:
+    """Turn SIGTERM into SystemExit(code) so ``with zenoh.open(...)`` and ``finally`` blocks run.
 
     A process that exits with a callback subscriber or queryable still
     declared hangs (zenoh's callback threads are not daemons).
     """
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(code))

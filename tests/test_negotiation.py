@@ -125,3 +125,31 @@ def test_max_rounds_stops_with_exit_3_and_a_result(tmp_path):
     result, _ = read(tmp_path / "out")
     assert not result["converged"] and all(a["status"] == "stopped" for a in result["agents"])
     assert result["coverage"]["all"] > 0 and result["rounds"] <= 2
+
+
+def test_sigterm_to_the_launcher_stops_every_child():
+    import signal
+    import subprocess
+    import time
+
+    import psutil
+
+    from agents.process import vantage_command
+
+    launcher_process = subprocess.Popen(vantage_command("run", str(ROOT / "scenarios" / "cell_16cams.yaml"), "--out",
+                                                        "/dev/null/never"), stdout=subprocess.DEVNULL,
+                                        stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        parent = psutil.Process(launcher_process.pid)
+        deadline = time.monotonic() + 120
+        while len(parent.children()) < 3 and time.monotonic() < deadline:  # bus, scene server, an agent
+            time.sleep(0.05)
+        assert len(parent.children()) >= 3
+        children = parent.children()
+        launcher_process.send_signal(signal.SIGTERM)
+        assert launcher_process.wait(30) == 143
+        gone, alive = psutil.wait_procs(children, timeout=10)
+        assert not alive
+    finally:
+        if launcher_process.poll() is None:
+            launcher_process.kill()
