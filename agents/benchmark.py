@@ -94,7 +94,7 @@ def thesis_markdown(rows: list[dict]) -> str:
              "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['scenario']} | {r['optimum']:.2f} | {r['bnb_s']:.3f} | {r['scored']:,} | {r['pairs']:,} "
-                     f"| {r['plain_s']:.2f} | {r["plain_s"] / r["bnb_s"]:.2g}x | {r['agree']} |")
+                     f"| {r['plain_s']:.2f} | {r['plain_s'] / r['bnb_s']:.2g}x | {r['agree']} |")
     return "\n".join(lines) + "\n"
 
 
