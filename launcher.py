@@ -129,14 +129,14 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from agents.camera_agent import main as agent_main
 
     return agent_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.mode,
-                      args.zenoh_config)
+                      args.zenoh_config, args.casebase)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from agents.launch import run
 
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=args.connect,
-               config_file=args.zenoh_config, mode=args.mode)
+               config_file=args.zenoh_config, mode=args.mode, casebase=args.casebase)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -263,6 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     agent = commands.add_parser("agent", help="run one camera agent (the launcher starts them this way)")
     agent.add_argument("--scenario", required=True)
     agent.add_argument("--id", required=True, help="camera id, e.g. cam-2")
+    agent.add_argument("--casebase", help="folder of case bases; this agent learns in <id>.sqlite there")
     _bus_client(agent)
     _overrides(agent)
     agent.set_defaults(handler=cmd_agent)
@@ -271,6 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario")
     _overrides(run)
     run.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
+    run.add_argument("--casebase", help="folder of the agents' case bases (default OUT/casebase)")
     run.add_argument("--connect", help="join this existing router instead of starting one")
     run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
     run.set_defaults(handler=cmd_run)

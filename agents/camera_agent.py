@@ -25,10 +25,14 @@ from __future__ import annotations
 import json
 import math
 import time
+from pathlib import Path
 from dataclasses import dataclass
 
 import numpy as np
 
+from casebase.matching import recall
+from casebase.signature import Signature, signature_of
+from casebase.store import Case, CaseBase
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.action_history import ActionHistory
 from agents.base import AgentBase
@@ -39,6 +43,7 @@ from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, TERM, Envelope
 from scene.candidates import conflict
 from scene.client import SceneClient
 from scene.errors import InputError
+from scene.model import load_scene
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario, load_scenario
 
@@ -55,7 +60,7 @@ class Status:
 class CameraAgent(AgentBase):
     def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
                  mechanism: ActionMechanism | None = None, config_file: str | None = None,
-                 initial_action=None):
+                 case_base: CaseBase | None = None, signature: Signature | None = None):
         negotiation = scenario.spec.negotiation
         optics = OpticsModel.from_spec(camera.optics)
         sensor = {"entry": camera.entry, "fov_deg": round(math.degrees(optics.fov_full_angle), 3),
@@ -70,7 +75,8 @@ class CameraAgent(AgentBase):
         self.rng = np.random.default_rng([scenario.seed, ids.index(camera.id)])
         self.seniority = float(self.rng.random())
         self.mechanism = mechanism or SimulatedMechanism()
-        self.initial_action = initial_action
+        self.case_base, self.signature = case_base, signature
+        self.initial_action: int | None = None
         self.history = ActionHistory()
         self.action: int | None = None
         self.status: dict[int, Status] = {}
@@ -96,7 +102,25 @@ class CameraAgent(AgentBase):
         client = SceneClient(self.session, self.session_id)
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
         self.model = MentalModel(self.kb.targets.n_vertices, self.kb.targets.n_faces)
+        self.initial_action = self._recall()
         self.waiting_since = time.monotonic()
+
+    def _recall(self) -> int | None:
+        """The case base's initial estimate: the stored position carried into this scene, snapped to the
+        nearest of this camera's candidate actions on the same target."""
+        if self.case_base is None or self.signature is None:
+            return None
+        found = recall(self.case_base.cases(), self.signature)
+        if found is None or found.case.target not in self.kb.targets.names:
+            return None
+        same_target = np.flatnonzero(self.kb.target == self.kb.targets.names.index(found.case.target))
+        distance = np.linalg.norm(self.kb.positions[same_target] - found.position, axis=1)
+        action = int(same_target[np.argmin(distance)])
+        print(f"RECALL {self.agent_id} case at {list(found.case.position)} -> {self._format(action)}", flush=True)
+        return action
+
+    def _format(self, action: int) -> str:
+        return f"{[round(float(v), 4) for v in self.kb.positions[action]]} looking at {self.kb.target_name(action)}"
 
     def on_peer_lost(self, peer: str, reason: str) -> None:
         self.lost.add(peer)
@@ -336,6 +360,9 @@ class CameraAgent(AgentBase):
         self.phase = "done"
         if self.action is not None:
             evaluation = self._evaluate()
+            if code == 0 and self.case_base is not None and self.signature is not None:
+                self.case_base.add(Case(self.signature, self._position(), self.kb.target_name(self.action),
+                                        float(evaluation.utility[self.action])))
             print("FINAL " + json.dumps({
                 "id": self.agent_id, "status": "final" if code == 0 else "stopped", "round": self.round,
                 "position": list(self._position()), "target": self.kb.target_name(self.action),
@@ -346,9 +373,19 @@ class CameraAgent(AgentBase):
 
 
 def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
-         seed: int | None = None, mode: str | None = None, config_file: str | None = None) -> int:
+         seed: int | None = None, mode: str | None = None, config_file: str | None = None,
+         casebase: str | None = None) -> int:
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     cameras = {camera.id: camera for camera in scenario.cameras}
     if agent_id not in cameras:
         raise InputError(scenario_path, "cameras", f"no camera {agent_id!r}; cameras are {', '.join(cameras)}")
-    return CameraAgent(scenario, cameras[agent_id], session_id, connect, config_file=config_file).start()
+    case_base = signature = None
+    if casebase is not None:
+        case_base = CaseBase(Path(casebase) / f"{agent_id}.sqlite")  # one file per agent: no shared writer
+        signature = signature_of(load_scene(scenario))
+    try:
+        return CameraAgent(scenario, cameras[agent_id], session_id, connect, config_file=config_file,
+                           case_base=case_base, signature=signature).start()
+    finally:
+        if case_base is not None:
+            case_base.close()

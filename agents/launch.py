@@ -71,7 +71,7 @@ class Progress:
 
 def run(scenario_path: str, agents: int | None = None, seed: int | None = None, out: str = "out",
         connect: str | None = None, config_file: str | None = None, mode: str | None = None,
-        start_delays: dict[str, float] | None = None, reverse: bool = False) -> int:
+        start_delays: dict[str, float] | None = None, reverse: bool = False, casebase: str | None = None) -> int:
     """Run one negotiation. ``start_delays`` (seconds per camera) and ``reverse`` start order exist to show
     that neither changes the outcome."""
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
@@ -79,6 +79,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     session_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     negotiation = scenario.spec.negotiation
     extra = _common_args(agents, seed, mode)
+    casebase = casebase if casebase is not None else str(Path(out) / "casebase")
     processes: list[ChildProcess] = []
     agent_processes: dict[str, ChildProcess] = {}
     finals: dict[str, dict] = {}
@@ -98,7 +99,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             for camera in reversed(scenario.cameras) if reverse else scenario.cameras:
                 time.sleep((start_delays or {}).get(camera.id, 0.0))
                 command = vantage_command("agent", "--scenario", scenario_path, "--id", camera.id, "--connect", connect,
-                                          "--session", session_id, *extra)
+                                          "--session", session_id, "--casebase", str(casebase), *extra)
                 agent_processes[camera.id] = ChildProcess(command, camera.id)
                 processes.append(agent_processes[camera.id])
             for process in agent_processes.values():

@@ -187,6 +187,8 @@ def main(out: Path = HERE) -> None:
     write_scenario(out, "learning", "learning.obj", [camera(3, room["low"], room["high"], 0.4)])
     write_scenario(out, "learning_translated", "learning.obj", [camera(3, room["low"], room["high"], 0.4)],
                    scene={"transform": {"translate": [0.8, 0.6, 0.0], "rotate_deg": [0, 0, 0]}})
+    write_scenario(out, "learning_rotated", "learning.obj", [camera(3, room["low"], room["high"], 0.4)],
+                   scene={"transform": {"translate": [0.0, 0.0, 0.0], "rotate_deg": [0, 0, 30]}})
     write_obj(scenes / "cell.obj", cell_scene())
     write_scenario(out, "cell_16cams", "cell.obj", [camera(16, (-2.4, -2.4, 1.0), (2.4, 2.4, 3.0), 0.2)])
     objects, quads = dxf_scene()
