@@ -194,7 +194,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from agents.benchmark import scenario_rows, thesis_row, write
+    from agents.benchmark import learning_rows, scenario_rows, thesis_row, write
 
     root = Path(__file__).resolve().parent
     paths = [Path(p) for p in args.scenarios] or sorted((root / "scenarios").glob("*.yaml"))
@@ -202,8 +202,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     for path in paths:
         rows += scenario_rows(path, progress=lambda line: print(line, file=sys.stderr, flush=True))
     thesis = [row for row in map(thesis_row, paths) if row is not None]
+    learning = ({mode: learning_rows(mode) for mode in ("thesis", "coverage")}
+                if any(path.stem == "learning" for path in paths) else None)
     docs = root / "docs" / "results.md" if args.docs else None
-    write(rows, Path(args.out), docs, thesis)
+    write(rows, Path(args.out), docs, thesis, learning)
     print((Path(args.out) / "bench.md").read_text(), end="")
     return EXIT_OK
 

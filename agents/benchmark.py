@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +26,7 @@ from scene.output import atomic_write
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 COLUMNS = ("scenario", "N", "method", "coverage", "ratio_to_optimum", "global_utility", "messages", "wall_s")
 RANDOM_SEEDS = 20
 
@@ -98,6 +100,49 @@ def thesis_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+LEARNING_VARIANTS = {"exact repeat": "learning", "translated (0.8, 0.6, 0)": "learning_translated",
+                     "rotated 30 deg about z": "learning_rotated"}
+
+
+def _negotiate(name: str, out: Path, casebase: Path, mode: str) -> dict:
+    code = run(str(SCENARIOS / f"{name}.yaml"), out=str(out), casebase=str(casebase), mode=mode)
+    result = json.loads((out / "result.json").read_text())
+    return result | {"exit": code}
+
+
+def _learning_row(case: str, result: dict, fresh: dict | None) -> dict:
+    messages = result["messages"]["total"]
+    return {"case": case, "messages": messages, "coverage": result["coverage"]["all"],
+            "per_agent": " ".join(f"{a['id']}:{sum(a['messages_sent'].values())}" for a in result["agents"]),
+            "fewer": None if fresh is None else 1 - messages / fresh["messages"]["total"],
+            "coverage_without": None if fresh is None else fresh["coverage"]["all"]}
+
+
+def learning_rows(mode: str) -> list[dict]:
+    """The thesis 5.4 experiments: every learned run starts from one run's case base of the original
+    scene and is compared with the same scene negotiated without learning."""
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        learned = folder / "learned"
+        rows.append(_learning_row("no learning", _negotiate("learning", folder / "first", learned, mode), None))
+        for label, name in LEARNING_VARIANTS.items():
+            fresh = _negotiate(name, folder / f"{name}-fresh", folder / f"{name}-empty", mode)
+            shutil.copytree(learned, folder / f"{name}-cases")
+            rows.append(_learning_row(label, _negotiate(name, folder / f"{name}-learned", folder / f"{name}-cases", mode), fresh))
+    return rows
+
+
+def learning_markdown(mode: str, rows: list[dict]) -> str:
+    lines = [f"| {mode} mode | messages | fewer than without | coverage | coverage without | messages per agent |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        fewer = "" if r["fewer"] is None else f"{r['fewer']:.0%}"
+        without = "" if r["coverage_without"] is None else f"{r['coverage_without']:.3f}"
+        lines.append(f"| {r['case']} | {r['messages']} | {fewer} | {r['coverage']:.3f} | {without} | {r['per_agent']} |")
+    return "\n".join(lines) + "\n"
+
+
 def markdown(rows: list[dict]) -> str:
     lines = ["| scenario | N | method | coverage | ratio to optimum | global utility | messages | wall s |",
              "|---|---|---|---|---|---|---|---|"]
@@ -107,7 +152,8 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(rows: list[dict], out: Path, docs: Path | None, thesis: list[dict] | None = None) -> None:
+def write(rows: list[dict], out: Path, docs: Path | None, thesis: list[dict] | None = None,
+          learning: dict[str, list[dict]] | None = None) -> None:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, COLUMNS)
     writer.writeheader()
@@ -117,6 +163,8 @@ def write(rows: list[dict], out: Path, docs: Path | None, thesis: list[dict] | N
     table = markdown(rows)
     if thesis:
         table += THESIS_HEADER + thesis_markdown(thesis)
+    if learning:
+        table += LEARNING_HEADER + "\n".join(learning_markdown(mode, r) for mode, r in learning.items())
     with atomic_write(out / "bench.md") as stream:
         stream.write(table)
     if docs is not None:
@@ -136,6 +184,11 @@ Agents' wall time is the negotiation time; messages count every message in the t
 THESIS_HEADER = """
 Thesis objective (eq 4.4 with the overlap of eq 4.5, no P_c), two-camera scenarios: the exhaustive
 branch-and-bound of `vantage optimum --objective thesis` against scoring every pair at once.
+
+"""
+LEARNING_HEADER = """
+Case-based learning (thesis 5.4, `bench/learning.py`): the learning scene with 3 cameras; each learned
+run starts from the case bases of one run of the original scene.
 
 """
 RESULTS_FOOTER = """
