@@ -24,6 +24,9 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/visibility.py
+	$(BIN)/python bench/bus.py
+	$(BIN)/python bench/scale.py
+	$(BIN)/python bench/learning.py
 
 scenes: $(STAMP)
 	$(BIN)/python scenarios/generate.py

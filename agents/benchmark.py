@@ -92,12 +92,10 @@ def thesis_row(path: Path) -> dict | None:
 
 
 def thesis_markdown(rows: list[dict]) -> str:
-    lines = ["| scenario | thesis optimum | B&B s | pairs scored | all pairs | plain enumeration s | speed-up | agree |",
-             "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['scenario']} | {r['optimum']:.2f} | {r['bnb_s']:.3f} | {r['scored']:,} | {r['pairs']:,} "
-                     f"| {r['plain_s']:.2f} | {r['plain_s'] / r['bnb_s']:.2g}x | {r['agree']} |")
-    return "\n".join(lines) + "\n"
+    return table(["scenario", "thesis optimum", "B&B s", "pairs scored", "all pairs", "plain enumeration s",
+                  "speed-up", "agree"],
+                 [[r["scenario"], f"{r['optimum']:.2f}", f"{r['bnb_s']:.3f}", f"{r['scored']:,}", f"{r['pairs']:,}",
+                   f"{r['plain_s']:.2f}", f"{r['plain_s'] / r['bnb_s']:.2g}x", r["agree"]] for r in rows])
 
 
 LEARNING_VARIANTS = {"exact repeat": "learning", "translated (0.8, 0.6, 0)": "learning_translated",
@@ -134,22 +132,24 @@ def learning_rows(mode: str) -> list[dict]:
 
 
 def learning_markdown(mode: str, rows: list[dict]) -> str:
-    lines = [f"| {mode} mode | messages | fewer than without | coverage | coverage without | messages per agent |",
-             "|---|---|---|---|---|---|"]
-    for r in rows:
-        fewer = "" if r["fewer"] is None else f"{r['fewer']:.0%}"
-        without = "" if r["coverage_without"] is None else f"{r['coverage_without']:.3f}"
-        lines.append(f"| {r['case']} | {r['messages']} | {fewer} | {r['coverage']:.3f} | {without} | {r['per_agent']} |")
+    return table([f"{mode} mode", "messages", "fewer than without", "coverage", "coverage without",
+                  "messages per agent"],
+                 [[r["case"], r["messages"], "" if r["fewer"] is None else f"{r['fewer']:.0%}", f"{r['coverage']:.3f}",
+                   "" if r["coverage_without"] is None else f"{r['coverage_without']:.3f}", r["per_agent"]]
+                  for r in rows])
+
+
+def table(headers: list[str], rows: list[list]) -> str:
+    """A markdown table."""
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
 
 
 def markdown(rows: list[dict]) -> str:
-    lines = ["| scenario | N | method | coverage | ratio to optimum | global utility | messages | wall s |",
-             "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['scenario']} | {r['N']} | {r['method']} | {r['coverage']:.3f} | {r['ratio_to_optimum']:.3f} "
-                     f"| {r['global_utility']:.2f} | {r['messages']} | {r['wall_s']:.2f} |")
-    return "\n".join(lines) + "\n"
+    return table(["scenario", "N", "method", "coverage", "ratio to optimum", "global utility", "messages", "wall s"],
+                 [[r["scenario"], r["N"], r["method"], f"{r['coverage']:.3f}", f"{r['ratio_to_optimum']:.3f}",
+                   f"{r['global_utility']:.2f}", r["messages"], f"{r['wall_s']:.2f}"] for r in rows])
 
 
 def write(rows: list[dict], out: Path, docs: Path | None, thesis: list[dict] | None = None,
