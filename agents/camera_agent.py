@@ -197,6 +197,7 @@ class CameraAgent(AgentBase):
         peer, content = self.model.peer(envelope.sender), envelope.content
         if envelope.type in STATUS_TYPES:
             peer.status[envelope.round] = envelope.type
+            peer.last_status_id = envelope.msg_id
         if envelope.type == "FVL":
             visible = np.zeros(self.model.n_vertices, dtype=bool)
             visible[[v for v in content.visible if v < self.model.n_vertices]] = True
@@ -334,7 +335,7 @@ class CameraAgent(AgentBase):
 
     def _blocked(self, conflicts: set[str], senior: str | None = None) -> None:
         senior = senior or max(sorted(conflicts), key=lambda p: self.model.peer(p).contribution)
-        self.send(senior, NAK(in_reply_to=0, reason="blocked"))
+        self.send(senior, NAK(in_reply_to=self.model.peer(senior).last_status_id, reason="blocked"))
         return None
 
     def _move(self, action: int, utility: float) -> None:
