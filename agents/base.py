@@ -1,8 +1,8 @@
 """The agent base: a fixed lifecycle with hooks, liveness and presence built in.
 
-``start()`` opens the Zenoh session, registers the agent, subscribes to its
-messages, then calls ``on_start``, prints ``READY agent <id>`` and runs the
-loop until ``stop()``; ``on_stop`` runs on the way out, whatever the reason.
+``start()`` opens the Zenoh session, subscribes to its messages, calls
+``on_start``, registers the agent (record and liveliness token), prints
+``READY agent <id>`` and runs the loop until ``stop()``; ``on_stop`` runs on the way out, whatever the reason.
 Messages that arrive before the loop runs wait in the bus inbox, so none is
 lost to a slow start. PINGs are answered here; silent peers are PINGed and,
 after three unanswered PINGs, dropped, as are peers whose liveliness token
@@ -48,6 +48,10 @@ class AgentBase:
     def on_peer_lost(self, peer: str, reason: str) -> None: ...
     def on_stop(self) -> None: ...
 
+    def expects_from(self, peer: str) -> bool:
+        """Whether silence from ``peer`` is suspicious now (it is PINGed only then)."""
+        return True
+
     # ---- fixed lifecycle -------------------------------------------------------------------
     def start(self) -> int:
         exit_on_sigterm()
@@ -55,11 +59,14 @@ class AgentBase:
         with zenoh.open(config) as session:
             self.session = session
             self.bus = MessageBus(session, self.session_id, self.agent_id)
-            record = new_record(self.agent_id, self.session_id, os.getpid(), self.sensor)
-            registration = Registration(session, record)
             presence = PresenceWatcher(session, self.session_id)
+            registration = None
             try:
                 self.on_start()
+                # the token says "ready to negotiate": declared after on_start, so that nobody PINGs an
+                # agent still loading its knowledge base (it could not answer, and would be dropped)
+                record = new_record(self.agent_id, self.session_id, os.getpid(), self.sensor)
+                registration = Registration(session, record)
                 self._running = True
                 print(f"READY agent {self.agent_id}", flush=True)
                 while self._running:
@@ -68,7 +75,8 @@ class AgentBase:
                 self._running = False
                 self.on_stop()
                 presence.close()
-                registration.close()
+                if registration is not None:
+                    registration.close()
                 self.bus.close()
         return self.exit_code
 
@@ -105,13 +113,18 @@ class AgentBase:
                 self.on_peer_joined(event.agent_id)
             elif not event.joined and event.agent_id in self.peers:
                 self._lose(event.agent_id, "liveliness token vanished")
+        # everything that has arrived is taken at once: a message left queued would look like silence
         try:
             envelope = self.bus.inbox.get(timeout=TICK_S)
+            while True:
+                self._receive(envelope, time.monotonic())
+                envelope = self.bus.inbox.get_nowait()
         except queue.Empty:
-            envelope = None
+            pass
         now = time.monotonic()
-        if envelope is not None:
-            self._receive(envelope, now)
+        for peer in self.peers:
+            if not self.expects_from(peer):
+                self.liveness.heard(peer, now)  # quiet is normal now: the clock starts when it is not
         to_ping, to_drop = self.liveness.due(now)
         for peer in to_drop:
             self._lose(peer, "3 PINGs unanswered")

@@ -160,6 +160,16 @@ class CameraAgent(AgentBase):
             self.broadcast(TERM(position=self._position()))
             self._finish(0)
 
+    def expects_from(self, peer: str) -> bool:
+        """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
+        current round, or whose ACK of my final position, has not arrived."""
+        if self.phase == "negotiating":
+            arrived = any(e.sender == peer and e.round == self.round and e.type in STATUS_TYPES for e in self.buffer)
+            return not arrived and not self.model.peer(peer).terminated
+        if self.phase == "finishing":
+            return self.answers.get((peer, self._position_key())) != "ACK"
+        return False
+
     def on_stop(self) -> None:
         if self.action is not None:
             self.mechanism.finish(self.agent_id)
