@@ -38,6 +38,7 @@ class AgentBase:
         self.exit_code = 0
         self._next_msg_id = 0
         self._running = False
+        self.unknown_senders = 0
         self.bus: MessageBus | None = None
 
     # ---- hooks ---------------------------------------------------------------------------
@@ -47,6 +48,14 @@ class AgentBase:
     def on_peer_joined(self, peer: str) -> None: ...
     def on_peer_lost(self, peer: str, reason: str) -> None: ...
     def on_stop(self) -> None: ...
+
+    def accepts_sender(self, sender: str) -> bool:
+        """Whether a message from ``sender``, not (yet) seen as a live peer, is taken."""
+        return True
+
+    def dropped(self) -> dict[str, int]:
+        """Messages dropped so far, by reason."""
+        return self.bus.decoder.counters() | {"unknown_sender": self.unknown_senders}
 
     def expects_from(self, peer: str) -> bool:
         """Whether silence from ``peer`` is suspicious now (it is PINGed only then)."""
@@ -135,6 +144,9 @@ class AgentBase:
 
     def _receive(self, envelope: Envelope, now: float) -> None:
         if envelope.receiver not in (BROADCAST, self.agent_id):
+            return
+        if envelope.sender not in self.peers and not self.accepts_sender(envelope.sender):
+            self.unknown_senders += 1  # well-formed, but from nobody in this negotiation
             return
         if envelope.sender in self.peers:
             self.liveness.heard(envelope.sender, now)

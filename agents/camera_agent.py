@@ -160,6 +160,9 @@ class CameraAgent(AgentBase):
             self.broadcast(TERM(position=self._position()))
             self._finish(0)
 
+    def accepts_sender(self, sender: str) -> bool:
+        return sender in self.expected  # a peer whose token has not reached us yet
+
     def expects_from(self, peer: str) -> bool:
         """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
         current round, or whose ACK of my final position, has not arrived."""
@@ -379,6 +382,7 @@ class CameraAgent(AgentBase):
                 "position": list(self._position()), "target": self.kb.target_name(self.action),
                 "look_at": self.kb.look_at(self.action).tolist(), "action": int(self.action),
                 "expected_utility": float(evaluation.utility[self.action]), "sent": self.bus.sent,
+                "dropped": self.dropped(),
             }), flush=True)
         self.stop(code)
 

@@ -91,7 +91,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             processes.append(bus)
             _ready(bus, 30)
         with zenoh.open(client_config(connect, negotiation.liveness_timeout_s, config_file)) as session:
-            recorder = TraceRecorder(session, session_id)
+            recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
             server = ChildProcess(vantage_command("scene-server", scenario_path, "--connect", connect, "--session",
                                                   session_id, *extra), "scene-server")
             processes.append(server)
@@ -184,9 +184,21 @@ def _result(problem, scenario, agent_processes, finals, messages, converged, ela
             entry |= {"position": e["position"], "target": e["target"], "look_at": e["look_at"],
                       "utility": e["utility"], "adjusted_utility": e["adjusted_utility"]}
         entry["messages_sent"] = dict(sorted(by_agent.get(camera.id, {}).items()))
+        if final is not None:
+            entry["messages_dropped"] = final.get("dropped", {})
         agents.append(entry)
     rounds = max((m["round"] for m in messages), default=0)
     return {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
             "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
             "global_utility": report["global_utility"], "coverage": report["coverage"],
-            "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items()))}}
+            "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
+                         "dropped": _dropped_totals(finals)}}
+
+
+def _dropped_totals(finals: dict) -> dict[str, int]:
+    """Messages the agents dropped (malformed, foreign, oversize, out of order, unknown sender), summed."""
+    totals: dict[str, int] = {}
+    for final in finals.values():
+        for reason, count in (final or {}).get("dropped", {}).items():
+            totals[reason] = totals.get(reason, 0) + count
+    return dict(sorted(totals.items()))

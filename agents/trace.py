@@ -17,10 +17,11 @@ TYPE_ORDER = {kind: k for k, kind in enumerate(("FVL", "ALU", "RNR", "RND", "FP"
 
 
 class TraceRecorder:
-    """Subscribes to every message of a session; keeps the valid ones as wire dicts."""
+    """Subscribes to every message of a session; keeps the valid ones from the session's cameras."""
 
-    def __init__(self, session: zenoh.Session, session_id: str):
+    def __init__(self, session: zenoh.Session, session_id: str, senders: set[str]):
         self.decoder = Decoder(session_id)
+        self.senders = senders
         self.messages: list[dict] = []
         self._lock = threading.Lock()
         self._subscriber = session.declare_subscriber(keys.all_messages(session_id), self._on_sample)
@@ -28,7 +29,7 @@ class TraceRecorder:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         with self._lock:
             envelope = self.decoder.decode(sample.payload.to_bytes())
-            if envelope is not None:
+            if envelope is not None and envelope.sender in self.senders:  # not an intruder's
                 self.messages.append(to_wire(envelope))
 
     def snapshot(self) -> list[dict]:

@@ -1,0 +1,91 @@
+"""Hostile input on the bus: a flood of random, malformed, oversize, foreign-session and unknown-sender
+messages during a run changes nothing but the dropped-message counters."""
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import zenoh
+
+from agents.launch import run
+from conftest import ROOT
+from protocol import keys
+from protocol.codec import encode, to_wire
+from protocol.messages import FVL, Envelope
+from protocol.transport import client_config
+
+SCENARIO = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
+
+
+def hostile_payloads(session_id: str, rng: np.random.Generator):
+    fvl = FVL(position=(0.1, 0.2, 1.0), target="Target1", visible=[1, 2, 3], inspected=[4, 5], utility=99.0)
+    for k in range(3000):
+        yield bytes(rng.integers(0, 256, size=int(rng.integers(1, 400)), dtype=np.uint8))
+    for k in range(3000):
+        wire = to_wire(Envelope(msg_id=k, sender="cam-1", receiver="*", session=session_id, round=0, content=fvl))
+        wire[["msg_id", "type", "content", "round", "receiver"][k % 5]] = ["x", None, 7, -1, {"a": 1}][k % 5]
+        yield json.dumps(wire).encode()
+    for k in range(5):
+        yield b"{" + b" " * (1 << 20) + b"}"
+    for k in range(2000):
+        yield encode(Envelope(msg_id=k, sender="cam-2", receiver="*", session="someone-else", round=0, content=fvl))
+    for k in range(2000):
+        yield encode(Envelope(msg_id=k, sender="intruder", receiver="*", session=session_id, round=k % 5, content=fvl))
+
+
+def flood(endpoint: str, started: threading.Event, stop: threading.Event, ready: threading.Event,
+          counts: list[int]) -> None:
+    rng = np.random.default_rng(17)
+    with zenoh.open(client_config(endpoint)) as session:
+        found = []
+        arrived = threading.Event()
+
+        def on_token(sample):
+            if sample.kind == zenoh.SampleKind.PUT:  # a new run's server, not the end of an old one
+                found.append(keys.session_of(str(sample.key_expr)))
+                arrived.set()
+
+        session.liveliness().declare_subscriber("vantage/*/alive/*", on_token)
+        ready.set()
+        if not arrived.wait(120):
+            return
+        session_id = found[0]
+        started.set()
+        sent = 0
+        while not stop.is_set():  # until the run is over: the negotiation itself takes about a second
+            for payload in hostile_payloads(session_id, rng):
+                if stop.is_set():
+                    break
+                target = "all" if sent % 2 else "cam-1"
+                session.put(f"vantage/{session_id}/msg/{target}/flooder", payload)
+                sent += 1
+        counts.append(sent)
+
+
+def placement(out):
+    result = json.loads((out / "result.json").read_text())
+    return result, [(a["id"], a["position"], a["target"]) for a in result["agents"]]
+
+
+def test_flood_changes_nothing_but_the_counters(router, tmp_path):
+    assert run(SCENARIO, out=str(tmp_path / "clean"), connect=router) == 0
+    _, clean = placement(tmp_path / "clean")
+    started, stop = threading.Event(), threading.Event()
+    ready = threading.Event()
+    counts: list[int] = []
+    flooder = threading.Thread(target=flood, args=(router, started, stop, ready, counts), daemon=True)
+    flooder.start()
+    assert ready.wait(30)  # subscribed before the run starts its scene server
+    try:
+        assert run(SCENARIO, out=str(tmp_path / "flooded"), connect=router) == 0
+    finally:
+        stop.set()
+        flooder.join(30)
+    assert started.is_set() and counts and counts[0] >= 10_000
+    result, flooded = placement(tmp_path / "flooded")
+    assert flooded == clean
+    dropped = result["messages"]["dropped"]
+    assert sum(dropped.values()) >= 10_000
+    assert dropped["malformed"] > 0 and dropped["foreign_session"] > 0 and dropped["oversize"] > 0
+    assert dropped["unknown_sender"] > 0
