@@ -89,3 +89,27 @@ def test_flood_changes_nothing_but_the_counters(router, tmp_path):
     assert sum(dropped.values()) >= 10_000
     assert dropped["malformed"] > 0 and dropped["foreign_session"] > 0 and dropped["oversize"] > 0
     assert dropped["unknown_sender"] > 0
+
+
+def test_two_sessions_on_one_router_stay_apart(router, tmp_path):
+    """Two runs at once through one router, with the same camera ids: each ends where it ends alone, and
+    no agent ever receives a message of the other session."""
+    scenarios = {"a": str(ROOT / "scenarios" / "multi_target_2cams.yaml"), "b": str(ROOT / "scenarios" / "dxf_cell.yaml")}
+    alone = {}
+    for name, scenario in scenarios.items():
+        assert run(scenario, out=str(tmp_path / f"{name}-alone"), connect=router) == 0
+        alone[name] = placement(tmp_path / f"{name}-alone")[1]
+    codes = {}
+    threads = [threading.Thread(target=lambda n=name, s=scenario: codes.__setitem__(
+        n, run(s, out=str(tmp_path / f"{n}-together"), connect=router))) for name, scenario in scenarios.items()]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(300)
+    assert codes == {"a": 0, "b": 0}
+    for name in scenarios:
+        result, together = placement(tmp_path / f"{name}-together")
+        assert together == alone[name]
+        assert all(agent["messages_dropped"]["foreign_session"] == 0 for agent in result["agents"])
+        trace = (tmp_path / f"{name}-together" / "trace.jsonl").read_text().splitlines()
+        assert len({json.loads(line)["session"] for line in trace}) == 1
