@@ -13,6 +13,7 @@ from agents.mental_model import MentalModel
 from scene.candidates import conflict_limit
 from scene.scenario import UtilitySpec
 from scene.types import BoolArray, FloatArray
+from scene.utility import adjusted_utility, conflict_probability
 
 
 @dataclass(frozen=True)
@@ -42,17 +43,6 @@ def conflict_mask(positions: FloatArray, others: FloatArray, spec: UtilitySpec, 
     return np.any(distance < conflict_limit(spec.min_separation, radius, other_radii[None, :]), axis=1)
 
 
-def conflict_probability(positions: FloatArray, others: FloatArray, n_conflicts: np.ndarray, n_live: int,
-                         scale: float) -> FloatArray:
-    """(A,) float: P_c of eq 4.6 for every action, vectorised."""
-    if len(others) == 0:
-        return np.zeros(len(positions))
-    s = np.linalg.norm(positions[:, None, :] - others[None, :, :], axis=2).mean(axis=1) / scale
-    with np.errstate(divide="ignore", invalid="ignore"):
-        far = n_conflicts / (s * max(n_live - 1, 1))
-    return np.clip(np.where(s >= 1.0, far, 1.0 - s), 0.0, 1.0)
-
-
 def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHistory, spec: UtilitySpec,
                      body_radius: float, other_radius: float, n_live: int) -> Evaluation:
     """Every action's expected utility given the others' current intentions.
@@ -68,10 +58,9 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
         utility = 100.0 * (kb.inspected[:, ~covered] @ area[~covered]) / area.sum()
     else:
         shared = kb.visible[:, model.others_visible()].sum(axis=1)
-        overlap = spec.gamma * 100.0 * shared / kb.targets.n_vertices
         n_conflicts = history.conflict_counts(kb.positions, spec.min_separation)
         p_conflict = conflict_probability(kb.positions, others, n_conflicts, n_live, spec.conflict_scale)
-        utility = (1.0 - p_conflict) * (kb.mu - overlap)
+        utility = adjusted_utility(kb.mu, shared, kb.targets, spec.gamma, p_conflict)
     return Evaluation(utility, feasible)
 
 

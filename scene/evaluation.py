@@ -73,7 +73,7 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     agents, global_thesis = [], 0.0
     for (camera, model, counts, t), shared_k, placement in zip(rows, shared, placements):
         mu = float(local_utility(counts, targets, utility_spec.beta))
-        mu_adj = adjusted_utility(mu, int(shared_k), targets, utility_spec.gamma, 0.0)
+        mu_adj = float(adjusted_utility(mu, int(shared_k), targets, utility_spec.gamma, 0.0))
         global_thesis += camera.weight * mu_adj
         agents.append({
             "id": camera.id, "position": list(map(float, placement.position)), "target": placement.target,

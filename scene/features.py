@@ -17,6 +17,7 @@ from scene.model import TargetSet
 from scene.optics import OpticsModel
 from scene.npz import dataclass_to_npz, npz_fields
 from scene.types import BoolArray, FloatArray, PackedBits
+from scene.utility import points
 from scene.visibility import SegmentOccluder
 
 COUNT_NAMES = ("VIS", "FOV", "DOF", "RES", "FOR")
@@ -72,8 +73,7 @@ class FeatureTable:
 
     def local_utility(self, beta: tuple[float, ...]) -> FloatArray:
         """(C, T) float, points: mu of eq 4.3 for every action."""
-        totals = np.array([self.n_vertices] * 3 + [self.n_edges, self.n_faces], dtype=np.float64)
-        return 100.0 * (self.counts / totals) @ np.asarray(beta, dtype=np.float64)
+        return points(self.counts, self.n_vertices, self.n_edges, self.n_faces, beta)
 
     def inspected_matrix(self) -> BoolArray:
         """(C * T, F) bool: inspected facets of action ``c * T + t``."""

@@ -11,28 +11,31 @@ from scene.model import TargetSet
 from scene.types import BoolArray, FloatArray
 
 
-def local_utility(counts: np.ndarray, targets: TargetSet, beta: tuple[float, ...]) -> FloatArray:
-    """mu = 100 sum_k beta_k count_k / total_k; counts (..., 5) as :data:`scene.features.COUNT_NAMES`."""
-    totals = np.array([targets.n_vertices] * 3 + [targets.n_edges, targets.n_faces], dtype=np.float64)
+def points(counts: np.ndarray, n_vertices: int, n_edges: int, n_faces: int, beta: tuple[float, ...]) -> FloatArray:
+    """mu of eq 4.3, 100 sum_k beta_k count_k / total_k; counts (..., 5) as :data:`scene.features.COUNT_NAMES`."""
+    totals = np.array([n_vertices] * 3 + [n_edges, n_faces], dtype=np.float64)
     return 100.0 * (np.asarray(counts, dtype=np.float64) / totals) @ np.asarray(beta, dtype=np.float64)
 
 
-def conflict_probability(mean_separation: float, n_conflicts: int, n_live: int) -> float:
-    """P_c of eq 4.6: N_c / (s (N_total - 1)) if s >= 1 else 1 - s, clipped to [0, 1].
-
-    mean_separation : s, in units of ``conflict_scale``
-    """
-    s = mean_separation
-    if s >= 1.0:
-        value = n_conflicts / (s * max(n_live - 1, 1))
-    else:
-        value = 1.0 - s
-    return float(min(max(value, 0.0), 1.0))
+def local_utility(counts: np.ndarray, targets: TargetSet, beta: tuple[float, ...]) -> FloatArray:
+    return points(counts, targets.n_vertices, targets.n_edges, targets.n_faces, beta)
 
 
-def adjusted_utility(mu: float, shared_visible: int, targets: TargetSet, gamma: float, p_conflict: float) -> float:
-    """mu_adj = (1 - P_c) (mu - gamma 100 V_int / V_total)."""
-    return (1.0 - p_conflict) * (mu - gamma * 100.0 * shared_visible / targets.n_vertices)
+def conflict_probability(positions: FloatArray, others: FloatArray, n_conflicts: np.ndarray, n_live: int,
+                         scale: float) -> FloatArray:
+    """(A,) float: P_c of eq 4.6 for each position (A, 3) against the others' (k, 3):
+    N_c / (s (N_total - 1)) if s >= 1 else 1 - s, clipped to [0, 1]; s = mean distance / ``scale``."""
+    if len(others) == 0:
+        return np.zeros(len(positions))
+    s = np.linalg.norm(positions[:, None, :] - others[None, :, :], axis=2).mean(axis=1) / scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        far = n_conflicts / (s * max(n_live - 1, 1))
+    return np.clip(np.where(s >= 1.0, far, 1.0 - s), 0.0, 1.0)
+
+
+def adjusted_utility(mu, shared_visible, targets: TargetSet, gamma: float, p_conflict):
+    """mu_adj = (1 - P_c) (mu - gamma 100 V_int / V_total); scalars or arrays."""
+    return (1.0 - p_conflict) * (mu - gamma * 100.0 * np.asarray(shared_visible) / targets.n_vertices)
 
 
 def shared_counts(visible: BoolArray) -> np.ndarray:
