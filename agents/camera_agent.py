@@ -179,7 +179,7 @@ class CameraAgent(AgentBase):
 
     # ---- bookkeeping ---------------------------------------------------------------------
     def _live(self) -> list[str]:
-        return sorted(p for p in (self.peers | self.expected) - self.lost if p in self.peers)
+        return sorted(self.peers - self.lost)
 
     def _active(self) -> list[str]:
         return [p for p in self._live() if not self.model.peer(p).terminated]
