@@ -31,17 +31,22 @@ def test_features_csv_rows(cube_scenario, tmp_path, capsys):
             assert row["VIS"] == row["DOF"] == row["RES"] == row["FOR"] == "3"
 
 
-def test_evaluate_hand_placement(factory, tmp_path, capsys):
+def evaluate_cube(factory, tmp_path, capsys, first, second) -> dict:
+    """``vantage evaluate`` of two cameras at the given positions looking at the cube."""
     factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
     scenario = factory.scenario(base_scenario())
     result = tmp_path / "result.json"
-    # one camera in front (sees face y-), one behind (sees face y+): 2 of 6 faces
     result.write_text(json.dumps({"agents": [
-        {"id": "cam-1", "position": [0.0, -5.0, 0.0], "target": "Target1"},
-        {"id": "cam-2", "position": [0.0, 5.0, 0.0], "target": "Target1"}]}))
+        {"id": "cam-1", "position": first, "target": "Target1"},
+        {"id": "cam-2", "position": second, "target": "Target1"}]}))
     capsys.readouterr()
     assert launcher.main(["evaluate", str(scenario), str(result)]) == 0
-    report = json.loads(capsys.readouterr().out)
+    return json.loads(capsys.readouterr().out)
+
+
+def test_evaluate_hand_placement(factory, tmp_path, capsys):
+    # one camera in front (sees face y-), one behind (sees face y+): 2 of 6 faces
+    report = evaluate_cube(factory, tmp_path, capsys, [0.0, -5.0, 0.0], [0.0, 5.0, 0.0])
     assert report["coverage"]["all"] == pytest.approx(2 / 6)
     assert [a["utility"] for a in report["agents"]] == pytest.approx([60.0, 60.0])
     # nothing seen twice: the adjusted utilities equal the local ones, the global is their sum
@@ -49,15 +54,7 @@ def test_evaluate_hand_placement(factory, tmp_path, capsys):
 
 
 def test_evaluate_overlap_is_subtracted(factory, tmp_path, capsys):
-    factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
-    scenario = factory.scenario(base_scenario())
-    result = tmp_path / "result.json"
-    result.write_text(json.dumps({"agents": [
-        {"id": "cam-1", "position": [0.0, -5.0, 0.0], "target": "Target1"},
-        {"id": "cam-2", "position": [0.0, -4.5, 0.0], "target": "Target1"}]}))
-    capsys.readouterr()
-    assert launcher.main(["evaluate", str(scenario), str(result)]) == 0
-    report = json.loads(capsys.readouterr().out)
+    report = evaluate_cube(factory, tmp_path, capsys, [0.0, -5.0, 0.0], [0.0, -4.5, 0.0])
     # both see the same 4 vertices: mu_adj = mu - 100 x 4/8
     for agent in report["agents"]:
         assert agent["adjusted_utility"] == pytest.approx(agent["utility"] - 50.0)
