@@ -68,8 +68,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
-    placements = read_placements(args.result, scenario)
-    print(json.dumps(evaluate(build_problem(scenario), placements), indent=2))
+    problem = build_problem(scenario)
+    placements = read_placements(args.result, scenario, problem.scene.targets.names)
+    print(json.dumps(evaluate(problem, placements), indent=2))
     return EXIT_OK
 
 

@@ -71,7 +71,7 @@ def scenario_rows(path: Path, progress=print) -> list[dict]:
         with tempfile.TemporaryDirectory() as out:
             code = run(str(path), out=out, mode=mode)
             result = json.loads((Path(out) / "result.json").read_text())
-            placements = read_placements(Path(out) / "result.json", scenario)
+            placements = read_placements(Path(out) / "result.json", scenario, problem.scene.targets.names)
         label = f"agents, {mode} mode" + ("" if code == 0 else f" (exit {code})")
         add(label, placements, result["negotiation_time_s"], result["messages"]["total"])
     return rows

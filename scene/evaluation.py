@@ -36,8 +36,8 @@ class _ResultFile(BaseModel):
     agents: list[_AgentEntry]
 
 
-def read_placements(path: str | Path, scenario: Scenario) -> list[Placement]:
-    """The ``agents[].id/position/target`` of a result file, checked against the scenario."""
+def read_placements(path: str | Path, scenario: Scenario, target_names: tuple[str, ...]) -> list[Placement]:
+    """The ``agents[].id/position/target`` of a result file, checked against the scenario and its targets."""
     try:
         result = _ResultFile.model_validate(json.loads(Path(path).read_text(encoding="utf-8")))
     except FileNotFoundError:
@@ -50,6 +50,8 @@ def read_placements(path: str | Path, scenario: Scenario) -> list[Placement]:
     for index, agent in enumerate(result.agents):
         if agent.id not in ids:
             raise InputError(path, f"agents[{index}].id", f"no camera {agent.id!r} in {scenario.path}")
+        if agent.target not in target_names:
+            raise InputError(path, f"agents[{index}].target", f"no target {agent.target!r} in the scene")
     return [Placement(agent.id, agent.position, agent.target) for agent in result.agents]
 
 
@@ -61,7 +63,7 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     rows, visible, inspected = [], [], []
     for index, placement in enumerate(placements):
         if placement.target not in targets.names:
-            raise InputError("(placement)", f"agents[{index}].target", f"no target {placement.target!r} in the scene")
+            raise ValueError(f"placement {index}: no target {placement.target!r} in the scene")
         camera = cameras[placement.camera_id]
         model = problem.model_of(camera)
         t = targets.target_index(placement.target)
