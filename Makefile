@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 SCENARIO ?= scenarios/multi_target_2cams.yaml
 
-.PHONY: run test bench scenes clean
+.PHONY: run test bench scenes picture clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,12 @@ bench: $(STAMP)
 
 scenes: $(STAMP)
 	$(BIN)/python scenarios/generate.py
+
+# docs/negotiation.png, the README's picture: a fresh run (no case base), drawn headless
+picture: $(STAMP)
+	rm -rf out/picture
+	$(BIN)/vantage run scenarios/multi_target_3cams.yaml --out out/picture --rerun save
+	$(BIN)/vantage replay out/picture/trace.jsonl --rrd out/picture/replay.rrd --png docs/negotiation.png
 
 clean:
 	rm -rf out $(VENV)

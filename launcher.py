@@ -137,7 +137,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from agents.launch import run
 
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=args.connect,
-               config_file=args.zenoh_config, mode=args.mode, casebase=args.casebase)
+               config_file=args.zenoh_config, mode=args.mode, casebase=args.casebase, rerun=args.rerun)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -152,6 +152,18 @@ def cmd_trace(args: argparse.Namespace) -> int:
 
     for row in table(read_trace(args.trace)):
         print(row)
+    return EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from viewer.replay import replay
+    from viewer.snapshot import write_png
+
+    log = replay(args.trace, args.rrd, args.scenario, args.agents, args.seed, args.mode)
+    print(f"wrote {args.rrd}: {len(log.intentions)} cameras; open it with: rerun {args.rrd}")
+    if args.png:
+        write_png(log, args.png)
+        print(f"wrote {args.png}")
     return EXIT_OK
 
 
@@ -278,7 +290,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--casebase", help="folder of the agents' case bases (default OUT/casebase)")
     run.add_argument("--connect", help="join this existing router instead of starting one")
     run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
+                     help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
     run.set_defaults(handler=cmd_run)
+
+    replay = commands.add_parser("replay", help="rebuild the rerun recording of a past run from its trace")
+    replay.add_argument("trace", help="trace.jsonl of the run (its result.json beside it names the scenario)")
+    replay.add_argument("--rrd", required=True, help="recording to write")
+    replay.add_argument("--scenario", help="the run's scenario, if no result.json is beside the trace")
+    _overrides(replay)
+    replay.add_argument("--png", help="also write the overview and final camera views as one PNG")
+    replay.set_defaults(handler=cmd_replay)
 
     trace = commands.add_parser("trace", help="print a trace.jsonl as thesis table 5.7")
     trace.add_argument("trace")

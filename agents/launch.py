@@ -22,6 +22,7 @@ from scene.evaluation import Placement, evaluate
 from scene.output import write_json
 from scene.problem import build_problem
 from scene.scenario import load_scenario
+from viewer.recording import LiveView, save_recording, warn
 
 EXIT_OK, EXIT_UNCONVERGED, EXIT_INFRA = 0, 3, 4
 STARTUP_S = 300.0
@@ -71,9 +72,10 @@ class Progress:
 
 def run(scenario_path: str, agents: int | None = None, seed: int | None = None, out: str = "out",
         connect: str | None = None, config_file: str | None = None, mode: str | None = None,
-        start_delays: dict[str, float] | None = None, reverse: bool = False, casebase: str | None = None) -> int:
+        start_delays: dict[str, float] | None = None, reverse: bool = False, casebase: str | None = None,
+        rerun: str = "off") -> int:
     """Run one negotiation. ``start_delays`` (seconds per camera) and ``reverse`` start order exist to show
-    that neither changes the outcome."""
+    that neither changes the outcome; ``rerun`` is off, save (OUT/negotiation.rrd) or spawn (a live viewer)."""
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
     session_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
@@ -83,7 +85,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     processes: list[ChildProcess] = []
     agent_processes: dict[str, ChildProcess] = {}
     finals: dict[str, dict] = {}
-    started = time.monotonic()
+    live_view = None
     try:
         if connect is None:
             connect = free_endpoint()
@@ -92,6 +94,8 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             _ready(bus, 30)
         with zenoh.open(client_config(connect, negotiation.liveness_timeout_s, config_file)) as session:
             recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
+            if rerun == "spawn":
+                live_view = LiveView(problem, session_id)
             server = ChildProcess(vantage_command("scene-server", scenario_path, "--connect", connect, "--session",
                                                   session_id, *extra), "scene-server")
             processes.append(server)
@@ -110,6 +114,8 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             while time.monotonic() < deadline:
                 live = [p for p in agent_processes.values() if p.popen.poll() is None]
                 progress.update(recorder.snapshot(), len(live))
+                if live_view is not None:
+                    live_view.feed(recorder.snapshot())
                 if not live:
                     break
                 time.sleep(0.05)
@@ -119,6 +125,9 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             messages = recorder.snapshot()
             progress.update(messages, 0, final=True)
             recorder.close()
+            if live_view is not None:
+                live_view.feed(messages)
+                live_view.finish()
     except InfrastructureError as error:
         print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
         return EXIT_INFRA
@@ -128,8 +137,14 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     elapsed = time.monotonic() - negotiation_started
     converged = all(f is not None and f["status"] == "final" for f in finals.values())
     result = _result(problem, scenario, agent_processes, finals, messages, converged, elapsed)
+    result["run"] = {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": agents}
     write_trace(Path(out) / "trace.jsonl", messages)
     write_json(Path(out) / "result.json", result)
+    if rerun == "save":
+        try:
+            save_recording(problem, messages, Path(out) / "negotiation.rrd", session_id)
+        except Exception as error:  # the result is written; a viewer problem is only a warning
+            warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
 
 

@@ -79,7 +79,8 @@ def read_trace(path: str | Path) -> list[dict]:
     return messages
 
 
-def _data(message: dict) -> str:
+def message_data(message: dict) -> str:
+    """The data column of table 5.7: position, utility or value, NAK reason."""
     content = message["content"]
     parts = []
     if "position" in content:
@@ -99,7 +100,7 @@ def table(messages: list[dict]) -> list[str]:
     last: dict[tuple[str, str], str] = {}
     line = 0
     for message in ordered(messages):
-        data = _data(message)
+        data = message_data(message)
         key = (message["sender"], message["type"])
         if last.get(key) == data and message["type"] not in ("RNR",):
             continue

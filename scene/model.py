@@ -147,6 +147,12 @@ class SceneModel:
         return np.stack([flat.min(axis=0), flat.max(axis=0)])
 
     @property
+    def triangle_normals(self) -> FloatArray:
+        """(N, 3) float unit normals of ``triangles`` by their winding (zero for a degenerate one)."""
+        normals = np.cross(self.triangles[:, 1] - self.triangles[:, 0], self.triangles[:, 2] - self.triangles[:, 0])
+        return normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+
+    @property
     def diagonal(self) -> float:
         low, high = self.bounds
         return float(np.linalg.norm(high - low))

@@ -109,10 +109,7 @@ def _padded_incident_normals(scene: SceneModel) -> np.ndarray:
     Rows are padded by repeating a normal; D is the largest number of distinct normals (3 at a box
     corner, 1 inside a flat face), which keeps the grazing test cheap.
     """
-    edges_a = scene.triangles[:, 1] - scene.triangles[:, 0]
-    edges_b = scene.triangles[:, 2] - scene.triangles[:, 0]
-    normals = np.cross(edges_a, edges_b)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
+    normals = scene.triangle_normals
     counts = np.diff(scene.incident_offsets)
     vertex = np.repeat(np.arange(len(counts)), counts)
     keys = np.column_stack([vertex, np.round(normals[scene.incident_prims], 6)])

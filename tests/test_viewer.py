@@ -1,0 +1,132 @@
+"""The rerun recording of a negotiation, read back with rerun's own API (no GUI): entity paths and row
+counts match the run; ``vantage replay`` rebuilds the same recording from the trace; a viewer failure is
+only a warning."""
+from __future__ import annotations
+
+import json
+from collections import Counter
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+import launcher
+from agents.launch import run
+from conftest import ROOT
+from scene.model import load_scene
+from scene.scenario import load_scenario
+
+SCENARIO = ROOT / "scenarios" / "multi_target_3cams.yaml"
+
+
+def rows_by_column(path) -> tuple[Counter, dict]:
+    """(entity, component column) -> non-null rows; and each column's non-null rows (lists of instances)."""
+    counts, values = Counter(), {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if ":" not in name:  # row ids and timelines
+                continue
+            column = [v for v in batch.column(name).to_pylist() if v is not None]
+            counts[chunk.entity_path, name] += len(column)
+            values.setdefault((chunk.entity_path, name), []).extend(column)
+    return counts, values
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    out = tmp_path_factory.mktemp("viewer")
+    assert run(str(SCENARIO), out=str(out), seed=5, rerun="save") == 0
+    return out
+
+
+def test_saved_recording_matches_the_run(saved):
+    result = json.loads((saved / "result.json").read_text())
+    trace = (saved / "trace.jsonl").read_text().splitlines()
+    counts, values = rows_by_column(saved / "negotiation.rrd")
+    rounds = result["rounds"] + 1  # rounds 0 .. result["rounds"]
+    for agent in result["agents"]:
+        path = f"/world/agents/{agent['id']}"
+        assert counts[path, "Transform3D:translation"] == rounds  # one frustum pose per agent per round
+        assert counts[path, "Pinhole:image_from_camera"] == 1
+        assert counts[f"{path}/view", "Image:buffer"] == 1  # one view per final camera
+        assert counts[f"/utility/{agent['id']}", "Scalars:scalars"] == rounds
+        # the last pose is the final position
+        assert np.allclose(values[path, "Transform3D:translation"][-1], agent["position"])
+    assert counts["/messages", "TextLog:text"] == len(trace)  # one text row per message
+    texts = values["/messages", "TextLog:text"]
+    assert [t[0].split()[:2] for t in texts] == [[m["type"], m["sender"]] for m in map(json.loads, trace)]
+    assert counts["/utility/global", "Scalars:scalars"] == rounds
+    assert counts["/world/conflicts", "LineStrips3D:strips"] <= rounds
+    scene = load_scene(load_scenario(SCENARIO))
+    for obj in scene.objects:
+        kind = "targets" if obj.is_target else "occluders"
+        assert counts[f"/world/scene/{kind}/{obj.name}", "Mesh3D:vertex_positions"] == (2 if obj.is_target else 1)
+    assert counts["/world/candidates/entry-0", "Points3D:positions"] > 0
+
+
+def test_replay_rebuilds_the_same_recording(saved, tmp_path, capsys):
+    rrd, png = tmp_path / "replay.rrd", tmp_path / "views.png"
+    assert launcher.main(["replay", str(saved / "trace.jsonl"), "--rrd", str(rrd), "--png", str(png)]) == 0
+    original_counts, original = rows_by_column(saved / "negotiation.rrd")
+    replay_counts, replayed = rows_by_column(rrd)
+    assert replay_counts == original_counts
+    for column in ("Transform3D:translation", "TextLog:text", "Scalars:scalars"):
+        keys = [key for key in original if key[1] == column]
+        assert keys and all(original[key] == replayed[key] for key in keys)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_final_view_images_show_the_scene(saved):
+    _, values = rows_by_column(saved / "negotiation.rrd")
+    formats = [rows[0][0] for key, rows in values.items() if key[1] == "Image:format"]
+    assert len(formats) == 3 and all(f["width"] >= 320 and f["height"] >= 240 for f in formats)
+    for key, rows in values.items():
+        if key[1] == "Image:buffer":
+            image = np.asarray(rows[0][0], dtype=np.uint8)
+            assert len(image) == 320 * 240 * 3
+            assert len(np.unique(image)) > 10  # shaded geometry, not an empty frame
+
+
+def test_replay_without_a_scenario_is_one_clear_line(saved, tmp_path, capsys):
+    trace = tmp_path / "trace.jsonl"
+    trace.write_text((saved / "trace.jsonl").read_text())
+    assert launcher.main(["replay", str(trace), "--rrd", str(tmp_path / "x.rrd")]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "--scenario" in error[0] and str(trace) in error[0]
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_a_viewer_failure_is_a_warning(tmp_path, capsys):
+    (tmp_path / "negotiation.rrd").mkdir()  # the recording cannot be written there
+    assert run(str(ROOT / "scenarios" / "cube_two_cameras.yaml"), out=str(tmp_path), rerun="save") == 0
+    assert "warning: rerun viewer disabled" in capsys.readouterr().err
+    assert json.loads((tmp_path / "result.json").read_text())["converged"]
+    assert not list(tmp_path.glob(".negotiation.rrd*"))
+
+
+def test_live_view_logs_what_the_saved_recording_holds(saved, tmp_path, monkeypatch):
+    """The live path, with the spawned viewer replaced by a file sink (the one stand-in of this test)."""
+    import rerun as rr
+
+    from agents.trace import read_trace
+    from scene.problem import build_problem
+    from viewer.recording import LiveView
+
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda stream: stream.save(tmp_path / "live.rrd"))
+    messages = read_trace(saved / "trace.jsonl")
+    view = LiveView(build_problem(load_scenario(SCENARIO, seed=5)), "live")
+    for end in range(0, len(messages) + 1, 7):  # the recorder's list grows while the run goes on
+        view.feed(messages[:end])
+    view.feed(messages)
+    view.finish()
+    assert rows_by_column(tmp_path / "live.rrd")[0] == rows_by_column(saved / "negotiation.rrd")[0]
+
+
+def test_spawn_without_a_display_is_a_warning(tmp_path, capsys, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert run(str(ROOT / "scenarios" / "cube_two_cameras.yaml"), out=str(tmp_path), rerun="spawn") == 0
+    warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
+    assert len(warnings) == 1 and "no display" in warnings[0]

@@ -1,0 +1,98 @@
+"""Where a negotiation's recording goes: a saved ``.rrd`` file, or a live viewer.
+
+The viewer is a spectator: whatever goes wrong here becomes one warning on
+stderr and the run carries on without it (agents are separate processes and
+never wait for it). A saved recording is built from the ordered trace at the
+end of the run, exactly as ``vantage replay`` builds it from ``trace.jsonl``.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+import rerun as rr
+
+from agents.trace import ordered
+from scene.problem import Problem
+from viewer.negotiation import NegotiationLog
+
+APPLICATION_ID = "vantage"
+MODES = ("off", "save", "spawn")
+
+
+def warn(error: BaseException) -> None:
+    first_line = (str(error).strip().splitlines() or [""])[0]
+    print(f"vantage: warning: rerun viewer disabled: {type(error).__name__}: {first_line}", file=sys.stderr)
+
+
+def _viewer_on_path() -> None:
+    """rerun-sdk installs the viewer beside this interpreter; find it there when the venv is not activated."""
+    beside = Path(sys.executable).parent
+    if shutil.which("rerun") is None and (beside / "rerun").exists():
+        os.environ["PATH"] = f"{beside}{os.pathsep}{os.environ.get('PATH', '')}"
+
+
+def save_recording(problem: Problem, messages: list[dict], path: str | Path, recording_id: str) -> NegotiationLog:
+    """Write the recording of a finished negotiation; the file appears complete or not at all."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.partial")
+    stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    try:
+        stream.save(partial)
+        log = NegotiationLog(problem, stream)
+        log.log_scene()
+        for message in ordered(messages):
+            log.add(message)
+        log.finish()
+        stream.flush()
+        stream.disconnect()
+        os.replace(partial, path)
+    finally:
+        partial.unlink(missing_ok=True)
+    return log
+
+
+class LiveView:
+    """Streams a running negotiation to a spawned rerun viewer, messages in arrival order."""
+
+    def __init__(self, problem: Problem, recording_id: str):
+        self._log: NegotiationLog | None = None
+        self._fed = 0
+        try:
+            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+                raise RuntimeError("no display to open a viewer on (DISPLAY is not set): use --rerun save")
+            stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+            _viewer_on_path()
+            stream.spawn()
+            self._log = NegotiationLog(problem, stream)
+            self._log.log_scene()
+        except Exception as error:  # a viewer problem must never stop the run
+            self._disable(error)
+
+    def feed(self, messages: list[dict]) -> None:
+        """``messages`` is the recorder's growing arrival-order list; only the new tail is logged."""
+        if self._log is None:
+            return
+        try:
+            for message in messages[self._fed:]:
+                self._log.add(message)
+            self._fed = len(messages)
+        except Exception as error:
+            self._disable(error)
+
+    def finish(self) -> None:
+        if self._log is None:
+            return
+        try:
+            self._log.finish()
+            self._log.stream.flush()
+            self._log.stream.disconnect()  # the viewer keeps what it got
+        except Exception as error:
+            self._disable(error)
+
+    def _disable(self, error: Exception) -> None:
+        warn(error)
+        self._log = None

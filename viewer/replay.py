@@ -1,0 +1,45 @@
+"""``vantage replay``: the recording of a past run, rebuilt offline from its ``trace.jsonl``.
+
+The trace holds the messages; the scene comes from the scenario the run used,
+named in the ``result.json`` beside the trace (or given with ``--scenario``).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from agents.trace import read_trace
+from scene.errors import InputError
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+from viewer.negotiation import NegotiationLog
+from viewer.recording import save_recording
+
+
+def _run_of(trace_path: Path) -> dict:
+    result_path = trace_path.with_name("result.json")
+    try:
+        result = json.loads(result_path.read_text(encoding="utf-8"))
+        return {"scenario": result["run"]["scenario_file"], "agents": result["run"]["agents_override"],
+                "seed": result["seed"], "mode": result["utility_mode"]}
+    except FileNotFoundError:
+        raise InputError(trace_path, "--scenario", f"no {result_path.name} beside the trace: name the scenario") from None
+    except (OSError, ValueError, KeyError, TypeError):
+        raise InputError(result_path, "run.scenario_file", "missing or unreadable: name the scenario") from None
+
+
+def replay(trace: str, rrd: str, scenario: str | None = None, agents: int | None = None, seed: int | None = None,
+           mode: str | None = None) -> NegotiationLog:
+    """Write ``rrd`` from a trace; the run's settings come from its result file unless a scenario is given."""
+    trace_path = Path(trace)
+    messages = read_trace(trace_path)
+    if scenario is None:
+        run = _run_of(trace_path)
+        scenario, agents = run["scenario"], run["agents"]
+        seed, mode = (seed if seed is not None else run["seed"]), (mode or run["mode"])
+    problem = build_problem(load_scenario(scenario, agents=agents, seed=seed, mode=mode))
+    unknown = sorted({m["sender"] for m in messages} - {camera.id for camera in problem.scenario.cameras})
+    if unknown:
+        raise InputError(trace_path, "sender", f"camera {unknown[0]!r} is not in {scenario}")
+    session = messages[0]["session"] if messages else "replay"
+    return save_recording(problem, messages, rrd, session)
