@@ -19,10 +19,11 @@ import zenoh
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.messages import ACK, BROADCAST, PING, Envelope
-from protocol.transport import client_config, exit_on_sigterm
+from protocol.transport import RouterWatch, client_config, exit_on_sigterm
 from registry.registry import PresenceWatcher, Registration, new_record
 
 TICK_S = 0.02
+EXIT_ROUTER_LOST = 4
 
 
 class AgentBase:
@@ -49,6 +50,10 @@ class AgentBase:
     def on_peer_lost(self, peer: str, reason: str) -> None: ...
     def on_stop(self) -> None: ...
 
+    def on_router_lost(self) -> None:
+        """The router has been gone for a liveness timeout: nothing can be negotiated any more."""
+        self.stop(EXIT_ROUTER_LOST)
+
     def accepts_sender(self, sender: str) -> bool:
         """Whether a message from ``sender``, not (yet) seen as a live peer, is taken."""
         return True
@@ -68,6 +73,7 @@ class AgentBase:
         with zenoh.open(config) as session:
             self.session = session
             self.bus = MessageBus(session, self.session_id, self.agent_id)
+            self.router = RouterWatch(session, self.liveness.timeout_s)
             presence = PresenceWatcher(session, self.session_id)
             registration = None
             try:
@@ -109,7 +115,13 @@ class AgentBase:
     # ---- the loop --------------------------------------------------------------------------
     def _step(self, presence: PresenceWatcher) -> None:
         now = time.monotonic()
-        while True:
+        if self.router.lost(now):
+            # stdout, like READY and FINAL: the launcher reads it and says it once for everyone
+            print(f"ROUTER-LOST agent {self.agent_id}: no router at {self.connect}", flush=True)
+            self.on_router_lost()
+            return
+        # without a router every peer's token vanishes at once: that is the router's loss, not theirs
+        while not presence.events.empty() and self.router.connected():
             try:
                 event = presence.events.get_nowait()
             except queue.Empty:
@@ -134,7 +146,7 @@ class AgentBase:
         for peer in self.peers:
             if not self.expects_from(peer):
                 self.liveness.heard(peer, now)  # quiet is normal now: the clock starts when it is not
-        to_ping, to_drop = self.liveness.due(now)
+        to_ping, to_drop = self.liveness.due(now) if self.router.connected() else ([], [])
         for peer in to_drop:
             self._lose(peer, "3 PINGs unanswered")
         for peer in to_ping:

@@ -35,8 +35,8 @@ from casebase.signature import Signature, signature_of
 from casebase.store import Case, CaseBase
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.action_history import ActionHistory
-from agents.base import AgentBase
-from agents.decision import Evaluation, confidence, evaluate_actions
+from agents.base import EXIT_ROUTER_LOST, AgentBase
+from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, TERM, Envelope
@@ -101,6 +101,7 @@ class CameraAgent(AgentBase):
     def on_start(self) -> None:
         client = SceneClient(self.session, self.session_id)
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
+        self.peer_kbs = self._peer_tables(client) if self.spec.mode == "coverage" else {}
         self.model = MentalModel(self.kb.targets.n_vertices, self.kb.targets.n_faces)
         self.initial_action = self._recall()
         self.waiting_since = time.monotonic()
@@ -118,6 +119,14 @@ class CameraAgent(AgentBase):
         action = int(same_target[np.argmin(distance)])
         print(f"RECALL {self.agent_id} case at {list(found.case.position)} -> {self._format(action)}", flush=True)
         return action
+
+    def _peer_tables(self, client: SceneClient) -> dict[str, KnowledgeBase]:
+        """The action table of every peer, for pair moves: a peer of my camera entry has mine."""
+        tables = {self.camera.entry: self.kb}
+        for camera in self.scenario.cameras:
+            if camera.entry not in tables:
+                tables[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec.beta)
+        return {c.id: tables[c.entry] for c in self.scenario.cameras if c.id != self.camera.id}
 
     def _format(self, action: int) -> str:
         return f"{[round(float(v), 4) for v in self.kb.positions[action]]} looking at {self.kb.target_name(action)}"
@@ -172,6 +181,9 @@ class CameraAgent(AgentBase):
         if self.phase == "finishing":
             return self.answers.get((peer, self._position_key())) != "ACK"
         return False
+
+    def on_router_lost(self) -> None:
+        self._finish(EXIT_ROUTER_LOST)  # the best arrangement so far, for the launcher to write
 
     def on_stop(self) -> None:
         if self.action is not None:
@@ -299,9 +311,18 @@ class CameraAgent(AgentBase):
         conflicts = self._conflicts()
         self.history.note_conflicts(conflicts)
         move = self._resolve(conflicts, best) if conflicts else None
-        if not conflicts and (self.forced or self._designated_mover() == self.agent_id) and best is not None:
+        mover = self._designated_mover()
+        # pair moves only where no agent alone can gain: at a (unilateral) equilibrium, or when mine was the bid
+        pair = self._pair_move() if not conflicts and gain <= self.spec.phi and mover in (None, self.agent_id) else None
+        if not conflicts and (self.forced or mover == self.agent_id) and best is not None:
             if self.forced or gain > self.spec.phi:
                 move = best
+            elif pair is not None:
+                print(f"PAIR {self.agent_id} -> {self._format(pair.action)}, then {pair.peer} "
+                      f"-> {pair.peer_action}: +{pair.gain:.3f}", flush=True)
+                move = pair.action
+        if pair is not None:
+            gain = pair.gain
         self.forced = False
         self.last_conflicts = conflicts
         if move is not None and move != self.action:
@@ -311,6 +332,15 @@ class CameraAgent(AgentBase):
                              contribution=self._contribution(current), gain=gain), Status("ALU", gain))
         else:
             self._status(FP(position=self._position()), Status("FP"))
+
+    def _pair_move(self) -> PairMove | None:
+        """Coverage mode, when no move of mine alone gains: a joint move with one peer that would."""
+        if not self.peer_kbs:
+            return None
+        live = {p: table for p, table in self.peer_kbs.items() if p in self._active()}
+        pair = best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
+                              self.radius_of)
+        return pair if pair is not None and pair.gain > self.spec.phi else None
 
     def _conflicts(self) -> set[str]:
         mine = self.kb.positions[self.action]

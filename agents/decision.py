@@ -53,15 +53,101 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     others = model.positions()
     feasible = ~conflict_mask(kb.positions, others, spec, body_radius, np.full(len(others), other_radius))
     if spec.mode == "coverage":
-        covered = model.others_inspected()
         area = kb.targets.face_areas
-        utility = 100.0 * (kb.inspected[:, ~covered] @ area[~covered]) / area.sum()
+        utility = 100.0 * (kb.inspected_rows @ np.where(model.others_inspected(), 0.0, area)) / area.sum()
     else:
-        shared = kb.visible[:, model.others_visible()].sum(axis=1)
+        shared = np.rint(kb.visible_rows @ model.others_visible().astype(np.float64)).astype(np.int64)
         n_conflicts = history.conflict_counts(kb.positions, spec.min_separation)
         p_conflict = conflict_probability(kb.positions, others, n_conflicts, n_live, spec.conflict_scale)
         utility = adjusted_utility(kb.mu, shared, kb.targets, spec.gamma, p_conflict)
     return Evaluation(utility, feasible)
+
+
+PAIR_SHORTLIST = 64
+"""Actions of each of the two agents considered for a pair move: the best by their own marginal area."""
+
+
+@dataclass(frozen=True)
+class PairMove:
+    """Move to ``action`` because ``peer``'s best answer to it, ``peer_action``, then lifts the coverage
+    of the two together by ``gain`` points above what they cover now."""
+
+    action: int
+    peer: str
+    peer_action: int
+    gain: float
+
+
+def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs: dict[str, KnowledgeBase],
+                   spec: UtilitySpec, radius: float, radius_of: dict[str, float]) -> PairMove | None:
+    """Coverage mode's way out of a Nash equilibrium: the best joint re-choice of this agent and one peer,
+    everyone else fixed (each pair of shortlisted actions, conflicts excluded). ``peer_kbs`` holds the
+    action tables of the peers this agent can plan for.
+
+    A move to ``action`` alone lowers the coverage, but the peer's best response then beats the old
+    pair by ``gain``: as that response's gain exceeds this agent's gain of moving back, the peer moves
+    next and every two moves raise the coverage by more than phi, so the negotiation still ends.
+    """
+    intentions = model.intentions()
+    names = list(intentions)
+    partners = [p for p in sorted(peer_kbs) if p in intentions]
+    if not partners:
+        return None
+    area = kb.targets.face_areas
+    scale = 100.0 / area.sum()
+    positions = np.array([intentions[n].position for n in names])
+    radii = np.array([radius_of.get(n, 0.0) for n in names])
+    inspected_by = np.array([intentions[n].inspected for n in names])
+    column = {n: k for k, n in enumerate(names)}
+    # free_area[k]: the area nobody but partner k (and this agent) covers, (P, F)
+    counts = inspected_by.sum(axis=0)
+    free_area = np.where((counts[None, :] - inspected_by) > 0, 0.0, area[None, :])
+    tables = _PartnerTables(positions, radii, free_area, spec)
+    best: PairMove | None = None
+    for peer in partners:
+        k = column[peer]
+        mine = tables.shortlist(kb, radius, k)
+        theirs = tables.shortlist(peer_kbs[peer], radius_of.get(peer, 0.0), k)
+        if len(mine) == 0 or len(theirs) == 0:
+            continue
+        free = free_area[k]
+        a, b = kb.inspected[mine].astype(np.float64), peer_kbs[peer].inspected[theirs].astype(np.float64)
+        together = (a @ free)[:, None] + (b @ free)[None, :] - (a * free) @ b.T
+        apart = np.linalg.norm(kb.positions[mine][:, None] - peer_kbs[peer].positions[theirs][None, :], axis=2)
+        together[apart < conflict_limit(spec.min_separation, radius, radius_of.get(peer, 0.0))] = -np.inf
+        i, j = np.unravel_index(int(np.argmax(together)), together.shape)
+        gain = scale * (together[i, j] - free[kb.inspected[current] | inspected_by[k]].sum())
+        if mine[i] != current and (best is None or gain > best.gain):
+            best = PairMove(int(mine[i]), peer, int(theirs[j]), float(gain))
+    return best
+
+
+class _PartnerTables:
+    """Per action table: the free area each action adds for every partner, and its conflicts with the
+    others, computed once for all partners (the peers of one camera entry share one table)."""
+
+    def __init__(self, positions: FloatArray, radii: FloatArray, free_area: FloatArray, spec: UtilitySpec):
+        self.positions, self.radii, self.free_area, self.spec = positions, radii, free_area, spec
+        self._cache: dict[tuple[int, float], tuple[FloatArray, BoolArray]] = {}
+
+    def _values(self, kb: KnowledgeBase, radius: float) -> tuple[FloatArray, BoolArray]:
+        key = (id(kb), radius)
+        if key not in self._cache:
+            added = kb.inspected_rows @ self.free_area.T  # (A, P)
+            distance = np.linalg.norm(kb.positions[:, None, :] - self.positions[None, :, :], axis=2)
+            blocked = distance < conflict_limit(self.spec.min_separation, radius, self.radii[None, :])
+            self._cache[key] = (added, blocked)
+        return self._cache[key]
+
+    def shortlist(self, kb: KnowledgeBase, radius: float, partner: int) -> np.ndarray:
+        """Ids of the PAIR_SHORTLIST actions clear of everyone but the partner that alone add the most
+        free area (ties: lowest id)."""
+        added, blocked = self._values(kb, radius)
+        value = added[:, partner].copy()
+        others_blocked = blocked.sum(axis=1) - blocked[:, partner]
+        value[others_blocked > 0] = -np.inf
+        order = np.argsort(-value, kind="stable")[:PAIR_SHORTLIST]
+        return order[np.isfinite(value[order])]
 
 
 def confidence(own: float, alpha: float, others: list[float], epsilon: float) -> str:

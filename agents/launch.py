@@ -17,7 +17,7 @@ import zenoh
 
 from agents.process import ChildProcess, vantage_command
 from agents.trace import TraceRecorder, counts, write_trace
-from protocol.transport import client_config, free_endpoint
+from protocol.transport import RouterWatch, client_config, free_endpoint
 from scene.evaluation import Placement, evaluate
 from scene.output import write_json
 from scene.problem import build_problem
@@ -86,6 +86,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     agent_processes: dict[str, ChildProcess] = {}
     finals: dict[str, dict] = {}
     live_view = None
+    router_lost = False
     try:
         if connect is None:
             connect = free_endpoint()
@@ -110,6 +111,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
                 _ready(process, STARTUP_S)
             negotiation_started = time.monotonic()
             progress = Progress(problem)
+            router = RouterWatch(session, negotiation.liveness_timeout_s)
             deadline = negotiation_started + negotiation.timeout_s + 30.0
             while time.monotonic() < deadline:
                 live = [p for p in agent_processes.values() if p.popen.poll() is None]
@@ -118,10 +120,17 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
                     live_view.feed(recorder.snapshot())
                 if not live:
                     break
+                if not router_lost and router.lost(time.monotonic()):
+                    router_lost = True
+                    print(f"vantage: error: lost the router at {connect}; writing the best arrangement so far",
+                          file=sys.stderr, flush=True)
+                    # the agents noticed too, as long ago, and report what they hold as they stop
+                    deadline = min(deadline, time.monotonic() + negotiation.liveness_timeout_s)
                 time.sleep(0.05)
             for name, process in agent_processes.items():
-                finals[name] = _final_line(process)
-            _await_trace(recorder, finals)
+                finals[name] = _final_line(process, 0.2 if router_lost else 5.0)
+            if not router_lost:
+                _await_trace(recorder, finals)
             messages = recorder.snapshot()
             progress.update(messages, 0, final=True)
             recorder.close()
@@ -140,6 +149,8 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     result["run"] = {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": agents}
     write_trace(Path(out) / "trace.jsonl", messages)
     write_json(Path(out) / "result.json", result)
+    if router_lost:
+        return EXIT_INFRA
     if rerun == "save":
         try:
             save_recording(problem, messages, Path(out) / "negotiation.rrd", session_id)
@@ -155,9 +166,9 @@ def _ready(process: ChildProcess, timeout_s: float) -> None:
         raise InfrastructureError(str(error)) from None
 
 
-def _final_line(process: ChildProcess) -> dict | None:
+def _final_line(process: ChildProcess, timeout_s: float) -> dict | None:
     try:
-        return json.loads(process.wait_for("FINAL ", 5.0)[len("FINAL "):])
+        return json.loads(process.wait_for("FINAL ", timeout_s)[len("FINAL "):])
     except (TimeoutError, RuntimeError, ValueError):
         return None
 

@@ -58,3 +58,28 @@ def exit_on_sigterm(code: int = 0) -> None:
     declared hangs (zenoh's callback threads are not daemons).
     """
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(code))
+
+
+class RouterWatch:
+    """Notices that a client session has lost its router: no router connected for ``timeout_s``.
+
+    Zenoh clients reconnect silently, so without this a process whose router died would wait forever.
+    """
+
+    CHECK_EVERY_S = 0.2
+
+    def __init__(self, session: zenoh.Session, timeout_s: float):
+        self.session, self.timeout_s = session, timeout_s
+        self._last_seen: float | None = None
+        self._last_check = -float("inf")
+
+    def connected(self) -> bool:
+        """Whether a router is connected right now."""
+        return bool(self.session.info.routers_zid())
+
+    def lost(self, now: float) -> bool:
+        if now - self._last_check >= self.CHECK_EVERY_S:
+            self._last_check = now
+            if self.connected() or self._last_seen is None:
+                self._last_seen = now
+        return now - self._last_seen > self.timeout_s

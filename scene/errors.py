@@ -11,10 +11,15 @@ class InputError(Exception):
     """
 
     def __init__(self, file: str | Path, field: str, problem: str):
-        self.file = str(file)
-        self.field = field
-        self.problem = " ".join(str(problem).split())
+        self.file = _printable(str(file))
+        self.field = _printable(field)
+        self.problem = _printable(" ".join(str(problem).split()))
         super().__init__(self.line())
 
     def line(self) -> str:
         return f"{self.file}: {self.field}: {self.problem}"
+
+
+def _printable(text: str) -> str:
+    """Bytes from a corrupt file (control characters, undecodable surrogates) as escapes: one printable line."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)

@@ -75,9 +75,17 @@ def read_dxf(path: Path) -> list[RawObject]:
     import ezdxf
 
     try:
-        document = ezdxf.readfile(str(path))
-    except (OSError, ezdxf.DXFError) as error:
-        raise InputError(path, "(file)", f"not a readable DXF file: {error}") from None
+        layers = _dxf_faces_by_layer(ezdxf.readfile(str(path)))
+    except Exception as error:  # ezdxf raises ValueError, IndexError, ... for corrupt files, not only DXFError
+        raise InputError(path, "(file)", f"not a readable DXF file: {type(error).__name__}: {error}") from None
+    objects = []
+    for name, triangles in layers.items():
+        corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3)
+        objects.append(RawObject(name, corners, np.arange(len(corners)).reshape(-1, 3)))
+    return objects
+
+
+def _dxf_faces_by_layer(document) -> dict[str, list[list[tuple[float, float, float]]]]:
     layers: dict[str, list[list[tuple[float, float, float]]]] = {}
     for face in document.modelspace().query("3DFACE"):
         corners = [tuple(face.dxf.get(f"vtx{k}")) for k in range(4)]
@@ -85,11 +93,7 @@ def read_dxf(path: Path) -> list[RawObject]:
         if not np.allclose(corners[3], corners[2]):
             triangles.append([corners[0], corners[2], corners[3]])
         layers.setdefault(face.dxf.layer, []).extend(triangles)
-    objects = []
-    for name, triangles in layers.items():
-        corners = np.asarray(triangles, dtype=np.float64).reshape(-1, 3)
-        objects.append(RawObject(name, corners, np.arange(len(corners)).reshape(-1, 3)))
-    return objects
+    return layers
 
 
 def read_trimesh_scene(path: Path) -> list[RawObject]:
@@ -141,9 +145,16 @@ def read_scene_file(path: str | Path) -> list[RawObject]:
 
 
 def check_object(path: Path, obj: RawObject) -> None:
-    """Reject empty objects and non-finite coordinates."""
+    """Reject empty objects, faces that name missing vertices and non-finite coordinates."""
     if len(obj.faces) == 0:
         raise InputError(path, f"object {obj.name}", "mesh is empty (no faces)")
+    faces = np.asarray(obj.faces)
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise InputError(path, f"object {obj.name}", f"faces are not triangles (shape {faces.shape})")
+    outside = (faces < 0) | (faces >= len(obj.vertices))
+    if outside.any():
+        face = int(np.argmax(outside.any(axis=1)))
+        raise InputError(path, f"object {obj.name}", f"face {face} refers to a missing vertex")
     bad = ~np.isfinite(obj.vertices).all(axis=1)
     if bad.any():
         raise InputError(path, f"object {obj.name}", f"vertex {int(np.argmax(bad))} is not finite (NaN or inf)")
