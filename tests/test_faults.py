@@ -4,17 +4,26 @@ from __future__ import annotations
 import json
 import os
 import signal
+import threading
 import time
 
+import psutil
 import yaml
 import zenoh
 
 from agents.process import ChildProcess, vantage_command
 from conftest import ROOT
 from protocol.transport import client_config, free_endpoint
-from registry.registry import list_agents
 
 LIVENESS_S = 2.0
+
+
+def _agent_pid(launcher: ChildProcess, camera_id: str) -> int:
+    for child in psutil.Process(launcher.pid).children(recursive=True):
+        command = child.cmdline()
+        if "agent" in command and camera_id in command:
+            return child.pid
+    raise LookupError(camera_id)
 
 
 def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
@@ -31,13 +40,24 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
         run = ChildProcess(vantage_command("run", str(scenario), "--connect", endpoint, "--out", str(tmp_path / "out")),
                            "run", stderr=(tmp_path / "stderr").open("w"))
         with zenoh.open(client_config(endpoint)) as session:
+            senders, stopped = set(), threading.Event()
+
+            def on_message(sample):
+                wire = json.loads(sample.payload.to_bytes())
+                if wire["type"] != "FVL":
+                    return
+                senders.add(wire["sender"])
+                if wire["sender"] == "cam-2" and not stopped.is_set():
+                    # hold cam-2 right after its first status: round 1 cannot complete before the router goes
+                    os.kill(_agent_pid(run, "cam-2"), signal.SIGSTOP)
+                    stopped.set()
+
+            subscriber = session.declare_subscriber("vantage/*/msg/**", on_message)
             deadline = time.monotonic() + 120
-            agents = []
-            while len(agents) < 2 and time.monotonic() < deadline:
-                agents = list_agents(session, timeout_s=0.5)
-            assert len(agents) == 2
-            # hold cam-2, so that the negotiation cannot end before the router goes
-            os.kill(agents[1].pid, signal.SIGSTOP)
+            while not (stopped.is_set() and "cam-1" in senders) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            subscriber.undeclare()
+            assert stopped.is_set() and "cam-1" in senders
         bus.stop()
         gone = time.monotonic()
         code = run.popen.wait(3 * LIVENESS_S + 10.0)
