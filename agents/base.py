@@ -14,10 +14,12 @@ import os
 import queue
 import time
 
+import numpy as np
 import zenoh
 
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
+from protocol.faults import LinkFaults
 from protocol.messages import ACK, BROADCAST, PING, Envelope
 from protocol.transport import RouterWatch, client_config, exit_on_sigterm
 from registry.registry import PresenceWatcher, Registration, new_record
@@ -28,7 +30,8 @@ EXIT_ROUTER_LOST = 4
 
 class AgentBase:
     def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
-                 lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None):
+                 lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
+                 faults: LinkFaults | None = None, fault_rng: np.random.Generator | None = None):
         self.agent_id, self.session_id, self.connect = agent_id, session_id, connect
         self.lease_s = lease_s if lease_s is not None else liveness_timeout_s
         self.config_file = config_file
@@ -41,6 +44,10 @@ class AgentBase:
         self._running = False
         self.unknown_senders = 0
         self.bus: MessageBus | None = None
+        self.faults, self.fault_rng = faults, fault_rng
+        self.retransmit_s = liveness_timeout_s / 4
+        self._progress = (0, 0.0)
+        """(round, when it began): a round that lasts retransmit_s makes this agent send its recent messages again."""
 
     # ---- hooks ---------------------------------------------------------------------------
     def on_start(self) -> None: ...
@@ -72,7 +79,7 @@ class AgentBase:
         config = client_config(self.connect, self.lease_s, self.config_file)
         with zenoh.open(config) as session:
             self.session = session
-            self.bus = MessageBus(session, self.session_id, self.agent_id)
+            self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_rng)
             self.router = RouterWatch(session, self.liveness.timeout_s)
             presence = PresenceWatcher(session, self.session_id)
             registration = None
@@ -106,7 +113,7 @@ class AgentBase:
                             session=self.session_id, round=self.round if round_ is None else round_,
                             content=content)
         self._next_msg_id += 1
-        self.bus.send(envelope)
+        self.bus.send(envelope, epoch=self.round)
         return envelope
 
     def broadcast(self, content) -> Envelope:
@@ -146,6 +153,7 @@ class AgentBase:
         for peer in self.peers:
             if not self.expects_from(peer):
                 self.liveness.heard(peer, now)  # quiet is normal now: the clock starts when it is not
+        self._retransmit_if_stalled(now)
         to_ping, to_drop = self.liveness.due(now) if self.router.connected() else ([], [])
         for peer in to_drop:
             self._lose(peer, "3 PINGs unanswered")
@@ -153,6 +161,15 @@ class AgentBase:
             if peer in self.peers:
                 self.send(peer, PING())
         self.on_tick(now)
+
+    def _retransmit_if_stalled(self, now: float) -> None:
+        """A round that does not end may wait for a message a peer lost: send the recent ones again."""
+        round_, since = self._progress
+        if round_ != self.round:
+            self._progress = (self.round, now)
+        elif now - since > self.retransmit_s:
+            self.bus.resend_recent()
+            self._progress = (self.round, now)
 
     def _receive(self, envelope: Envelope, now: float) -> None:
         if envelope.receiver not in (BROADCAST, self.agent_id):

@@ -39,6 +39,7 @@ from agents.base import EXIT_ROUTER_LOST, AgentBase
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
+from protocol.faults import LinkFaults
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, TERM, Envelope
 from scene.candidates import conflict
 from scene.client import SceneClient
@@ -48,6 +49,7 @@ from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario, load_scenario
 
 START_TIMEOUT_S = 30.0
+FAULT_STREAM = 1
 STATUS_TYPES = ("FVL", "ALU", "FP", "TERM")
 
 
@@ -66,10 +68,12 @@ class CameraAgent(AgentBase):
         sensor = {"entry": camera.entry, "fov_deg": round(math.degrees(optics.fov_full_angle), 3),
                   "focus_m": [round(optics.near, 3), round(optics.far, 3)], "body_radius": camera.body_radius,
                   "weight": camera.weight}
-        super().__init__(camera.id, session_id, connect, negotiation.liveness_timeout_s, sensor=sensor,
-                         config_file=config_file)
-        self.scenario, self.camera, self.spec = scenario, camera, scenario.utility
         ids = [c.id for c in scenario.cameras]
+        # message faults come from their own stream of the seed: injecting them leaves alpha and seniority as they are
+        super().__init__(camera.id, session_id, connect, negotiation.liveness_timeout_s, sensor=sensor,
+                         config_file=config_file, faults=LinkFaults.from_scenario(scenario.spec.faults),
+                         fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]))
+        self.scenario, self.camera, self.spec = scenario, camera, scenario.utility
         self.expected = set(ids) - {camera.id}
         self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
         self.rng = np.random.default_rng([scenario.seed, ids.index(camera.id)])

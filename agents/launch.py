@@ -16,6 +16,7 @@ import numpy as np
 import zenoh
 
 from agents.process import ChildProcess, vantage_command
+from agents.process_faults import ProcessFaults
 from agents.trace import TraceRecorder, counts, write_trace
 from protocol.transport import RouterWatch, client_config, free_endpoint
 from scene.evaluation import Placement, evaluate
@@ -97,10 +98,17 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
             if rerun == "spawn":
                 live_view = LiveView(problem, session_id)
-            server = ChildProcess(vantage_command("scene-server", scenario_path, "--connect", connect, "--session",
-                                                  session_id, *extra), "scene-server")
-            processes.append(server)
-            _ready(server, STARTUP_S)
+            server_command = vantage_command("scene-server", scenario_path, "--connect", connect, "--session",
+                                             session_id, *extra)
+            servers = [ChildProcess(server_command, "scene-server")]
+            processes.append(servers[0])
+            _ready(servers[0], STARTUP_S)
+
+            def restart_server() -> None:
+                servers[-1].stop()
+                servers.append(ChildProcess(server_command, "scene-server"))
+                processes.append(servers[-1])
+                _ready(servers[-1], STARTUP_S)
             for camera in reversed(scenario.cameras) if reverse else scenario.cameras:
                 time.sleep((start_delays or {}).get(camera.id, 0.0))
                 command = vantage_command("agent", "--scenario", scenario_path, "--id", camera.id, "--connect", connect,
@@ -112,6 +120,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             negotiation_started = time.monotonic()
             progress = Progress(problem)
             router = RouterWatch(session, negotiation.liveness_timeout_s)
+            faults = ProcessFaults(scenario.spec.faults, agent_processes, restart_server)
             deadline = negotiation_started + negotiation.timeout_s + 30.0
             while time.monotonic() < deadline:
                 live = [p for p in agent_processes.values() if p.popen.poll() is None]
@@ -120,6 +129,8 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
                     live_view.feed(recorder.snapshot())
                 if not live:
                     break
+                faults.fire(max((m["round"] for m in recorder.snapshot()), default=0),
+                            time.monotonic() - negotiation_started)
                 if not router_lost and router.lost(time.monotonic()):
                     router_lost = True
                     print(f"vantage: error: lost the router at {connect}; writing the best arrangement so far",
@@ -144,7 +155,9 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
         for process in reversed(processes):
             process.stop()
     elapsed = time.monotonic() - negotiation_started
-    converged = all(f is not None and f["status"] == "final" for f in finals.values())
+    # the survivors converged: every agent that did not fail reached its final position
+    survivors = [f for f in finals.values() if f is not None]
+    converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
     result = _result(problem, scenario, agent_processes, finals, messages, converged, elapsed)
     result["run"] = {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": agents}
     write_trace(Path(out) / "trace.jsonl", messages)
@@ -181,22 +194,10 @@ def _await_trace(recorder: TraceRecorder, finals: dict, timeout_s: float = 3.0) 
         time.sleep(0.02)
 
 
-def _placement_of(camera_id: str, final: dict | None, messages: list[dict]) -> Placement | None:
-    if final is not None:
-        return Placement(camera_id, tuple(final["position"]), final["target"])
-    fvls = [m for m in messages if m["sender"] == camera_id and m["type"] == "FVL"]
-    if not fvls:
-        return None
-    content = fvls[-1]["content"]
-    return Placement(camera_id, tuple(content["position"]), content["target"])
-
-
 def _result(problem, scenario, agent_processes, finals, messages, converged, elapsed) -> dict:
-    placements = {}
-    for camera in scenario.cameras:
-        placement = _placement_of(camera.id, finals.get(camera.id), messages)
-        if placement is not None:
-            placements[camera.id] = placement
+    # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
+    placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
+                  for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
     report = evaluate(problem, list(placements.values()))
     by_type, by_agent = counts(messages)
     evaluated = {agent["id"]: agent for agent in report["agents"]}
@@ -222,7 +223,7 @@ def _result(problem, scenario, agent_processes, finals, messages, converged, ela
 
 
 def _dropped_totals(finals: dict) -> dict[str, int]:
-    """Messages the agents dropped (malformed, foreign, oversize, out of order, unknown sender), summed."""
+    """Messages the agents dropped (malformed, foreign, oversize, duplicate, unknown sender), summed."""
     totals: dict[str, int] = {}
     for final in finals.values():
         for reason, count in (final or {}).get("dropped", {}).items():

@@ -11,10 +11,12 @@ import queue
 import threading
 import time
 
+import numpy as np
 import zenoh
 
 from protocol import keys
 from protocol.codec import Decoder, encode
+from protocol.faults import FaultyLink, LinkFaults
 from protocol.messages import Envelope
 from protocol.transport import exit_on_sigterm, zenoh_config
 
@@ -37,17 +39,25 @@ class MessageBus:
     """One agent's endpoint: send envelopes, receive decoded ones in arrival order.
 
     Received messages wait in :attr:`inbox` (a thread-safe queue) so that the
-    agent's own thread, never a Zenoh callback thread, acts on them.
+    agent's own thread, never a Zenoh callback thread, acts on them. What was
+    sent in recent rounds is kept, so that it can be sent again when a peer
+    may have missed it (receivers drop what they already have).
     """
 
-    def __init__(self, session: zenoh.Session, session_id: str, agent_id: str):
+    KEEP_ROUNDS = 2
+
+    def __init__(self, session: zenoh.Session, session_id: str, agent_id: str, faults: LinkFaults | None = None,
+                 rng: np.random.Generator | None = None):
         self.session, self.session_id, self.agent_id = session, session_id, agent_id
         self.decoder = Decoder(session_id)
         self.inbox: queue.Queue[Envelope] = queue.Queue()
         self.sent = 0
+        self.resent = 0
+        self._faults = FaultyLink(self._put, faults, rng or np.random.default_rng()) if faults and faults.any else None
+        self._recent: list[tuple[int, str, bytes]] = []
+        """(sender's round when sent, key, payload) of the last KEEP_ROUNDS rounds."""
         self._lock = threading.Lock()
-        # one subscriber for the whole session: two (inbox and broadcasts) deliver on separate threads, so a
-        # sender's unicast and broadcast could arrive swapped, and the later one be dropped as out of order
+        # one subscriber for the whole session: two (inbox and broadcasts) would deliver on separate threads
         self._mine = (keys.inbox(session_id, agent_id)[:-1], keys.broadcasts(session_id)[:-1])
         self._subscribers = [session.declare_subscriber(keys.all_messages(session_id), self._on_sample)]
 
@@ -59,12 +69,33 @@ class MessageBus:
         if envelope is not None and envelope.sender != self.agent_id:
             self.inbox.put(envelope)
 
-    def send(self, envelope: Envelope) -> None:
+    def send(self, envelope: Envelope, epoch: int = 0) -> None:
+        """Publish ``envelope``; ``epoch`` is the sender's round now (replies may carry an older one)."""
         key = keys.message(self.session_id, envelope.receiver, envelope.sender)
-        self.session.put(key, encode(envelope), congestion_control=zenoh.CongestionControl.BLOCK)
+        payload = encode(envelope)
+        self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
+        self._recent.append((epoch, key, payload))
+        self._publish(key, payload)
         self.sent += 1
 
+    def resend_recent(self) -> None:
+        """Publish again everything sent in the last KEEP_ROUNDS rounds."""
+        for _, key, payload in self._recent:
+            self._publish(key, payload)
+            self.resent += 1
+
+    def _publish(self, key: str, payload: bytes) -> None:
+        if self._faults is not None:
+            self._faults.send(key, payload)
+        else:
+            self._put(key, payload)
+
+    def _put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+
     def close(self) -> None:
+        if self._faults is not None:
+            self._faults.close()
         for subscriber in self._subscribers:
             subscriber.undeclare()
         self._subscribers.clear()

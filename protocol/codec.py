@@ -13,7 +13,9 @@ from pydantic import ValidationError
 
 from protocol.messages import MAX_MESSAGE_BYTES, MESSAGE_TYPES, Envelope
 
-DROP_REASONS = ("malformed", "unknown_type", "foreign_session", "oversize", "out_of_order")
+DROP_REASONS = ("malformed", "unknown_type", "foreign_session", "oversize", "duplicate")
+MAX_PENDING_IDS = 1 << 16
+"""Ids a sender may be ahead of its oldest missing one; beyond that its messages are dropped as a flood."""
 
 
 def to_wire(envelope: Envelope) -> dict:
@@ -42,17 +44,35 @@ def parse(payload: bytes) -> Envelope:
 
 
 @dataclass
+class _SeenIds:
+    """The msg_ids seen from one sender: every id below ``low``, and those in ``above``."""
+
+    low: int = 0
+    above: set[int] = field(default_factory=set)
+
+    def first_time(self, msg_id: int) -> bool:
+        if msg_id < self.low or msg_id in self.above or len(self.above) >= MAX_PENDING_IDS:
+            return False
+        self.above.add(msg_id)
+        while self.low in self.above:
+            self.above.remove(self.low)
+            self.low += 1
+        return True
+
+
+@dataclass
 class Decoder:
     """Decodes messages for one session, dropping and counting what must not reach an agent.
 
-    Order is per sender: a ``msg_id`` not above the last accepted one from that
-    sender is a repeat or arrived late, and is dropped.
+    ``(sender, msg_id)`` names a message: one seen before (a retransmission or a
+    duplicate) is dropped. Messages may arrive in any order; the agents order
+    what they act on themselves.
     """
 
     session: str
     dropped: Counter = field(default_factory=Counter)
     accepted: int = 0
-    _last: dict[str, int] = field(default_factory=dict)
+    _seen: dict[str, _SeenIds] = field(default_factory=dict)
 
     def decode(self, payload: bytes | bytearray | memoryview) -> Envelope | None:
         try:
@@ -65,9 +85,8 @@ class Decoder:
             return self._drop("malformed")
         if envelope.session != self.session:
             return self._drop("foreign_session")
-        if envelope.msg_id <= self._last.get(envelope.sender, -1):
-            return self._drop("out_of_order")
-        self._last[envelope.sender] = envelope.msg_id
+        if not self._seen.setdefault(envelope.sender, _SeenIds()).first_time(envelope.msg_id):
+            return self._drop("duplicate")
         self.accepted += 1
         return envelope
 

@@ -274,6 +274,9 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
         if camera.id in seen:
             raise InputError(path, f"cameras[{camera.entry}].id", f"camera id {camera.id!r} is used twice")
         seen.add(camera.id)
+    for index, fault in enumerate(spec.faults):
+        if fault.kind == "kill" and fault.agent not in seen:
+            raise InputError(path, f"faults[{index}].agent", f"no camera {fault.agent!r}; cameras are {', '.join(sorted(seen))}")
     scene_path = (path.parent / spec.scene.file).resolve()
     if not scene_path.is_file():
         raise InputError(path, "scene.file", f"no such file: {scene_path}")

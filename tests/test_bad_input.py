@@ -44,6 +44,7 @@ CASES = [
     ("unsupported format", "scene.file", "scene.xyz", "scene.file", "unsupported"),
     ("bad epsilon", "utility", {"epsilon": 1.5}, "utility.epsilon", "less than 1"),
     ("bad fault", "faults", [{"kind": "kill", "agent": "cam-1"}], "faults[0]", "exactly one"),
+    ("kill of nobody", "faults", [{"kind": "kill", "agent": "cam-9", "round": 1}], "faults[0].agent", "cam-9"),
     ("NaN optics", "cameras.0.optics.aperture", float("nan"), "cameras[0].optics.aperture", "finite"),
 ]
 

@@ -1,4 +1,4 @@
-"""Faults: the router dies mid-negotiation."""
+"""Faults: lost, late and repeated messages; an agent killed mid-negotiation; the router dying."""
 from __future__ import annotations
 
 import json
@@ -8,14 +8,59 @@ import threading
 import time
 
 import psutil
+import pytest
 import yaml
 import zenoh
 
+from agents.launch import run
 from agents.process import ChildProcess, vantage_command
 from conftest import ROOT
 from protocol.transport import client_config, free_endpoint
+from scene.coverage_instance import instance_of
+from scene.optimum import solve_coverage
+from scene.problem import build_problem
+from scene.scenario import load_scenario
 
 LIVENESS_S = 2.0
+
+
+def _scenario_with(tmp_path, name: str, faults: list[dict], **negotiation) -> str:
+    data = yaml.safe_load((ROOT / "scenarios" / f"{name}.yaml").read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data["faults"] = faults
+    data.setdefault("negotiation", {}).update(negotiation)
+    path = tmp_path / f"{name}-faults.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def _placement(out) -> dict:
+    result = json.loads((out / "result.json").read_text())
+    return {a["id"]: (a.get("position"), a.get("target"), a["status"]) for a in result["agents"]}
+
+
+@pytest.mark.parametrize("name", ["multi_target_3cams", "single_target_3cams"])
+def test_loss_delay_and_duplication_leave_the_placement_as_it_is(name, tmp_path):
+    lossy = [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05}, {"kind": "delay", "ms": [0, 80]}]
+    assert run(str(ROOT / "scenarios" / f"{name}.yaml"), out=str(tmp_path / "clean"), mode="coverage",
+               casebase=str(tmp_path / "cb-clean")) == 0
+    assert run(_scenario_with(tmp_path, name, lossy), out=str(tmp_path / "lossy"), mode="coverage",
+               casebase=str(tmp_path / "cb-lossy")) == 0
+    assert _placement(tmp_path / "lossy") == _placement(tmp_path / "clean")
+    dropped = json.loads((tmp_path / "lossy" / "result.json").read_text())["messages"]["dropped"]
+    assert dropped["duplicate"] > 0  # duplicates and retransmissions arrived and were set aside
+
+
+def test_a_killed_agent_is_dropped_and_the_others_renegotiate(tmp_path):
+    scenario = _scenario_with(tmp_path, "multi_target_3cams", [{"kind": "kill", "agent": "cam-2", "round": 2},
+                                                               {"kind": "restart-scene-server", "round": 1}])
+    assert run(scenario, out=str(tmp_path / "out"), mode="coverage") == 0
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    statuses = {a["id"]: a["status"] for a in result["agents"]}
+    assert statuses == {"cam-1": "final", "cam-2": "failed", "cam-3": "final"}
+    survivors = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", agents=2, mode="coverage"))
+    best = solve_coverage(instance_of(survivors)).share
+    assert result["coverage"]["all"] >= 0.95 * best
 
 
 def _agent_pid(launcher: ChildProcess, camera_id: str) -> int:
@@ -27,18 +72,14 @@ def _agent_pid(launcher: ChildProcess, camera_id: str) -> int:
 
 
 def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
-    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_2cams.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
-    data.setdefault("negotiation", {})["liveness_timeout_s"] = LIVENESS_S
-    scenario = tmp_path / "scenario.yaml"
-    scenario.write_text(yaml.safe_dump(data))
+    scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=LIVENESS_S)
     endpoint = free_endpoint()
     bus = ChildProcess(vantage_command("bus", "--listen", endpoint, "--lease-s", str(LIVENESS_S)), "bus")
-    run = None
+    launcher_process = None
     try:
         bus.wait_ready(30)
-        run = ChildProcess(vantage_command("run", str(scenario), "--connect", endpoint, "--out", str(tmp_path / "out")),
-                           "run", stderr=(tmp_path / "stderr").open("w"))
+        command = vantage_command("run", scenario, "--connect", endpoint, "--out", str(tmp_path / "out"))
+        launcher_process = ChildProcess(command, "run", stderr=(tmp_path / "stderr").open("w"))
         with zenoh.open(client_config(endpoint)) as session:
             senders, stopped = set(), threading.Event()
 
@@ -49,7 +90,7 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
                 senders.add(wire["sender"])
                 if wire["sender"] == "cam-2" and not stopped.is_set():
                     # hold cam-2 right after its first status: round 1 cannot complete before the router goes
-                    os.kill(_agent_pid(run, "cam-2"), signal.SIGSTOP)
+                    os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGSTOP)
                     stopped.set()
 
             subscriber = session.declare_subscriber("vantage/*/msg/**", on_message)
@@ -60,11 +101,11 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
             assert stopped.is_set() and "cam-1" in senders
         bus.stop()
         gone = time.monotonic()
-        code = run.popen.wait(3 * LIVENESS_S + 10.0)
+        code = launcher_process.popen.wait(3 * LIVENESS_S + 10.0)
         waited = time.monotonic() - gone
     finally:
-        if run is not None:
-            run.stop()
+        if launcher_process is not None:
+            launcher_process.stop()
         bus.stop()
     assert code == 4, (tmp_path / "stderr").read_text()
     errors = [line for line in (tmp_path / "stderr").read_text().splitlines() if "error" in line]
@@ -74,4 +115,4 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     statuses = {agent["id"]: agent["status"] for agent in result["agents"]}
     assert statuses["cam-1"] == "stopped" and statuses["cam-2"] == "failed"
     assert "position" in result["agents"][0]  # the best arrangement cam-1 held
-    assert waited < 3 * LIVENESS_S, f"the run ended {waited:.1f} s after the router died"
+    assert waited < 3 * LIVENESS_S, f"the launcher_process ended {waited:.1f} s after the router died"

@@ -83,7 +83,8 @@ def test_drop_reasons_are_counted():
     decoder = Decoder("s1")
     assert decoder.decode(encode(envelope_with(5))) is not None
     assert decoder.decode(encode(envelope_with(5))) is None            # repeat
-    assert decoder.decode(encode(envelope_with(4))) is None            # late
+    assert decoder.decode(encode(envelope_with(4))) is not None        # late, but new
+    assert decoder.decode(encode(envelope_with(4))) is None            # repeat
     assert decoder.decode(encode(envelope_with(6, session="other"))) is None
     assert decoder.decode(b"{" + b" " * (1 << 20) + b"}") is None
     wire = to_wire(envelope_with(7))
@@ -92,8 +93,8 @@ def test_drop_reasons_are_counted():
     assert decoder.decode(b"\xff\xfe") is None
     assert decoder.decode(encode(envelope_with(1, sender="cam-2"))) is not None  # order is per sender
     assert decoder.counters() == {"malformed": 1, "unknown_type": 1, "foreign_session": 1, "oversize": 1,
-                                  "out_of_order": 2}
-    assert decoder.accepted == 2
+                                  "duplicate": 2}
+    assert decoder.accepted == 3
 
 
 def test_unknown_content_keys_are_rejected():

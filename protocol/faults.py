@@ -1,0 +1,84 @@
+"""Injected message faults (scenario ``faults:``): drop, duplicate and delay, at the sender.
+
+Each agent draws its faults from its own generator seeded by the scenario
+seed and its index, so a run's faults are reproducible. Delayed messages
+leave from one background thread in due order; what is still waiting when
+the link closes is sent at once, so closing never loses a message.
+"""
+from __future__ import annotations
+
+import heapq
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class LinkFaults:
+    drop_p: float = 0.0
+    duplicate_p: float = 0.0
+    delay_ms: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def any(self) -> bool:
+        return self.drop_p > 0 or self.duplicate_p > 0 or self.delay_ms[1] > 0
+
+    @classmethod
+    def from_scenario(cls, faults: list) -> "LinkFaults":
+        """The message faults of a scenario's ``faults:`` list (kill and restart faults are the launcher's)."""
+        values: dict = {}
+        for fault in faults:
+            if fault.kind == "drop":
+                values["drop_p"] = fault.p
+            elif fault.kind == "duplicate":
+                values["duplicate_p"] = fault.p
+            elif fault.kind == "delay":
+                values["delay_ms"] = tuple(sorted(fault.ms))
+        return cls(**values)
+
+
+class FaultyLink:
+    """Wraps ``publish(key, payload)``: each message is dropped, duplicated and delayed as drawn."""
+
+    def __init__(self, publish: Callable[[str, bytes], None], faults: LinkFaults, rng: np.random.Generator):
+        self._publish, self.faults, self._rng = publish, faults, rng
+        self._queue: list[tuple[float, int, str, bytes]] = []
+        self._order = 0
+        self._wake = threading.Condition()
+        self._closed = False
+        self._thread = threading.Thread(target=self._run, name="delayed-sends", daemon=True)
+        self._thread.start()
+
+    def send(self, key: str, payload: bytes) -> None:
+        copies = 0 if self._rng.random() < self.faults.drop_p else 1
+        copies += int(copies and self._rng.random() < self.faults.duplicate_p)
+        low, high = self.faults.delay_ms
+        for _ in range(copies):
+            due = time.monotonic() + float(self._rng.uniform(low, high)) / 1000.0
+            with self._wake:
+                heapq.heappush(self._queue, (due, self._order, key, payload))
+                self._order += 1
+                self._wake.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._wake:
+                while not self._closed and (not self._queue or self._queue[0][0] > time.monotonic()):
+                    timeout = None if not self._queue else max(self._queue[0][0] - time.monotonic(), 0.0)
+                    self._wake.wait(timeout)
+                if self._closed:
+                    return
+                _, _, key, payload = heapq.heappop(self._queue)
+            self._publish(key, payload)
+
+    def close(self) -> None:
+        with self._wake:
+            self._closed = True
+            waiting, self._queue = sorted(self._queue), []
+            self._wake.notify()
+        self._thread.join(timeout=5.0)
+        for _, _, key, payload in waiting:
+            self._publish(key, payload)
