@@ -25,6 +25,7 @@ from protocol.transport import RouterWatch, client_config, exit_on_sigterm
 from registry.registry import PresenceWatcher, Registration, new_record
 
 TICK_S = 0.02
+LEAVE_GRACE_S = 0.2
 EXIT_ROUTER_LOST = 4
 
 
@@ -45,6 +46,8 @@ class AgentBase:
         self.unknown_senders = 0
         self.bus: MessageBus | None = None
         self.faults, self.fault_rng = faults, fault_rng
+        self._presence: list = []
+        """Join and leave events not acted on yet, in arrival order."""
         self.retransmit_s = liveness_timeout_s / 4
         self._progress = (0, 0.0)
         """(round, when it began): a round that lasts retransmit_s makes this agent send its recent messages again."""
@@ -97,9 +100,9 @@ class AgentBase:
                 self._running = False
                 self.on_stop()
                 presence.close()
+                self.bus.close()  # delayed messages leave before the token goes, so peers get them first
                 if registration is not None:
                     registration.close()
-                self.bus.close()
         return self.exit_code
 
     def stop(self, exit_code: int = 0) -> None:
@@ -127,20 +130,6 @@ class AgentBase:
             print(f"ROUTER-LOST agent {self.agent_id}: no router at {self.connect}", flush=True)
             self.on_router_lost()
             return
-        # without a router every peer's token vanishes at once: that is the router's loss, not theirs
-        while not presence.events.empty() and self.router.connected():
-            try:
-                event = presence.events.get_nowait()
-            except queue.Empty:
-                break
-            if event.agent_id == self.agent_id:
-                continue
-            if event.joined and event.agent_id not in self.peers:
-                self.peers.add(event.agent_id)
-                self.liveness.heard(event.agent_id, now)
-                self.on_peer_joined(event.agent_id)
-            elif not event.joined and event.agent_id in self.peers:
-                self._lose(event.agent_id, "liveliness token vanished")
         # everything that has arrived is taken at once: a message left queued would look like silence
         try:
             envelope = self.bus.inbox.get(timeout=TICK_S)
@@ -149,6 +138,7 @@ class AgentBase:
                 envelope = self.bus.inbox.get_nowait()
         except queue.Empty:
             pass
+        self._presence_events(presence, now)
         now = time.monotonic()
         for peer in self.peers:
             if not self.expects_from(peer):
@@ -161,6 +151,28 @@ class AgentBase:
             if peer in self.peers:
                 self.send(peer, PING())
         self.on_tick(now)
+
+    def _presence_events(self, presence: PresenceWatcher, now: float) -> None:
+        """Joins at once; a leave only after LEAVE_GRACE_S, since a peer's last messages and its token's
+        end reach us on different threads; none while there is no router (every token vanishes then)."""
+        while True:
+            try:
+                self._presence.append(presence.events.get_nowait())
+            except queue.Empty:
+                break
+        while self._presence and self.router.connected():
+            event = self._presence[0]
+            if not event.joined and now - event.at < LEAVE_GRACE_S:
+                break
+            self._presence.pop(0)
+            if event.agent_id == self.agent_id:
+                continue
+            if event.joined and event.agent_id not in self.peers:
+                self.peers.add(event.agent_id)
+                self.liveness.heard(event.agent_id, now)
+                self.on_peer_joined(event.agent_id)
+            elif not event.joined and event.agent_id in self.peers:
+                self._lose(event.agent_id, "liveliness token vanished")
 
     def _retransmit_if_stalled(self, now: float) -> None:
         """A round that does not end may wait for a message a peer lost: send the recent ones again."""

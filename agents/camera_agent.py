@@ -50,6 +50,7 @@ from scene.scenario import Camera, Scenario, load_scenario
 
 START_TIMEOUT_S = 30.0
 FAULT_STREAM = 1
+TERM_COPIES = 3
 STATUS_TYPES = ("FVL", "ALU", "FP", "TERM")
 
 
@@ -96,6 +97,8 @@ class CameraAgent(AgentBase):
         self.forced = False
         self.phase = "waiting"
         self.lost: set[str] = set()
+        self.loss_round = -1
+        """The round in which a peer was last lost (-1: never)."""
         self.reported = 0.0
         """The contribution this agent last told the others (FVL utility or ALU contribution)."""
         self.fp_positions: dict[int, tuple] = {}
@@ -136,9 +139,16 @@ class CameraAgent(AgentBase):
         return f"{[round(float(v), 4) for v in self.kb.positions[action]]} looking at {self.kb.target_name(action)}"
 
     def on_peer_lost(self, peer: str, reason: str) -> None:
+        if self.model.peer(peer).terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer):
+            return  # it left after its TERM: its final position stands, and it answers nothing any more
         self.lost.add(peer)
         self.model.drop(peer)
+        self.loss_round = self.round
         print(f"LOST {peer} {reason}", flush=True)
+        if self.phase == "finishing":
+            # the agreed final positions counted on the lost camera's view: negotiate this round after all
+            self.phase = "negotiating"
+            self._play_round()
 
     def on_message(self, envelope: Envelope) -> None:
         if envelope.type == "RNR":  # the answer is fixed: reply at once
@@ -171,6 +181,8 @@ class CameraAgent(AgentBase):
         elif self.phase == "finishing" and all(self.answers.get((p, self._position_key())) == "ACK"
                                                for p in self._live()):
             self.broadcast(TERM(position=self._position()))
+            for _ in range(TERM_COPIES - 1):  # a lost TERM would pass for a crash: nothing is resent after it
+                self.bus.resend_recent()
             self._finish(0)
 
     def accepts_sender(self, sender: str) -> bool:
@@ -297,8 +309,9 @@ class CameraAgent(AgentBase):
         return min(bids, key=lambda bid: (-bid[0], bid[1]))[1] if bids else None
 
     def _all_final(self) -> bool:
+        """Every active agent sent FP last round, and no peer was lost since those FPs were decided."""
         mine = self.status.get(self.round - 1)
-        return (mine is not None and mine.kind == "FP"
+        return (mine is not None and mine.kind == "FP" and self.loss_round < self.round - 1
                 and all(self.model.peer(p).status.get(self.round - 1) in ("FP", "TERM") for p in self._active()))
 
     def _play_round(self) -> None:

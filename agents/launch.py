@@ -7,6 +7,7 @@ up). ``result.json`` and ``trace.jsonl`` are written atomically at the end.
 from __future__ import annotations
 
 import json
+import signal
 import sys
 import time
 import uuid
@@ -105,10 +106,10 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             _ready(servers[0], STARTUP_S)
 
             def restart_server() -> None:
-                servers[-1].stop()
+                # not waited for (the old one is reaped at the end): running agents hold their tables
+                servers[-1].signal(signal.SIGTERM)
                 servers.append(ChildProcess(server_command, "scene-server"))
                 processes.append(servers[-1])
-                _ready(servers[-1], STARTUP_S)
             for camera in reversed(scenario.cameras) if reverse else scenario.cameras:
                 time.sleep((start_delays or {}).get(camera.id, 0.0))
                 command = vantage_command("agent", "--scenario", scenario_path, "--id", camera.id, "--connect", connect,

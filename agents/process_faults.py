@@ -20,7 +20,8 @@ class ProcessFaults:
 
     def fire(self, round_: int, elapsed_s: float) -> None:
         """``round_``: the highest round seen on the bus; ``elapsed_s``: since the negotiation began."""
-        for fault in list(self.pending):
+        # kills first: a restart takes a while, and the round a kill waits for may be gone after it
+        for fault in sorted(self.pending, key=lambda f: f.kind != "kill"):
             if not _due(fault, round_, elapsed_s):
                 continue
             self.pending.remove(fault)
