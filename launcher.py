@@ -130,14 +130,15 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from agents.camera_agent import main as agent_main
 
     return agent_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.mode,
-                      args.zenoh_config, args.casebase)
+                      args.zenoh_config, args.casebase, args.join)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from agents.launch import run
 
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=args.connect,
-               config_file=args.zenoh_config, mode=args.mode, casebase=args.casebase, rerun=args.rerun)
+               config_file=args.zenoh_config, mode=args.mode, casebase=args.casebase, rerun=args.rerun,
+               session_id=args.session)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -279,6 +280,7 @@ def build_parser() -> argparse.ArgumentParser:
     agent.add_argument("--scenario", required=True)
     agent.add_argument("--id", required=True, help="camera id, e.g. cam-2")
     agent.add_argument("--casebase", help="folder of case bases; this agent learns in <id>.sqlite there")
+    agent.add_argument("--join", action="store_true", help="join a negotiation that is already running")
     _bus_client(agent)
     _overrides(agent)
     agent.set_defaults(handler=cmd_agent)
@@ -290,6 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--casebase", help="folder of the agents' case bases (default OUT/casebase)")
     run.add_argument("--connect", help="join this existing router instead of starting one")
     run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    run.add_argument("--session", help="session id (default: a fresh one); cameras join it with vantage agent --join")
     run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
     run.set_defaults(handler=cmd_run)

@@ -63,7 +63,7 @@ class Status:
 class CameraAgent(AgentBase):
     def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
                  mechanism: ActionMechanism | None = None, config_file: str | None = None,
-                 case_base: CaseBase | None = None, signature: Signature | None = None):
+                 case_base: CaseBase | None = None, signature: Signature | None = None, join: bool = False):
         negotiation = scenario.spec.negotiation
         optics = OpticsModel.from_spec(camera.optics)
         sensor = {"entry": camera.entry, "fov_deg": round(math.degrees(optics.fov_full_angle), 3),
@@ -96,6 +96,10 @@ class CameraAgent(AgentBase):
         self.last_conflicts: set[str] = set()
         self.forced = False
         self.phase = "waiting"
+        self.joining = join
+        """Started by hand into a running session: waits for the others' intentions, then takes their round."""
+        self.welcomes: dict[str, Envelope] = {}
+        """peer -> the intention it sent this late joiner, stamped with the peer's round."""
         self.lost: set[str] = set()
         self.loss_round = -1
         """The round in which a peer was last lost (-1: never)."""
@@ -138,6 +142,17 @@ class CameraAgent(AgentBase):
     def _format(self, action: int) -> str:
         return f"{[round(float(v), 4) for v in self.kb.positions[action]]} looking at {self.kb.target_name(action)}"
 
+    def on_peer_joined(self, peer: str) -> None:
+        if self.phase not in ("negotiating", "finishing") or self.action is None:
+            return
+        # a camera joined a running negotiation: it needs my intention, and my final position may change
+        self.send(peer, self._intention(float(self._evaluate().utility[self.action])), self.round)
+        print(f"JOINED {peer} at round {self.round}", flush=True)
+        self.loss_round = self.round
+        if self.phase == "finishing":
+            self.phase = "negotiating"
+            self._play_round()
+
     def on_peer_lost(self, peer: str, reason: str) -> None:
         if self.model.peer(peer).terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer):
             return  # it left after its TERM: its final position stands, and it answers nothing any more
@@ -163,12 +178,20 @@ class CameraAgent(AgentBase):
             self.pending_fp.append(envelope)
             self.buffer.append(envelope)
         elif envelope.type != "PING":
-            self.buffer.append(envelope)
+            if self.joining and self.phase == "waiting" and envelope.type == "FVL" and envelope.receiver == self.agent_id:
+                self.welcomes[envelope.sender] = envelope  # an intention, not that peer's status of its round
+            else:
+                self.buffer.append(envelope)
 
     def on_tick(self, now: float) -> None:
         self._answer_fps()
         if self.phase == "waiting":
-            if self.expected <= self.peers or now - self.waiting_since > START_TIMEOUT_S:
+            if self.joining:
+                if (self.peers and self.peers <= set(self.welcomes)) or now - self.waiting_since > START_TIMEOUT_S:
+                    self.started = now
+                    # the earliest round among the others: those ahead take my status as a past one
+                    self._round_zero(min((e.round for e in self.welcomes.values()), default=0))
+            elif self.expected <= self.peers or now - self.waiting_since > START_TIMEOUT_S:
                 self.started = now
                 self._round_zero()
         elif self.phase == "negotiating":
@@ -240,12 +263,7 @@ class CameraAgent(AgentBase):
             peer.status[envelope.round] = envelope.type
             peer.last_status_id = envelope.msg_id
         if envelope.type == "FVL":
-            visible = np.zeros(self.model.n_vertices, dtype=bool)
-            visible[[v for v in content.visible if v < self.model.n_vertices]] = True
-            inspected = np.zeros(self.model.n_faces, dtype=bool)
-            inspected[[f for f in content.inspected if f < self.model.n_faces]] = True
-            peer.intention = Intention(np.asarray(content.position), content.target, visible, inspected)
-            peer.contribution, peer.gain = content.utility, 0.0
+            self._set_intention(envelope.sender, content)
         elif envelope.type == "ALU":
             peer.contribution, peer.gain = content.contribution, content.gain
         elif envelope.type == "FP":
@@ -254,6 +272,15 @@ class CameraAgent(AgentBase):
             peer.terminated = True
         elif envelope.type == "NAK" and content.reason == "blocked":
             self.forced = True
+
+    def _set_intention(self, sender: str, content: FVL) -> None:
+        peer = self.model.peer(sender)
+        visible = np.zeros(self.model.n_vertices, dtype=bool)
+        visible[[v for v in content.visible if v < self.model.n_vertices]] = True
+        inspected = np.zeros(self.model.n_faces, dtype=bool)
+        inspected[[f for f in content.inspected if f < self.model.n_faces]] = True
+        peer.intention = Intention(np.asarray(content.position), content.target, visible, inspected)
+        peer.contribution, peer.gain = content.utility, 0.0
 
     def _on_answer(self, envelope: Envelope) -> None:
         if envelope.type == "NAK" and envelope.content.reason == "blocked":
@@ -285,9 +312,11 @@ class CameraAgent(AgentBase):
         return evaluate_actions(self.kb, self.model, self.history, self.spec, self.camera.body_radius, radius,
                                 len(self._live()) + 1)
 
-    def _round_zero(self) -> None:
+    def _round_zero(self, at_round: int = 0) -> None:
         self.phase = "negotiating"
-        self.round = 0
+        self.round = at_round
+        for welcome in self.welcomes.values():  # a late joiner starts from the others' intentions
+            self._set_intention(welcome.sender, welcome.content)
         evaluation = self._evaluate()
         start = self.initial_action if self.initial_action is not None else evaluation.best()
         if start is None:
@@ -402,10 +431,13 @@ class CameraAgent(AgentBase):
         self.action = action
         self.history.record(self.round, action, self.kb.positions[action], utility)
         self.mechanism.move_to(self.kb.positions[action], self.kb.look_at(action))
-        content = FVL(position=self._position(), target=self.kb.target_name(action),
-                      visible=np.flatnonzero(self.kb.visible[action]).tolist(),
-                      inspected=np.flatnonzero(self.kb.inspected[action]).tolist(), utility=utility)
-        self._status(content, Status("FVL"))
+        self._status(self._intention(utility), Status("FVL"))
+
+    def _intention(self, utility: float) -> FVL:
+        """My current action as an FVL."""
+        return FVL(position=self._position(), target=self.kb.target_name(self.action),
+                   visible=np.flatnonzero(self.kb.visible[self.action]).tolist(),
+                   inspected=np.flatnonzero(self.kb.inspected[self.action]).tolist(), utility=utility)
 
     def _status(self, content, status: Status) -> None:
         self.status[self.round] = status
@@ -436,7 +468,7 @@ class CameraAgent(AgentBase):
 
 def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
          seed: int | None = None, mode: str | None = None, config_file: str | None = None,
-         casebase: str | None = None) -> int:
+         casebase: str | None = None, join: bool = False) -> int:
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     cameras = {camera.id: camera for camera in scenario.cameras}
     if agent_id not in cameras:
@@ -447,7 +479,7 @@ def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agent
         signature = signature_of(load_scene(scenario))
     try:
         return CameraAgent(scenario, cameras[agent_id], session_id, connect, config_file=config_file,
-                           case_base=case_base, signature=signature).start()
+                           case_base=case_base, signature=signature, join=join).start()
     finally:
         if case_base is not None:
             case_base.close()

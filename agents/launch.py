@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from agents.joiners import Joiners
 from agents.process import ChildProcess, vantage_command
 from agents.process_faults import ProcessFaults
 from agents.trace import TraceRecorder, counts, write_trace
@@ -75,12 +76,13 @@ class Progress:
 def run(scenario_path: str, agents: int | None = None, seed: int | None = None, out: str = "out",
         connect: str | None = None, config_file: str | None = None, mode: str | None = None,
         start_delays: dict[str, float] | None = None, reverse: bool = False, casebase: str | None = None,
-        rerun: str = "off") -> int:
+        rerun: str = "off", session_id: str | None = None) -> int:
     """Run one negotiation. ``start_delays`` (seconds per camera) and ``reverse`` start order exist to show
-    that neither changes the outcome; ``rerun`` is off, save (OUT/negotiation.rrd) or spawn (a live viewer)."""
+    that neither changes the outcome; ``rerun`` is off, save (OUT/negotiation.rrd) or spawn (a live viewer);
+    ``session_id`` fixes the session id (default: a fresh one), for cameras joining by hand."""
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
-    session_id = f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+    session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     negotiation = scenario.spec.negotiation
     extra = _common_args(agents, seed, mode)
     casebase = casebase if casebase is not None else str(Path(out) / "casebase")
@@ -97,6 +99,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             _ready(bus, 30)
         with zenoh.open(client_config(connect, negotiation.liveness_timeout_s, config_file)) as session:
             recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
+            joiners = Joiners(session, session_id, scenario, recorder)
             if rerun == "spawn":
                 live_view = LiveView(problem, session_id)
             server_command = vantage_command("scene-server", scenario_path, "--connect", connect, "--session",
@@ -128,6 +131,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
                 progress.update(recorder.snapshot(), len(live))
                 if live_view is not None:
                     live_view.feed(recorder.snapshot())
+                joiners.poll()
                 if not live:
                     break
                 faults.fire(max((m["round"] for m in recorder.snapshot()), default=0),
@@ -146,6 +150,11 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
             messages = recorder.snapshot()
             progress.update(messages, 0, final=True)
             recorder.close()
+            joiners.close()
+            finals |= joiners.finals(messages)
+            pids = {name: p.pid for name, p in agent_processes.items()} | {j: r.pid for j, r in joiners.records.items()}
+            scenario = scenario.model_copy(update={"cameras": joiners.cameras(scenario)})
+            problem.scenario = scenario
             if live_view is not None:
                 live_view.feed(messages)
                 live_view.finish()
@@ -159,7 +168,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     # the survivors converged: every agent that did not fail reached its final position
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
-    result = _result(problem, scenario, agent_processes, finals, messages, converged, elapsed)
+    result = _result(problem, scenario, pids, finals, messages, converged, elapsed)
     result["run"] = {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": agents}
     write_trace(Path(out) / "trace.jsonl", messages)
     write_json(Path(out) / "result.json", result)
@@ -195,7 +204,7 @@ def _await_trace(recorder: TraceRecorder, finals: dict, timeout_s: float = 3.0) 
         time.sleep(0.02)
 
 
-def _result(problem, scenario, agent_processes, finals, messages, converged, elapsed) -> dict:
+def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> dict:
     # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
     placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
@@ -205,7 +214,7 @@ def _result(problem, scenario, agent_processes, finals, messages, converged, ela
     agents = []
     for camera in scenario.cameras:
         final = finals.get(camera.id)
-        entry = {"id": camera.id, "pid": agent_processes[camera.id].pid,
+        entry = {"id": camera.id, "pid": pids[camera.id],
                  "status": final["status"] if final else "failed"}
         if camera.id in evaluated:
             e = evaluated[camera.id]

@@ -19,18 +19,33 @@ TYPE_ORDER = {kind: k for k, kind in enumerate(("FVL", "ALU", "RNR", "RND", "FP"
 class TraceRecorder:
     """Subscribes to every message of a session; keeps the valid ones from the session's cameras."""
 
+    MAX_STRANGERS = 10_000
+    """Messages kept from senders not (yet) admitted; beyond that an intruder's flood is not kept."""
+
     def __init__(self, session: zenoh.Session, session_id: str, senders: set[str]):
         self.decoder = Decoder(session_id)
-        self.senders = senders
+        self.senders = set(senders)
         self.messages: list[dict] = []
+        self._strangers: list[dict] = []
         self._lock = threading.Lock()
         self._subscriber = session.declare_subscriber(keys.all_messages(session_id), self._on_sample)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         with self._lock:
             envelope = self.decoder.decode(sample.payload.to_bytes())
-            if envelope is not None and envelope.sender in self.senders:  # not an intruder's
+            if envelope is None:
+                return
+            if envelope.sender in self.senders:
                 self.messages.append(to_wire(envelope))
+            elif len(self._strangers) < self.MAX_STRANGERS:  # an intruder's, or a joining camera's first ones
+                self._strangers.append(to_wire(envelope))
+
+    def admit(self, sender: str) -> None:
+        """Record ``sender`` from now on, and what it sent before it was known."""
+        with self._lock:
+            self.senders.add(sender)
+            self.messages += [m for m in self._strangers if m["sender"] == sender]
+            self._strangers = [m for m in self._strangers if m["sender"] != sender]
 
     def snapshot(self) -> list[dict]:
         with self._lock:

@@ -116,3 +116,40 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     assert statuses["cam-1"] == "stopped" and statuses["cam-2"] == "failed"
     assert "position" in result["agents"][0]  # the best arrangement cam-1 held
     assert waited < 3 * LIVENESS_S, f"the launcher_process ended {waited:.1f} s after the router died"
+
+
+def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
+    scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=5.0)
+    session_id = "join-test"
+    command = vantage_command("run", scenario, "--connect", router, "--session", session_id, "--mode", "coverage",
+                              "--out", str(tmp_path / "out"))
+    launcher_process = ChildProcess(command, "run", stderr=(tmp_path / "stderr").open("w"))
+    joiner = None
+    try:
+        with zenoh.open(client_config(router)) as session:
+            first = threading.Event()
+
+            def on_message(sample):
+                if json.loads(sample.payload.to_bytes())["type"] == "FVL" and not first.is_set():
+                    os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGSTOP)  # keep the session running
+                    first.set()
+
+            subscriber = session.declare_subscriber(f"vantage/{session_id}/msg/**", on_message)
+            assert first.wait(120)
+            subscriber.undeclare()
+        joiner = ChildProcess(vantage_command("agent", "--scenario", scenario, "--agents", "3", "--id", "cam-3",
+                                              "--connect", router, "--session", session_id, "--mode", "coverage",
+                                              "--join"), "cam-3")
+        joiner.wait_ready(120)
+        os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGCONT)
+        final = json.loads(joiner.wait_for("FINAL ", 60)[len("FINAL "):])
+        assert launcher_process.popen.wait(60) == 0, (tmp_path / "stderr").read_text()
+    finally:
+        for process in (joiner, launcher_process):
+            if process is not None:
+                process.stop()
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    agents = {a["id"]: a for a in result["agents"]}
+    assert set(agents) == {"cam-1", "cam-2", "cam-3"} and all(a["status"] == "final" for a in agents.values())
+    assert agents["cam-3"]["position"] == final["position"]
+    assert result["coverage"]["all"] > 0

@@ -1,4 +1,4 @@
-"""The MILP optimum equals brute force on small random instances; greedy reaches (1 - 1/e) of it and no
+"""The MILP optimum equals brute force on small random instances; greedy reaches its guarantee and no
 method beats it; on the bundled scenarios the optimum tops every baseline and the agents."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
@@ -32,7 +32,7 @@ def instances(draw):
         positions.append(rng.integers(0, 4, size=(n_candidates, 3)).astype(float) * 0.2)  # some coincide
         inspected.append(rng.random((n_candidates * n_targets, n_faces)) < draw(st.floats(0.1, 0.6)))
         counts.append(draw(st.integers(1, 2)))
-    spaced = draw(st.booleans())  # False: nothing conflicts, the setting of the (1 - 1/e) guarantee
+    spaced = draw(st.booleans())  # False: nothing conflicts, the setting of greedy's guarantees
     return Instance(positions, inspected, [0.05 if spaced else 0.0] * entries, counts, rng.uniform(0.1, 2.0, n_faces),
                     n_targets, 0.3 if spaced else 0.0)
 
@@ -56,8 +56,15 @@ def brute_force(instance: Instance) -> float | None:
     return best
 
 
+# found by hypothesis: greedy takes candidate 0's second action, and candidate 0 is gone for the first
+GREEDY_HALF = Instance([np.array([[0.2, 0.2, 0.0], [0.4, 0.4, 0.0], [0.6, 0.6, 0.2]])],
+                       [np.array([[1, 1, 0], [0, 1, 1], [0, 0, 0], [0, 1, 1], [0, 0, 0], [0, 0, 1]], dtype=bool)],
+                       [0.0], [2], np.array([1.29169161, 0.86054875, 1.29621017]), 2, 0.0)
+
+
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(instances())
+@example(GREEDY_HALF)
 def test_milp_equals_brute_force_and_bounds_greedy(instance):
     expected = brute_force(instance)
     if expected is None:
@@ -70,8 +77,12 @@ def test_milp_equals_brute_force_and_bounds_greedy(instance):
         return  # greedy painted itself into a corner: no full placement to compare
     greedy = covered_share(instance, actions)
     assert greedy <= solution.share + 1e-9
-    if len(conflicting_pairs(instance)) == 0:  # the (1 - 1/e) guarantee is for a plain cardinality constraint
-        assert greedy >= (1 - 1 / math.e) * solution.share - 1e-9
+    if len(conflicting_pairs(instance)) == 0:
+        # one camera per candidate and N per entry is a laminar matroid: greedy's guarantee is 1/2 of the
+        # optimum; with one entry and one target per candidate it is a plain cardinality constraint: (1 - 1/e)
+        plain = len(instance.count) == 1 and instance.n_targets == 1
+        bound = 1 - 1 / math.e if plain else 0.5
+        assert greedy >= bound * solution.share - 1e-9
 
 
 @pytest.fixture(scope="module")
