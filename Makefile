@@ -27,6 +27,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bus.py
 	$(BIN)/python bench/scale.py
 	$(BIN)/python bench/learning.py
+	$(BIN)/python bench/chaos.py
 
 scenes: $(STAMP)
 	$(BIN)/python scenarios/generate.py

@@ -12,6 +12,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+"""A run is many processes on few cores: a BLAS thread pool in each of them would fight the others (16
+agents' 64 x 64 products took 20x longer with pools than without)."""
 
 
 def vantage_command(*args: str) -> list[str]:
@@ -26,7 +29,7 @@ class ChildProcess:
         self.name = name
         self.popen = subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL, text=True,
-            start_new_session=True, env={**os.environ, **(env or {})}, cwd=ROOT,
+            start_new_session=True, env={**os.environ, **ONE_THREAD, **(env or {})}, cwd=ROOT,
         )
         self.lines: queue.Queue[str | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
