@@ -39,6 +39,7 @@ from agents.base import EXIT_ROUTER_LOST, AgentBase
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
+from agents.settle import settle, snap
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, TERM, Envelope
 from scene.candidates import conflict
@@ -51,6 +52,9 @@ from scene.scenario import Camera, Scenario, load_scenario
 START_TIMEOUT_S = 30.0
 FAULT_STREAM = 1
 TERM_COPIES = 3
+MAX_PAIR_MOVES = 2
+"""Pair moves one agent may lead: among many agents another may answer a pair move's dip before the
+partner does, so that the pair's gain never comes; with few of them the negotiation still ends."""
 STATUS_TYPES = ("FVL", "ALU", "FP", "TERM")
 
 
@@ -100,6 +104,7 @@ class CameraAgent(AgentBase):
         """Started by hand into a running session: waits for the others' intentions, then takes their round."""
         self.welcomes: dict[str, Envelope] = {}
         """peer -> the intention it sent this late joiner, stamped with the peer's round."""
+        self.pair_moves = 0
         self.lost: set[str] = set()
         self.loss_round = -1
         """The round in which a peer was last lost (-1: never)."""
@@ -118,16 +123,24 @@ class CameraAgent(AgentBase):
         self.waiting_since = time.monotonic()
 
     def _recall(self) -> int | None:
-        """The case base's initial estimate: the stored position carried into this scene, snapped to the
-        nearest of this camera's candidate actions on the same target."""
+        """The case base's initial estimate: the stored arrangement carried into this scene, snapped to the
+        nearest candidates and settled (agents/settle.py); or, if this agent cannot play out the others'
+        moves, its own stored position carried and snapped."""
         if self.case_base is None or self.signature is None:
             return None
         found = recall(self.case_base.cases(), self.signature)
-        if found is None or found.case.target not in self.kb.targets.names:
+        if found is None:
             return None
-        same_target = np.flatnonzero(self.kb.target == self.kb.targets.names.index(found.case.target))
-        distance = np.linalg.norm(self.kb.positions[same_target] - found.position, axis=1)
-        action = int(same_target[np.argmin(distance)])
+        tables = {c.id: self.kb for c in self.scenario.cameras if c.entry == self.camera.entry} | self.peer_kbs
+        stored = {name: (found.carried(position), target) for name, position, target in found.case.arrangement}
+        snapped = {name: snap(tables[name], position, target) for name, (position, target) in stored.items()
+                   if name in tables}
+        if self.agent_id in snapped and None not in snapped.values() and len(snapped) == len(stored):
+            action = settle(snapped, tables, self.spec, self.radius_of)[self.agent_id]
+        else:
+            action = snap(self.kb, found.position, found.case.target)
+            if action is None:
+                return None
         print(f"RECALL {self.agent_id} case at {list(found.case.position)} -> {self._format(action)}", flush=True)
         return action
 
@@ -367,6 +380,7 @@ class CameraAgent(AgentBase):
                 print(f"PAIR {self.agent_id} -> {self._format(pair.action)}, then {pair.peer} "
                       f"-> {pair.peer_action}: +{pair.gain:.3f}", flush=True)
                 move = pair.action
+                self.pair_moves += 1
         if pair is not None:
             gain = pair.gain
         self.forced = False
@@ -381,7 +395,7 @@ class CameraAgent(AgentBase):
 
     def _pair_move(self) -> PairMove | None:
         """Coverage mode, when no move of mine alone gains: a joint move with one peer that would."""
-        if not self.peer_kbs:
+        if not self.peer_kbs or self.pair_moves >= MAX_PAIR_MOVES:
             return None
         live = {p: table for p, table in self.peer_kbs.items() if p in self._active()}
         pair = best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
@@ -454,8 +468,11 @@ class CameraAgent(AgentBase):
         if self.action is not None:
             evaluation = self._evaluate()
             if code == 0 and self.case_base is not None and self.signature is not None:
+                arrangement = [(self.agent_id, self._position(), self.kb.target_name(self.action))]
+                arrangement += [(name, tuple(map(float, i.position)), i.target)
+                                for name, i in self.model.intentions().items() if name not in self.lost]
                 self.case_base.add(Case(self.signature, self._position(), self.kb.target_name(self.action),
-                                        float(evaluation.utility[self.action])))
+                                        float(evaluation.utility[self.action]), tuple(sorted(arrangement))))
             print("FINAL " + json.dumps({
                 "id": self.agent_id, "status": "final" if code == 0 else "stopped", "round": self.round,
                 "position": list(self._position()), "target": self.kb.target_name(self.action),

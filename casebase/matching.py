@@ -35,7 +35,11 @@ class Recall:
     @property
     def position(self) -> np.ndarray:
         """The stored camera position, carried into the current scene."""
-        return self.rotation @ np.asarray(self.case.position) + self.translation
+        return self.carried(self.case.position)
+
+    def carried(self, position) -> np.ndarray:
+        """A stored position (3,), carried into the current scene."""
+        return self.rotation @ np.asarray(position, dtype=np.float64) + self.translation
 
 
 def recall(cases: list[Case], current: Signature, tolerance_m: float = 1e-3) -> Recall | None:

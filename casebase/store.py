@@ -16,7 +16,8 @@ import numpy as np
 
 from casebase.signature import Signature
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+"""1: one camera's solution; 2: also the whole final arrangement (files of 1 are upgraded in place)."""
 KIND = "vantage-casebase"
 
 
@@ -27,6 +28,8 @@ class Case:
     """The agent's final camera position, metres."""
     target: str
     utility: float
+    arrangement: tuple[tuple[str, tuple[float, float, float], str], ...] = ()
+    """Every camera's (id, final position, target) in that run, this one's included."""
 
     def prior_solution(self) -> dict:
         """The thesis's prior-solution features: per centroid its position, the angle at the origin between
@@ -61,7 +64,8 @@ class CaseBase:
                 db.executescript(
                     "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"
                     "CREATE TABLE cases (case_id INTEGER PRIMARY KEY, signature TEXT NOT NULL, position TEXT NOT NULL,"
-                    " target TEXT NOT NULL, utility REAL NOT NULL, solution TEXT NOT NULL, created REAL NOT NULL);")
+                    " target TEXT NOT NULL, utility REAL NOT NULL, solution TEXT NOT NULL, created REAL NOT NULL,"
+                    " arrangement TEXT NOT NULL DEFAULT '[]');")
                 db.executemany("INSERT INTO meta VALUES (?, ?)", [("kind", KIND), ("schema_version", str(SCHEMA_VERSION))])
                 db.commit()
                 return db
@@ -70,24 +74,32 @@ class CaseBase:
                 raise ValueError("not a Vantage case base")
             if int(meta.get("schema_version", "0")) > SCHEMA_VERSION:
                 raise ValueError(f"schema version {meta['schema_version']} is newer than {SCHEMA_VERSION}")
-            list(db.execute("SELECT signature, position, target, utility FROM cases LIMIT 1"))
+            if meta.get("schema_version") == "1":
+                db.execute("ALTER TABLE cases ADD COLUMN arrangement TEXT NOT NULL DEFAULT '[]'")
+                db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),))
+                db.commit()
+            list(db.execute("SELECT signature, position, target, utility, arrangement FROM cases LIMIT 1"))
             return db
         except BaseException:
             db.close()
             raise
 
     def add(self, case: Case) -> None:
-        self._db.execute("INSERT INTO cases (signature, position, target, utility, solution, created) VALUES (?, ?, ?, ?, ?, ?)",
+        self._db.execute("INSERT INTO cases (signature, position, target, utility, solution, created, arrangement)"
+                         " VALUES (?, ?, ?, ?, ?, ?, ?)",
                          (json.dumps(case.signature.to_json()), json.dumps(list(case.position)), case.target,
-                          case.utility, json.dumps(case.prior_solution()), time.time()))
+                          case.utility, json.dumps(case.prior_solution()), time.time(),
+                          json.dumps([[name, list(position), target] for name, position, target in case.arrangement])))
         self._db.commit()
 
     def cases(self) -> list[Case]:
         cases = []
-        for signature, position, target, utility in self._db.execute(
-                "SELECT signature, position, target, utility FROM cases ORDER BY case_id"):
+        for signature, position, target, utility, arrangement in self._db.execute(
+                "SELECT signature, position, target, utility, arrangement FROM cases ORDER BY case_id"):
             try:
-                cases.append(Case(Signature.from_json(json.loads(signature)), tuple(json.loads(position)), target, utility))
+                members = tuple((str(name), tuple(map(float, where)), str(aim)) for name, where, aim in json.loads(arrangement))
+                cases.append(Case(Signature.from_json(json.loads(signature)), tuple(json.loads(position)), target, utility,
+                                  members))
             except (ValueError, KeyError, TypeError):
                 print(f"warning: case base {self.path}: skipping an unreadable case", file=sys.stderr, flush=True)
         return cases

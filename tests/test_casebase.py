@@ -61,6 +61,26 @@ def test_case_base_round_trip(tmp_path):
     again.close()
 
 
+def test_a_schema_1_file_is_upgraded_and_keeps_its_cases(tmp_path):
+    path = tmp_path / "cam-1.sqlite"
+    db = sqlite3.connect(path)
+    db.executescript(
+        "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"
+        "CREATE TABLE cases (case_id INTEGER PRIMARY KEY, signature TEXT NOT NULL, position TEXT NOT NULL,"
+        " target TEXT NOT NULL, utility REAL NOT NULL, solution TEXT NOT NULL, created REAL NOT NULL);")
+    db.executemany("INSERT INTO meta VALUES (?, ?)", [("kind", "vantage-casebase"), ("schema_version", "1")])
+    db.execute("INSERT INTO cases (signature, position, target, utility, solution, created) VALUES (?, ?, ?, ?, ?, ?)",
+               (json.dumps(signature("learning").to_json()), "[1.0, 2.0, 3.0]", "Target1", 12.5, "{}", 0.0))
+    db.commit()
+    db.close()
+    base = CaseBase(path)
+    (case,) = base.cases()
+    assert case.position == (1.0, 2.0, 3.0) and case.arrangement == ()
+    base.add(Case(signature("learning"), (0.0, 0.0, 1.0), "Target1", 3.0, (("cam-1", (0.0, 0.0, 1.0), "Target1"),)))
+    assert base.cases()[1].arrangement == (("cam-1", (0.0, 0.0, 1.0), "Target1"),)
+    base.close()
+
+
 def foreign(path):
     db = sqlite3.connect(path)
     db.execute("CREATE TABLE recipes (name TEXT)")

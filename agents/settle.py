@@ -1,0 +1,77 @@
+"""Settling a recalled arrangement before the negotiation starts (case-based learning, beyond thesis 4.9).
+
+A moved scene's stored arrangement, carried over and snapped to the new candidates, is close to a good
+placement but rarely a fixed point of the negotiation: the agents would spend rounds of messages on the
+last small moves. Every agent that recalls the same case can instead play those moves out alone, in
+the same order with the same numbers, and so start where the negotiation would have stopped: one round
+of FPs then ends it. Only moves the negotiation itself would make are played: an agent's best action when
+it gains more than phi, and in coverage mode the pair moves of :func:`agents.decision.best_pair_move`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from agents.action_history import ActionHistory
+from agents.decision import best_pair_move, evaluate_actions
+from agents.knowledge import KnowledgeBase
+from agents.mental_model import Intention, MentalModel
+from scene.scenario import UtilitySpec
+
+MAX_MOVES = 100
+"""Every move gains more than phi, so play ends; this only bounds a pathological case."""
+
+
+def settle(actions: dict[str, int], tables: dict[str, KnowledgeBase], spec: UtilitySpec,
+           radius_of: dict[str, float]) -> dict[str, int]:
+    """The arrangement ``actions`` (camera id -> action id in ``tables[id]``) after best-response moves
+    in id order until none gains more than phi. Deterministic: every agent gets the same answer."""
+    actions = dict(actions)
+    names = sorted(actions)
+    radius = max(radius_of.values(), default=0.0)
+    for _ in range(MAX_MOVES):
+        moved = False
+        for name in names:
+            evaluation = evaluate_actions(tables[name], _model_without(name, actions, tables), ActionHistory(), spec,
+                                          radius_of.get(name, 0.0), radius, len(names))
+            best = evaluation.best()
+            current = actions[name]
+            if best is not None and evaluation.utility[best] - evaluation.utility[current] > spec.phi:
+                actions[name], moved = best, True
+                break
+        if moved:
+            continue
+        if spec.mode != "coverage" or not _pair_moved(actions, names, tables, spec, radius_of):
+            return actions
+    return actions
+
+
+def _pair_moved(actions: dict[str, int], names: list[str], tables: dict[str, KnowledgeBase], spec: UtilitySpec,
+                radius_of: dict[str, float]) -> bool:
+    for name in names:
+        partners = {peer: tables[peer] for peer in names if peer != name}
+        pair = best_pair_move(tables[name], actions[name], _model_without(name, actions, tables), partners, spec,
+                              radius_of.get(name, 0.0), radius_of)
+        if pair is not None and pair.gain > spec.phi:
+            actions[name], actions[pair.peer] = pair.action, pair.peer_action
+            return True
+    return False
+
+
+def _model_without(name: str, actions: dict[str, int], tables: dict[str, KnowledgeBase]) -> MentalModel:
+    """What ``name`` would believe of the others in this arrangement."""
+    kb = tables[name]
+    model = MentalModel(kb.targets.n_vertices, kb.targets.n_faces)
+    for other, action in sorted(actions.items()):
+        if other != name:
+            table = tables[other]
+            model.peer(other).intention = Intention(table.positions[action], table.target_name(action),
+                                                    table.visible[action], table.inspected[action])
+    return model
+
+
+def snap(table: KnowledgeBase, position: np.ndarray, target: str) -> int | None:
+    """The action of ``table`` nearest to ``position`` looking at ``target`` (None: no such target)."""
+    if target not in table.targets.names:
+        return None
+    same_target = np.flatnonzero(table.target == table.targets.names.index(target))
+    return int(same_target[np.argmin(np.linalg.norm(table.positions[same_target] - position, axis=1))])

@@ -1,0 +1,46 @@
+"""A settled arrangement is a fixed point of the negotiation's moves: no camera alone (and, in coverage
+mode, no pair) gains more than phi; every agent computes the same one."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.action_history import ActionHistory
+from agents.decision import best_pair_move, evaluate_actions
+from agents.knowledge import KnowledgeBase
+from agents.settle import _model_without, settle, snap
+from conftest import ROOT
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+
+
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+def test_settled_arrangement_is_a_fixed_point(mode):
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode))
+    spec = problem.scenario.utility
+    kb = KnowledgeBase.from_table(problem.scene.targets, problem.features(0), spec.beta)
+    names = [camera.id for camera in problem.scenario.cameras]
+    tables = {name: kb for name in names}
+    radius_of = {camera.id: camera.body_radius for camera in problem.scenario.cameras}
+    rng = np.random.default_rng(4)
+    start = {name: int(a) for name, a in zip(names, rng.choice(kb.n_actions, len(names), replace=False))}
+    settled = settle(start, tables, spec, radius_of)
+    assert settled == settle(start, tables, spec, radius_of)
+    for name in names:
+        model = _model_without(name, settled, tables)
+        evaluation = evaluate_actions(kb, model, ActionHistory(), spec, radius_of[name], max(radius_of.values()), 3)
+        best = evaluation.best()
+        assert evaluation.utility[best] - evaluation.utility[settled[name]] <= spec.phi
+        assert evaluation.feasible[settled[name]]
+        if mode == "coverage":
+            partners = {peer: kb for peer in names if peer != name}
+            pair = best_pair_move(kb, settled[name], model, partners, spec, radius_of[name], radius_of)
+            assert pair is None or pair.gain <= spec.phi
+
+
+def test_snap_takes_the_nearest_action_on_the_target():
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml"))
+    kb = KnowledgeBase.from_table(problem.scene.targets, problem.features(0), problem.scenario.utility.beta)
+    action = snap(kb, kb.positions[10] + 0.01, kb.target_name(10))
+    assert action == 10
+    assert snap(kb, kb.positions[10], "Nothing") is None
