@@ -163,7 +163,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
         return EXIT_INFRA
     finally:
         for process in reversed(processes):
-            process.stop()
+            process.stop(0.5 if router_lost else 5.0)  # without a router nothing is left to close cleanly
     elapsed = time.monotonic() - negotiation_started
     # the survivors converged: every agent that did not fail reached its final position
     survivors = [f for f in finals.values() if f is not None]
