@@ -73,6 +73,92 @@ class Progress:
         self.stream.flush()
 
 
+class _Launch:
+    """The processes of one run (all stopped at the end, whatever happens) and what the run learned."""
+
+    def __init__(self, scenario_path: str, scenario, session_id: str, extra: list[str], casebase: str):
+        self.scenario_path, self.scenario, self.session_id = scenario_path, scenario, session_id
+        self.extra, self.casebase = extra, casebase
+        self.negotiation = scenario.spec.negotiation
+        self.processes: list[ChildProcess] = []
+        self.agents: dict[str, ChildProcess] = {}
+        self.servers: list[ChildProcess] = []
+        self.router_lost = False
+        self.started = time.monotonic()
+        """When the negotiation began: every agent was ready."""
+
+    def _start(self, command: list[str], name: str) -> ChildProcess:
+        process = ChildProcess(command, name)
+        self.processes.append(process)
+        return process
+
+    def start_bus(self) -> str:
+        endpoint = free_endpoint()
+        bus = self._start(vantage_command("bus", "--listen", endpoint, "--lease-s",
+                                          str(self.negotiation.liveness_timeout_s)), "bus")
+        _ready(bus, 30)
+        return endpoint
+
+    def _server_command(self, connect: str) -> list[str]:
+        return vantage_command("scene-server", self.scenario_path, "--connect", connect, "--session", self.session_id,
+                               *self.extra)
+
+    def start_scene_server(self, connect: str) -> None:
+        self.connect = connect
+        self.servers.append(self._start(self._server_command(connect), "scene-server"))
+        _ready(self.servers[0], STARTUP_S)
+
+    def restart_scene_server(self) -> None:
+        # not waited for (the old one is reaped at the end): running agents hold their tables
+        self.servers[-1].signal(signal.SIGTERM)
+        self.servers.append(self._start(self._server_command(self.connect), "scene-server"))
+
+    def start_agents(self, reverse: bool, start_delays: dict[str, float]) -> None:
+        for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
+            time.sleep(start_delays.get(camera.id, 0.0))
+            command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
+                                      self.connect, "--session", self.session_id, "--casebase", self.casebase,
+                                      *self.extra)
+            self.agents[camera.id] = self._start(command, camera.id)
+        for process in self.agents.values():
+            _ready(process, STARTUP_S)
+        self.started = time.monotonic()
+
+    def watch(self, session: zenoh.Session, recorder: TraceRecorder, joiners: Joiners, live_view, progress) -> None:
+        """Until every agent has exited: progress, the viewer, joining cameras, injected faults, the router."""
+        router = RouterWatch(session, self.negotiation.liveness_timeout_s)
+        faults = ProcessFaults(self.scenario.spec.faults, self.agents, self.restart_scene_server)
+        deadline = self.started + self.negotiation.timeout_s + 30.0
+        while time.monotonic() < deadline:
+            live = [p for p in self.agents.values() if p.popen.poll() is None]
+            messages = recorder.snapshot()
+            progress.update(messages, len(live))
+            if live_view is not None:
+                live_view.feed(messages)
+            joiners.poll()
+            if not live:
+                return
+            faults.fire(max((m["round"] for m in messages), default=0), time.monotonic() - self.started)
+            if not self.router_lost and router.lost(time.monotonic()):
+                self.router_lost = True
+                print(f"vantage: error: lost the router at {self.connect}; writing the best arrangement so far",
+                      file=sys.stderr, flush=True)
+                # the agents noticed too, as long ago, and report what they hold as they stop
+                deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s)
+            time.sleep(0.05)
+
+    def finals(self, recorder: TraceRecorder) -> dict[str, dict | None]:
+        """Each agent's FINAL report (None: it failed), once the trace holds what they say they sent."""
+        finals = {name: _final_line(process, 0.2 if self.router_lost else 5.0) for name, process in self.agents.items()}
+        if not self.router_lost:
+            _await_trace(recorder, finals)
+        return finals
+
+    def stop(self) -> None:
+        for process in reversed(self.processes):
+            process.stop(0.5 if self.router_lost else 5.0)  # without a router nothing is left to close cleanly
+
+
 def run(scenario_path: str, agents: int | None = None, seed: int | None = None, out: str = "out",
         connect: str | None = None, config_file: str | None = None, mode: str | None = None,
         start_delays: dict[str, float] | None = None, reverse: bool = False, casebase: str | None = None,
@@ -83,78 +169,23 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
     session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
-    negotiation = scenario.spec.negotiation
-    extra = _common_args(agents, seed, mode)
     casebase = casebase if casebase is not None else str(Path(out) / "casebase")
-    processes: list[ChildProcess] = []
-    agent_processes: dict[str, ChildProcess] = {}
-    finals: dict[str, dict] = {}
-    live_view = None
-    router_lost = False
+    launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, mode), casebase)
     try:
-        if connect is None:
-            connect = free_endpoint()
-            bus = ChildProcess(vantage_command("bus", "--listen", connect, "--lease-s", str(negotiation.liveness_timeout_s)), "bus")
-            processes.append(bus)
-            _ready(bus, 30)
-        with zenoh.open(client_config(connect, negotiation.liveness_timeout_s, config_file)) as session:
+        connect = connect or launch.start_bus()
+        with zenoh.open(client_config(connect, scenario.spec.negotiation.liveness_timeout_s, config_file)) as session:
             recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
             joiners = Joiners(session, session_id, scenario, recorder)
-            if rerun == "spawn":
-                live_view = LiveView(problem, session_id)
-            server_command = vantage_command("scene-server", scenario_path, "--connect", connect, "--session",
-                                             session_id, *extra)
-            servers = [ChildProcess(server_command, "scene-server")]
-            processes.append(servers[0])
-            _ready(servers[0], STARTUP_S)
-
-            def restart_server() -> None:
-                # not waited for (the old one is reaped at the end): running agents hold their tables
-                servers[-1].signal(signal.SIGTERM)
-                servers.append(ChildProcess(server_command, "scene-server"))
-                processes.append(servers[-1])
-            for camera in reversed(scenario.cameras) if reverse else scenario.cameras:
-                time.sleep((start_delays or {}).get(camera.id, 0.0))
-                command = vantage_command("agent", "--scenario", scenario_path, "--id", camera.id, "--connect", connect,
-                                          "--session", session_id, "--casebase", str(casebase), *extra)
-                agent_processes[camera.id] = ChildProcess(command, camera.id)
-                processes.append(agent_processes[camera.id])
-            for process in agent_processes.values():
-                _ready(process, STARTUP_S)
-            negotiation_started = time.monotonic()
+            live_view = LiveView(problem, session_id) if rerun == "spawn" else None
+            launch.start_scene_server(connect)
+            launch.start_agents(reverse, start_delays or {})
             progress = Progress(problem)
-            router = RouterWatch(session, negotiation.liveness_timeout_s)
-            faults = ProcessFaults(scenario.spec.faults, agent_processes, restart_server)
-            deadline = negotiation_started + negotiation.timeout_s + 30.0
-            while time.monotonic() < deadline:
-                live = [p for p in agent_processes.values() if p.popen.poll() is None]
-                progress.update(recorder.snapshot(), len(live))
-                if live_view is not None:
-                    live_view.feed(recorder.snapshot())
-                joiners.poll()
-                if not live:
-                    break
-                faults.fire(max((m["round"] for m in recorder.snapshot()), default=0),
-                            time.monotonic() - negotiation_started)
-                if not router_lost and router.lost(time.monotonic()):
-                    router_lost = True
-                    print(f"vantage: error: lost the router at {connect}; writing the best arrangement so far",
-                          file=sys.stderr, flush=True)
-                    # the agents noticed too, as long ago, and report what they hold as they stop
-                    deadline = min(deadline, time.monotonic() + negotiation.liveness_timeout_s)
-                time.sleep(0.05)
-            for name, process in agent_processes.items():
-                finals[name] = _final_line(process, 0.2 if router_lost else 5.0)
-            if not router_lost:
-                _await_trace(recorder, finals)
+            launch.watch(session, recorder, joiners, live_view, progress)
+            finals = launch.finals(recorder) | joiners.finals(recorder.snapshot())
             messages = recorder.snapshot()
             progress.update(messages, 0, final=True)
             recorder.close()
             joiners.close()
-            finals |= joiners.finals(messages)
-            pids = {name: p.pid for name, p in agent_processes.items()} | {j: r.pid for j, r in joiners.records.items()}
-            scenario = scenario.model_copy(update={"cameras": joiners.cameras(scenario)})
-            problem.scenario = scenario
             if live_view is not None:
                 live_view.feed(messages)
                 live_view.finish()
@@ -162,17 +193,17 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
         print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
         return EXIT_INFRA
     finally:
-        for process in reversed(processes):
-            process.stop(0.5 if router_lost else 5.0)  # without a router nothing is left to close cleanly
-    elapsed = time.monotonic() - negotiation_started
+        launch.stop()
+    problem.scenario = scenario = scenario.model_copy(update={"cameras": joiners.cameras(scenario)})
+    pids = {name: p.pid for name, p in launch.agents.items()} | {j: r.pid for j, r in joiners.records.items()}
     # the survivors converged: every agent that did not fail reached its final position
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
-    result = _result(problem, scenario, pids, finals, messages, converged, elapsed)
+    result = _result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started)
     result["run"] = {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": agents}
     write_trace(Path(out) / "trace.jsonl", messages)
     write_json(Path(out) / "result.json", result)
-    if router_lost:
+    if launch.router_lost:
         return EXIT_INFRA
     if rerun == "save":
         try:
