@@ -49,8 +49,8 @@ class AgentBase:
         self._presence: list = []
         """Join and leave events not acted on yet, in arrival order."""
         self.retransmit_s = liveness_timeout_s / 4
-        self._progress = (0, 0.0)
-        """(round, when it began): a round that lasts retransmit_s makes this agent send its recent messages again."""
+        self._progress = (0, 0.0, self.retransmit_s)
+        """(round, when it or the last resend began, wait before the next resend)."""
 
     # ---- hooks ---------------------------------------------------------------------------
     def on_start(self) -> None: ...
@@ -175,13 +175,15 @@ class AgentBase:
                 self._lose(event.agent_id, "liveliness token vanished")
 
     def _retransmit_if_stalled(self, now: float) -> None:
-        """A round that does not end may wait for a message a peer lost: send the recent ones again."""
-        round_, since = self._progress
+        """A round that does not end may wait for a message a peer lost: send the recent ones again,
+        after retransmit_s, then twice as long each time (up to the liveness timeout), so that many slow
+        agents do not flood the bus with copies."""
+        round_, since, wait = self._progress
         if round_ != self.round:
-            self._progress = (self.round, now)
-        elif now - since > self.retransmit_s:
+            self._progress = (self.round, now, self.retransmit_s)
+        elif now - since > wait:
             self.bus.resend_recent()
-            self._progress = (self.round, now)
+            self._progress = (self.round, now, min(2 * wait, self.liveness.timeout_s))
 
     def _receive(self, envelope: Envelope, now: float) -> None:
         if envelope.receiver not in (BROADCAST, self.agent_id):

@@ -33,11 +33,20 @@ def encode(envelope: Envelope) -> bytes:
 
 def parse(payload: bytes) -> Envelope:
     """Strict parse of one message; raises ``ValueError`` for anything that is not a valid message."""
+    return validate(_fields(payload))
+
+
+def _fields(payload: bytes) -> dict:
+    """The JSON object of a message, its type checked; raises ``ValueError`` or ``LookupError``."""
     data = json.loads(payload)
     if not isinstance(data, dict) or not isinstance(data.get("content"), dict):
         raise ValueError("not an envelope")
     if data.get("type") not in MESSAGE_TYPES:
         raise LookupError(f"unknown type {data.get('type')!r}")
+    return data
+
+
+def validate(data: dict) -> Envelope:
     data = dict(data)
     data["content"] = {**data["content"], "type": data.pop("type")}
     return Envelope.model_validate(data)
@@ -50,8 +59,11 @@ class _SeenIds:
     low: int = 0
     above: set[int] = field(default_factory=set)
 
+    def seen(self, msg_id) -> bool:
+        return isinstance(msg_id, int) and (msg_id < self.low or msg_id in self.above)
+
     def first_time(self, msg_id: int) -> bool:
-        if msg_id < self.low or msg_id in self.above or len(self.above) >= MAX_PENDING_IDS:
+        if self.seen(msg_id) or len(self.above) >= MAX_PENDING_IDS:
             return False
         self.above.add(msg_id)
         while self.low in self.above:
@@ -78,7 +90,11 @@ class Decoder:
         try:
             if len(payload) > MAX_MESSAGE_BYTES:
                 return self._drop("oversize")
-            envelope = parse(bytes(payload))
+            data = _fields(bytes(payload))
+            known = self._seen.get(data.get("sender")) if isinstance(data.get("sender"), str) else None
+            if known is not None and known.seen(data.get("msg_id")) and data.get("session") == self.session:
+                return self._drop("duplicate")  # a retransmission: no need to validate it again
+            envelope = validate(data)
         except LookupError:
             return self._drop("unknown_type")
         except (ValueError, ValidationError, TypeError, RecursionError, UnicodeDecodeError):
