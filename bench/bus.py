@@ -137,6 +137,7 @@ def main(count: int, scenario: Path) -> None:
 
 
 if __name__ == "__main__":
+    exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--messages", type=int, default=2000)
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "multi_target_3cams.yaml")

@@ -24,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from agents.launch import run  # noqa: E402
+from protocol.transport import exit_on_sigterm  # noqa: E402
 from scene.candidates import conflict  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
 
@@ -114,6 +115,7 @@ def main(names: list[str], runs: int, seed: int) -> int:
 
 
 if __name__ == "__main__":
+    exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenarios", nargs="*", default=DEFAULT_SCENARIOS)
     parser.add_argument("--runs", type=int, default=50)

@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from agents.launch import run  # noqa: E402
+from protocol.transport import exit_on_sigterm  # noqa: E402
 
 
 def main(scenario: Path, counts: list[int], mode: str) -> None:
@@ -38,6 +39,7 @@ def main(scenario: Path, counts: list[int], mode: str) -> None:
 
 
 if __name__ == "__main__":
+    exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", type=Path, default=ROOT / "scenarios" / "multi_target_3cams.yaml")
     parser.add_argument("--agents", type=int, nargs="+", default=[2, 4, 8, 16, 32])

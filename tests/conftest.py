@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+import signal
 import sys
 import time
 from pathlib import Path
@@ -28,6 +29,12 @@ CUBE_FACES = np.array([
     [0, 4, 2], [2, 4, 6],  # x = -0.5
     [1, 3, 5], [3, 7, 5],  # x = +0.5
 ])
+
+
+def pytest_configure(config):
+    """SIGTERM (a CI timeout, a kill) stops the session as Ctrl-C does, so that the ``finally`` blocks of
+    in-process runs stop their router, scene server and agents: the default action left them running."""
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
 def obj_text(objects: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:
