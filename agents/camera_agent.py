@@ -106,8 +106,8 @@ class CameraAgent(AgentBase):
         """peer -> the intention it sent this late joiner, stamped with the peer's round."""
         self.pair_moves = 0
         self.lost: set[str] = set()
-        self.loss_round = -1
-        """The round in which a peer was last lost (-1: never)."""
+        self.team_round = -1
+        """The round in which a camera last joined or was lost (-1: never)."""
         self.reported = 0.0
         """The contribution this agent last told the others (FVL utility or ALU contribution)."""
         self.fp_positions: dict[int, tuple] = {}
@@ -117,7 +117,7 @@ class CameraAgent(AgentBase):
     def on_start(self) -> None:
         client = SceneClient(self.session, self.session_id)
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
-        self.peer_kbs = self._peer_tables(client) if self.spec.mode == "coverage" else {}
+        self.tables = self._tables(client)
         self.model = MentalModel(self.kb.targets.n_vertices, self.kb.targets.n_faces)
         self.initial_action = self._recall()
         self.waiting_since = time.monotonic()
@@ -131,12 +131,11 @@ class CameraAgent(AgentBase):
         found = recall(self.case_base.cases(), self.signature)
         if found is None:
             return None
-        tables = {c.id: self.kb for c in self.scenario.cameras if c.entry == self.camera.entry} | self.peer_kbs
         stored = {name: (found.carried(position), target) for name, position, target in found.case.arrangement}
-        snapped = {name: snap(tables[name], position, target) for name, (position, target) in stored.items()
-                   if name in tables}
+        snapped = {name: snap(self.tables[name], position, target) for name, (position, target) in stored.items()
+                   if name in self.tables}
         if self.agent_id in snapped and None not in snapped.values() and len(snapped) == len(stored):
-            action = settle(snapped, tables, self.spec, self.radius_of)[self.agent_id]
+            action = settle(snapped, self.tables, self.spec, self.radius_of)[self.agent_id]
         else:
             action = snap(self.kb, found.position, found.case.target)
             if action is None:
@@ -144,13 +143,14 @@ class CameraAgent(AgentBase):
         print(f"RECALL {self.agent_id} case at {list(found.case.position)} -> {self._format(action)}", flush=True)
         return action
 
-    def _peer_tables(self, client: SceneClient) -> dict[str, KnowledgeBase]:
-        """The action table of every peer, for pair moves: a peer of my camera entry has mine."""
-        tables = {self.camera.entry: self.kb}
+    def _tables(self, client: SceneClient) -> dict[str, KnowledgeBase]:
+        """The action tables this agent knows, by camera (its own included): a camera of its entry has
+        its own; in coverage mode, for pair moves, the other entries' are fetched too."""
+        by_entry = {self.camera.entry: self.kb}
         for camera in self.scenario.cameras:
-            if camera.entry not in tables:
-                tables[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec.beta)
-        return {c.id: tables[c.entry] for c in self.scenario.cameras if c.id != self.camera.id}
+            if camera.entry not in by_entry and self.spec.mode == "coverage":
+                by_entry[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec.beta)
+        return {c.id: by_entry[c.entry] for c in self.scenario.cameras if c.entry in by_entry}
 
     def _format(self, action: int) -> str:
         return f"{[round(float(v), 4) for v in self.kb.positions[action]]} looking at {self.kb.target_name(action)}"
@@ -161,20 +161,20 @@ class CameraAgent(AgentBase):
         # a camera joined a running negotiation: it needs my intention, and my final position may change
         self.send(peer, self._intention(float(self._evaluate().utility[self.action])), self.round)
         print(f"JOINED {peer} at round {self.round}", flush=True)
-        self.loss_round = self.round
-        if self.phase == "finishing":
-            self.phase = "negotiating"
-            self._play_round()
+        self._team_changed()
 
     def on_peer_lost(self, peer: str, reason: str) -> None:
         if self.model.peer(peer).terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer):
             return  # it left after its TERM: its final position stands, and it answers nothing any more
         self.lost.add(peer)
         self.model.drop(peer)
-        self.loss_round = self.round
         print(f"LOST {peer} {reason}", flush=True)
+        self._team_changed()
+
+    def _team_changed(self) -> None:
+        """A camera joined or was lost: FPs decided before do not count, and an agreed end is reopened."""
+        self.team_round = self.round
         if self.phase == "finishing":
-            # the agreed final positions counted on the lost camera's view: negotiate this round after all
             self.phase = "negotiating"
             self._play_round()
 
@@ -351,9 +351,9 @@ class CameraAgent(AgentBase):
         return min(bids, key=lambda bid: (-bid[0], bid[1]))[1] if bids else None
 
     def _all_final(self) -> bool:
-        """Every active agent sent FP last round, and no peer was lost since those FPs were decided."""
+        """Every active agent sent FP last round, and the team has not changed since those FPs were decided."""
         mine = self.status.get(self.round - 1)
-        return (mine is not None and mine.kind == "FP" and self.loss_round < self.round - 1
+        return (mine is not None and mine.kind == "FP" and self.team_round < self.round - 1
                 and all(self.model.peer(p).status.get(self.round - 1) in ("FP", "TERM") for p in self._active()))
 
     def _play_round(self) -> None:
@@ -395,9 +395,9 @@ class CameraAgent(AgentBase):
 
     def _pair_move(self) -> PairMove | None:
         """Coverage mode, when no move of mine alone gains: a joint move with one peer that would."""
-        if not self.peer_kbs or self.pair_moves >= MAX_PAIR_MOVES:
+        if self.spec.mode != "coverage" or self.pair_moves >= MAX_PAIR_MOVES:
             return None
-        live = {p: table for p, table in self.peer_kbs.items() if p in self._active()}
+        live = {p: self.tables[p] for p in self._active() if p in self.tables}
         pair = best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
                               self.radius_of)
         return pair if pair is not None and pair.gain > self.spec.phi else None

@@ -9,10 +9,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from embreex import mesh_construction, rtcore_scene
-
 from scene.model import SceneModel
 from scene.types import FloatArray, IntArray
+from scene.visibility import centred_embree
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -81,10 +80,7 @@ class SceneRenderer:
 
     def __init__(self, scene: SceneModel):
         self.scene = scene
-        low, high = scene.bounds
-        self._origin = (low + high) / 2.0
-        self._embree = rtcore_scene.EmbreeScene(robust=True)
-        self._mesh = mesh_construction.TriangleMesh(self._embree, (scene.triangles - self._origin).astype(np.float32))
+        self._embree, self._mesh, self._origin = centred_embree(scene)
         self._normals = scene.triangle_normals
 
     def render(self, view: PinholeView) -> Rendered:

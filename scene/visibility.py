@@ -32,17 +32,23 @@ GRAZING_SINE = 0.05
 rounding of the plane hit (~1e-7 m) stays within the 2 tol end margin."""
 
 
+def centred_embree(scene: SceneModel):
+    """(Embree scene, its mesh, origin (3,) float): every scene triangle, shifted by ``-origin`` (the scene's
+    centre) before Embree's float32, in robust (watertight) mode: the fast mode lets rays through shared
+    edges (seen on an icosphere). Keep the mesh alive as long as the scene."""
+    low, high = scene.bounds
+    origin = (low + high) / 2.0
+    embree = rtcore_scene.EmbreeScene(robust=True)
+    mesh = mesh_construction.TriangleMesh(embree, (scene.triangles - origin).astype(np.float32))
+    return embree, mesh, origin
+
+
 class SegmentOccluder:
     """Answers "is the segment camera -> target vertex blocked?" in batches."""
 
     def __init__(self, scene: SceneModel):
-        low, high = scene.bounds
-        self.origin = (low + high) / 2.0
+        self._embree, self._mesh, self.origin = centred_embree(scene)
         self.tolerance = RELATIVE_TOLERANCE * max(scene.diagonal, 1e-9)
-        # robust (watertight) mode: the fast mode lets rays through shared edges (seen on an icosphere)
-        self._embree = rtcore_scene.EmbreeScene(robust=True)
-        triangles = (scene.triangles - self.origin).astype(np.float32)
-        self._mesh = mesh_construction.TriangleMesh(self._embree, triangles)
         # (vertex, prim) pairs that may be ignored, as sorted int64 keys
         n_prims = len(scene.triangles)
         counts = np.diff(scene.incident_offsets)

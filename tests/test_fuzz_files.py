@@ -76,40 +76,30 @@ def _cube_bytes(kind: str) -> bytes:
     return exported if isinstance(exported, bytes) else exported.encode()
 
 
-@pytest.mark.parametrize("kind", ["obj", "stl", "ply", "glb", "dxf"])
-def test_corrupt_mesh_files(kind, factory, tmp_path, capsys):
-    original = _cube_bytes(kind)
-    scene = tmp_path / f"Target1.{kind}"  # a single-mesh file's object is named after the file
-    scenario = factory.scenario(_small(base_scenario(scene.name)))
-
+def _fuzz(corrupt_file, original: bytes, scenario, capsys) -> None:
+    """Write ``original`` to ``corrupt_file`` (it must pass), then 100 corruptions of it (exit 0 or 2)."""
+    out = scenario.parent / "features.csv"
+    corrupt_file.write_bytes(original)
+    assert _check(scenario, out, capsys) == 0  # the uncorrupted file is fine
     codes = []
 
     @FUZZ
     @given(corrupted(original))
     def case(content):
-        scene.write_bytes(content)
-        codes.append(_check(scenario, tmp_path / "features.csv", capsys))
+        corrupt_file.write_bytes(content)
+        codes.append(_check(scenario, out, capsys))
 
-    scene.write_bytes(original)
-    assert _check(scenario, tmp_path / "features.csv", capsys) == 0  # the uncorrupted file is fine
     case()
     assert len(codes) >= 100 and codes.count(2) > 0
+
+
+@pytest.mark.parametrize("kind", ["obj", "stl", "ply", "glb", "dxf"])
+def test_corrupt_mesh_files(kind, factory, tmp_path, capsys):
+    scene = tmp_path / f"Target1.{kind}"  # a single-mesh file's object is named after the file
+    _fuzz(scene, _cube_bytes(kind), factory.scenario(_small(base_scenario(scene.name))), capsys)
 
 
 def test_corrupt_scenario_files(factory, tmp_path, capsys):
     factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
-    original = yaml.safe_dump(_small(base_scenario())).encode()
     scenario = tmp_path / "scenario.yaml"
-    scenario.write_bytes(original)
-    assert _check(scenario, tmp_path / "features.csv", capsys) == 0
-
-    codes = []
-
-    @FUZZ
-    @given(corrupted(original))
-    def case(content):
-        scenario.write_bytes(content)
-        codes.append(_check(scenario, tmp_path / "features.csv", capsys))
-
-    case()
-    assert len(codes) >= 100 and codes.count(2) > 0
+    _fuzz(scenario, yaml.safe_dump(_small(base_scenario())).encode(), scenario, capsys)
