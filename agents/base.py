@@ -4,14 +4,16 @@
 ``on_start``, registers the agent (record and liveliness token), prints
 ``READY agent <id>`` and runs the loop until ``stop()``; ``on_stop`` runs on the way out, whatever the reason.
 Messages that arrive before the loop runs wait in the bus inbox, so none is
-lost to a slow start. PINGs are answered here; silent peers are PINGed and,
-after three unanswered PINGs, dropped, as are peers whose liveliness token
-vanishes.
+lost to a slow start. PINGs are answered here, on a thread of their own so
+that an agent busy computing a long round still answers; silent peers are
+PINGed and, after three unanswered PINGs, dropped, as are peers whose
+liveliness token vanishes.
 """
 from __future__ import annotations
 
 import os
 import queue
+import threading
 import time
 
 import numpy as np
@@ -46,6 +48,8 @@ class AgentBase:
         self.unknown_senders = 0
         self.bus: MessageBus | None = None
         self.faults, self.fault_rng = faults, fault_rng
+        self._pings: queue.Queue[Envelope | None] = queue.Queue()
+        self._send_lock = threading.Lock()
         self._presence: list = []
         """Join and leave events not acted on yet, in arrival order."""
         self.retransmit_s = liveness_timeout_s / 4
@@ -82,7 +86,10 @@ class AgentBase:
         config = client_config(self.connect, self.lease_s, self.config_file)
         with zenoh.open(config) as session:
             self.session = session
-            self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_rng)
+            self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_rng,
+                                  on_ping=self._pings.put)
+            responder = threading.Thread(target=self._answer_pings, name=f"{self.agent_id}-pings", daemon=True)
+            responder.start()
             self.router = RouterWatch(session, self.liveness.timeout_s)
             presence = PresenceWatcher(session, self.session_id)
             registration = None
@@ -100,6 +107,8 @@ class AgentBase:
                 self._running = False
                 self.on_stop()
                 presence.close()
+                self._pings.put(None)
+                responder.join(timeout=1.0)
                 self.bus.close()  # delayed messages leave before the token goes, so peers get them first
                 if registration is not None:
                     registration.close()
@@ -112,11 +121,12 @@ class AgentBase:
     def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
         """Send ``content``; replies pass the round of the message they answer, so that a trace does not
         depend on when the answer happened to be sent."""
-        envelope = Envelope(msg_id=self._next_msg_id, sender=self.agent_id, receiver=receiver,
-                            session=self.session_id, round=self.round if round_ is None else round_,
-                            content=content)
-        self._next_msg_id += 1
-        self.bus.send(envelope, epoch=self.round)
+        with self._send_lock:  # the PING responder sends too
+            envelope = Envelope(msg_id=self._next_msg_id, sender=self.agent_id, receiver=receiver,
+                                session=self.session_id, round=self.round if round_ is None else round_,
+                                content=content)
+            self._next_msg_id += 1
+            self.bus.send(envelope, epoch=self.round)
         return envelope
 
     def broadcast(self, content) -> Envelope:
@@ -193,9 +203,13 @@ class AgentBase:
             return
         if envelope.sender in self.peers:
             self.liveness.heard(envelope.sender, now)
-        if envelope.type == "PING":
-            self.send(envelope.sender, ACK(in_reply_to=envelope.msg_id), envelope.round)
         self.on_message(envelope)
+
+    def _answer_pings(self) -> None:
+        """ACK every PING from a peer (or an expected one) as it arrives, until ``None`` is queued."""
+        while (ping := self._pings.get()) is not None:
+            if ping.receiver == self.agent_id and (ping.sender in self.peers or self.accepts_sender(ping.sender)):
+                self.send(ping.sender, ACK(in_reply_to=ping.msg_id), ping.round)
 
     def _lose(self, peer: str, reason: str) -> None:
         self.peers.discard(peer)

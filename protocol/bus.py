@@ -10,6 +10,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import zenoh
@@ -41,13 +42,15 @@ class MessageBus:
     Received messages wait in :attr:`inbox` (a thread-safe queue) so that the
     agent's own thread, never a Zenoh callback thread, acts on them. What was
     sent in recent rounds is kept, so that it can be sent again when a peer
-    may have missed it (receivers drop what they already have).
+    may have missed it (receivers drop what they already have). PINGs are also
+    handed to ``on_ping`` as they arrive, so that an agent busy computing still
+    proves itself alive; ``send`` may be called from several threads.
     """
 
     KEEP_ROUNDS = 2
 
     def __init__(self, session: zenoh.Session, session_id: str, agent_id: str, faults: LinkFaults | None = None,
-                 rng: np.random.Generator | None = None):
+                 rng: np.random.Generator | None = None, on_ping: Callable[[Envelope], None] | None = None):
         self.session, self.session_id, self.agent_id = session, session_id, agent_id
         self.decoder = Decoder(session_id)
         self.inbox: queue.Queue[Envelope] = queue.Queue()
@@ -56,7 +59,9 @@ class MessageBus:
         self._faults = FaultyLink(self._put, faults, rng or np.random.default_rng()) if faults and faults.any else None
         self._recent: list[tuple[int, str, bytes]] = []
         """(sender's round when sent, key, payload) of the last KEEP_ROUNDS rounds."""
+        self.on_ping = on_ping
         self._lock = threading.Lock()
+        self._send_lock = threading.Lock()
         # one subscriber for the whole session: two (inbox and broadcasts) would deliver on separate threads
         self._mine = (keys.inbox(session_id, agent_id)[:-1], keys.broadcasts(session_id)[:-1])
         self._subscribers = [session.declare_subscriber(keys.all_messages(session_id), self._on_sample)]
@@ -67,22 +72,26 @@ class MessageBus:
         with self._lock:
             envelope = self.decoder.decode(sample.payload.to_bytes())
         if envelope is not None and envelope.sender != self.agent_id:
+            if envelope.type == "PING" and self.on_ping is not None:
+                self.on_ping(envelope)
             self.inbox.put(envelope)
 
     def send(self, envelope: Envelope, epoch: int = 0) -> None:
         """Publish ``envelope``; ``epoch`` is the sender's round now (replies may carry an older one)."""
         key = keys.message(self.session_id, envelope.receiver, envelope.sender)
         payload = encode(envelope)
-        self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
-        self._recent.append((epoch, key, payload))
-        self._publish(key, payload)
-        self.sent += 1
+        with self._send_lock:
+            self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
+            self._recent.append((epoch, key, payload))
+            self._publish(key, payload)
+            self.sent += 1
 
     def resend_recent(self) -> None:
         """Publish again everything sent in the last KEEP_ROUNDS rounds."""
-        for _, key, payload in self._recent:
-            self._publish(key, payload)
-            self.resent += 1
+        with self._send_lock:
+            for _, key, payload in self._recent:
+                self._publish(key, payload)
+                self.resent += 1
 
     def _publish(self, key: str, payload: bytes) -> None:
         if self._faults is not None:
