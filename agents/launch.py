@@ -22,6 +22,7 @@ from agents.process_faults import ProcessFaults
 from agents.trace import TraceRecorder, counts, write_trace
 from protocol.transport import RouterWatch, client_config, free_endpoint
 from scene.evaluation import Placement, evaluate
+from scene.errors import InputError
 from scene.output import write_json
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -76,9 +77,9 @@ class Progress:
 class _Launch:
     """The processes of one run (all stopped at the end, whatever happens) and what the run learned."""
 
-    def __init__(self, scenario_path: str, scenario, session_id: str, extra: list[str], casebase: str):
+    def __init__(self, scenario_path: str, scenario, session_id: str, extra: list[str], casebase: str, logs: Path):
         self.scenario_path, self.scenario, self.session_id = scenario_path, scenario, session_id
-        self.extra, self.casebase = extra, casebase
+        self.extra, self.casebase, self.logs = extra, casebase, logs
         self.negotiation = scenario.spec.negotiation
         self.processes: list[ChildProcess] = []
         self.agents: dict[str, ChildProcess] = {}
@@ -88,7 +89,7 @@ class _Launch:
         """When the negotiation began: every agent was ready."""
 
     def _start(self, command: list[str], name: str) -> ChildProcess:
-        process = ChildProcess(command, name)
+        process = ChildProcess(command, name, log=self.logs / f"{name}.log")
         self.processes.append(process)
         return process
 
@@ -111,7 +112,7 @@ class _Launch:
     def restart_scene_server(self) -> None:
         # not waited for (the old one is reaped at the end): running agents hold their tables
         self.servers[-1].signal(signal.SIGTERM)
-        self.servers.append(self._start(self._server_command(self.connect), "scene-server"))
+        self.servers.append(self._start(self._server_command(self.connect), f"scene-server-{len(self.servers) + 1}"))
 
     def start_agents(self, reverse: bool, start_delays: dict[str, float]) -> None:
         for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
@@ -170,7 +171,12 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
     session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     casebase = casebase if casebase is not None else str(Path(out) / "casebase")
-    launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, mode), casebase)
+    logs = Path(out) / "logs"  # every process's own lines (LOST, JOINED, PAIR, ...), for a look afterwards
+    try:
+        logs.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InputError(out, "--out", f"cannot create the output directory: {error.strerror}") from None
+    launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, mode), casebase, logs)
     try:
         connect = connect or launch.start_bus()
         with zenoh.open(client_config(connect, scenario.spec.negotiation.liveness_timeout_s, config_file)) as session:

@@ -23,10 +23,10 @@ def vantage_command(*args: str) -> list[str]:
 
 
 class ChildProcess:
-    """A process in its own session; its stdout lines are queued as they arrive."""
+    """A process in its own session; its stdout lines are queued as they arrive (and kept in ``log``)."""
 
-    def __init__(self, command: list[str], name: str, stderr=None, env: dict | None = None):
-        self.name = name
+    def __init__(self, command: list[str], name: str, stderr=None, env: dict | None = None, log: Path | None = None):
+        self.name, self.log = name, log
         self.popen = subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL, text=True,
             start_new_session=True, env={**os.environ, **ONE_THREAD, **(env or {})}, cwd=ROOT,
@@ -40,8 +40,16 @@ class ChildProcess:
         return self.popen.pid
 
     def _read(self) -> None:
+        try:
+            sink = open(self.log, "w", encoding="utf-8", buffering=1) if self.log is not None else None
+        except OSError:
+            sink = None  # a log that cannot be written must not stop the run
         for line in self.popen.stdout:
             self.lines.put(line.rstrip("\n"))
+            if sink is not None:
+                sink.write(line)
+        if sink is not None:
+            sink.close()
         self.lines.put(None)
 
     def wait_for(self, prefix: str, timeout_s: float) -> str:
