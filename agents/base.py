@@ -23,7 +23,7 @@ from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, BROADCAST, PING, Envelope
-from protocol.transport import RouterWatch, client_config, exit_on_sigterm
+from protocol.transport import RouterWatch, client_config, exit_on_sigterm, lease_for
 from registry.registry import PresenceWatcher, Registration, new_record
 
 TICK_S = 0.02
@@ -36,7 +36,7 @@ class AgentBase:
                  lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
                  faults: LinkFaults | None = None, fault_rng: np.random.Generator | None = None):
         self.agent_id, self.session_id, self.connect = agent_id, session_id, connect
-        self.lease_s = lease_s if lease_s is not None else liveness_timeout_s
+        self.lease_s = lease_s if lease_s is not None else lease_for(liveness_timeout_s)
         self.config_file = config_file
         self.sensor = sensor or {}
         self.liveness = LivenessMonitor(liveness_timeout_s)

@@ -20,7 +20,7 @@ from agents.joiners import Joiners
 from agents.process import ChildProcess, vantage_command
 from agents.process_faults import ProcessFaults
 from agents.trace import TraceRecorder, counts, write_trace
-from protocol.transport import RouterWatch, client_config, free_endpoint
+from protocol.transport import RouterWatch, client_config, free_endpoint, lease_for
 from scene.evaluation import Placement, evaluate
 from scene.errors import InputError
 from scene.output import write_json
@@ -96,7 +96,7 @@ class _Launch:
     def start_bus(self) -> str:
         endpoint = free_endpoint()
         bus = self._start(vantage_command("bus", "--listen", endpoint, "--lease-s",
-                                          str(self.negotiation.liveness_timeout_s)), "bus")
+                                          str(lease_for(self.negotiation.liveness_timeout_s))), "bus")
         _ready(bus, 30)
         return endpoint
 
@@ -179,7 +179,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, mode), casebase, logs)
     try:
         connect = connect or launch.start_bus()
-        with zenoh.open(client_config(connect, scenario.spec.negotiation.liveness_timeout_s, config_file)) as session:
+        with zenoh.open(client_config(connect, lease_for(scenario.spec.negotiation.liveness_timeout_s), config_file)) as session:
             recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
             joiners = Joiners(session, session_id, scenario, recorder)
             live_view = LiveView(problem, session_id) if rerun == "spawn" else None

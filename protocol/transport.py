@@ -14,6 +14,16 @@ from pathlib import Path
 import zenoh
 
 DEFAULT_LEASE_S = 2.0
+LEASE_FACTOR = 3.0
+"""Zenoh lease = 3 liveness timeouts. A process that dies closes its socket and its token goes at once,
+whatever the lease; the lease only decides when a process that is alive but starved of CPU (32 agents
+on 2 cores) is cut off. With lease = liveness timeout, starved agents lost their sessions, their tokens
+vanished and came back, and the others had dropped them for good; a hung process is still found by
+three unanswered PINGs."""
+
+
+def lease_for(liveness_timeout_s: float) -> float:
+    return LEASE_FACTOR * liveness_timeout_s
 
 
 def free_endpoint(host: str = "127.0.0.1") -> str:
@@ -34,7 +44,7 @@ def zenoh_config(
     """A Zenoh config; ``config_file`` (JSON5, e.g. TLS or access control) is the base when given.
 
     The lease decides how soon a hung peer's liveliness token vanishes (about
-    0.75 of it), so it follows the scenario's ``liveness_timeout_s``.
+    0.75 of it); runs take :func:`lease_for` the scenario's ``liveness_timeout_s``.
     """
     config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))

@@ -24,7 +24,7 @@ import zenoh
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from protocol import keys
-from protocol.transport import client_config, exit_on_sigterm
+from protocol.transport import client_config, exit_on_sigterm, lease_for
 from scene.candidates import feasible_mask
 from scene.npz import arrays_to_npz
 from scene.problem import Problem, build_problem
@@ -152,7 +152,7 @@ def main(scenario_path: str, connect: str, session_id: str, agents: int | None =
     started = time.monotonic()
     for entry in problem.models:
         problem.features(entry)  # computed once, before anyone asks
-    lease = scenario.spec.negotiation.liveness_timeout_s
+    lease = lease_for(scenario.spec.negotiation.liveness_timeout_s)
     with zenoh.open(client_config(connect, lease, config_file)) as session:
         serve(session, session_id, SceneService(problem))
         token = session.liveliness().declare_token(keys.scene_alive(session_id))
