@@ -127,6 +127,12 @@ def cmd_scene_server(args: argparse.Namespace) -> int:
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
+    from scene.scenario import load_scenario
+
+    if load_scenario(args.scenario).spec.task == "search":
+        from agents.search_agent import main as search_main
+
+        return search_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
     from agents.camera_agent import main as agent_main
 
     return agent_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.mode,
@@ -142,6 +148,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
+        if summary.get("task") == "search":
+            found = f"found by {summary['found_by']} after {summary['time_s']:.1f} s" if summary["found"] else "not found"
+            print(f"{found}, {summary['actions']} looks by the team, {summary['moves']} moves, "
+                  f"{summary['messages']['total']} messages; wrote {result} and {result.with_name('trace.jsonl')}")
+            return code
         print(f"{'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
               f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}, "
               f"global utility {summary['global_utility']:.2f}; wrote {result} and {result.with_name('trace.jsonl')}")
@@ -209,9 +220,10 @@ def cmd_optimum(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from agents.benchmark import learning_rows, scenario_rows, thesis_row, write
+    from scene.scenario import scenario_files
 
     root = Path(__file__).resolve().parent
-    paths = [Path(p) for p in args.scenarios] or sorted((root / "scenarios").glob("*.yaml"))
+    paths = [Path(p) for p in args.scenarios] or scenario_files(root / "scenarios")
     rows = []
     for path in paths:
         rows += scenario_rows(path, progress=lambda line: print(line, file=sys.stderr, flush=True))

@@ -168,15 +168,14 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     that neither changes the outcome; ``rerun`` is off, save (OUT/negotiation.rrd) or spawn (a live viewer);
     ``session_id`` fixes the session id (default: a fresh one), for cameras joining by hand."""
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
+    if scenario.spec.task == "search":
+        from agents.search_launch import run_search
+
+        return run_search(scenario_path, scenario, agents, seed, out, connect, config_file, session_id)
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
     session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     casebase = casebase if casebase is not None else str(Path(out) / "casebase")
-    logs = Path(out) / "logs"  # every process's own lines (LOST, JOINED, PAIR, ...), for a look afterwards
-    try:
-        logs.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise InputError(out, "--out", f"cannot create the output directory: {error.strerror}") from None
-    launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, mode), casebase, logs)
+    launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, mode), casebase, output_logs(out))
     try:
         connect = connect or launch.start_bus()
         with zenoh.open(client_config(connect, lease_for(scenario.spec.negotiation.liveness_timeout_s), config_file)) as session:
@@ -217,6 +216,16 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def output_logs(out: str) -> Path:
+    """OUT/logs, where every process's own lines go (LOST, JOINED, PAIR, ...), for a look afterwards."""
+    logs = Path(out) / "logs"
+    try:
+        logs.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InputError(out, "--out", f"cannot create the output directory: {error.strerror}") from None
+    return logs
 
 
 def _ready(process: ChildProcess, timeout_s: float) -> None:

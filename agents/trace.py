@@ -13,7 +13,8 @@ from protocol import keys
 from protocol.codec import Decoder, to_wire
 from scene.output import atomic_write
 
-TYPE_ORDER = {kind: k for k, kind in enumerate(("FVL", "ALU", "RNR", "RND", "FP", "ACK", "NAK", "PING", "TERM"))}
+TYPE_ORDER = {kind: k for k, kind in enumerate(("FVL", "ALU", "RNR", "RND", "FP", "ACK", "NAK", "PING", "TERM",
+                                                  "LOOK", "MOVE", "RESULT"))}
 
 
 class TraceRecorder:

@@ -1,4 +1,5 @@
-"""The nine message types of the negotiation (SPEC section 5, thesis 4.5.4).
+"""The nine message types of the negotiation (SPEC section 5, thesis 4.5.4), and the three of the
+object search (SPEC section 8: LOOK, MOVE, RESULT; a searcher ends with TERM).
 
 Every message is an :class:`Envelope` with KQML-style fields and a typed
 ``content``; the ``type`` field selects the content model.
@@ -93,8 +94,50 @@ class TERM(_Content):
     position: Position
 
 
-Content = Annotated[Union[FVL, ALU, FP, ACK, NAK, RNR, RND, PING, TERM], Field(discriminator="type")]
-MESSAGE_TYPES = ("FVL", "ALU", "FP", "ACK", "NAK", "RNR", "RND", "PING", "TERM")
+Seconds = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Seq = Annotated[int, Field(ge=0, lt=2**31)]
+MAX_INFLUENCE = 200_000
+"""Cubes one look may name: a look at the whole of a 2,000,000-cube region is beyond any sensible file."""
+
+
+class LOOK(_Content):
+    """Unsolicited: the sender's ``seq``-th action is this look, under way from ``start_s`` to ``end_s``
+    (simulated time); ``cubes`` and ``b`` are its influence range, for the others to discount and,
+    after a failure, to apply (eq 5)."""
+
+    type: Literal["LOOK"] = "LOOK"
+    seq: Seq
+    position: Position
+    pan: Coordinate
+    tilt: Coordinate
+    zoom: Annotated[int, Field(ge=0, le=64)]
+    start_s: Seconds
+    end_s: Seconds
+    probability: Annotated[float, Field(ge=0, le=1)]
+    cubes: Annotated[list[Annotated[int, Field(ge=0)]], Field(max_length=MAX_INFLUENCE)]
+    b: Annotated[list[Annotated[float, Field(ge=0, le=1)]], Field(max_length=MAX_INFLUENCE)]
+
+
+class MOVE(_Content):
+    """Unsolicited: the sender's ``seq``-th action drives the platform to ``position``."""
+
+    type: Literal["MOVE"] = "MOVE"
+    seq: Seq
+    position: Position
+    start_s: Seconds
+    end_s: Seconds
+
+
+class RESULT(_Content):
+    """Unsolicited: what the sender's look ``seq`` saw."""
+
+    type: Literal["RESULT"] = "RESULT"
+    seq: Seq
+    detected: bool
+
+
+Content = Annotated[Union[FVL, ALU, FP, ACK, NAK, RNR, RND, PING, TERM, LOOK, MOVE, RESULT], Field(discriminator="type")]
+MESSAGE_TYPES = ("FVL", "ALU", "FP", "ACK", "NAK", "RNR", "RND", "PING", "TERM", "LOOK", "MOVE", "RESULT")
 
 
 class Envelope(BaseModel):

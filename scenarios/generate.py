@@ -9,6 +9,11 @@ translated by (0.8, 0.6, 0); plus one DXF scene of 3DFACE entities. The
 thesis's own CAD files are not available, so the scenes are built to the
 same difficulty: the best single viewpoint inspects well under half of the
 target set.
+
+Object search (Ye & Tsotsos 1999, section 8; SPEC section 8), scaled from the paper's units to metres
+(1 unit = 0.1 m): simulation 1 (a 5 x 5 x 2.5 m room with a 0.5 x 3.7 x 1.9 m obstacle, the robot at
+(4.5, 1.0), camera height 1.5 m, uniform prior), simulation 2 (no obstacle, Gaussian priors with
+sigma 0.5, 1.5 and 5 m) and an office with four tables whose tops the prior favours (section 8.2).
 """
 from __future__ import annotations
 
@@ -171,6 +176,52 @@ def dxf_scene() -> tuple[dict[str, trimesh.Trimesh], dict[str, list]]:
     return objects, {"Wall": wall}
 
 
+SEARCH_DETECTION = {"w0_deg": 45.0, "h0_deg": 45.0, "near0": 1.0, "far0": 2.6, "peak": 0.9}
+"""The paper's simulations: angle sizes pi/4 and 0.316 rad, i.e. near0 / far0 = tan(0.158) / tan(pi/8)."""
+SEARCH_COSTS = {"look_s": 2.0, "pan_tilt_s_per_rad": 1.0, "move_s_per_m": 5.0}
+
+
+def room(low, high, obstacles: dict[str, tuple]) -> dict[str, trimesh.Trimesh]:
+    """The room's shell (floor, walls, ceiling as one closed box) and box obstacles (name -> (min, max))."""
+    low, high = np.asarray(low, float), np.asarray(high, float)
+    objects = {"Room": box(high - low, (low + high) / 2, max_edge=10.0)}
+    for name, (lo, hi) in obstacles.items():
+        lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+        objects[name] = box(hi - lo, (lo + hi) / 2, max_edge=10.0)
+    return objects
+
+
+def search_block(low, high, prior: dict, target, starts, detection=SEARCH_DETECTION, **extra) -> dict:
+    return {"region": {"min": list(low), "max": list(high)}, "cube": 0.1, "prior": prior, "p_outside": 0.0,
+            "target_true": list(target), "target_radius": 0.05, "detection": dict(detection),
+            "costs": dict(SEARCH_COSTS), "budget_s": 600.0, "move_threshold": 0.0065,
+            "platform": {"floor_grid": 0.5, "height": 1.5, "body_radius": 0.3}, "starts": [list(s) for s in starts],
+            "sphere_divisions": 20, **extra}
+
+
+def write_search_scenarios(out: Path, scenes: Path) -> None:
+    low, high = (0.0, 0.0, 0.0), (5.0, 5.0, 2.5)
+    searchers = [{"id": "searcher", "count": 1}]
+    write_obj(scenes / "search_room_obstacle.obj", room(low, high, {"Obstacle": ((2.0, 0.65, 0.0), (2.5, 4.35, 1.9))}))
+    write_scenario(out, "search_sim1", "search_room_obstacle.obj", searchers, task="search",
+                   search=search_block(low, high, {"kind": "uniform"}, (1.0, 3.0, 0.5), [(4.5, 1.0)]))
+    write_obj(scenes / "search_room.obj", room(low, high, {}))
+    for sigma in (0.5, 1.5, 5.0):
+        prior = {"kind": "gaussian", "mean": [2.5, 2.5, 1.5], "sigma": [sigma, sigma, sigma / 2]}
+        write_scenario(out, f"search_sim2_sigma{str(sigma).replace('.', '_')}", "search_room.obj", searchers,
+                       task="search", search=search_block(low, high, prior, (2.9, 2.2, 1.4), [(4.5, 1.0)]))
+    office_high = (6.0, 5.5, 2.5)
+    tables = {"TableA": ((0.3, 3.8, 0.0), (1.5, 5.2, 0.75)), "TableB": ((2.6, 4.3, 0.0), (4.2, 5.2, 0.75)),
+              "TableC": ((4.6, 1.2, 0.0), (5.7, 3.4, 0.75)), "TableE": ((2.4, 0.3, 0.0), (3.6, 1.1, 0.75))}
+    write_obj(scenes / "search_office.obj", room(low, office_high, tables))
+    tops = [{"min": [lo[0], lo[1], hi[2]], "max": [hi[0], hi[1], hi[2] + 0.3], "weight": 50.0}
+            for name, (lo, hi) in tables.items() if name != "TableE"]
+    office_detection = {"w0_deg": 41.0, "h0_deg": 39.0, "near0": 1.47, "far0": 3.01, "peak": 0.9}
+    write_scenario(out, "search_office", "search_office.obj", [{"id": "searcher", "count": 2}], task="search",
+                   search=search_block(low, office_high, {"kind": "regions", "boxes": tops, "background": 1.0},
+                                       (5.2, 2.5, 0.85), [(1.6, 2.9), (3.0, 2.0)], detection=office_detection))
+
+
 def main(out: Path = HERE) -> None:
     scenes = out / "scenes"
     scenes.mkdir(parents=True, exist_ok=True)
@@ -194,6 +245,7 @@ def main(out: Path = HERE) -> None:
     objects, quads = dxf_scene()
     write_dxf(scenes / "dxf_cell.dxf", objects, quads)
     write_scenario(out, "dxf_cell", "dxf_cell.dxf", [camera(2, (-2.0, -2.0, 0.3), (2.0, 2.0, 2.4), 0.4)])
+    write_search_scenarios(out, scenes)
 
 
 if __name__ == "__main__":

@@ -57,6 +57,9 @@ class Problem:
 
 def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | None = None) -> Problem:
     """Load the scene and the feasible candidates of every camera entry; raises InputError."""
+    if scenario.spec.task != "inspect":
+        raise InputError(scenario.path, "task", f"this is a task: {scenario.spec.task} scenario; only vantage run "
+                                                "takes it (placement commands need task: inspect)")
     scene = load_scene(scenario)
     collisions = CollisionWorld.from_scene(scene)
     models: dict[int, CameraModel] = {}

@@ -22,6 +22,7 @@ from pydantic import (
 )
 
 from scene.errors import InputError
+from search.spec import SearchSpec
 
 SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf")
 DEFAULT_TARGET_PATTERN = re.compile(r"^Target\d*$")
@@ -96,13 +97,18 @@ class Optics(_Strict):
 
 
 class CameraSpec(_Strict):
+    """A camera entry; a search scenario's entries need only ``id`` and ``count`` (its cameras are
+    described by the ``search`` block)."""
+
     id: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")]
     count: Annotated[int, Field(ge=1)] | None = None
-    range_of_motion: Box
-    voxel_size: Positive
+    range_of_motion: Box | None = None
+    voxel_size: Positive | None = None
     body_radius: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.05
     weight: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
-    optics: Optics
+    optics: Optics | None = None
+
+INSPECTION_FIELDS = ("range_of_motion", "voxel_size", "optics")
 
 
 class UtilitySpec(_Strict):
@@ -175,12 +181,13 @@ class ScenarioSpec(_Strict):
 
     name: Annotated[str, Field(min_length=1)]
     seed: Annotated[int, Field(ge=0)] = 0
-    task: Literal["inspect"] = "inspect"
+    task: Literal["inspect", "search"] = "inspect"
     scene: SceneSpec
     cameras: Annotated[list[CameraSpec], Field(min_length=1)]
     utility: UtilitySpec = UtilitySpec()
     negotiation: NegotiationSpec = NegotiationSpec()
     faults: list[Fault] = []
+    search: SearchSpec | None = None
 
 
 class Camera(_Strict):
@@ -188,11 +195,11 @@ class Camera(_Strict):
 
     id: str
     entry: int
-    range_of_motion: Box
-    voxel_size: float
+    range_of_motion: Box | None
+    voxel_size: float | None
     body_radius: float
     weight: float
-    optics: Optics
+    optics: Optics | None
 
 
 class Scenario(_Strict):
@@ -234,7 +241,7 @@ def _field_path(loc: tuple) -> str:
     for part in loc:
         if isinstance(part, int):
             path += f"[{part}]"
-        elif part in ("kill", "delay", "drop", "duplicate", "restart-scene-server"):
+        elif part in ("kill", "delay", "drop", "duplicate", "restart-scene-server", "uniform", "gaussian", "regions"):
             continue  # discriminator tags pydantic inserts into the location
         else:
             path += f".{part}" if path else str(part)
@@ -268,6 +275,7 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
         raise InputError(path, field, message) from None
     if agents is not None and agents < 1:
         raise InputError(path, "cameras[0].count", f"--agents must be at least 1, got {agents}")
+    _check_task(spec, path)
     cameras = expand_cameras(spec.cameras, agents)
     seen: set[str] = set()
     for camera in cameras:
@@ -281,6 +289,20 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     if not scene_path.is_file():
         raise InputError(path, "scene.file", f"no such file: {scene_path}")
     return Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
+
+
+def _check_task(spec: ScenarioSpec, path: Path) -> None:
+    """What each task needs beyond the common keys."""
+    if spec.task == "search":
+        if spec.search is None:
+            raise InputError(path, "search", "a task: search scenario needs a search block (SPEC section 8)")
+        return
+    if spec.search is not None:
+        raise InputError(path, "search", "only a task: search scenario takes a search block")
+    for index, camera in enumerate(spec.cameras):
+        for name in INSPECTION_FIELDS:
+            if getattr(camera, name) is None:
+                raise InputError(path, f"cameras[{index}].{name}", "field required")
 
 
 def load_scenario(path: str | Path, agents: int | None = None, seed: int | None = None,
@@ -300,3 +322,13 @@ def load_scenario(path: str | Path, agents: int | None = None, seed: int | None 
         where = f"line {mark.line + 1}" if mark is not None else "(file)"
         raise InputError(path, where, f"not valid YAML: {getattr(error, 'problem', error)}") from None
     return parse_scenario(data, path, agents, seed, mode)
+
+
+def scenario_files(folder: str | Path, task: str = "inspect") -> list[Path]:
+    """The scenario files of ``task`` in ``folder`` (the bundled ones: ``scenarios/``), sorted by name."""
+    paths = []
+    for path in sorted(Path(folder).glob("*.yaml")):
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        if isinstance(data, dict) and data.get("task", "inspect") == task:
+            paths.append(path)
+    return paths

@@ -12,7 +12,8 @@ under ``vantage/<session>/scene/``:
   -> JSON depths and in-focus flags.
 - ``collision``: JSON ``{"positions": [[x, y, z]], "body_radius": r}`` -> JSON feasible flags (python-fcl).
 
-Every failure is a typed error reply ``{"error": KIND, "message": TEXT}``, never a timeout.
+Every failure is a typed error reply ``{"error": KIND, "message": TEXT}``, never a timeout
+(scene/queries.py). A ``task: search`` scenario gets the queries of search/service.py instead.
 """
 from __future__ import annotations
 
@@ -21,13 +22,14 @@ import time
 
 import numpy as np
 import zenoh
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from protocol import keys
 from protocol.transport import client_config, exit_on_sigterm, lease_for
 from scene.candidates import feasible_mask
 from scene.npz import arrays_to_npz
 from scene.problem import Problem, build_problem
+from scene.queries import RequestError, serve
 from scene.scenario import Point3, load_scenario
 
 MAX_BATCH = 4096
@@ -59,14 +61,10 @@ class CollisionRequest(_Request):
     body_radius: float = Field(ge=0)
 
 
-class RequestError(Exception):
-    def __init__(self, kind: str, message: str):
-        super().__init__(message)
-        self.kind = kind
-
-
 class SceneService:
     """The answers, independent of Zenoh (the queryables only move bytes)."""
+
+    QUERIES = ("targets", "candidates", "features", "focus", "collision")
 
     def __init__(self, problem: Problem):
         self.problem = problem
@@ -113,50 +111,18 @@ class SceneService:
         feasible = feasible_mask(self.problem.scene, self.problem.collisions, positions, request.body_radius)
         return json.dumps({"feasible": feasible.tolist()}).encode()
 
-    def answer(self, name: str, payload: bytes) -> tuple[bool, bytes]:
-        """(ok, reply bytes) for one query; never raises."""
-        try:
-            return True, getattr(self, name)(payload)
-        except RequestError as error:
-            kind, message = error.kind, str(error)
-        except ValidationError as error:
-            kind, message = "bad_request", error.errors(include_url=False)[0]["msg"]
-        except Exception as error:  # a geometry failure must reach the asker, not kill the server
-            kind, message = "internal", f"{type(error).__name__}: {error}"
-        return False, json.dumps({"error": kind, "message": message}).encode()
-
-
-QUERIES = ("targets", "candidates", "features", "focus", "collision")
-
-
-def serve(session: zenoh.Session, session_id: str, service: SceneService) -> list:
-    """Declare one queryable per query; returns them (undeclared when the session closes)."""
-    queryables = []
-    for name in QUERIES:
-        def handler(query: zenoh.Query, name=name) -> None:
-            payload = query.payload.to_bytes() if query.payload is not None else b""
-            ok, reply = service.answer(name, payload)
-            if ok:
-                query.reply(keys.scene(session_id, name), reply)
-            else:
-                query.reply_err(reply)
-        queryables.append(session.declare_queryable(keys.scene(session_id, name), handler))
-    return queryables
-
 
 def main(scenario_path: str, connect: str, session_id: str, agents: int | None = None,
          seed: int | None = None, mode: str | None = None, config_file: str | None = None) -> int:
     exit_on_sigterm()
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
-    problem = build_problem(scenario)
     started = time.monotonic()
-    for entry in problem.models:
-        problem.features(entry)  # computed once, before anyone asks
+    service = _service(scenario)
     lease = lease_for(scenario.spec.negotiation.liveness_timeout_s)
     with zenoh.open(client_config(connect, lease, config_file)) as session:
-        serve(session, session_id, SceneService(problem))
+        serve(session, session_id, service)
         token = session.liveliness().declare_token(keys.scene_alive(session_id))
-        print(f"READY scene-server {session_id} features in {time.monotonic() - started:.2f}s", flush=True)
+        print(f"READY scene-server {session_id} ready in {time.monotonic() - started:.2f}s", flush=True)
         try:
             while True:
                 time.sleep(3600)
@@ -165,3 +131,15 @@ def main(scenario_path: str, connect: str, session_id: str, agents: int | None =
         finally:
             token.undeclare()
     return 0
+
+
+def _service(scenario):
+    """The service of the scenario's task, its tables computed once, before anyone asks."""
+    if scenario.spec.task == "search":
+        from search.service import SearchService
+
+        return SearchService(scenario)
+    problem = build_problem(scenario)
+    for entry in problem.models:
+        problem.features(entry)
+    return SceneService(problem)

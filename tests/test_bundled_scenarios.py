@@ -10,9 +10,9 @@ import pytest
 
 from conftest import ROOT
 from scene.problem import build_problem
-from scene.scenario import load_scenario
+from scene.scenario import load_scenario, scenario_files
 
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
+SCENARIOS = scenario_files(ROOT / "scenarios")
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])

@@ -14,9 +14,9 @@ from conftest import ROOT
 from scene.candidates import conflict
 from scene.evaluation import Placement, evaluate
 from scene.problem import build_problem
-from scene.scenario import load_scenario
+from scene.scenario import load_scenario, scenario_files
 
-SCENARIOS = sorted((ROOT / "scenarios").glob("*.yaml"))
+SCENARIOS = scenario_files(ROOT / "scenarios")
 
 
 def read(out):

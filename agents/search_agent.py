@@ -1,0 +1,181 @@
+"""A search agent: one searcher (search/searcher.py) in its own process, searching with the others
+over the bus (SPEC section 8).
+
+Simulated time decides the order: the agent whose clock is earliest (ties: lowest index among the
+scenario's cameras) acts next, as in search/team.py. An agent acts when every other live agent's
+announced clock lies after its own, and the RESULT of every look that ended by then has arrived;
+it then applies those failures (in a fixed order, so that every agent's belief is the same), takes
+the looks still under way as failed already, announces its action (LOOK or MOVE), carries it out
+(the scene server draws the detection), and reports the RESULT. It stops (TERM) when a detection
+has ended by its clock, its budget is spent, or nothing is left to examine.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from agents.base import AgentBase
+from protocol.messages import LOOK, MOVE, RESULT, TERM, Envelope
+from scene.client import SceneClient
+from scene.errors import InputError
+from scene.scenario import Camera, Scenario, load_scenario
+from search.searcher import Decision, Searcher
+from search.team import starts_of
+
+START_TIMEOUT_S = 30.0
+
+
+class SearchAgent(AgentBase):
+    def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
+                 config_file: str | None = None):
+        super().__init__(camera.id, session_id, connect, scenario.spec.negotiation.liveness_timeout_s,
+                         sensor={"task": "search", "entry": camera.entry}, config_file=config_file)
+        self.spec = scenario.spec.search
+        self.ids = [c.id for c in scenario.cameras]
+        self.index_of = {name: k for k, name in enumerate(self.ids)}
+        self.expected = set(self.ids) - {camera.id}
+        index = self.index_of[camera.id]
+        self.searcher = Searcher(self.spec, index, starts_of(self.spec, len(self.ids))[index], self.spec.strategy,
+                                 scenario.seed)
+        self.announced: dict[str, dict[int, Envelope]] = {}
+        """sender -> seq -> its LOOK or MOVE (this agent's own included)."""
+        self.results: dict[tuple[str, int], bool] = {}
+        self.applied: set[tuple[str, int]] = set()
+        self.terminated: set[str] = set()
+        self.found_at: float | None = None
+        self.looks = 0
+        self.path = [list(map(float, self.searcher.position))]
+        self.phase = "waiting"
+        self.reason = ""
+
+    # ---- hooks ---------------------------------------------------------------------------------
+    def on_start(self) -> None:
+        self.client = SceneClient(self.session, self.session_id)
+        self._sense()
+        self.waiting_since = time.monotonic()
+
+    def accepts_sender(self, sender: str) -> bool:
+        return sender in self.expected
+
+    def on_message(self, envelope: Envelope) -> None:
+        content = envelope.content
+        if envelope.type in ("LOOK", "MOVE"):
+            self.announced.setdefault(envelope.sender, {})[content.seq] = envelope
+        elif envelope.type == "RESULT":
+            self.results[(envelope.sender, content.seq)] = content.detected
+        elif envelope.type == "TERM":
+            self.terminated.add(envelope.sender)
+
+    def expects_from(self, peer: str) -> bool:
+        """Silence is suspicious only from an agent this one waits for."""
+        return self.phase == "searching" and peer in self._blockers()
+
+    def on_tick(self, now: float) -> None:
+        if self.phase == "waiting" and (self.expected <= self.peers or now - self.waiting_since > START_TIMEOUT_S):
+            self.phase = "searching"
+        if self.phase == "searching" and not self._blockers():
+            self._act()
+
+    # ---- the order of events -------------------------------------------------------------------
+    def _clock(self, peer: str) -> float:
+        """When ``peer`` decides next: the end of its last action announced without a gap."""
+        announced, seq, end = self.announced.get(peer, {}), 0, 0.0
+        while seq in announced:
+            end, seq = announced[seq].content.end_s, seq + 1
+        return end
+
+    def _blockers(self) -> set[str]:
+        """Agents this one must hear from before acting."""
+        mine = (self.searcher.clock, self.searcher.index)
+        others = [p for p in self.ids if p != self.agent_id and p in self.peers and p not in self.terminated]
+        waiting = {p for p in others if (self._clock(p), self.index_of[p]) < mine}
+        for sender, announced in self.announced.items():
+            for seq, envelope in announced.items():
+                if (envelope.type == "LOOK" and envelope.content.end_s <= mine[0]
+                        and (sender, seq) not in self.results and sender in self.peers):
+                    waiting.add(sender)
+        return waiting
+
+    def _ended_looks(self) -> list[tuple[float, int, int, Envelope]]:
+        """Looks that ended by this agent's clock and are not applied yet, in (end, index, seq) order."""
+        clock = self.searcher.clock
+        ended = [(e.content.end_s, self.index_of[sender], seq, e) for sender, announced in self.announced.items()
+                 for seq, e in announced.items()
+                 if e.type == "LOOK" and e.content.end_s <= clock and (sender, seq) in self.results
+                 and (sender, seq) not in self.applied]
+        return sorted(ended, key=lambda item: item[:3])
+
+    def _act(self) -> None:
+        clock = self.searcher.clock
+        for end, _, seq, envelope in self._ended_looks():
+            self.applied.add((envelope.sender, seq))
+            if self.results[(envelope.sender, seq)]:
+                self.found_at = end if self.found_at is None else min(self.found_at, end)
+            else:
+                self.searcher.failed(np.asarray(envelope.content.cubes), np.asarray(envelope.content.b))
+        if self.found_at is not None and clock >= self.found_at:
+            return self._finish("found")
+        under_way = sorted(((e.content.start_s, self.index_of[sender], seq, e)
+                            for sender, announced in self.announced.items() if sender != self.agent_id
+                            for seq, e in announced.items() if e.type == "LOOK" and e.content.end_s > clock),
+                           key=lambda item: item[:3])  # in the order they were decided, as search/team.py
+        under_way = [(np.asarray(e.content.cubes), np.asarray(e.content.b)) for *_, e in under_way]
+        decision = self.searcher.decide(under_way)
+        if decision.kind == "stop":
+            return self._finish(decision.reason)
+        self.searcher.taken(decision)
+        self.round = len(self.announced.get(self.agent_id, {}))
+        envelope = self.broadcast(self._announcement(decision))
+        self.announced.setdefault(self.agent_id, {})[self.round] = envelope
+        if decision.kind == "move":
+            self.path.append(list(decision.position))
+            self._sense()
+        else:
+            detected = self._detect(decision)
+            self.results[(self.agent_id, self.round)] = detected
+            self.broadcast(RESULT(seq=self.round, detected=detected))
+
+    def _announcement(self, decision: Decision) -> LOOK | MOVE:
+        seq = self.round
+        if decision.kind == "move":
+            return MOVE(seq=seq, position=decision.position, start_s=decision.start_s, end_s=decision.end_s)
+        return LOOK(seq=seq, position=decision.position, pan=decision.look.pan, tilt=decision.look.tilt,
+                    zoom=decision.look.zoom, start_s=decision.start_s, end_s=decision.end_s,
+                    probability=min(max(decision.probability, 0.0), 1.0), cubes=decision.cubes.tolist(),
+                    b=decision.b.tolist())
+
+    # ---- the world ---------------------------------------------------------------------------
+    def _sense(self) -> None:
+        answer = json.loads(self.client.ask("laser", {"position": list(map(float, self.searcher.position))}))
+        self.searcher.sensed(np.asarray(answer["ranges"], dtype=float))
+
+    def _detect(self, decision: Decision) -> bool:
+        look = decision.look
+        answer = json.loads(self.client.ask("detect", {
+            "searcher": self.searcher.index, "look": self.looks, "position": list(decision.position),
+            "pan": look.pan, "tilt": look.tilt, "zoom": look.zoom}))
+        self.looks += 1
+        return bool(answer["detected"])
+
+    def _finish(self, reason: str) -> None:
+        self.phase = "done"
+        self.broadcast(TERM(position=tuple(map(float, self.searcher.position))))
+        for _ in range(2):  # a lost TERM would look like a crash to the others
+            self.bus.resend_recent()
+        print("FINAL " + json.dumps({
+            "id": self.agent_id, "status": "final", "reason": reason, "clock_s": self.searcher.clock,
+            "looks": self.looks, "path": self.path, "position": self.path[-1], "sent": self.bus.sent,
+            "dropped": self.dropped(),
+        }), flush=True)
+        self.stop(0)
+
+
+def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
+         seed: int | None = None, config_file: str | None = None) -> int:
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed)
+    cameras = {camera.id: camera for camera in scenario.cameras}
+    if agent_id not in cameras:
+        raise InputError(scenario_path, "cameras", f"no camera {agent_id!r}; cameras are {', '.join(cameras)}")
+    return SearchAgent(scenario, cameras[agent_id], session_id, connect, config_file=config_file).start()

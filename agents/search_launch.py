@@ -1,0 +1,107 @@
+"""``vantage run`` of a ``task: search`` scenario: the router, the scene server (holding the true
+target) and one search agent process per camera; writes ``result.json`` and ``trace.jsonl``."""
+from __future__ import annotations
+
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from agents.joiners import Joiners
+from agents.launch import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, _common_args, _Launch, output_logs
+from agents.trace import TraceRecorder, counts, write_trace
+from protocol.transport import client_config, lease_for
+from scene.output import write_json
+from search.belief import CubeGrid
+from search.team import LookRecord, SearchOutcome, outcome_of
+
+
+class SearchProgress:
+    """The live status line: looks, moves, live agents, P[F] so far."""
+
+    def __init__(self, scenario, stream=sys.stderr):
+        self.spec, self.ids, self.stream, self._last = scenario.spec.search, [c.id for c in scenario.cameras], stream, 0.0
+        self.grid = CubeGrid.of(self.spec)
+
+    def update(self, messages: list[dict], live: int, final: bool = False) -> None:
+        now = time.monotonic()
+        if not final and now - self._last < 0.5:
+            return
+        self._last = now
+        outcome = outcome_from_trace(self.spec, self.grid, self.ids, messages)
+        text = (f"looks {outcome.looks:>4}  moves {outcome.moves:>3}  live agents {live:>3}  "
+                f"P[F] {outcome.curve[-1] if outcome.curve else 0.0:6.1%}  messages {len(messages):>6}")
+        if self.stream.isatty():
+            self.stream.write("\r" + text + ("\n" if final else ""))
+        elif final:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+def outcome_from_trace(spec, grid: CubeGrid, ids: list[str], messages: list[dict]) -> SearchOutcome:
+    """The outcome of a run from its messages: each LOOK with the RESULT of the same sender and seq."""
+    detected = {(m["sender"], m["content"]["seq"]): m["content"]["detected"] for m in messages if m["type"] == "RESULT"}
+    looks = {(m["sender"], m["content"]["seq"]): m["content"] for m in messages if m["type"] == "LOOK"}
+    records = [LookRecord(ids.index(sender), look["start_s"], look["end_s"], np.asarray(look["cubes"], dtype=np.int64),
+                          np.asarray(look["b"], dtype=float), detected[(sender, seq)])
+               for (sender, seq), look in looks.items() if (sender, seq) in detected and sender in ids]
+    moves = len({(m["sender"], m["content"]["seq"]) for m in messages if m["type"] == "MOVE"})
+    return outcome_of(spec, grid, records, moves)
+
+
+def search_result(scenario, pids: dict, finals: dict, messages: list[dict], elapsed: float) -> dict:
+    spec = scenario.spec.search
+    ids = [camera.id for camera in scenario.cameras]
+    outcome = outcome_from_trace(spec, CubeGrid.of(spec), ids, messages)
+    by_type, by_agent = counts(messages)
+    agents = []
+    for camera in scenario.cameras:
+        final = finals.get(camera.id)
+        entry = {"id": camera.id, "pid": pids[camera.id], "status": final["status"] if final else "failed"}
+        if final is not None:
+            entry |= {"reason": final["reason"], "clock_s": final["clock_s"], "looks": final["looks"],
+                      "path": final["path"], "position": final["position"], "messages_dropped": final["dropped"]}
+        entry["messages_sent"] = dict(sorted(by_agent.get(camera.id, {}).items()))
+        agents.append(entry)
+    return {"task": "search", "scenario": scenario.name, "seed": scenario.seed, "strategy": spec.strategy,
+            "found": outcome.found, "found_by": ids[outcome.finder] if outcome.found else None,
+            "time_s": outcome.time_s, "actions": outcome.actions, "looks": outcome.looks, "moves": outcome.moves,
+            "detection_curve": outcome.curve, "wall_time_s": round(elapsed, 3), "agents": agents,
+            "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items()))}}
+
+
+def run_search(scenario_path: str, scenario, agents: int | None, seed: int | None, out: str,
+               connect: str | None, config_file: str | None, session_id: str | None) -> int:
+    session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+    launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, None), str(Path(out) / "casebase"),
+                     output_logs(out))
+    try:
+        connect = connect or launch.start_bus()
+        with zenoh.open(client_config(connect, lease_for(scenario.spec.negotiation.liveness_timeout_s), config_file)) as session:
+            recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
+            joiners = Joiners(session, session_id, scenario, recorder)
+            launch.start_scene_server(connect)
+            launch.start_agents(False, {})
+            progress = SearchProgress(scenario)
+            launch.watch(session, recorder, joiners, None, progress)
+            finals = launch.finals(recorder)
+            messages = recorder.snapshot()
+            progress.update(messages, 0, final=True)
+            recorder.close()
+            joiners.close()
+    except InfrastructureError as error:
+        print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
+        return EXIT_INFRA
+    finally:
+        launch.stop()
+    pids = {name: p.pid for name, p in launch.agents.items()}
+    result = search_result(scenario, pids, finals, messages, time.monotonic() - launch.started)
+    result["run"] = {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": agents}
+    write_trace(Path(out) / "trace.jsonl", messages)
+    write_json(Path(out) / "result.json", result)
+    if launch.router_lost:
+        return EXIT_INFRA
+    return EXIT_OK if all(f is not None for f in finals.values()) else EXIT_UNCONVERGED

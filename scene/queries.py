@@ -1,0 +1,47 @@
+"""Answering queries over Zenoh: one queryable per query name, typed error replies, never a timeout.
+
+A service is any object with a ``QUERIES`` tuple and one method per query taking the request
+payload (bytes) and returning the reply (bytes); :func:`serve` declares them.
+"""
+from __future__ import annotations
+
+import json
+
+import zenoh
+from pydantic import ValidationError
+
+from protocol import keys
+
+
+class RequestError(Exception):
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+def answer(service, name: str, payload: bytes) -> tuple[bool, bytes]:
+    """(ok, reply bytes) for one query; never raises."""
+    try:
+        return True, getattr(service, name)(payload)
+    except RequestError as error:
+        kind, message = error.kind, str(error)
+    except ValidationError as error:
+        kind, message = "bad_request", error.errors(include_url=False)[0]["msg"]
+    except Exception as error:  # a geometry failure must reach the asker, not kill the server
+        kind, message = "internal", f"{type(error).__name__}: {error}"
+    return False, json.dumps({"error": kind, "message": message}).encode()
+
+
+def serve(session: zenoh.Session, session_id: str, service) -> list:
+    """Declare one queryable per query of ``service``; returns them (undeclared when the session closes)."""
+    queryables = []
+    for name in service.QUERIES:
+        def handler(query: zenoh.Query, name=name) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            ok, reply = answer(service, name, payload)
+            if ok:
+                query.reply(keys.scene(session_id, name), reply)
+            else:
+                query.reply_err(reply)
+        queryables.append(session.declare_queryable(keys.scene(session_id, name), handler))
+    return queryables

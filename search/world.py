@@ -1,0 +1,80 @@
+"""The true search world, known to the scene server only: the room's meshes and the target's position.
+
+It answers what a real robot's sensors would: laser ranges along directions (the sensed sphere,
+seed section 5), which points a camera position sees without occlusion, and whether a look
+detects the target (drawn from b at the true target's cube with the seeded RNG).
+"""
+from __future__ import annotations
+
+import numpy as np
+from embreex import mesh_construction, rtcore_scene
+
+from scene.loading import read_scene_file
+from scene.model import clean_mesh, world_from_scene
+from scene.scenario import Scenario
+from search.belief import CubeGrid
+from search.detection import AngleSize, detection_values
+from search.spec import SearchSpec
+
+RELATIVE_TOLERANCE = 1e-6
+
+
+def load_triangles(scenario: Scenario) -> np.ndarray:
+    """(T, 3, 3) float: every triangle of the scenario's scene, transformed to world coordinates."""
+    world_from_file = world_from_scene(scenario.spec.scene.transform)
+    meshes = [clean_mesh(obj, world_from_file) for obj in read_scene_file(scenario.scene_path)]
+    return np.concatenate([mesh.triangles for mesh in meshes if len(mesh.faces)], axis=0)
+
+
+class SearchWorld:
+    def __init__(self, spec: SearchSpec, triangles: np.ndarray, seed: int):
+        self.spec, self.seed = spec, seed
+        self.grid = CubeGrid.of(spec)
+        self.low, self.high = np.asarray(spec.region.min, float), np.asarray(spec.region.max, float)
+        self.origin = (self.low + self.high) / 2  # centred before float32, as scene.visibility does
+        self._embree = rtcore_scene.EmbreeScene(robust=True)
+        self._mesh = mesh_construction.TriangleMesh(self._embree, (triangles - self.origin).astype(np.float32))
+        self.tolerance = RELATIVE_TOLERANCE * float(np.linalg.norm(self.high - self.low))
+        target = self.grid.index_of(np.asarray([spec.target_true]))[0]
+        self.target_cube = int(target)
+        self.target_centre = self.grid.centres()[self.target_cube]
+
+    def to_boundary(self, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(k,) float: distance from ``origin`` (inside the region) to the region's boundary along each unit direction."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            far = np.where(directions > 0, (self.high - origin) / directions,
+                           np.where(directions < 0, (self.low - origin) / directions, np.inf))
+        return far.min(axis=1)
+
+    def laser(self, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        """(k,) float: range along each unit direction (k, 3) to the first surface, at most to the region's boundary."""
+        limit = self.to_boundary(origin, directions)
+        origins = np.repeat((origin - self.origin)[None].astype(np.float32), len(directions), axis=0)
+        found = self._embree.run(origins, directions.astype(np.float32), dists=limit.astype(np.float32),
+                                 query="INTERSECT", output=1)
+        hit = found["primID"] >= 0
+        return np.where(hit, np.minimum(found["tfar"].astype(np.float64), limit), limit)
+
+    def sees(self, origin: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """(k,) bool: the open segment from ``origin`` to each point (k, 3) meets no surface."""
+        delta = points - origin
+        length = np.linalg.norm(delta, axis=1)
+        direction = delta / np.maximum(length, 1e-30)[:, None]
+        origins = np.repeat((origin - self.origin)[None], len(points), axis=0).astype(np.float32)
+        tfar = (length - self.tolerance).astype(np.float32)
+        blocked = self._embree.run(origins, direction.astype(np.float32), dists=np.maximum(tfar, 0), query="OCCLUDED")
+        return (np.asarray(blocked) < 0) | (tfar <= 0)
+
+    def true_b(self, origin: np.ndarray, pan: float, tilt: float, size: AngleSize) -> float:
+        """b at the true target's cube centre for a look, with the real occlusion."""
+        offset = (self.target_centre - origin)[None]
+        b = float(detection_values(offset, pan, tilt, size, self.spec.detection)[0])
+        return b if b > 0 and self.sees(origin, self.target_centre[None])[0] else 0.0
+
+    def detect(self, searcher: int, look_number: int, origin: np.ndarray, pan: float, tilt: float,
+               size: AngleSize) -> bool:
+        """Whether the ``look_number``-th look of searcher ``searcher`` detects the target: one draw from
+        its own seeded stream, so the outcome depends on nothing but the seed and the look."""
+        b = self.true_b(origin, pan, tilt, size)
+        draw = np.random.default_rng([self.seed, searcher, look_number, 7]).random()
+        return bool(draw < b)
