@@ -21,6 +21,7 @@ from protocol.messages import LOOK, MOVE, RESULT, TERM, Envelope
 from scene.client import SceneClient
 from scene.errors import InputError
 from scene.scenario import Camera, Scenario, load_scenario
+from search.actions import Look
 from search.searcher import Decision, Searcher
 from search.team import starts_of
 
@@ -63,6 +64,8 @@ class SearchAgent(AgentBase):
         content = envelope.content
         if envelope.type in ("LOOK", "MOVE"):
             self.announced.setdefault(envelope.sender, {})[content.seq] = envelope
+            if envelope.type == "LOOK":
+                self.searcher.note_look(content.position, Look(content.pan, content.tilt, content.zoom))
         elif envelope.type == "RESULT":
             self.results[(envelope.sender, content.seq)] = content.detected
         elif envelope.type == "TERM":

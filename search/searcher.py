@@ -64,7 +64,8 @@ class Searcher:
         self.clock = 0.0
         self.visited: list[np.ndarray] = []
         self.table: ActionTable | None = None
-        self.used: set[int] = set()
+        self.taken_looks: set[tuple] = set()
+        """(position, pan, tilt, zoom) of every look any searcher took: the same look fails again (seed 4)."""
         self.low, self.high = low, high
         self.sizes: list[AngleSize] = []
 
@@ -79,12 +80,15 @@ class Searcher:
         self.sizes = angle_sizes_at(self.spec.detection, self.low, self.high, self.position)
         self.solidity.register(sphere)
         self.table = table or ActionTable.build(sphere, self.centres, self.sizes, self.spec.detection)
-        self.used = set()
         self.visited.append(self.position[:2].copy())
 
     def failed(self, cubes: np.ndarray, b: np.ndarray) -> None:
         """Any searcher's look examining ``cubes`` with ``b`` did not detect the target."""
         self.belief.fail(np.asarray(cubes, dtype=np.int64), np.asarray(b, dtype=float))
+
+    def note_look(self, position, look: Look) -> None:
+        """A searcher (this one or another) took ``look`` from ``position``."""
+        self.taken_looks.add((tuple(map(float, position)), look.pan, look.tilt, look.zoom))
 
     # ---- decisions ---------------------------------------------------------------------------
     def decide(self, in_flight: list[tuple[np.ndarray, np.ndarray]]) -> Decision:
@@ -94,7 +98,9 @@ class Searcher:
             belief = belief.copy()
             for cubes, b in in_flight:
                 belief.fail(cubes, b)
-        choice = choose_look(self.strategy, belief, self.table, self.used, self.axis, self.spec.costs,
+        here = tuple(map(float, self.position))
+        used = {k for k, look in enumerate(self.table.looks) if (here, look.pan, look.tilt, look.zoom) in self.taken_looks}
+        choice = choose_look(self.strategy, belief, self.table, used, self.axis, self.spec.costs,
                              self.spec.move_threshold, self.rng)
         if choice is not None:
             look = self.table.looks[choice]
@@ -117,7 +123,7 @@ class Searcher:
         """Carry out ``decision`` in this searcher's own state (the world answers separately)."""
         self.clock = decision.end_s
         if decision.kind == "look":
-            self.used.add(self.table.looks.index(decision.look))
+            self.note_look(decision.position, decision.look)
             self.axis = decision.look.axis()
         elif decision.kind == "move":
             self.position = np.asarray(decision.position, dtype=float)

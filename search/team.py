@@ -110,6 +110,8 @@ def simulate(spec: SearchSpec, world: SearchWorld, count: int, seed: int, strate
                                     decision.look.tilt, searcher.sizes[decision.look.zoom])
             numbers[k] += 1
             records.append(LookRecord(k, decision.start_s, decision.end_s, decision.cubes, decision.b, detected))
+            for other in searchers:
+                other.note_look(decision.position, decision.look)
             under_way.append((decision.end_s, k, decision, detected))
             if detected:
                 found_at = decision.end_s if found_at is None else min(found_at, decision.end_s)

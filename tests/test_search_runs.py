@@ -1,0 +1,91 @@
+"""Object search end to end: every bundled search scenario as real processes over Zenoh gives what the
+in-process simulation of the same searchers gives; bad search blocks end with exit 2 and one line."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+import launcher
+from agents.launch import run
+from conftest import ROOT
+from scene.scenario import load_scenario, scenario_files
+from search.team import simulate
+from search.world import SearchWorld, load_triangles
+
+SEARCHES = scenario_files(ROOT / "scenarios", task="search")
+
+
+def test_there_are_bundled_searches():
+    assert {p.stem for p in SEARCHES} >= {"search_sim1", "search_sim2_sigma0_5", "search_sim2_sigma1_5",
+                                          "search_sim2_sigma5_0", "search_office"}
+
+
+@pytest.mark.parametrize("path", SEARCHES, ids=[p.stem for p in SEARCHES])
+def test_bundled_search_runs_as_processes_like_the_simulation(path, tmp_path):
+    assert run(str(path), out=str(tmp_path)) == 0
+    result = json.loads((tmp_path / "result.json").read_text())
+    scenario = load_scenario(path)
+    spec = scenario.spec.search
+    expected = simulate(spec, SearchWorld(spec, load_triangles(scenario), scenario.seed), len(scenario.cameras),
+                        scenario.seed)
+    ids = [camera.id for camera in scenario.cameras]
+    assert result["found"] == expected.found
+    assert result["found_by"] == (ids[expected.finder] if expected.found else None)
+    assert result["time_s"] == expected.time_s
+    assert (result["actions"], result["looks"], result["moves"]) == (expected.actions, expected.looks, expected.moves)
+    assert np.allclose(result["detection_curve"], expected.curve, atol=1e-12)
+    assert all(agent["status"] == "final" for agent in result["agents"])
+    trace = [json.loads(line) for line in (tmp_path / "trace.jsonl").read_text().splitlines()]
+    assert {m["type"] for m in trace} <= {"LOOK", "MOVE", "RESULT", "TERM", "PING", "ACK"}
+    assert "target_true" not in (tmp_path / "trace.jsonl").read_text()
+
+
+def test_two_searchers_share_their_failures(tmp_path):
+    """With two searchers the team looks at different places at once: no look repeats another's."""
+    data = yaml.safe_load((ROOT / "scenarios" / "search_sim2_sigma5_0.yaml").read_text())
+    data["cameras"][0]["count"] = 2
+    data["search"]["target_true"] = [0.3, 4.7, 0.2]  # a far corner: many looks before the end
+    data["search"]["budget_s"] = 60.0
+    data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_room.obj")
+    path = tmp_path / "two.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert run(str(path), out=str(tmp_path / "out")) == 0
+    trace = [json.loads(line) for line in (tmp_path / "out" / "trace.jsonl").read_text().splitlines()]
+    looks = [(m["content"]["pan"], m["content"]["tilt"], m["content"]["zoom"]) for m in trace if m["type"] == "LOOK"]
+    senders = {m["sender"] for m in trace if m["type"] == "LOOK"}
+    assert senders == {"searcher-1", "searcher-2"} and len(looks) > 4
+    assert len(set(looks)) == len(looks)  # same start, same table: only shared failures keep them apart
+
+
+BAD = [
+    ("far0 <= near0", "search.detection.far0", 1.0, "search.detection", "greater than near0"),
+    ("target outside", "search.target_true", [9.0, 1.0, 1.0], "search", "outside the region"),
+    ("unknown prior", "search.prior", {"kind": "psychic"}, "search.prior", "psychic"),
+    ("no search block", "search", None, "search", "needs a search block"),
+    ("negative cube", "search.cube", -0.1, "search.cube", "greater than 0"),
+    ("start outside", "search.starts", [[7.0, 1.0]], "search", "outside the region"),
+]
+
+
+@pytest.mark.parametrize("name,key,value,field,words", BAD, ids=[b[0] for b in BAD])
+def test_bad_search_blocks(tmp_path, capsys, name, key, value, field, words):
+    data = yaml.safe_load((ROOT / "scenarios" / "search_sim1.yaml").read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_room_obstacle.obj")
+    node = data
+    *parents, last = key.split(".")
+    for part in parents:
+        node = node[part]
+    if value is None:
+        del node[last]
+    else:
+        node[last] = value
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    code = launcher.main(["run", str(path), "--out", str(tmp_path / "out")])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, lines
+    assert str(path) in lines[0] and f": {field}" in lines[0] and words in lines[0], lines[0]
+    assert not (tmp_path / "out" / "result.json").exists()
