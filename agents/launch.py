@@ -19,7 +19,7 @@ import zenoh
 from agents.joiners import Joiners
 from agents.process import ChildProcess, vantage_command
 from agents.process_faults import ProcessFaults
-from agents.trace import TraceRecorder, counts, write_trace
+from agents.trace import TraceRecorder, counts, liveness_messages, write_trace
 from protocol.transport import RouterWatch, client_config, free_endpoint, lease_for
 from scene.evaluation import Placement, evaluate
 from scene.errors import InputError
@@ -275,7 +275,7 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> di
             "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
             "global_utility": report["global_utility"], "coverage": report["coverage"],
             "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
-                         "dropped": _dropped_totals(finals)}}
+                         "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
 
 
 def _dropped_totals(finals: dict) -> dict[str, int]:

@@ -75,6 +75,14 @@ def counts(messages: list[dict]) -> tuple[Counter, dict[str, Counter]]:
     return by_type, by_agent
 
 
+def liveness_messages(messages: list[dict]) -> int:
+    """PINGs and the ACKs answering them: how many depends on how loaded the machine was, not on the
+    negotiation (the rest of a trace is the same for the same scenario and seed)."""
+    pings = {(m["sender"], m["msg_id"]) for m in messages if m["type"] == "PING"}
+    answers = sum(1 for m in messages if m["type"] == "ACK" and (m["receiver"], m["content"]["in_reply_to"]) in pings)
+    return len(pings) + answers
+
+
 def read_trace(path: str | Path) -> list[dict]:
     from scene.errors import InputError
 
