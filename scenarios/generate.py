@@ -214,7 +214,7 @@ def write_search_scenarios(out: Path, scenes: Path) -> None:
     tables = {"TableA": ((0.3, 3.8, 0.0), (1.5, 5.2, 0.75)), "TableB": ((2.6, 4.3, 0.0), (4.2, 5.2, 0.75)),
               "TableC": ((4.6, 1.2, 0.0), (5.7, 3.4, 0.75)), "TableE": ((2.4, 0.3, 0.0), (3.6, 1.1, 0.75))}
     write_obj(scenes / "search_office.obj", room(low, office_high, tables))
-    tops = [{"min": [lo[0], lo[1], hi[2]], "max": [hi[0], hi[1], hi[2] + 0.3], "weight": 50.0}
+    tops = [{"min": [lo[0], lo[1], hi[2]], "max": [hi[0], hi[1], hi[2] + 0.3], "weight": 500.0}
             for name, (lo, hi) in tables.items() if name != "TableE"]
     office_detection = {"w0_deg": 41.0, "h0_deg": 39.0, "near0": 1.47, "far0": 3.01, "peak": 0.9}
     write_scenario(out, "search_office", "search_office.obj", [{"id": "searcher", "count": 2}], task="search",

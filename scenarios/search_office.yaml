@@ -29,7 +29,7 @@ search:
       - 1.5
       - 5.2
       - 1.05
-      weight: 50.0
+      weight: 500.0
     - min:
       - 2.6
       - 4.3
@@ -38,7 +38,7 @@ search:
       - 4.2
       - 5.2
       - 1.05
-      weight: 50.0
+      weight: 500.0
     - min:
       - 4.6
       - 1.2
@@ -47,7 +47,7 @@ search:
       - 5.7
       - 3.4
       - 1.05
-      weight: 50.0
+      weight: 500.0
     background: 1.0
   p_outside: 0.0
   target_true:

@@ -3,11 +3,12 @@
 Reference detection function, for the reference angle size <w0, h0> and its effective range
 [near0, far0] (our choice; the seed measures it by experiment)::
 
-    b0(theta0, delta0, l0) = (1 - u^4) (1 - v^4) (1 - s^4)
+    b0(theta0, delta0, l0) = (1 - u^8) (1 - v^8) (1 - s^8)
     u = tan(theta0) / tan(w0 / 2),  v = tan(delta0) / tan(h0 / 2),  s = (2 l0 - near0 - far0) / (far0 - near0)
 
 It is 1 at the image centre in mid-range and falls smoothly to 0 at the image border and at near0
-and far0; b = peak * b0. Another angle size <w, h> is carried to the reference by eqs 13, 18, 19.
+and far0, staying above 0.9 over most of the view (|u| < 0.75): a recogniser works until the target
+nears the frame or the ends of its range; b = peak * b0. Another angle size <w, h> is carried to the reference by eqs 13, 18, 19.
 """
 from __future__ import annotations
 
@@ -68,7 +69,7 @@ def reference_b0(theta0: np.ndarray, delta0: np.ndarray, l0: np.ndarray, detecti
     u = np.tan(theta0) / math.tan(math.radians(detection.w0_deg) / 2)
     v = np.tan(delta0) / math.tan(math.radians(detection.h0_deg) / 2)
     s = (2 * l0 - detection.near0 - detection.far0) / (detection.far0 - detection.near0)
-    value = (1 - u ** 4) * (1 - v ** 4) * (1 - s ** 4)
+    value = (1 - u ** 8) * (1 - v ** 8) * (1 - s ** 8)
     inside = (np.abs(u) < 1) & (np.abs(v) < 1) & (np.abs(s) < 1)
     return np.where(inside, value, 0.0)
 
@@ -98,6 +99,7 @@ def detection_values(offsets: np.ndarray, pan: float, tilt: float, size: AngleSi
     l0 = zs * math.sqrt(tw * th / (tw0 * th0))  # eq 13
     s = (2 * l0 - detection.near0 - detection.far0) / (detection.far0 - detection.near0)
     u2, v2, s2 = u * u, v * v, s * s
-    value = (1 - u2 * u2) * (1 - v2 * v2) * (1 - s2 * s2)
+    u4, v4, s4 = u2 * u2, v2 * v2, s2 * s2
+    value = (1 - u4 * u4) * (1 - v4 * v4) * (1 - s4 * s4)
     inside = ahead & (u2 < 1) & (v2 < 1) & (s2 < 1)
     return np.where(inside, detection.peak * value, 0.0)

@@ -74,9 +74,10 @@ def starts_of(spec: SearchSpec, count: int) -> list[tuple[float, float]]:
 
 
 def simulate(spec: SearchSpec, world: SearchWorld, count: int, seed: int, strategy: str | None = None,
-             cache: dict | None = None) -> SearchOutcome:
+             cache: dict | None = None, planned_looks: int | None = None) -> SearchOutcome:
     """Search with ``count`` searchers; ``cache`` (position -> laser ranges and looks) may be shared
-    between trials in the same room, since both depend only on the position."""
+    between trials in the same room, since both depend only on the position. ``planned_looks``: ignore
+    detections and take that many looks (the allocation F whose P[F] the seed's figure 12 plots)."""
     strategy = strategy or spec.strategy
     cache = {} if cache is None else cache
     searchers = [Searcher(spec, k, start, strategy, seed) for k, start in enumerate(starts_of(spec, count))]
@@ -99,15 +100,16 @@ def simulate(spec: SearchSpec, world: SearchWorld, count: int, seed: int, strate
                 for other in searchers:
                     other.failed(look.cubes, look.b)
         decision = searcher.decide([(u[2].cubes, u[2].b) for u in under_way if u[1] != k])
-        if decision.kind == "stop":
+        if decision.kind == "stop" or (planned_looks is not None and len(records) >= planned_looks):
             continue
         searcher.taken(decision)
         if decision.kind == "move":
             moves += 1
             _sense(searcher, world, cache)
         else:
-            detected = world.detect(k, numbers[k], np.asarray(decision.position), decision.look.pan,
-                                    decision.look.tilt, searcher.sizes[decision.look.zoom])
+            detected = planned_looks is None and world.detect(k, numbers[k], np.asarray(decision.position),
+                                                              decision.look.pan, decision.look.tilt,
+                                                              searcher.sizes[decision.look.zoom])
             numbers[k] += 1
             records.append(LookRecord(k, decision.start_s, decision.end_s, decision.cubes, decision.b, detected))
             for other in searchers:

@@ -6,6 +6,8 @@ detects the target (drawn from b at the true target's cube with the seeded RNG).
 """
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
@@ -78,3 +80,12 @@ class SearchWorld:
         b = self.true_b(origin, pan, tilt, size)
         draw = np.random.default_rng([self.seed, searcher, look_number, 7]).random()
         return bool(draw < b)
+
+    def trial(self, target, seed: int) -> "SearchWorld":
+        """The same room with the target at ``target`` and detections drawn from ``seed`` (for benchmarks
+        that draw the target from a distribution); shares the ray-casting scene."""
+        other = copy.copy(self)
+        other.seed = seed
+        other.target_cube = int(self.grid.index_of(np.asarray([target], dtype=float))[0])
+        other.target_centre = self.grid.centres()[other.target_cube]
+        return other
