@@ -171,7 +171,7 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     if scenario.spec.task == "search":
         from agents.search_launch import run_search
 
-        return run_search(scenario_path, scenario, agents, seed, out, connect, config_file, session_id)
+        return run_search(scenario_path, scenario, agents, seed, out, connect, config_file, session_id, rerun)
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
     session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     casebase = casebase if casebase is not None else str(Path(out) / "casebase")

@@ -17,6 +17,7 @@ from protocol.transport import client_config, lease_for
 from scene.output import write_json
 from search.belief import CubeGrid
 from search.team import LookRecord, SearchOutcome, outcome_of
+from viewer.recording import save_search_recording, spawn_search_recording, warn
 
 
 class SearchProgress:
@@ -74,7 +75,8 @@ def search_result(scenario, pids: dict, finals: dict, messages: list[dict], elap
 
 
 def run_search(scenario_path: str, scenario, agents: int | None, seed: int | None, out: str,
-               connect: str | None, config_file: str | None, session_id: str | None) -> int:
+               connect: str | None, config_file: str | None, session_id: str | None, rerun: str = "off") -> int:
+    """``rerun``: off, save (OUT/search.rrd) or spawn (a viewer, once the search has ended)."""
     session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
     launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, None), str(Path(out) / "casebase"),
                      output_logs(out))
@@ -104,4 +106,16 @@ def run_search(scenario_path: str, scenario, agents: int | None, seed: int | Non
     write_json(Path(out) / "result.json", result)
     if launch.router_lost:
         return EXIT_INFRA
+    _record(rerun, scenario, messages, Path(out) / "search.rrd", session_id)
     return EXIT_OK if all(f is not None for f in finals.values()) else EXIT_UNCONVERGED
+
+
+def _record(rerun: str, scenario, messages: list[dict], path: Path, session_id: str) -> None:
+    """The rerun recording, if asked for: a failure is a warning, the result is written already."""
+    try:
+        if rerun == "save":
+            save_search_recording(scenario, messages, path, session_id)
+        elif rerun == "spawn":
+            spawn_search_recording(scenario, messages, session_id)
+    except Exception as error:
+        warn(error)

@@ -89,3 +89,21 @@ def test_bad_search_blocks(tmp_path, capsys, name, key, value, field, words):
     assert code == 2 and len(lines) == 1, lines
     assert str(path) in lines[0] and f": {field}" in lines[0] and words in lines[0], lines[0]
     assert not (tmp_path / "out" / "result.json").exists()
+
+
+def test_search_recording_shows_belief_views_paths_and_spheres(tmp_path):
+    from test_viewer import rows_by_column
+
+    assert run(str(ROOT / "scenarios" / "search_sim1.yaml"), out=str(tmp_path), rerun="save") == 0
+    result = json.loads((tmp_path / "result.json").read_text())
+    counts, values = rows_by_column(tmp_path / "search.rrd")
+    rows = {entity: n for (entity, column), n in counts.items() if column.endswith(("Position3D", "LineStrip3D", "Scalar"))
+            or ":positions" in column or ":strips" in column or ":scalars" in column}
+    base = "/world/searchers/searcher-1"
+    assert rows[f"{base}/view"] == result["looks"]
+    assert rows[f"{base}/path"] == rows[f"{base}/sensed"] == result["moves"] + 1
+    assert rows["/world/belief"] == result["looks"] + 1
+    assert rows["/search/detection"] == result["looks"]
+    curve = [v for (entity, column), vs in values.items() if entity == "/search/detection" for v in vs]
+    assert np.allclose(np.ravel(curve), result["detection_curve"])
+    assert any(entity.startswith("/world/room/Obstacle") for entity, _ in counts)

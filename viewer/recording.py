@@ -34,25 +34,66 @@ def _viewer_on_path() -> None:
         os.environ["PATH"] = f"{beside}{os.pathsep}{os.environ.get('PATH', '')}"
 
 
-def save_recording(problem: Problem, messages: list[dict], path: str | Path, recording_id: str) -> NegotiationLog:
-    """Write the recording of a finished negotiation; the file appears complete or not at all."""
+def _saved(path: str | Path, recording_id: str, fill):
+    """Write a recording to ``path``, complete or not at all; ``fill(stream)`` logs everything."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.partial")
     stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
     try:
         stream.save(partial)
-        log = NegotiationLog(problem, stream)
-        log.log_scene()
-        for message in ordered(messages):
-            log.add(message)
-        log.finish()
+        log = fill(stream)
         stream.flush()
         stream.disconnect()
         os.replace(partial, path)
     finally:
         partial.unlink(missing_ok=True)
     return log
+
+
+def save_recording(problem: Problem, messages: list[dict], path: str | Path, recording_id: str) -> NegotiationLog:
+    """Write the recording of a finished negotiation; the file appears complete or not at all."""
+    def fill(stream: rr.RecordingStream) -> NegotiationLog:
+        log = NegotiationLog(problem, stream)
+        log.log_scene()
+        for message in ordered(messages):
+            log.add(message)
+        log.finish()
+        return log
+
+    return _saved(path, recording_id, fill)
+
+
+def _search_fill(scenario, messages: list[dict]):
+    from viewer.search import SearchLog
+
+    def fill(stream: rr.RecordingStream) -> None:
+        log = SearchLog(scenario, stream)
+        log.log_room()
+        log.log(messages)
+
+    return fill
+
+
+def save_search_recording(scenario, messages: list[dict], path: str | Path, recording_id: str) -> None:
+    """Write the recording of a finished search (viewer/search.py), complete or not at all."""
+    _saved(path, recording_id, _search_fill(scenario, messages))
+
+
+def spawn_search_recording(scenario, messages: list[dict], recording_id: str) -> None:
+    """Show a finished search in a spawned viewer."""
+    _check_display()
+    stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    _viewer_on_path()
+    stream.spawn()
+    _search_fill(scenario, messages)(stream)
+    stream.flush()
+    stream.disconnect()
+
+
+def _check_display() -> None:
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RuntimeError("no display to open a viewer on (DISPLAY is not set): use --rerun save")
 
 
 class LiveView:
@@ -62,8 +103,7 @@ class LiveView:
         self._log: NegotiationLog | None = None
         self._fed = 0
         try:
-            if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-                raise RuntimeError("no display to open a viewer on (DISPLAY is not set): use --rerun save")
+            _check_display()
             stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
             _viewer_on_path()
             stream.spawn()
