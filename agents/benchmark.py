@@ -198,4 +198,8 @@ Other figures (this machine, 2 cores), from the benchmarks in `bench/`:
   plain embreex call; feature-table time of the largest bundled scenario.
 - `bench/bus.py`: FVL round trips and throughput through the router; scene-server batch throughput.
 - `bench/scale.py`: rounds, messages per agent and negotiation time for 2 to 32 agents.
+- `bench/search.py`: the object search (`task: search`), greedy against non-planning and random and
+  teams of 1, 2 and 4 searchers, 100 seeded trials a setting; tables in `docs/search.md`:
+
+![Mean P[F] after k looks for greedy, non-planning and random searches, and for teams of searchers](search_curves.png)
 """

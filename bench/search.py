@@ -168,6 +168,11 @@ def main(trials: int, docs: bool) -> None:
             f"({trials} trials a setting; targets drawn from the prior, or from table E's top for the misleading "
             "prior; looks and time averaged over the trials that found the target).\n\n"
             + "\n".join(table(rows)) + "\n\n" + "\n".join(f"- {line}" for line in ratios(rows))
+            + "\n\nHow to read it: the seed's table 3 compares looks until the target is in view with a "
+            "correct prior (plan: 1-2.5, non-planning: 8-10) and a misleading one (plan slower than "
+            "non-planning); its figure 12 shows the gain shrinking as the prior widens (sigma 5, 15, 50 "
+            "units = 0.5, 1.5, 5 m here). P[F] is the searchers' own estimate (eq 6) for 40 planned looks, so "
+            "it is the same for a correct and a misleading prior; what differs is where the target really is."
             + "\n\n![P[F] curves](search_curves.png)\n")
 
 
