@@ -16,14 +16,30 @@ change any answer.
 """
 from __future__ import annotations
 
+import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
 from scene.model import SceneModel
+from scene.self_occlusion import SelfOcclusion
 from scene.types import BoolArray, FloatArray, IntArray
 
 RELATIVE_TOLERANCE = 1e-6
 MAX_GRAZING_STEPS = 8
+PARALLEL_MIN = 100_000
+"""Segments below which one thread does the whole batch (splitting costs more than it saves)."""
+
+
+@functools.cache
+def _pool() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=_workers(), thread_name_prefix="visibility")
+
+
+def _workers() -> int:
+    return max(len(os.sched_getaffinity(0)), 1)
 
 
 def centred_embree(scene: SceneModel):
@@ -45,6 +61,7 @@ class SegmentOccluder:
         self.tolerance = RELATIVE_TOLERANCE * max(scene.diagonal, 1e-9)
         self._corner_targets = _corner_targets(scene)
         self._vertices32 = (scene.targets.vertices - self.origin).astype(np.float32)
+        self._self_occlusion = SelfOcclusion(scene)
 
     def _is_incident(self, vertex: IntArray, prim: IntArray) -> BoolArray:
         """(k,) bool: triangle ``prim`` has target vertex ``vertex`` as a corner."""
@@ -58,6 +75,23 @@ class SegmentOccluder:
         camera_index : (n,) int, into ``cameras``
         vertex_ids : (n,) int, target-set vertex ids
         """
+        workers = _workers()
+        if len(vertex_ids) < PARALLEL_MIN or workers == 1:
+            return self._occluded(cameras, camera_index, vertex_ids)
+        # Embree and the large numpy steps release the GIL: threads share the scene, no copies
+        bounds = np.linspace(0, len(vertex_ids), workers + 1).astype(np.int64)
+        parts = _pool().map(lambda k: self._occluded(cameras, camera_index[bounds[k]:bounds[k + 1]],
+                                                     vertex_ids[bounds[k]:bounds[k + 1]]), range(workers))
+        return np.concatenate(list(parts))
+
+    def _occluded(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
+        blocked = self._self_occlusion.behind(cameras, camera_index, vertex_ids)
+        cast = np.flatnonzero(~blocked)
+        blocked[cast] = self._cast(cameras, camera_index[cast], vertex_ids[cast])
+        return blocked
+
+    def _cast(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
+        """:meth:`occluded` by ray casting."""
         # centred in float64, then float32 like Embree: a shift of the whole scene changes nothing
         camera32 = (np.asarray(cameras, dtype=np.float64) - self.origin).astype(np.float32)[camera_index]
         delta = self._vertices32[vertex_ids] - camera32
@@ -67,24 +101,41 @@ class SegmentOccluder:
         origins = camera32 + tolerance * direction
         tfar = length - 2 * tolerance
         blocked = np.zeros(len(vertex_ids), dtype=bool)
-        pending = np.flatnonzero(tfar > 0)  # a vertex at the camera centre cannot be blocked
+        live = np.flatnonzero(tfar > 0)  # a vertex at the camera centre cannot be blocked
+        if len(live) < len(tfar):
+            origins, direction, tfar, vertex_ids = origins[live], direction[live], tfar[live], vertex_ids[live]
+        # the closest hits first (their ids only: cheap); the few grazing ones are followed one by one
+        prim = np.asarray(self._embree.run(origins, direction, dists=tfar, query="INTERSECT"), dtype=np.int64)
+        hit = np.flatnonzero(prim >= 0)
+        grazing = hit[self._is_incident(vertex_ids[hit], prim[hit])]
+        hit_blocked = np.zeros(len(live), dtype=bool)
+        hit_blocked[hit] = True
+        hit_blocked[grazing] = self._follow(origins, direction, tfar, vertex_ids, grazing)
+        blocked[live] = hit_blocked
+        return blocked
+
+    def _follow(self, origins, direction, tfar, vertex_ids, pending: IntArray) -> BoolArray:
+        """Rays ``pending`` whose closest hit is a triangle incident to their vertex: continue each just
+        behind the incident triangle it touched until it reaches its end (visible) or another triangle."""
+        blocked = np.zeros(len(origins), dtype=bool)
+        first = pending
+        origins, tfar = origins.copy(), tfar.copy()
         for _ in range(MAX_GRAZING_STEPS):
             if len(pending) == 0:
                 break
             found = self._embree.run(origins[pending], direction[pending], dists=tfar[pending], query="INTERSECT", output=1)
             prim = found["primID"].astype(np.int64)
             hit = prim >= 0
-            grazing = np.zeros(len(pending), dtype=bool)
-            grazing[hit] = self._is_incident(vertex_ids[pending[hit]], prim[hit])
-            blocked[pending[hit & ~grazing]] = True
-            # continue grazing rays just behind the incident triangle they touched
-            step = found["tfar"][grazing] + tolerance
-            pending = pending[grazing]
+            incident = np.zeros(len(pending), dtype=bool)
+            incident[hit] = self._is_incident(vertex_ids[pending[hit]], prim[hit])
+            blocked[pending[hit & ~incident]] = True
+            step = found["tfar"][incident] + np.float32(self.tolerance)
+            pending = pending[incident]
             origins[pending] = origins[pending] + direction[pending] * step[:, None]
             tfar[pending] = tfar[pending] - step
             pending = pending[tfar[pending] > 0]
         blocked[pending] = True  # still grazing after many steps: treat as blocked, deterministically
-        return blocked
+        return blocked[first]
 
 
 def _corner_targets(scene: SceneModel) -> np.ndarray:

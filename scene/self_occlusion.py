@@ -1,0 +1,106 @@
+"""Segments a target blocks by itself, known without casting a ray.
+
+Let p be a vertex of a closed, outward-oriented target mesh where the surface is convex (every
+neighbouring vertex lies on or behind each incident triangle's plane), and let the camera c lie
+strictly behind every incident plane: n_i . (c - p) < -tol for all i. Near p the solid is the
+intersection of the incident half-spaces, so the segment arrives at p from inside the solid; c is
+outside it (candidates are feasible), so the open segment crosses the surface at some q != p. The
+line meets each incident plane only at p, so q lies on a triangle not incident to p: the segment is
+blocked, exactly as a ray cast would find it (SPEC 3.3), only without the ray.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from scene.model import SceneModel
+from scene.types import BoolArray, FloatArray, IntArray
+
+CAMERA_CHUNK = 256
+CONVEX_TOLERANCE = 1e-9
+"""Relative to the scene's diagonal: a neighbour this close to a plane counts as on it."""
+MARGIN = 1e-4
+"""Relative to the scene's diagonal: how far behind every incident plane a camera must be. Any margin
+> 0 makes the argument exact; this one stays far above float32 rounding of centred coordinates, and
+the few segments within it of a plane are ray cast."""
+
+
+class SelfOcclusion:
+    def __init__(self, scene: SceneModel):
+        low, high = scene.bounds
+        self.origin = (low + high) / 2.0
+        self.margin = np.float32(MARGIN * max(scene.diagonal, 1e-9))
+        normals, offsets, rows = _convex_vertex_planes(scene)
+        points = _plane_points(scene, offsets, rows) - self.origin
+        heights = np.einsum("kd,kd->k", normals, points)
+        degree = np.diff(offsets)
+        self._row_of = rows
+        """(V,) int: each target vertex's row among the eligible ones, -1 if it is not eligible."""
+        self.eligible = len(degree)
+        self._groups = []
+        """Per number of planes d: (eligible rows (E_d,), normals (E_d * d, 3) float32, n . p (E_d, d, 1) float32)."""
+        for d in np.unique(degree):
+            members = np.flatnonzero(degree == d)
+            planes = (offsets[members][:, None] + np.arange(d)[None, :]).reshape(-1)
+            self._groups.append((members, normals[planes].astype(np.float32),
+                                 heights[planes].reshape(len(members), d, 1).astype(np.float32)))
+
+    def behind(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
+        """(n,) bool: segment ``cameras[camera_index[k]] -> vertex_ids[k]`` is blocked by its own target.
+
+        cameras : (m, 3) float, metres; camera_index, vertex_ids : (n,) int
+        """
+        result = np.zeros(len(vertex_ids), dtype=bool)
+        rows = self._row_of[vertex_ids]
+        known = np.flatnonzero(rows >= 0)
+        if len(known) == 0:
+            return result
+        # only the cameras this batch uses: a batch split between threads takes a range of them each
+        low, high = int(camera_index.min()), int(camera_index.max()) + 1
+        cameras = np.asarray(cameras, dtype=np.float64).reshape(-1, 3)[low:high]
+        camera_index = camera_index - low
+        centred = (cameras - self.origin).astype(np.float32)
+        table = np.zeros((self.eligible, len(centred)), dtype=bool)
+        for start in range(0, len(centred), CAMERA_CHUNK):
+            block = centred[start:start + CAMERA_CHUNK].T
+            for members, normals, heights in self._groups:
+                height = (normals @ block).reshape(heights.shape[0], heights.shape[1], -1) - heights  # n . (c - p)
+                table[members, start:start + block.shape[1]] = height.max(axis=1) < -self.margin
+        result[known] = table.reshape(-1)[rows[known] * len(centred) + camera_index[known]]  # flat: 3x faster
+        return result
+
+
+def _closed_target_objects(scene: SceneModel) -> np.ndarray:
+    """(objects,) bool: target objects that are closed and outward-oriented solids."""
+    return np.array([obj.is_target and obj.mesh.is_watertight and obj.mesh.is_winding_consistent
+                     and obj.mesh.volume > 0 for obj in scene.objects], dtype=bool)
+
+
+def _convex_vertex_planes(scene: SceneModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(K, 3) distinct incident unit normals of the eligible vertices, (E + 1,) offsets into them, and
+    (V,) each target vertex's eligible row or -1."""
+    closed = _closed_target_objects(scene)
+    normals_of = scene.triangle_normals
+    epsilon = CONVEX_TOLERANCE * max(scene.diagonal, 1e-9)
+    vertices = scene.targets.vertices
+    rows = np.full(scene.targets.n_vertices, -1, dtype=np.int64)
+    planes, offsets = [], [0]
+    for v in range(scene.targets.n_vertices):
+        prims = scene.incident(v)
+        objects = scene.triangle_object[prims]
+        if len(prims) < 3 or not closed[objects[0]] or (objects != objects[0]).any():
+            continue
+        normals = np.unique(np.round(normals_of[prims], 12), axis=0)
+        neighbours = scene.triangles[prims].reshape(-1, 3) - vertices[v]
+        if (normals @ neighbours.T > epsilon).any():
+            continue  # not convex here: the half-space argument does not hold
+        rows[v] = len(offsets) - 1
+        planes.append(normals / np.linalg.norm(normals, axis=1, keepdims=True))
+        offsets.append(offsets[-1] + len(normals))
+    normals = np.concatenate(planes) if planes else np.zeros((0, 3))
+    return normals, np.asarray(offsets, dtype=np.int64), rows
+
+
+def _plane_points(scene: SceneModel, offsets: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(K, 3): the vertex each plane of ``_convex_vertex_planes`` passes through."""
+    eligible = np.flatnonzero(rows >= 0)
+    return np.repeat(scene.targets.vertices[eligible], np.diff(offsets), axis=0)
