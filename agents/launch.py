@@ -148,6 +148,27 @@ class _Launch:
                 deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s)
             time.sleep(0.05)
 
+    def run_session(self, connect: str | None, config_file: str | None, progress, live_view=None, reverse: bool = False,
+                    start_delays: dict[str, float] | None = None) -> tuple[dict, list[dict], Joiners]:
+        """The bus (unless ``connect`` names one), the scene server and the agents, watched to the end:
+        (each agent's final report, every message, the joiners); raises InfrastructureError."""
+        connect = connect or self.start_bus()
+        with zenoh.open(client_config(connect, lease_for(self.negotiation.liveness_timeout_s), config_file)) as session:
+            recorder = TraceRecorder(session, self.session_id, {camera.id for camera in self.scenario.cameras})
+            joiners = Joiners(session, self.session_id, self.scenario, recorder)
+            self.start_scene_server(connect)
+            self.start_agents(reverse, start_delays or {})
+            self.watch(session, recorder, joiners, live_view, progress)
+            finals = self.finals(recorder) | joiners.finals(recorder.snapshot())
+            messages = recorder.snapshot()
+            progress.update(messages, 0, final=True)
+            recorder.close()
+            joiners.close()
+        if live_view is not None:
+            live_view.feed(messages)
+            live_view.finish()
+        return finals, messages, joiners
+
     def finals(self, recorder: TraceRecorder) -> dict[str, dict | None]:
         """Each agent's FINAL report (None: it failed), once the trace holds what they say they sent."""
         finals = {name: _final_line(process, 0.2 if self.router_lost else 5.0) for name, process in self.agents.items()}
@@ -177,23 +198,9 @@ def run(scenario_path: str, agents: int | None = None, seed: int | None = None, 
     casebase = casebase if casebase is not None else str(Path(out) / "casebase")
     launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, mode), casebase, output_logs(out))
     try:
-        connect = connect or launch.start_bus()
-        with zenoh.open(client_config(connect, lease_for(scenario.spec.negotiation.liveness_timeout_s), config_file)) as session:
-            recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
-            joiners = Joiners(session, session_id, scenario, recorder)
-            live_view = LiveView(problem, session_id) if rerun == "spawn" else None
-            launch.start_scene_server(connect)
-            launch.start_agents(reverse, start_delays or {})
-            progress = Progress(problem)
-            launch.watch(session, recorder, joiners, live_view, progress)
-            finals = launch.finals(recorder) | joiners.finals(recorder.snapshot())
-            messages = recorder.snapshot()
-            progress.update(messages, 0, final=True)
-            recorder.close()
-            joiners.close()
-            if live_view is not None:
-                live_view.feed(messages)
-                live_view.finish()
+        live_view = LiveView(problem, session_id) if rerun == "spawn" else None
+        finals, messages, joiners = launch.run_session(connect, config_file, Progress(problem), live_view, reverse,
+                                                       start_delays)
     except InfrastructureError as error:
         print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
         return EXIT_INFRA

@@ -8,12 +8,9 @@ import uuid
 from pathlib import Path
 
 import numpy as np
-import zenoh
 
-from agents.joiners import Joiners
 from agents.launch import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, _common_args, _Launch, output_logs
-from agents.trace import TraceRecorder, counts, write_trace
-from protocol.transport import client_config, lease_for
+from agents.trace import counts, write_trace
 from scene.output import write_json
 from search.belief import CubeGrid
 from search.team import LookRecord, SearchOutcome, outcome_of
@@ -81,19 +78,7 @@ def run_search(scenario_path: str, scenario, agents: int | None, seed: int | Non
     launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, None), str(Path(out) / "casebase"),
                      output_logs(out))
     try:
-        connect = connect or launch.start_bus()
-        with zenoh.open(client_config(connect, lease_for(scenario.spec.negotiation.liveness_timeout_s), config_file)) as session:
-            recorder = TraceRecorder(session, session_id, {camera.id for camera in scenario.cameras})
-            joiners = Joiners(session, session_id, scenario, recorder)
-            launch.start_scene_server(connect)
-            launch.start_agents(False, {})
-            progress = SearchProgress(scenario)
-            launch.watch(session, recorder, joiners, None, progress)
-            finals = launch.finals(recorder)
-            messages = recorder.snapshot()
-            progress.update(messages, 0, final=True)
-            recorder.close()
-            joiners.close()
+        finals, messages, _ = launch.run_session(connect, config_file, SearchProgress(scenario))
     except InfrastructureError as error:
         print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
         return EXIT_INFRA

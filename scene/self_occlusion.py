@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from scene import segment_kernels
 from scene.model import SceneModel
 from scene.types import BoolArray, FloatArray, IntArray
 
-CAMERA_CHUNK = 256
 CONVEX_TOLERANCE = 1e-9
 """Relative to the scene's diagonal: a neighbour this close to a plane counts as on it."""
 MARGIN = 1e-4
@@ -31,42 +31,21 @@ class SelfOcclusion:
         self.margin = np.float32(MARGIN * max(scene.diagonal, 1e-9))
         normals, offsets, rows = _convex_vertex_planes(scene)
         points = _plane_points(scene, offsets, rows) - self.origin
-        heights = np.einsum("kd,kd->k", normals, points)
-        degree = np.diff(offsets)
         self._row_of = rows
         """(V,) int: each target vertex's row among the eligible ones, -1 if it is not eligible."""
-        self.eligible = len(degree)
-        self._groups = []
-        """Per number of planes d: (eligible rows (E_d,), normals (E_d * d, 3) float32, n . p (E_d, d, 1) float32)."""
-        for d in np.unique(degree):
-            members = np.flatnonzero(degree == d)
-            planes = (offsets[members][:, None] + np.arange(d)[None, :]).reshape(-1)
-            self._groups.append((members, normals[planes].astype(np.float32),
-                                 heights[planes].reshape(len(members), d, 1).astype(np.float32)))
+        self._offsets = offsets
+        self._normals = normals.astype(np.float32)
+        self._heights = np.einsum("kd,kd->k", normals, points).astype(np.float32)
 
     def behind(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
         """(n,) bool: segment ``cameras[camera_index[k]] -> vertex_ids[k]`` is blocked by its own target.
 
         cameras : (m, 3) float, metres; camera_index, vertex_ids : (n,) int
         """
-        result = np.zeros(len(vertex_ids), dtype=bool)
-        rows = self._row_of[vertex_ids]
-        known = np.flatnonzero(rows >= 0)
-        if len(known) == 0:
-            return result
-        # only the cameras this batch uses: a batch split between threads takes a range of them each
-        low, high = int(camera_index.min()), int(camera_index.max()) + 1
-        cameras = np.asarray(cameras, dtype=np.float64).reshape(-1, 3)[low:high]
-        camera_index = camera_index - low
-        centred = (cameras - self.origin).astype(np.float32)
-        table = np.zeros((self.eligible, len(centred)), dtype=bool)
-        for start in range(0, len(centred), CAMERA_CHUNK):
-            block = centred[start:start + CAMERA_CHUNK].T
-            for members, normals, heights in self._groups:
-                height = (normals @ block).reshape(heights.shape[0], heights.shape[1], -1) - heights  # n . (c - p)
-                table[members, start:start + block.shape[1]] = height.max(axis=1) < -self.margin
-        result[known] = table.reshape(-1)[rows[known] * len(centred) + camera_index[known]]  # flat: 3x faster
-        return result
+        centred = (np.asarray(cameras, dtype=np.float64).reshape(-1, 3) - self.origin).astype(np.float32)
+        return segment_kernels.behind(centred, np.asarray(camera_index, dtype=np.int64),
+                                      np.asarray(vertex_ids, dtype=np.int64), self._row_of, self._offsets,
+                                      self._normals, self._heights, self.margin)
 
 
 def _closed_target_objects(scene: SceneModel) -> np.ndarray:

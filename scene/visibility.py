@@ -10,6 +10,10 @@ is skipped: the ray continues just behind it, so incident triangles never
 occlude. trimesh's ``intersects_any`` is unbounded and so answers a
 different question.
 
+Segments a closed target blocks by itself are answered without a ray
+(scene/self_occlusion.py); the per-segment loops are compiled
+(scene/segment_kernels.py), and large batches are split over threads.
+
 Coordinates are shifted to the scene's centre in float64 before the cast to
 Embree's float32, so translating the whole scene (cameras included) does not
 change any answer.
@@ -23,12 +27,15 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
+from scene import segment_kernels
 from scene.model import SceneModel
 from scene.self_occlusion import SelfOcclusion
 from scene.types import BoolArray, FloatArray, IntArray
 
 RELATIVE_TOLERANCE = 1e-6
 MAX_GRAZING_STEPS = 8
+NO_HIT, BLOCKED, GRAZING = 0, 1, 2
+"""What segment_kernels.incident_hits says of a ray's closest hit."""
 PARALLEL_MIN = 100_000
 """Segments below which one thread does the whole batch (splitting costs more than it saves)."""
 
@@ -63,11 +70,6 @@ class SegmentOccluder:
         self._vertices32 = (scene.targets.vertices - self.origin).astype(np.float32)
         self._self_occlusion = SelfOcclusion(scene)
 
-    def _is_incident(self, vertex: IntArray, prim: IntArray) -> BoolArray:
-        """(k,) bool: triangle ``prim`` has target vertex ``vertex`` as a corner."""
-        corners = self._corner_targets[prim]
-        return (corners == vertex[:, None]).any(axis=1)
-
     def occluded(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
         """(n,) bool: segment ``cameras[camera_index[k]] -> target vertex vertex_ids[k]`` is blocked.
 
@@ -93,23 +95,19 @@ class SegmentOccluder:
     def _cast(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
         """:meth:`occluded` by ray casting."""
         # centred in float64, then float32 like Embree: a shift of the whole scene changes nothing
-        camera32 = (np.asarray(cameras, dtype=np.float64) - self.origin).astype(np.float32)[camera_index]
-        delta = self._vertices32[vertex_ids] - camera32
-        length = np.sqrt(np.einsum("nk,nk->n", delta, delta))
-        direction = delta / np.maximum(length, np.float32(1e-30))[:, None]
-        tolerance = np.float32(self.tolerance)
-        origins = camera32 + tolerance * direction
-        tfar = length - 2 * tolerance
+        camera32 = (np.asarray(cameras, dtype=np.float64) - self.origin).astype(np.float32)
+        vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
+        origins, direction, tfar = segment_kernels.rays(camera32, np.asarray(camera_index, dtype=np.int64),
+                                                        self._vertices32, vertex_ids, np.float32(self.tolerance))
         blocked = np.zeros(len(vertex_ids), dtype=bool)
         live = np.flatnonzero(tfar > 0)  # a vertex at the camera centre cannot be blocked
         if len(live) < len(tfar):
             origins, direction, tfar, vertex_ids = origins[live], direction[live], tfar[live], vertex_ids[live]
         # the closest hits first (their ids only: cheap); the few grazing ones are followed one by one
         prim = np.asarray(self._embree.run(origins, direction, dists=tfar, query="INTERSECT"), dtype=np.int64)
-        hit = np.flatnonzero(prim >= 0)
-        grazing = hit[self._is_incident(vertex_ids[hit], prim[hit])]
-        hit_blocked = np.zeros(len(live), dtype=bool)
-        hit_blocked[hit] = True
+        kind = segment_kernels.incident_hits(prim, vertex_ids, self._corner_targets)
+        grazing = np.flatnonzero(kind == GRAZING)
+        hit_blocked = kind != NO_HIT
         hit_blocked[grazing] = self._follow(origins, direction, tfar, vertex_ids, grazing)
         blocked[live] = hit_blocked
         return blocked
@@ -124,11 +122,9 @@ class SegmentOccluder:
             if len(pending) == 0:
                 break
             found = self._embree.run(origins[pending], direction[pending], dists=tfar[pending], query="INTERSECT", output=1)
-            prim = found["primID"].astype(np.int64)
-            hit = prim >= 0
-            incident = np.zeros(len(pending), dtype=bool)
-            incident[hit] = self._is_incident(vertex_ids[pending[hit]], prim[hit])
-            blocked[pending[hit & ~incident]] = True
+            kind = segment_kernels.incident_hits(found["primID"].astype(np.int64), vertex_ids[pending], self._corner_targets)
+            blocked[pending[kind == BLOCKED]] = True
+            incident = kind == GRAZING
             step = found["tfar"][incident] + np.float32(self.tolerance)
             pending = pending[incident]
             origins[pending] = origins[pending] + direction[pending] * step[:, None]

@@ -15,6 +15,7 @@ import zenoh
 from agents.launch import run
 from agents.process import ChildProcess, vantage_command
 from conftest import ROOT
+from protocol import keys
 from protocol.transport import client_config, free_endpoint
 from scene.coverage_instance import instance_of
 from scene.optimum import solve_coverage
@@ -119,7 +120,10 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
 
 
 def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
-    scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=5.0)
+    # delayed messages and a stop of cam-2 the moment it registers keep the session running while cam-3
+    # starts, however loaded the machine is (stopping it on its first FVL raced the whole negotiation)
+    scenario = _scenario_with(tmp_path, "multi_target_2cams", [{"kind": "delay", "ms": [300, 300]}],
+                              liveness_timeout_s=5.0)
     session_id = "join-test"
     command = vantage_command("run", scenario, "--connect", router, "--session", session_id, "--mode", "coverage",
                               "--out", str(tmp_path / "out"))
@@ -129,12 +133,12 @@ def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
         with zenoh.open(client_config(router)) as session:
             first = threading.Event()
 
-            def on_message(sample):
-                if json.loads(sample.payload.to_bytes())["type"] == "FVL" and not first.is_set():
-                    os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGSTOP)  # keep the session running
+            def on_token(sample):
+                if sample.kind == zenoh.SampleKind.PUT and str(sample.key_expr).endswith("/cam-2") and not first.is_set():
+                    os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGSTOP)
                     first.set()
 
-            subscriber = session.declare_subscriber(f"vantage/{session_id}/msg/**", on_message)
+            subscriber = session.liveliness().declare_subscriber(keys.alive(session_id), on_token)
             assert first.wait(120)
             subscriber.undeclare()
         joiner = ChildProcess(vantage_command("agent", "--scenario", scenario, "--agents", "3", "--id", "cam-3",
