@@ -127,7 +127,7 @@ def test_max_rounds_stops_with_exit_3_and_a_result(tmp_path):
     assert result["coverage"]["all"] > 0 and result["rounds"] <= 2
 
 
-def test_sigterm_to_the_launcher_stops_every_child():
+def test_sigterm_to_the_launcher_stops_every_child(tmp_path):
     import signal
     import subprocess
     import time
@@ -137,7 +137,7 @@ def test_sigterm_to_the_launcher_stops_every_child():
     from agents.process import vantage_command
 
     launcher_process = subprocess.Popen(vantage_command("run", str(ROOT / "scenarios" / "cell_16cams.yaml"), "--out",
-                                                        "/dev/null/never"), stdout=subprocess.DEVNULL,
+                                                        str(tmp_path / "out")), stdout=subprocess.DEVNULL,
                                         stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         parent = psutil.Process(launcher_process.pid)

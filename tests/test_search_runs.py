@@ -47,7 +47,8 @@ def test_two_searchers_share_their_failures(tmp_path):
     """With two searchers the team looks at different places at once: no look repeats another's."""
     data = yaml.safe_load((ROOT / "scenarios" / "search_sim2_sigma5_0.yaml").read_text())
     data["cameras"][0]["count"] = 2
-    data["search"]["target_true"] = [0.3, 4.7, 0.2]  # a far corner: many looks before the end
+    data["search"]["detection"]["peak"] = 0.02  # rarely found: many looks before the end
+    data["search"]["move_threshold"] = 0.0
     data["search"]["budget_s"] = 60.0
     data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_room.obj")
     path = tmp_path / "two.yaml"
