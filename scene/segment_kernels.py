@@ -38,33 +38,42 @@ def behind(cameras: np.ndarray, camera_index: np.ndarray, vertex_ids: np.ndarray
 
 @numba.njit(**KERNEL)
 def rays(cameras: np.ndarray, camera_index: np.ndarray, vertices: np.ndarray, vertex_ids: np.ndarray,
-         tolerance: np.float32):
-    """Origins (n, 3), unit directions (n, 3) and lengths to cast (n,) of the segments camera -> vertex,
-    starting ``tolerance`` after the camera and ending ``tolerance`` before the vertex (float32, centred)."""
+         skip: np.ndarray, tolerance: np.float32):
+    """The rays to cast for the segments camera -> vertex not in ``skip``: origins (r, 3), unit
+    directions (r, 3), lengths (r,) and which segment each is (r,); a ray starts ``tolerance`` after the
+    camera and ends ``tolerance`` before the vertex (float32, centred). Zero-length ones are left out."""
     n = len(vertex_ids)
     origins = np.empty((n, 3), dtype=np.float32)
     directions = np.empty((n, 3), dtype=np.float32)
     tfar = np.empty(n, dtype=np.float32)
+    which = np.empty(n, dtype=np.int64)
+    r = 0
     for k in range(n):
+        if skip[k]:
+            continue
         c, v = camera_index[k], vertex_ids[k]
         dx = vertices[v, 0] - cameras[c, 0]
         dy = vertices[v, 1] - cameras[c, 1]
         dz = vertices[v, 2] - cameras[c, 2]
         length = np.sqrt(dx * dx + dy * dy + dz * dz)
-        scale = np.float32(1.0) / max(length, np.float32(1e-30))
+        if length - np.float32(2.0) * tolerance <= 0:
+            continue  # a vertex at the camera centre cannot be blocked
+        scale = np.float32(1.0) / length
         dx, dy, dz = dx * scale, dy * scale, dz * scale
-        directions[k, 0], directions[k, 1], directions[k, 2] = dx, dy, dz
-        origins[k, 0] = cameras[c, 0] + tolerance * dx
-        origins[k, 1] = cameras[c, 1] + tolerance * dy
-        origins[k, 2] = cameras[c, 2] + tolerance * dz
-        tfar[k] = length - np.float32(2.0) * tolerance
-    return origins, directions, tfar
+        directions[r, 0], directions[r, 1], directions[r, 2] = dx, dy, dz
+        origins[r, 0] = cameras[c, 0] + tolerance * dx
+        origins[r, 1] = cameras[c, 1] + tolerance * dy
+        origins[r, 2] = cameras[c, 2] + tolerance * dz
+        tfar[r] = length - np.float32(2.0) * tolerance
+        which[r] = k
+        r += 1
+    return origins[:r], directions[:r], tfar[:r], which[:r]
 
 
 @numba.njit(**KERNEL)
 def incident_hits(prim: np.ndarray, vertex_ids: np.ndarray, corner_targets: np.ndarray) -> np.ndarray:
-    """(n,) int8: 0 no hit, 1 a hit on a triangle not incident to the vertex (blocked), 2 a hit on an
-    incident one (grazing: to be followed)."""
+    """(r,) int8 for rays to ``vertex_ids`` (r,): 0 no hit, 1 a hit on a triangle not incident to the
+    vertex (blocked), 2 a hit on an incident one (grazing: to be followed)."""
     out = np.zeros(len(prim), dtype=np.int8)
     for k in range(len(prim)):
         p = prim[k]
@@ -73,3 +82,23 @@ def incident_hits(prim: np.ndarray, vertex_ids: np.ndarray, corner_targets: np.n
         v = vertex_ids[k]
         out[k] = 2 if (corner_targets[p, 0] == v or corner_targets[p, 1] == v or corner_targets[p, 2] == v) else 1
     return out
+
+
+@numba.njit(**KERNEL)
+def hits_of_rays(prim: np.ndarray, which: np.ndarray, vertex_ids: np.ndarray, corner_targets: np.ndarray,
+                 blocked: np.ndarray) -> np.ndarray:
+    """Mark ``blocked[which[k]]`` for each ray k whose closest hit is not incident to its vertex; returns
+    the rays whose closest hit is an incident triangle (to be followed)."""
+    grazing = np.empty(len(prim), dtype=np.int64)
+    g = 0
+    for k in range(len(prim)):
+        p = prim[k]
+        if p < 0:
+            continue
+        v = vertex_ids[which[k]]
+        if corner_targets[p, 0] == v or corner_targets[p, 1] == v or corner_targets[p, 2] == v:
+            grazing[g] = k
+            g += 1
+        else:
+            blocked[which[k]] = True
+    return grazing[:g]

@@ -34,7 +34,7 @@ from scene.types import BoolArray, FloatArray, IntArray
 
 RELATIVE_TOLERANCE = 1e-6
 MAX_GRAZING_STEPS = 8
-NO_HIT, BLOCKED, GRAZING = 0, 1, 2
+BLOCKED, GRAZING = 1, 2
 """What segment_kernels.incident_hits says of a ray's closest hit."""
 PARALLEL_MIN = 100_000
 """Segments below which one thread does the whole batch (splitting costs more than it saves)."""
@@ -88,36 +88,25 @@ class SegmentOccluder:
 
     def _occluded(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
         blocked = self._self_occlusion.behind(cameras, camera_index, vertex_ids)
-        cast = np.flatnonzero(~blocked)
-        blocked[cast] = self._cast(cameras, camera_index[cast], vertex_ids[cast])
-        return blocked
-
-    def _cast(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
-        """:meth:`occluded` by ray casting."""
         # centred in float64, then float32 like Embree: a shift of the whole scene changes nothing
         camera32 = (np.asarray(cameras, dtype=np.float64) - self.origin).astype(np.float32)
         vertex_ids = np.asarray(vertex_ids, dtype=np.int64)
-        origins, direction, tfar = segment_kernels.rays(camera32, np.asarray(camera_index, dtype=np.int64),
-                                                        self._vertices32, vertex_ids, np.float32(self.tolerance))
-        blocked = np.zeros(len(vertex_ids), dtype=bool)
-        live = np.flatnonzero(tfar > 0)  # a vertex at the camera centre cannot be blocked
-        if len(live) < len(tfar):
-            origins, direction, tfar, vertex_ids = origins[live], direction[live], tfar[live], vertex_ids[live]
+        origins, direction, tfar, which = segment_kernels.rays(
+            camera32, np.asarray(camera_index, dtype=np.int64), self._vertices32, vertex_ids, blocked,
+            np.float32(self.tolerance))
         # the closest hits first (their ids only: cheap); the few grazing ones are followed one by one
-        prim = np.asarray(self._embree.run(origins, direction, dists=tfar, query="INTERSECT"), dtype=np.int64)
-        kind = segment_kernels.incident_hits(prim, vertex_ids, self._corner_targets)
-        grazing = np.flatnonzero(kind == GRAZING)
-        hit_blocked = kind != NO_HIT
-        hit_blocked[grazing] = self._follow(origins, direction, tfar, vertex_ids, grazing)
-        blocked[live] = hit_blocked
+        prim = self._embree.run(origins, direction, dists=tfar, query="INTERSECT")
+        grazing = segment_kernels.hits_of_rays(prim, which, vertex_ids, self._corner_targets, blocked)
+        if len(grazing):
+            rays = which[grazing]
+            blocked[rays] = self._follow(origins[grazing], direction[grazing], tfar[grazing], vertex_ids[rays])
         return blocked
 
-    def _follow(self, origins, direction, tfar, vertex_ids, pending: IntArray) -> BoolArray:
-        """Rays ``pending`` whose closest hit is a triangle incident to their vertex: continue each just
+    def _follow(self, origins, direction, tfar, vertex_ids) -> BoolArray:
+        """(g,) bool for rays whose closest hit is a triangle incident to their vertex: each continues just
         behind the incident triangle it touched until it reaches its end (visible) or another triangle."""
         blocked = np.zeros(len(origins), dtype=bool)
-        first = pending
-        origins, tfar = origins.copy(), tfar.copy()
+        pending = np.arange(len(origins))
         for _ in range(MAX_GRAZING_STEPS):
             if len(pending) == 0:
                 break
@@ -131,7 +120,7 @@ class SegmentOccluder:
             tfar[pending] = tfar[pending] - step
             pending = pending[tfar[pending] > 0]
         blocked[pending] = True  # still grazing after many steps: treat as blocked, deterministically
-        return blocked[first]
+        return blocked
 
 
 def _corner_targets(scene: SceneModel) -> np.ndarray:
