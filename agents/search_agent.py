@@ -49,7 +49,7 @@ class SearchAgent(AgentBase):
         self.looks = 0
         self.path = [list(map(float, self.searcher.position))]
         self.phase = "waiting"
-        self.reason = ""
+        self.invalid = 0
 
     # ---- hooks ---------------------------------------------------------------------------------
     def on_start(self) -> None:
@@ -62,6 +62,9 @@ class SearchAgent(AgentBase):
 
     def on_message(self, envelope: Envelope) -> None:
         content = envelope.content
+        if envelope.type == "LOOK" and not self._valid_look(content):
+            self.invalid += 1  # well-formed, but naming cubes this search does not have: dropped
+            return
         if envelope.type in ("LOOK", "MOVE"):
             self.announced.setdefault(envelope.sender, {})[content.seq] = envelope
             if envelope.type == "LOOK":
@@ -70,6 +73,12 @@ class SearchAgent(AgentBase):
             self.results[(envelope.sender, content.seq)] = content.detected
         elif envelope.type == "TERM":
             self.terminated.add(envelope.sender)
+
+    def _valid_look(self, look: LOOK) -> bool:
+        return len(look.cubes) == len(look.b) and all(0 <= c < self.searcher.grid.n for c in look.cubes)
+
+    def dropped(self) -> dict[str, int]:
+        return super().dropped() | {"invalid": self.invalid}
 
     def expects_from(self, peer: str) -> bool:
         """Silence is suspicious only from an agent this one waits for."""

@@ -108,3 +108,15 @@ def test_search_recording_shows_belief_views_paths_and_spheres(tmp_path):
     curve = [v for (entity, column), vs in values.items() if entity == "/search/detection" for v in vs]
     assert np.allclose(np.ravel(curve), result["detection_curve"])
     assert any(entity.startswith("/world/room/Obstacle") for entity, _ in counts)
+
+
+def test_a_look_naming_cubes_the_search_does_not_have_is_dropped_and_counted():
+    from agents.search_agent import SearchAgent
+    from protocol.messages import LOOK, Envelope
+
+    scenario = load_scenario(ROOT / "scenarios" / "search_office.yaml")
+    agent = SearchAgent(scenario, scenario.cameras[0], "s", "tcp/127.0.0.1:1")
+    bogus = LOOK(seq=0, position=(1.0, 1.0, 1.5), pan=0.0, tilt=1.0, zoom=0, start_s=0.0, end_s=2.0,
+                 probability=0.1, cubes=[10**9], b=[0.5])
+    agent.on_message(Envelope(msg_id=0, sender="searcher-2", receiver="*", session="s", round=0, content=bogus))
+    assert agent.invalid == 1 and not agent.announced
