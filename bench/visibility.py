@@ -105,6 +105,6 @@ def main(scenario_path: Path, largest: Path) -> None:
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", type=Path, default=ROOT / "scenarios" / "multi_target_2cams.yaml")
-    parser.add_argument("--largest", type=Path, default=ROOT / "scenarios" / "multi_target_3cams.yaml")
+    parser.add_argument("--largest", type=Path, default=ROOT / "scenarios" / "cell_16cams.yaml")
     arguments = parser.parse_args()
     main(arguments.scenario, arguments.largest)
