@@ -17,6 +17,8 @@ import time
 import numpy as np
 
 from agents.base import AgentBase
+from agents.camera_agent import FAULT_STREAM
+from protocol.faults import LinkFaults
 from protocol.messages import LOOK, MOVE, RESULT, TERM, Envelope
 from scene.client import SceneClient
 from scene.errors import InputError
@@ -31,8 +33,11 @@ START_TIMEOUT_S = 30.0
 class SearchAgent(AgentBase):
     def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
                  config_file: str | None = None):
+        ids = [c.id for c in scenario.cameras]
         super().__init__(camera.id, session_id, connect, scenario.spec.negotiation.liveness_timeout_s,
-                         sensor={"task": "search", "entry": camera.entry}, config_file=config_file)
+                         sensor={"task": "search", "entry": camera.entry}, config_file=config_file,
+                         faults=LinkFaults.from_scenario(scenario.spec.faults),
+                         fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]))
         self.spec = scenario.spec.search
         self.ids = [c.id for c in scenario.cameras]
         self.index_of = {name: k for k, name in enumerate(self.ids)}

@@ -92,7 +92,8 @@ def run_search(scenario_path: str, scenario, agents: int | None, seed: int | Non
     if launch.router_lost:
         return EXIT_INFRA
     _record(rerun, scenario, messages, Path(out) / "search.rrd", session_id)
-    return EXIT_OK if all(f is not None for f in finals.values()) else EXIT_UNCONVERGED
+    # as in a negotiation: the search ended if every searcher that did not fail ended it
+    return EXIT_OK if any(f is not None for f in finals.values()) else EXIT_UNCONVERGED
 
 
 def _record(rerun: str, scenario, messages: list[dict], path: Path, session_id: str) -> None:

@@ -43,22 +43,58 @@ def test_bundled_search_runs_as_processes_like_the_simulation(path, tmp_path):
     assert "target_true" not in (tmp_path / "trace.jsonl").read_text()
 
 
-def test_two_searchers_share_their_failures(tmp_path):
-    """With two searchers the team looks at different places at once: no look repeats another's."""
+def long_search(tmp_path, **extra) -> str:
+    """Two searchers that rarely detect anything (low peak): many looks before the budget ends."""
     data = yaml.safe_load((ROOT / "scenarios" / "search_sim2_sigma5_0.yaml").read_text())
     data["cameras"][0]["count"] = 2
-    data["search"]["detection"]["peak"] = 0.02  # rarely found: many looks before the end
+    data["search"]["detection"]["peak"] = 0.02
     data["search"]["move_threshold"] = 0.0
     data["search"]["budget_s"] = 60.0
     data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_room.obj")
     path = tmp_path / "two.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path.write_text(yaml.safe_dump({**data, **extra}))
+    return str(path)
+
+
+def test_two_searchers_share_their_failures(tmp_path):
+    """With two searchers the team looks at different places at once: no look repeats another's."""
+    path = long_search(tmp_path)
     assert run(str(path), out=str(tmp_path / "out")) == 0
     trace = [json.loads(line) for line in (tmp_path / "out" / "trace.jsonl").read_text().splitlines()]
     looks = [(m["content"]["pan"], m["content"]["tilt"], m["content"]["zoom"]) for m in trace if m["type"] == "LOOK"]
     senders = {m["sender"] for m in trace if m["type"] == "LOOK"}
     assert senders == {"searcher-1", "searcher-2"} and len(looks) > 4
     assert len(set(looks)) == len(looks)  # same start, same table: only shared failures keep them apart
+
+
+def test_a_killed_searcher_leaves_the_others_searching(tmp_path):
+    path = long_search(tmp_path, faults=[{"kind": "kill", "agent": "searcher-2", "round": 3}])
+    assert run(str(path), out=str(tmp_path / "out")) == 0
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    agents = {agent["id"]: agent for agent in result["agents"]}
+    assert agents["searcher-2"]["status"] == "failed"
+    assert agents["searcher-1"]["status"] == "final" and agents["searcher-1"]["reason"] in ("budget", "found")
+    trace = [json.loads(line) for line in (tmp_path / "out" / "trace.jsonl").read_text().splitlines()]
+    looks = [m for m in trace if m["type"] == "LOOK"]
+    assert sum(m["sender"] == "searcher-2" for m in looks) <= 5
+    assert sum(m["sender"] == "searcher-1" for m in looks) > 10  # it went on alone
+
+
+def test_lost_repeated_and_late_messages_change_nothing_in_a_search(tmp_path):
+    data = yaml.safe_load((ROOT / "scenarios" / "search_office.yaml").read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_office.obj")
+    data["search"]["target_true"] = [0.6, 0.6, 0.3]  # a corner far from both: some 90 looks and 5 moves
+    outcomes = {}
+    for name, faults in (("clean", []), ("faulty", [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05},
+                                                   {"kind": "delay", "ms": [0, 50]}])):
+        path = tmp_path / f"{name}.yaml"
+        path.write_text(yaml.safe_dump({**data, "faults": faults}))
+        assert run(str(path), out=str(tmp_path / name)) == 0
+        result = json.loads((tmp_path / name / "result.json").read_text())
+        outcomes[name] = (result["found_by"], result["time_s"], result["looks"], result["moves"],
+                          result["messages"]["by_type"], result["detection_curve"])
+    assert outcomes["faulty"] == outcomes["clean"]
+    assert outcomes["clean"][2] > 20
 
 
 BAD = [
