@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scene.model import SceneModel
 from scene.types import FloatArray, IntArray
-from scene.visibility import centred_embree
+from scene.visibility import RayScene
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -80,13 +80,12 @@ class SceneRenderer:
 
     def __init__(self, scene: SceneModel):
         self.scene = scene
-        self._embree, self._mesh, self._origin = centred_embree(scene)
+        self._rays = RayScene.of(scene)
         self._normals = scene.triangle_normals
 
     def render(self, view: PinholeView) -> Rendered:
         directions = view.rays()
-        origins = np.broadcast_to(np.asarray(view.position, dtype=np.float64) - self._origin, directions.shape)
-        found = self._embree.run(origins.astype(np.float32), directions.astype(np.float32), query="INTERSECT", output=1)
+        found = self._rays.first_hits(np.asarray(view.position, dtype=np.float64), directions)
         triangle = found["primID"].astype(np.int64)
         hit = triangle >= 0
         depth = np.where(hit, found["tfar"], np.inf).astype(np.float32)

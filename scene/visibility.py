@@ -49,22 +49,48 @@ def _workers() -> int:
     return max(len(os.sched_getaffinity(0)), 1)
 
 
-def centred_embree(scene: SceneModel):
-    """(Embree scene, its mesh, origin (3,) float): every scene triangle, shifted by ``-origin`` (the scene's
-    centre) before Embree's float32, in robust (watertight) mode: the fast mode lets rays through shared
-    edges (seen on an icosphere). Keep the mesh alive as long as the scene."""
-    low, high = scene.bounds
-    origin = (low + high) / 2.0
-    embree = rtcore_scene.EmbreeScene(robust=True)
-    mesh = mesh_construction.TriangleMesh(embree, (scene.triangles - origin).astype(np.float32))
-    return embree, mesh, origin
+class RayScene:
+    """Triangles (T, 3, 3) in Embree, shifted by ``-origin`` in float64 before Embree's float32, in robust
+    (watertight) mode: the fast mode lets rays through shared edges (seen on an icosphere)."""
+
+    def __init__(self, triangles: FloatArray, origin: FloatArray):
+        self.origin = np.asarray(origin, dtype=np.float64)
+        self.embree = rtcore_scene.EmbreeScene(robust=True)
+        self._mesh = mesh_construction.TriangleMesh(self.embree, (triangles - self.origin).astype(np.float32))
+
+    @classmethod
+    def of(cls, scene: SceneModel) -> "RayScene":
+        """Every triangle of ``scene``, centred on the scene."""
+        low, high = scene.bounds
+        return cls(scene.triangles, (low + high) / 2.0)
+
+    def first_hits(self, origin: FloatArray, directions: FloatArray, limits: FloatArray | None = None) -> dict:
+        """Embree's closest hit (``primID`` (k,), -1 for none, and ``tfar`` (k,)) of rays from ``origin``
+        (3,) along unit ``directions`` (k, 3), up to ``limits`` (k,) when given."""
+        origins = np.broadcast_to((np.asarray(origin, dtype=np.float64) - self.origin).astype(np.float32), directions.shape)
+        extra = {} if limits is None else {"dists": np.asarray(limits, dtype=np.float32)}
+        return self.embree.run(np.ascontiguousarray(origins), directions.astype(np.float32), query="INTERSECT",
+                               output=1, **extra)
+
+    def clear(self, origin: FloatArray, points: FloatArray, short: float) -> BoolArray:
+        """(k,) bool: the segment from ``origin`` (3,) to each point (k, 3), stopped ``short`` before the
+        point, meets no triangle (a segment no longer than ``short`` is clear)."""
+        delta = points - origin
+        length = np.linalg.norm(delta, axis=1)
+        direction = (delta / np.maximum(length, 1e-30)[:, None]).astype(np.float32)
+        tfar = length - short
+        origins = np.repeat((np.asarray(origin, dtype=np.float64) - self.origin)[None], len(points), axis=0)
+        blocked = self.embree.run(origins.astype(np.float32), direction, dists=np.maximum(tfar, 0).astype(np.float32),
+                                  query="OCCLUDED")
+        return (np.asarray(blocked) < 0) | (tfar <= 0)
 
 
 class SegmentOccluder:
     """Answers "is the segment camera -> target vertex blocked?" in batches."""
 
     def __init__(self, scene: SceneModel):
-        self._embree, self._mesh, self.origin = centred_embree(scene)
+        self._rays = RayScene.of(scene)
+        self._embree, self.origin = self._rays.embree, self._rays.origin
         self.tolerance = RELATIVE_TOLERANCE * max(scene.diagonal, 1e-9)
         self._corner_targets = _corner_targets(scene)
         self._vertices32 = (scene.targets.vertices - self.origin).astype(np.float32)

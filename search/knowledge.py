@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from scene.visibility import RayScene
 from search.belief import CubeGrid
 from search.sphere import Tessellation, unit_vectors
 
@@ -90,27 +91,16 @@ class SolidOccluder:
     at a position it has not sensed yet)."""
 
     def __init__(self, solidity: Solidity):
-        from embreex import mesh_construction, rtcore_scene
-
         self.grid = solidity.grid
         centres = self.grid.centres()[solidity.solid]
-        self.empty = len(centres) == 0
-        if not self.empty:
-            self._origin = self.grid.low + self.grid.edge * np.asarray(self.grid.shape) / 2
-            self._embree = rtcore_scene.EmbreeScene(robust=True)
-            triangles = box_triangles(centres - self._origin, self.grid.edge)
-            self._mesh = mesh_construction.TriangleMesh(self._embree, triangles.astype(np.float32))
+        self._rays = None
+        if len(centres):
+            self._rays = RayScene(box_triangles(centres, self.grid.edge),
+                                  self.grid.low + self.grid.edge * np.asarray(self.grid.shape) / 2)
 
     def clear(self, origin: np.ndarray, points: np.ndarray) -> np.ndarray:
         """(m,) bool: no solid cube lies between ``origin`` (3,) and each point (m, 3), the point's own
         cube excepted (the segment stops half a cube short)."""
-        if self.empty or len(points) == 0:
+        if self._rays is None or len(points) == 0:
             return np.ones(len(points), dtype=bool)
-        delta = points - origin
-        length = np.linalg.norm(delta, axis=1)
-        direction = delta / np.maximum(length, 1e-30)[:, None]
-        tfar = np.maximum(length - float(np.linalg.norm(self.grid.edge)) / 2, 0.0)
-        origins = np.repeat((origin - self._origin)[None], len(points), axis=0).astype(np.float32)
-        blocked = self._embree.run(origins, direction.astype(np.float32), dists=tfar.astype(np.float32),
-                                   query="OCCLUDED")
-        return (np.asarray(blocked) < 0) | (tfar <= 0)
+        return self._rays.clear(origin, points, float(np.linalg.norm(self.grid.edge)) / 2)

@@ -9,11 +9,11 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-from embreex import mesh_construction, rtcore_scene
 
 from scene.loading import read_scene_file
 from scene.model import clean_mesh, world_from_scene
 from scene.scenario import Scenario
+from scene.visibility import RayScene
 from search.belief import CubeGrid
 from search.detection import AngleSize, detection_values
 from search.spec import SearchSpec
@@ -33,9 +33,7 @@ class SearchWorld:
         self.spec, self.seed = spec, seed
         self.grid = CubeGrid.of(spec)
         self.low, self.high = np.asarray(spec.region.min, float), np.asarray(spec.region.max, float)
-        self.origin = (self.low + self.high) / 2  # centred before float32, as scene.visibility does
-        self._embree = rtcore_scene.EmbreeScene(robust=True)
-        self._mesh = mesh_construction.TriangleMesh(self._embree, (triangles - self.origin).astype(np.float32))
+        self._rays = RayScene(triangles, (self.low + self.high) / 2)
         self.tolerance = RELATIVE_TOLERANCE * float(np.linalg.norm(self.high - self.low))
         target = self.grid.index_of(np.asarray([spec.target_true]))[0]
         self.target_cube = int(target)
@@ -51,21 +49,13 @@ class SearchWorld:
     def laser(self, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
         """(k,) float: range along each unit direction (k, 3) to the first surface, at most to the region's boundary."""
         limit = self.to_boundary(origin, directions)
-        origins = np.repeat((origin - self.origin)[None].astype(np.float32), len(directions), axis=0)
-        found = self._embree.run(origins, directions.astype(np.float32), dists=limit.astype(np.float32),
-                                 query="INTERSECT", output=1)
+        found = self._rays.first_hits(origin, directions, limit)
         hit = found["primID"] >= 0
         return np.where(hit, np.minimum(found["tfar"].astype(np.float64), limit), limit)
 
     def sees(self, origin: np.ndarray, points: np.ndarray) -> np.ndarray:
         """(k,) bool: the open segment from ``origin`` to each point (k, 3) meets no surface."""
-        delta = points - origin
-        length = np.linalg.norm(delta, axis=1)
-        direction = delta / np.maximum(length, 1e-30)[:, None]
-        origins = np.repeat((origin - self.origin)[None], len(points), axis=0).astype(np.float32)
-        tfar = (length - self.tolerance).astype(np.float32)
-        blocked = self._embree.run(origins, direction.astype(np.float32), dists=np.maximum(tfar, 0), query="OCCLUDED")
-        return (np.asarray(blocked) < 0) | (tfar <= 0)
+        return self._rays.clear(origin, points, self.tolerance)
 
     def true_b(self, origin: np.ndarray, pan: float, tilt: float, size: AngleSize) -> float:
         """b at the true target's cube centre for a look, with the real occlusion."""
