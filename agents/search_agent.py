@@ -39,16 +39,20 @@ class SearchAgent(AgentBase):
                          faults=LinkFaults.from_scenario(scenario.spec.faults),
                          fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]))
         self.spec = scenario.spec.search
-        self.ids = [c.id for c in scenario.cameras]
+        self.ids = ids
         self.index_of = {name: k for k, name in enumerate(self.ids)}
         self.expected = set(self.ids) - {camera.id}
         index = self.index_of[camera.id]
         self.searcher = Searcher(self.spec, index, starts_of(self.spec, len(self.ids))[index], self.spec.strategy,
                                  scenario.seed)
         self.announced: dict[str, dict[int, Envelope]] = {}
-        """sender -> seq -> its LOOK or MOVE (this agent's own included)."""
+        """peer -> seq -> its LOOK or MOVE."""
+        self.clocks: dict[str, tuple[int, float]] = {}
+        """peer -> (its first seq not announced yet, the end of its last action announced without a gap)."""
+        self.pending: dict[tuple[str, int], Envelope] = {}
+        """(sender, seq) -> a LOOK (this agent's included) whose failure is not applied yet."""
         self.results: dict[tuple[str, int], bool] = {}
-        self.applied: set[tuple[str, int]] = set()
+        self.seq = 0
         self.terminated: set[str] = set()
         self.found_at: float | None = None
         self.looks = 0
@@ -71,8 +75,16 @@ class SearchAgent(AgentBase):
             self.invalid += 1  # well-formed, but naming cubes this search does not have: dropped
             return
         if envelope.type in ("LOOK", "MOVE"):
-            self.announced.setdefault(envelope.sender, {})[content.seq] = envelope
+            announced = self.announced.setdefault(envelope.sender, {})
+            if content.seq in announced:
+                return  # already known: a failure is applied once
+            announced[content.seq] = envelope
+            seq, end = self.clocks.get(envelope.sender, (0, 0.0))
+            while seq in announced:
+                seq, end = seq + 1, announced[seq].content.end_s
+            self.clocks[envelope.sender] = (seq, end)
             if envelope.type == "LOOK":
+                self.pending[(envelope.sender, content.seq)] = envelope
                 self.searcher.note_look(content.position, Look(content.pan, content.tilt, content.zoom))
         elif envelope.type == "RESULT":
             self.results[(envelope.sender, content.seq)] = content.detected
@@ -96,61 +108,52 @@ class SearchAgent(AgentBase):
             self._act()
 
     # ---- the order of events -------------------------------------------------------------------
-    def _clock(self, peer: str) -> float:
-        """When ``peer`` decides next: the end of its last action announced without a gap."""
-        announced, seq, end = self.announced.get(peer, {}), 0, 0.0
-        while seq in announced:
-            end, seq = announced[seq].content.end_s, seq + 1
-        return end
-
     def _blockers(self) -> set[str]:
-        """Agents this one must hear from before acting."""
-        mine = (self.searcher.clock, self.searcher.index)
-        others = [p for p in self.ids if p != self.agent_id and p in self.peers and p not in self.terminated]
-        waiting = {p for p in others if (self._clock(p), self.index_of[p]) < mine}
-        for sender, announced in self.announced.items():
-            for seq, envelope in announced.items():
-                if (envelope.type == "LOOK" and envelope.content.end_s <= mine[0]
-                        and (sender, seq) not in self.results and sender in self.peers):
-                    waiting.add(sender)
+        """Agents this one must hear from before acting: those whose announced clock is earlier, and
+        those whose look ended by now without its RESULT."""
+        clock = self.searcher.clock
+        mine = (clock, self.searcher.index)
+        waiting = {p for p in self.ids if p != self.agent_id and p in self.peers and p not in self.terminated
+                   and (self.clocks.get(p, (0, 0.0))[1], self.index_of[p]) < mine}
+        waiting |= {sender for (sender, seq), look in self.pending.items()
+                    if look.content.end_s <= clock and (sender, seq) not in self.results and sender in self.peers}
         return waiting
 
-    def _ended_looks(self) -> list[tuple[float, int, int, Envelope]]:
-        """Looks that ended by this agent's clock and are not applied yet, in (end, index, seq) order."""
+    def _looks(self, ended: bool) -> list[tuple[tuple[str, int], Envelope]]:
+        """Pending looks that ended by this agent's clock with their RESULT in, in (end, index, seq) order;
+        or (``ended`` false) others' looks still under way, in the order they were decided (as search/team.py)."""
         clock = self.searcher.clock
-        ended = [(e.content.end_s, self.index_of[sender], seq, e) for sender, announced in self.announced.items()
-                 for seq, e in announced.items()
-                 if e.type == "LOOK" and e.content.end_s <= clock and (sender, seq) in self.results
-                 and (sender, seq) not in self.applied]
-        return sorted(ended, key=lambda item: item[:3])
+        if ended:
+            chosen = [(key, e) for key, e in self.pending.items() if e.content.end_s <= clock and key in self.results]
+            return sorted(chosen, key=lambda item: (item[1].content.end_s, self.index_of[item[0][0]], item[0][1]))
+        chosen = [(key, e) for key, e in self.pending.items() if e.content.end_s > clock and key[0] != self.agent_id]
+        return sorted(chosen, key=lambda item: (item[1].content.start_s, self.index_of[item[0][0]], item[0][1]))
 
     def _act(self) -> None:
         clock = self.searcher.clock
-        for end, _, seq, envelope in self._ended_looks():
-            self.applied.add((envelope.sender, seq))
-            if self.results[(envelope.sender, seq)]:
+        for key, look in self._looks(ended=True):
+            del self.pending[key]
+            if self.results[key]:
+                end = look.content.end_s
                 self.found_at = end if self.found_at is None else min(self.found_at, end)
             else:
-                self.searcher.failed(np.asarray(envelope.content.cubes), np.asarray(envelope.content.b))
+                self.searcher.failed(np.asarray(look.content.cubes), np.asarray(look.content.b))
         if self.found_at is not None and clock >= self.found_at:
             return self._finish("found")
-        under_way = sorted(((e.content.start_s, self.index_of[sender], seq, e)
-                            for sender, announced in self.announced.items() if sender != self.agent_id
-                            for seq, e in announced.items() if e.type == "LOOK" and e.content.end_s > clock),
-                           key=lambda item: item[:3])  # in the order they were decided, as search/team.py
-        under_way = [(np.asarray(e.content.cubes), np.asarray(e.content.b)) for *_, e in under_way]
+        under_way = [(np.asarray(e.content.cubes), np.asarray(e.content.b)) for _, e in self._looks(ended=False)]
         decision = self.searcher.decide(under_way)
         if decision.kind == "stop":
             return self._finish(decision.reason)
         self.searcher.taken(decision)
-        self.round = len(self.announced.get(self.agent_id, {}))
+        self.round = self.seq
+        self.seq += 1
         envelope = self.broadcast(self._announcement(decision))
-        self.announced.setdefault(self.agent_id, {})[self.round] = envelope
         if decision.kind == "move":
             self.path.append(list(decision.position))
             self._sense()
         else:
             detected = self._detect(decision)
+            self.pending[(self.agent_id, self.round)] = envelope
             self.results[(self.agent_id, self.round)] = detected
             self.broadcast(RESULT(seq=self.round, detected=detected))
 

@@ -13,25 +13,34 @@ from agents.launch import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureE
 from agents.trace import counts, write_trace
 from scene.output import write_json
 from search.belief import CubeGrid
-from search.team import LookRecord, SearchOutcome, outcome_of
+from search.team import DetectionCurve, LookRecord, SearchOutcome, outcome_of
 from viewer.recording import save_search_recording, spawn_search_recording, warn
 
 
 class SearchProgress:
-    """The live status line: looks, moves, live agents, P[F] so far."""
+    """The live status line: looks, moves, live agents, P[F] so far (updated with the new messages only;
+    P[F] of a set of looks does not depend on their order, seed Lemma 2)."""
 
     def __init__(self, scenario, stream=sys.stderr):
-        self.spec, self.ids, self.stream, self._last = scenario.spec.search, [c.id for c in scenario.cameras], stream, 0.0
-        self.grid = CubeGrid.of(self.spec)
+        self.stream, self._last = stream, 0.0
+        self.curve = DetectionCurve(scenario.spec.search, CubeGrid.of(scenario.spec.search))
+        self.detection, self.looks, self.moves, self._fed = 0.0, 0, 0, 0
 
     def update(self, messages: list[dict], live: int, final: bool = False) -> None:
+        for message in messages[self._fed:]:
+            if message["type"] == "LOOK":
+                self.looks += 1
+                self.detection = self.curve.add(np.asarray(message["content"]["cubes"], dtype=np.int64),
+                                                np.asarray(message["content"]["b"], dtype=float))
+            elif message["type"] == "MOVE":
+                self.moves += 1
+        self._fed = len(messages)
         now = time.monotonic()
         if not final and now - self._last < 0.5:
             return
         self._last = now
-        outcome = outcome_from_trace(self.spec, self.grid, self.ids, messages)
-        text = (f"looks {outcome.looks:>4}  moves {outcome.moves:>3}  live agents {live:>3}  "
-                f"P[F] {outcome.curve[-1] if outcome.curve else 0.0:6.1%}  messages {len(messages):>6}")
+        text = (f"looks {self.looks:>4}  moves {self.moves:>3}  live agents {live:>3}  "
+                f"P[F] {self.detection:6.1%}  messages {len(messages):>6}")
         if self.stream.isatty():
             self.stream.write("\r" + text + ("\n" if final else ""))
         elif final:
