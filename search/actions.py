@@ -6,6 +6,7 @@ effective range, and examinable in the sensed sphere (the searcher's own knowled
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -40,6 +41,11 @@ class ActionTable:
     looks: list[Look]
     cubes: list[np.ndarray]
     b: list[np.ndarray]
+
+    @functools.cached_property
+    def axes(self) -> np.ndarray:
+        """(L, 3) float: each look's viewing axis (every decision weighs the turn to each of them)."""
+        return np.stack([look.axis() for look in self.looks])
 
     @classmethod
     def build(cls, sphere: SensedSphere, centres: np.ndarray, sizes: list[AngleSize],

@@ -22,10 +22,14 @@ def turn_angle(from_axis: np.ndarray, to_axes: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(to_axes @ from_axis, -1.0, 1.0))
 
 
-def look_costs(costs: Costs, axis: np.ndarray, table: ActionTable) -> np.ndarray:
-    """(L,) float, seconds: t(f) of each look from the current viewing axis."""
-    axes = np.stack([look.axis() for look in table.looks])
-    return costs.look_s + costs.pan_tilt_s_per_rad * turn_angle(axis, axes)
+def look_costs(costs: Costs, axis: np.ndarray, to_axes: np.ndarray) -> np.ndarray:
+    """(k,) float, seconds: t(f) of looks along ``to_axes`` (k, 3) from the current viewing ``axis`` (3,)."""
+    return costs.look_s + costs.pan_tilt_s_per_rad * turn_angle(axis, to_axes)
+
+
+def look_cost(costs: Costs, axis: np.ndarray, look) -> float:
+    """t(f) of one ``look`` (a :class:`~search.actions.Look`) from the current viewing ``axis``."""
+    return float(look_costs(costs, axis, look.axis()[None])[0])
 
 
 def detection_probabilities(belief: Belief, table: ActionTable) -> np.ndarray:
@@ -47,7 +51,7 @@ def choose_look(strategy: str, belief: Belief, table: ActionTable, used: set[int
     probability = np.where(open_, detection_probabilities(belief, table), -1.0)
     if probability.max() < move_threshold or probability.max() <= 0:
         return None
-    value = np.where(open_, probability / look_costs(costs, axis, table), -np.inf)
+    value = np.where(open_, probability / look_costs(costs, axis, table.axes), -np.inf)
     return int(np.argmax(value))  # ties: the first in table order
 
 

@@ -15,7 +15,7 @@ from search.actions import ActionTable, Look
 from search.belief import Belief, CubeGrid
 from search.detection import AngleSize, angle_sizes_at
 from search.knowledge import SensedSphere, SolidOccluder, Solidity
-from search.planner import choose_look, choose_position, floor_positions, turn_angle
+from search.planner import choose_look, choose_position, floor_positions, look_cost
 from search.spec import SearchSpec
 from search.sphere import Tessellation
 
@@ -56,7 +56,7 @@ class Searcher:
         self.solidity = Solidity(self.grid)
         self.tessellation = Tessellation.of(self.spec.sphere_divisions)
         low, high = np.asarray(self.spec.region.min), np.asarray(self.spec.region.max)
-        self.height = low[2] + self.spec.platform.height
+        self.height = self.spec.camera_height
         self.position = np.array([self.start[0], self.start[1], self.height])
         self.floor = floor_positions(low, high, self.spec.platform.floor_grid)
         self.rng = np.random.default_rng([self.seed, self.index, 3])
@@ -104,7 +104,7 @@ class Searcher:
                              self.spec.move_threshold, self.rng)
         if choice is not None:
             look = self.table.looks[choice]
-            cost = self.spec.costs.look_s + self.spec.costs.pan_tilt_s_per_rad * float(turn_angle(self.axis, look.axis()[None])[0])
+            cost = look_cost(self.spec.costs, self.axis, look)
             if self.clock + cost > self.spec.budget_s:
                 return Decision("stop", self.clock, self.clock, reason="budget")
             return Decision("look", self.clock, self.clock + cost, look=look,

@@ -112,6 +112,11 @@ class SearchSpec(_Strict):
     """2m of the sensed-sphere tessellation (seed section 5)."""
     strategy: Literal["greedy", "non-planning", "random"] = "greedy"
 
+    @property
+    def camera_height(self) -> float:
+        """z of every searcher's camera centre: the platform's camera height above the region's floor."""
+        return self.region.min[2] + self.platform.height
+
     @model_validator(mode="after")
     def _consistent(self) -> "SearchSpec":
         extent = [hi - lo for lo, hi in zip(self.region.min, self.region.max)]
@@ -122,7 +127,7 @@ class SearchSpec(_Strict):
         if not self.region.contains(self.target_true):
             raise ValueError(f"target_true {list(self.target_true)} is outside the region")
         low_z, high_z = self.region.min[2], self.region.max[2]
-        if not low_z < low_z + self.platform.height < high_z:
+        if not low_z < self.camera_height < high_z:
             raise ValueError(f"platform.height {self.platform.height} puts the camera outside the region's "
                              f"z range [{low_z}, {high_z}]")
         for k, (x, y) in enumerate(self.starts or []):

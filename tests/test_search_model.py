@@ -16,7 +16,7 @@ from search.actions import ActionTable, Look
 from search.belief import Belief, CubeGrid
 from search.detection import AngleSize, angle_sizes, detection_values, reference_b0, to_reference
 from search.knowledge import SensedSphere, Solidity
-from search.planner import choose_look, turn_angle
+from search.planner import choose_look, look_cost
 from search.spec import Costs, Detection
 from search.sphere import Tessellation, unit_vectors, view_directions
 from search.world import SearchWorld, load_triangles
@@ -201,7 +201,7 @@ def greedy_run(prior, p_outside, table, costs, budget):
         k = choose_look("greedy", belief, table, used, axis, costs, 0.0, np.random.default_rng(0))
         if k is None:
             return used
-        cost = costs.look_s + costs.pan_tilt_s_per_rad * float(turn_angle(axis, table.looks[k].axis()[None])[0])
+        cost = look_cost(costs, axis, table.looks[k])
         if clock + cost > budget + 1e-12:
             return used
         used.add(k)
@@ -215,7 +215,7 @@ def best_within_budget(prior, p_outside, table, costs, budget) -> float:
         for order in itertools.permutations(range(len(table.looks)), size):
             axis, clock = np.array([1.0, 0, 0]), 0.0
             for k in order:
-                clock += costs.look_s + costs.pan_tilt_s_per_rad * float(turn_angle(axis, table.looks[k].axis()[None])[0])
+                clock += look_cost(costs, axis, table.looks[k])
                 axis = table.looks[k].axis()
             if clock <= budget + 1e-12:
                 best = max(best, detected_by(prior, p_outside, table, order))

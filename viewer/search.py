@@ -60,9 +60,8 @@ class SearchLog:
     def log(self, messages: list[dict]) -> None:
         """Every searcher's start, then each action in the order it was decided."""
         results = {(m["sender"], m["content"]["seq"]): m["content"]["detected"] for m in messages if m["type"] == "RESULT"}
-        height = self.spec.region.min[2] + self.spec.platform.height
         for searcher, (x, y) in zip(self.ids, starts_of(self.spec, len(self.ids))):
-            self._arrive(searcher, [x, y, height])
+            self._arrive(searcher, [x, y, self.spec.camera_height])
         actions = sorted((m for m in messages if m["type"] in ("LOOK", "MOVE")),
                          key=lambda m: (m["content"]["start_s"], self.ids.index(m["sender"]), m["content"]["seq"]))
         for step, message in enumerate(actions, start=1):
