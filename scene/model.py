@@ -147,6 +147,12 @@ class SceneModel:
         return np.stack([flat.min(axis=0), flat.max(axis=0)])
 
     @property
+    def centre(self) -> FloatArray:
+        """(3,) float: the middle of ``bounds`` (coordinates are centred on it before float32)."""
+        low, high = self.bounds
+        return (low + high) / 2.0
+
+    @property
     def triangle_normals(self) -> FloatArray:
         """(N, 3) float unit normals of ``triangles`` by their winding (zero for a degenerate one)."""
         normals = np.cross(self.triangles[:, 1] - self.triangles[:, 0], self.triangles[:, 2] - self.triangles[:, 0])

@@ -71,6 +71,11 @@ def rays(cameras: np.ndarray, camera_index: np.ndarray, vertices: np.ndarray, ve
 
 
 @numba.njit(**KERNEL)
+def _is_corner(corner_targets: np.ndarray, prim: int, vertex: int) -> bool:
+    return corner_targets[prim, 0] == vertex or corner_targets[prim, 1] == vertex or corner_targets[prim, 2] == vertex
+
+
+@numba.njit(**KERNEL)
 def incident_hits(prim: np.ndarray, vertex_ids: np.ndarray, corner_targets: np.ndarray) -> np.ndarray:
     """(r,) int8 for rays to ``vertex_ids`` (r,): 0 no hit, 1 a hit on a triangle not incident to the
     vertex (blocked), 2 a hit on an incident one (grazing: to be followed)."""
@@ -79,8 +84,7 @@ def incident_hits(prim: np.ndarray, vertex_ids: np.ndarray, corner_targets: np.n
         p = prim[k]
         if p < 0:
             continue
-        v = vertex_ids[k]
-        out[k] = 2 if (corner_targets[p, 0] == v or corner_targets[p, 1] == v or corner_targets[p, 2] == v) else 1
+        out[k] = 2 if _is_corner(corner_targets, p, vertex_ids[k]) else 1
     return out
 
 
@@ -95,8 +99,7 @@ def hits_of_rays(prim: np.ndarray, which: np.ndarray, vertex_ids: np.ndarray, co
         p = prim[k]
         if p < 0:
             continue
-        v = vertex_ids[which[k]]
-        if corner_targets[p, 0] == v or corner_targets[p, 1] == v or corner_targets[p, 2] == v:
+        if _is_corner(corner_targets, p, vertex_ids[which[k]]):
             grazing[g] = k
             g += 1
         else:

@@ -26,8 +26,7 @@ the few segments within it of a plane are ray cast."""
 
 class SelfOcclusion:
     def __init__(self, scene: SceneModel):
-        low, high = scene.bounds
-        self.origin = (low + high) / 2.0
+        self.origin = scene.centre
         self.margin = np.float32(MARGIN * max(scene.diagonal, 1e-9))
         normals, offsets, rows = _convex_vertex_planes(scene)
         points = _plane_points(scene, offsets, rows) - self.origin

@@ -61,8 +61,7 @@ class RayScene:
     @classmethod
     def of(cls, scene: SceneModel) -> "RayScene":
         """Every triangle of ``scene``, centred on the scene."""
-        low, high = scene.bounds
-        return cls(scene.triangles, (low + high) / 2.0)
+        return cls(scene.triangles, scene.centre)
 
     def first_hits(self, origin: FloatArray, directions: FloatArray, limits: FloatArray | None = None) -> dict:
         """Embree's closest hit (``primID`` (k,), -1 for none, and ``tfar`` (k,)) of rays from ``origin``
