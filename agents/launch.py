@@ -45,17 +45,37 @@ def _common_args(agents: int | None, seed: int | None, mode: str | None) -> list
     return extra
 
 
-class Progress:
+class StatusLine:
+    """One line rewritten in place on a terminal (only the final one elsewhere), at most every ``every_s``."""
+
+    def __init__(self, stream=sys.stderr, every_s: float = 0.25):
+        self.stream, self.every_s, self._last = stream, every_s, 0.0
+
+    def due(self, final: bool) -> bool:
+        now = time.monotonic()
+        if not final and now - self._last < self.every_s:
+            return False
+        self._last = now
+        return True
+
+    def show(self, text: str, final: bool) -> None:
+        if self.stream.isatty():
+            self.stream.write("\r" + text + ("\n" if final else ""))
+        elif final:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+class Progress(StatusLine):
     """The live status line: round, live agents, global utility estimate, messages."""
 
     def __init__(self, problem, stream=sys.stderr):
-        self.problem, self.stream, self._last = problem, stream, 0.0
+        super().__init__(stream)
+        self.problem = problem
 
     def update(self, messages: list[dict], live: int, final: bool = False) -> None:
-        now = time.monotonic()
-        if not final and now - self._last < 0.25:
+        if not self.due(final):
             return
-        self._last = now
         targets = self.problem.scene.targets
         latest: dict[str, dict] = {}
         for message in messages:
@@ -66,12 +86,7 @@ class Progress:
             covered[[f for f in content["inspected"] if f < targets.n_faces]] = True
         share = float(targets.face_areas[covered].sum() / targets.face_areas.sum())
         rounds = max((m["round"] for m in messages), default=0)
-        text = f"round {rounds:>4}  live agents {live:>3}  coverage {share:6.1%}  messages {len(messages):>6}"
-        if self.stream.isatty():
-            self.stream.write("\r" + text + ("\n" if final else ""))
-        elif final:
-            self.stream.write(text + "\n")
-        self.stream.flush()
+        self.show(f"round {rounds:>4}  live agents {live:>3}  coverage {share:6.1%}  messages {len(messages):>6}", final)
 
 
 class _Launch:

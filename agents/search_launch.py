@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.launch import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, _common_args, _Launch, output_logs
+from agents.launch import (EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, StatusLine, _common_args, _Launch,
+                           output_logs)
 from agents.trace import counts, write_trace
 from scene.output import write_json
 from search.belief import CubeGrid
@@ -17,12 +18,12 @@ from search.team import DetectionCurve, LookRecord, SearchOutcome, outcome_of
 from viewer.recording import save_search_recording, spawn_search_recording, warn
 
 
-class SearchProgress:
+class SearchProgress(StatusLine):
     """The live status line: looks, moves, live agents, P[F] so far (updated with the new messages only;
     P[F] of a set of looks does not depend on their order, seed Lemma 2)."""
 
     def __init__(self, scenario, stream=sys.stderr):
-        self.stream, self._last = stream, 0.0
+        super().__init__(stream, every_s=0.5)
         self.curve = DetectionCurve(scenario.spec.search, CubeGrid.of(scenario.spec.search))
         self.detection, self.looks, self.moves, self._fed = 0.0, 0, 0, 0
 
@@ -35,17 +36,9 @@ class SearchProgress:
             elif message["type"] == "MOVE":
                 self.moves += 1
         self._fed = len(messages)
-        now = time.monotonic()
-        if not final and now - self._last < 0.5:
-            return
-        self._last = now
-        text = (f"looks {self.looks:>4}  moves {self.moves:>3}  live agents {live:>3}  "
-                f"P[F] {self.detection:6.1%}  messages {len(messages):>6}")
-        if self.stream.isatty():
-            self.stream.write("\r" + text + ("\n" if final else ""))
-        elif final:
-            self.stream.write(text + "\n")
-        self.stream.flush()
+        if self.due(final):
+            self.show(f"looks {self.looks:>4}  moves {self.moves:>3}  live agents {live:>3}  "
+                      f"P[F] {self.detection:6.1%}  messages {len(messages):>6}", final)
 
 
 def outcome_from_trace(spec, grid: CubeGrid, ids: list[str], messages: list[dict]) -> SearchOutcome:
