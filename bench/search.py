@@ -24,11 +24,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from protocol.transport import exit_on_sigterm  # noqa: E402
-from scene.loading import read_scene_file  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
 from search.belief import Belief, CubeGrid  # noqa: E402
 from search.team import simulate  # noqa: E402
-from search.world import SearchWorld, load_triangles  # noqa: E402
+from search.world import SearchWorld, load_meshes, load_triangles  # noqa: E402
 
 CURVE_AT = (1, 2, 5, 10, 20)
 PLANNED_LOOKS = 40
@@ -62,13 +61,13 @@ SETTINGS = [
 ]
 
 
-def free_cubes(scenario, grid: CubeGrid) -> np.ndarray:
+def free_cubes(meshes: dict, grid: CubeGrid) -> np.ndarray:
     """(n,) bool: cube centres outside every object's bounding box but the room's own shell."""
     centres = grid.centres()
     free = np.ones(len(centres), dtype=bool)
-    for obj in read_scene_file(scenario.scene_path):
-        if obj.name != "Room":
-            low, high = obj.vertices.min(axis=0), obj.vertices.max(axis=0)
+    for name, mesh in meshes.items():
+        if name != "Room":
+            low, high = mesh.bounds
             free &= ~np.all((centres >= low) & (centres <= high), axis=1)
     return free
 
@@ -92,11 +91,12 @@ def run_setting(setting: Setting, trials: int) -> dict:
     if setting.starts:
         spec = spec.model_copy(update={"starts": [list(s) for s in setting.starts]})
     grid = CubeGrid.of(spec)
-    world = SearchWorld(spec, load_triangles(scenario), scenario.seed)
+    meshes = load_meshes(scenario)
+    world = SearchWorld(spec, load_triangles(scenario, meshes), scenario.seed)
     cache: dict = {}
     outcomes = [simulate(spec, world.trial(target, seed=trial), setting.searchers, seed=trial,
                          strategy=setting.strategy, cache=cache)
-                for trial, target in enumerate(targets(setting, spec, grid, free_cubes(scenario, grid), trials))]
+                for trial, target in enumerate(targets(setting, spec, grid, free_cubes(meshes, grid), trials))]
     found = [o for o in outcomes if o.found]
     plans = [simulate(spec, world, setting.searchers, seed=trial, strategy=setting.strategy, cache=cache,
                       planned_looks=PLANNED_LOOKS) for trial in range(min(trials, PLANS))]

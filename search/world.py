@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+import trimesh
 
 from scene.loading import read_scene_file
 from scene.model import clean_mesh, world_from_scene
@@ -21,11 +22,16 @@ from search.spec import SearchSpec
 RELATIVE_TOLERANCE = 1e-6
 
 
-def load_triangles(scenario: Scenario) -> np.ndarray:
-    """(T, 3, 3) float: every triangle of the scenario's scene, transformed to world coordinates."""
+def load_meshes(scenario: Scenario) -> dict[str, trimesh.Trimesh]:
+    """The scenario's scene objects by name, cleaned and transformed to world coordinates."""
     world_from_file = world_from_scene(scenario.spec.scene.transform)
-    meshes = [clean_mesh(obj, world_from_file) for obj in read_scene_file(scenario.scene_path)]
-    return np.concatenate([mesh.triangles for mesh in meshes if len(mesh.faces)], axis=0)
+    return {obj.name: clean_mesh(obj, world_from_file) for obj in read_scene_file(scenario.scene_path)}
+
+
+def load_triangles(scenario: Scenario, meshes: dict[str, trimesh.Trimesh] | None = None) -> np.ndarray:
+    """(T, 3, 3) float: every triangle of the scenario's scene (of ``meshes`` when already loaded)."""
+    meshes = load_meshes(scenario) if meshes is None else meshes
+    return np.concatenate([mesh.triangles for mesh in meshes.values() if len(mesh.faces)], axis=0)
 
 
 class SearchWorld:

@@ -14,14 +14,12 @@ import math
 import numpy as np
 import rerun as rr
 
-from scene.loading import read_scene_file
-from scene.model import clean_mesh, world_from_scene
 from search.belief import Belief, CubeGrid
 from search.detection import angle_sizes_at, camera_axes
 from search.knowledge import SensedSphere
 from search.sphere import Tessellation
 from search.team import DetectionCurve, starts_of
-from search.world import SearchWorld, load_triangles
+from search.world import SearchWorld, load_meshes, load_triangles
 from viewer import palette
 
 LOOK = "look"
@@ -42,19 +40,18 @@ class SearchLog:
         self.centres = self.grid.centres()
         self.belief = Belief.prior(self.spec, self.grid)
         self.curve = DetectionCurve(self.spec, self.grid)
-        self.world = SearchWorld(self.spec, load_triangles(scenario), scenario.seed)
+        self.meshes = load_meshes(scenario)
+        self.world = SearchWorld(self.spec, load_triangles(scenario, self.meshes), scenario.seed)
         self.directions = SensedSphere.directions(Tessellation.of(self.spec.sphere_divisions))
         self.paths: dict[str, list] = {}
 
     def log_room(self) -> None:
         stream = self.stream
         stream.set_time(LOOK, sequence=0)
-        world_from_file = world_from_scene(self.scenario.spec.scene.transform)
-        for obj in read_scene_file(self.scenario.scene_path):
-            mesh = clean_mesh(obj, world_from_file)
-            stream.log(f"world/room/{rr.escape_entity_path_part(obj.name)}",
+        for name, mesh in self.meshes.items():
+            stream.log(f"world/room/{rr.escape_entity_path_part(name)}",
                        rr.Mesh3D(vertex_positions=mesh.vertices, triangle_indices=mesh.faces,
-                                 albedo_factor=(*palette.OCCLUDER, 60 if obj.name == "Room" else 255)), static=True)
+                                 albedo_factor=(*palette.OCCLUDER, 60 if name == "Room" else 255)), static=True)
         self._log_belief()
 
     def log(self, messages: list[dict]) -> None:
