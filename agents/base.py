@@ -22,12 +22,13 @@ import zenoh
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.faults import LinkFaults
-from protocol.messages import ACK, BROADCAST, PING, Envelope
+from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
 from protocol.transport import RouterWatch, client_config, exit_on_sigterm, lease_for
 from registry.registry import PresenceWatcher, Registration, new_record
 
 TICK_S = 0.02
 LEAVE_GRACE_S = 0.2
+TERM_COPIES = 3
 EXIT_ROUTER_LOST = 4
 
 
@@ -131,6 +132,13 @@ class AgentBase:
 
     def broadcast(self, content) -> Envelope:
         return self.send(BROADCAST, content)
+
+    def broadcast_term(self, position) -> None:
+        """The last message: TERM, sent TERM_COPIES times with what went out just before it, since a
+        lost TERM would pass for a crash and nothing is resent after it."""
+        self.broadcast(TERM(position=tuple(map(float, position))))
+        for _ in range(TERM_COPIES - 1):
+            self.bus.resend_recent()
 
     # ---- the loop --------------------------------------------------------------------------
     def _step(self, presence: PresenceWatcher) -> None:

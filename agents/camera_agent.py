@@ -41,7 +41,7 @@ from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
 from agents.settle import settle, snap
 from protocol.faults import LinkFaults
-from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, TERM, Envelope
+from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, Envelope
 from scene.candidates import conflict
 from scene.client import SceneClient
 from scene.errors import InputError
@@ -51,7 +51,6 @@ from scene.scenario import Camera, Scenario, load_scenario
 
 START_TIMEOUT_S = 30.0
 FAULT_STREAM = 1
-TERM_COPIES = 3
 MAX_PAIR_MOVES = 2
 """Pair moves one agent may lead: among many agents another may answer a pair move's dip before the
 partner does, so that the pair's gain never comes; with few of them the negotiation still ends."""
@@ -216,9 +215,7 @@ class CameraAgent(AgentBase):
                 self._play_round()
         elif self.phase == "finishing" and all(self.answers.get((p, self._position_key())) == "ACK"
                                                for p in self._live()):
-            self.broadcast(TERM(position=self._position()))
-            for _ in range(TERM_COPIES - 1):  # a lost TERM would pass for a crash: nothing is resent after it
-                self.bus.resend_recent()
+            self.broadcast_term(self._position())
             self._finish(0)
 
     def accepts_sender(self, sender: str) -> bool:

@@ -19,7 +19,7 @@ import numpy as np
 from agents.base import AgentBase
 from agents.camera_agent import FAULT_STREAM
 from protocol.faults import LinkFaults
-from protocol.messages import LOOK, MOVE, RESULT, TERM, Envelope
+from protocol.messages import LOOK, MOVE, RESULT, Envelope
 from scene.client import SceneClient
 from scene.errors import InputError
 from scene.scenario import Camera, Scenario, load_scenario
@@ -181,9 +181,7 @@ class SearchAgent(AgentBase):
 
     def _finish(self, reason: str) -> None:
         self.phase = "done"
-        self.broadcast(TERM(position=tuple(map(float, self.searcher.position))))
-        for _ in range(2):  # a lost TERM would look like a crash to the others
-            self.bus.resend_recent()
+        self.broadcast_term(self.searcher.position)
         print("FINAL " + json.dumps({
             "id": self.agent_id, "status": "final", "reason": reason, "clock_s": self.searcher.clock,
             "looks": self.looks, "path": self.path, "position": self.path[-1], "sent": self.bus.sent,
