@@ -14,6 +14,20 @@ from pathlib import Path
 EXIT_OK, EXIT_INPUT, EXIT_UNCONVERGED, EXIT_INFRA = 0, 2, 3, 4
 
 
+def version() -> str:
+    """The installed version, else the one pyproject.toml beside this file gives (``python launcher.py``)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
+
+    try:
+        return installed("vantage")
+    except PackageNotFoundError:
+        import tomllib
+
+        with open(Path(__file__).resolve().parent / "pyproject.toml", "rb") as stream:
+            return tomllib.load(stream)["project"]["version"]
+
+
 class ProgressLine:
     """One self-overwriting status line on stderr for long work (plain lines when not a tty)."""
 
@@ -76,7 +90,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_greedy(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
-    from scene.baselines import greedy_placement
+    from planning.baselines import greedy_placement
     from scene.output import write_json
 
     problem = _problem(args.scenario, args.agents)
@@ -120,6 +134,12 @@ def cmd_registry(args: argparse.Namespace) -> int:
 
 
 def cmd_scene_server(args: argparse.Namespace) -> int:
+    from scene.scenario import load_scenario
+
+    if load_scenario(args.scenario).spec.task == "search":
+        from search.service import main as search_server_main
+
+        return search_server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
     from scene.server import main as server_main
 
     return server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.mode,
@@ -140,7 +160,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from agents.launch import run
+    from launch.run import run
 
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=args.connect,
                config_file=args.zenoh_config, mode=args.mode, casebase=args.casebase, rerun=args.rerun,
@@ -160,7 +180,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_trace(args: argparse.Namespace) -> int:
-    from agents.trace import read_trace, table
+    from launch.recorder import read_trace
+    from protocol.trace import table
 
     for row in table(read_trace(args.trace)):
         print(row)
@@ -168,10 +189,11 @@ def cmd_trace(args: argparse.Namespace) -> int:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from launch.recorder import read_trace
     from viewer.replay import replay
     from viewer.snapshot import write_png
 
-    log = replay(args.trace, args.rrd, args.scenario, args.agents, args.seed, args.mode)
+    log = replay(read_trace(args.trace), args.trace, args.rrd, args.scenario, args.agents, args.seed, args.mode)
     print(f"wrote {args.rrd}: {len(log.intentions)} cameras; open it with: rerun {args.rrd}")
     if args.png:
         write_png(log, args.png)
@@ -195,9 +217,9 @@ def _bus_client(parser: argparse.ArgumentParser, session: bool = True) -> None:
 
 def cmd_optimum(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
-    from scene.exhaustive import solve_thesis
-    from scene.coverage_instance import instance_of, placements_of
-    from scene.optimum import solve_coverage
+    from planning.exhaustive import solve_thesis
+    from planning.instance import instance_of, placements_of
+    from planning.optimum import solve_coverage
 
     problem = _problem(args.scenario, args.agents)
     for entry in problem.models:
@@ -219,7 +241,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from agents.benchmark import learning_rows, scenario_rows, thesis_row, write
+    from launch.benchmark import learning_rows, scenario_rows, thesis_row, write
     from scene.scenario import scenario_files
 
     root = Path(__file__).resolve().parent
@@ -238,17 +260,45 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                     description="in the order a user meets them: a run, what to do with its "
+                                                 "results, the planners, then the services a run starts")
 
-    features = commands.add_parser("features", help="write the per-action, per-facet feature table (thesis table 4.1)")
-    features.add_argument("scenario")
-    features.add_argument("--out", required=True, help="output file: .csv (one row per action and facet) or .npz")
-    features.set_defaults(handler=cmd_features)
+    run = commands.add_parser("run", help="negotiate a placement: bus, scene server and one process per camera")
+    run.add_argument("scenario")
+    _overrides(run)
+    run.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
+    run.add_argument("--casebase", help="folder of the agents' case bases (default OUT/casebase)")
+    run.add_argument("--connect", help="join this existing router instead of starting one")
+    run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    run.add_argument("--session", help="session id (default: a fresh one); cameras join it with vantage agent --join")
+    run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
+                     help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
+    run.set_defaults(handler=cmd_run)
+
+    trace = commands.add_parser("trace", help="print a trace.jsonl as thesis table 5.7")
+    trace.add_argument("trace")
+    trace.set_defaults(handler=cmd_trace)
+
+    replay = commands.add_parser("replay", help="rebuild the rerun recording of a past run from its trace")
+    replay.add_argument("trace", help="trace.jsonl of the run (its result.json beside it names the scenario)")
+    replay.add_argument("--rrd", required=True, help="recording to write")
+    replay.add_argument("--scenario", help="the run's scenario, if no result.json is beside the trace")
+    _overrides(replay)
+    replay.add_argument("--png", help="also write the overview and final camera views as one PNG")
+    replay.set_defaults(handler=cmd_replay)
 
     evaluate = commands.add_parser("evaluate", help="recompute utilities and coverage of a placement in a result file")
     evaluate.add_argument("scenario")
     evaluate.add_argument("result", help="JSON file with agents[].id/position/target")
     evaluate.set_defaults(handler=cmd_evaluate)
+
+
+    features = commands.add_parser("features", help="write the per-action, per-facet feature table (thesis table 4.1)")
+    features.add_argument("scenario")
+    features.add_argument("--out", required=True, help="output file: .csv (one row per action and facet) or .npz")
+    features.set_defaults(handler=cmd_features)
 
     greedy = commands.add_parser("greedy", help="centralised sequential greedy placement (a baseline)")
     greedy.add_argument("scenario")
@@ -296,30 +346,6 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_client(agent)
     _overrides(agent)
     agent.set_defaults(handler=cmd_agent)
-
-    run = commands.add_parser("run", help="negotiate a placement: bus, scene server and one process per camera")
-    run.add_argument("scenario")
-    _overrides(run)
-    run.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
-    run.add_argument("--casebase", help="folder of the agents' case bases (default OUT/casebase)")
-    run.add_argument("--connect", help="join this existing router instead of starting one")
-    run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
-    run.add_argument("--session", help="session id (default: a fresh one); cameras join it with vantage agent --join")
-    run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
-                     help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
-    run.set_defaults(handler=cmd_run)
-
-    replay = commands.add_parser("replay", help="rebuild the rerun recording of a past run from its trace")
-    replay.add_argument("trace", help="trace.jsonl of the run (its result.json beside it names the scenario)")
-    replay.add_argument("--rrd", required=True, help="recording to write")
-    replay.add_argument("--scenario", help="the run's scenario, if no result.json is beside the trace")
-    _overrides(replay)
-    replay.add_argument("--png", help="also write the overview and final camera views as one PNG")
-    replay.set_defaults(handler=cmd_replay)
-
-    trace = commands.add_parser("trace", help="print a trace.jsonl as thesis table 5.7")
-    trace.add_argument("trace")
-    trace.set_defaults(handler=cmd_trace)
     return parser
 
 

@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 
-from agents.process import ChildProcess, vantage_command  # noqa: E402
+from launch.process import ChildProcess, vantage_command  # noqa: E402
 from protocol.codec import Decoder, encode  # noqa: E402
 from protocol.messages import FVL, Envelope  # noqa: E402
 from protocol.transport import client_config, exit_on_sigterm, free_endpoint  # noqa: E402

@@ -23,7 +23,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents.launch import run  # noqa: E402
+from launch.run import run  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 from scene.candidates import conflict  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402

@@ -14,7 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from agents.benchmark import learning_markdown, learning_rows  # noqa: E402
+from launch.benchmark import learning_markdown, learning_rows  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from agents.launch import run  # noqa: E402
+from launch.run import run  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 
 

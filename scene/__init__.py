@@ -1,1 +1,2 @@
-"""Scene: scenario files, meshes, candidate viewpoints and the geometry engine."""
+"""Scene: scenario files, meshes, candidate viewpoints, the geometry engine, utilities, evaluation and
+the scene server that answers the agents' queries."""

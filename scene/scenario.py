@@ -22,7 +22,7 @@ from pydantic import (
 )
 
 from scene.errors import InputError
-from search.spec import SearchSpec
+from scene.search_spec import SearchSpec
 
 SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf")
 DEFAULT_TARGET_PATTERN = re.compile(r"^Target\d*$")

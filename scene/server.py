@@ -13,7 +13,7 @@ under ``vantage/<session>/scene/``:
 - ``collision``: JSON ``{"positions": [[x, y, z]], "body_radius": r}`` -> JSON feasible flags (python-fcl).
 
 Every failure is a typed error reply ``{"error": KIND, "message": TEXT}``, never a timeout
-(scene/queries.py). A ``task: search`` scenario gets the queries of search/service.py instead.
+(scene/queries.py). A ``task: search`` scenario is served by search/service.py instead.
 """
 from __future__ import annotations
 
@@ -114,10 +114,19 @@ class SceneService:
 
 def main(scenario_path: str, connect: str, session_id: str, agents: int | None = None,
          seed: int | None = None, mode: str | None = None, config_file: str | None = None) -> int:
+    """The scene server of an inspection scenario: its feature tables computed once, before anyone asks."""
     exit_on_sigterm()
-    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     started = time.monotonic()
-    service = _service(scenario)
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
+    problem = build_problem(scenario)
+    for entry in problem.models:
+        problem.features(entry)
+    return serve_forever(SceneService(problem), scenario, connect, session_id, config_file, started)
+
+
+def serve_forever(service, scenario, connect: str, session_id: str, config_file: str | None, started: float) -> int:
+    """Answer ``service``'s queries under the session's scene keys, with the scene's liveliness token held,
+    until SIGTERM; READY once answering (``started``: when the process began, monotonic seconds)."""
     lease = lease_for(scenario.spec.negotiation.liveness_timeout_s)
     with zenoh.open(client_config(connect, lease, config_file)) as session:
         serve(session, session_id, service)
@@ -131,15 +140,3 @@ def main(scenario_path: str, connect: str, session_id: str, agents: int | None =
         finally:
             token.undeclare()
     return 0
-
-
-def _service(scenario):
-    """The service of the scenario's task, its tables computed once, before anyone asks."""
-    if scenario.spec.task == "search":
-        from search.service import SearchService
-
-        return SearchService(scenario)
-    problem = build_problem(scenario)
-    for entry in problem.models:
-        problem.features(entry)
-    return SceneService(problem)

@@ -14,7 +14,7 @@ import numpy as np
 
 from search.detection import AngleSize, detection_values
 from search.knowledge import SensedSphere
-from search.spec import Detection
+from scene.search_spec import Detection
 from search.sphere import unit_vectors, view_directions
 
 TILE_OVERLAP = 0.8

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from search.spec import GaussianPrior, RegionsPrior, SearchSpec
+from scene.search_spec import GaussianPrior, RegionsPrior, SearchSpec
 
 
 @dataclass(frozen=True)

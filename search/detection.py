@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from search.spec import Detection
+from scene.search_spec import Detection
 
 
 @dataclass(frozen=True)

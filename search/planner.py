@@ -14,7 +14,7 @@ import numpy as np
 
 from search.actions import ActionTable
 from search.belief import Belief
-from search.spec import Costs
+from scene.search_spec import Costs
 
 
 def turn_angle(from_axis: np.ndarray, to_axes: np.ndarray) -> np.ndarray:

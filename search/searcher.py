@@ -16,7 +16,7 @@ from search.belief import Belief, CubeGrid
 from search.detection import AngleSize, angle_sizes_at
 from search.knowledge import SensedSphere, SolidOccluder, Solidity
 from search.planner import choose_look, choose_position, floor_positions, look_cost
-from search.spec import SearchSpec
+from scene.search_spec import SearchSpec
 from search.sphere import Tessellation
 
 EXPECTED_SPHERE_CUBES = 4000

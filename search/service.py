@@ -1,4 +1,4 @@
-"""The scene server's answers for a ``task: search`` scenario (served by scene/server.py).
+"""The scene server's answers for a ``task: search`` scenario (``main``; served by scene/server.py's loop).
 
 Queryables under ``vantage/<session>/scene/``:
 
@@ -12,12 +12,15 @@ Queryables under ``vantage/<session>/scene/``:
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from protocol.transport import exit_on_sigterm
 from scene.queries import RequestError
-from scene.scenario import Point3, Scenario
+from scene.scenario import Point3, Scenario, load_scenario
+from scene.server import serve_forever
 from search.detection import angle_sizes_at, detection_values
 from search.knowledge import SensedSphere
 from search.sphere import Tessellation
@@ -84,3 +87,12 @@ class SearchService:
         detected = self.world.detect(request.searcher, request.look, origin, request.pan, request.tilt,
                                      self._size(origin, request.zoom))
         return json.dumps({"detected": detected}).encode()
+
+
+def main(scenario_path: str, connect: str, session_id: str, agents: int | None = None,
+         seed: int | None = None, config_file: str | None = None) -> int:
+    """The scene server of a ``task: search`` scenario (``vantage scene-server`` on such a file)."""
+    exit_on_sigterm()
+    started = time.monotonic()
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed)
+    return serve_forever(SearchService(scenario), scenario, connect, session_id, config_file, started)

@@ -14,7 +14,7 @@ import numpy as np
 
 from search.belief import Belief, CubeGrid
 from search.searcher import Decision, Searcher
-from search.spec import SearchSpec
+from scene.search_spec import SearchSpec
 from search.world import SearchWorld
 
 

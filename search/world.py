@@ -17,7 +17,7 @@ from scene.scenario import Scenario
 from scene.visibility import RayScene
 from search.belief import CubeGrid
 from search.detection import AngleSize, detection_values
-from search.spec import SearchSpec
+from scene.search_spec import SearchSpec
 
 RELATIVE_TOLERANCE = 1e-6
 

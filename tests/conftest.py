@@ -108,7 +108,7 @@ def no_process_left_behind():
 @pytest.fixture
 def router():
     """A real Zenoh router (``vantage bus``) on a free loopback port; yields its endpoint."""
-    from agents.process import ChildProcess, vantage_command
+    from launch.process import ChildProcess, vantage_command
     from protocol.transport import free_endpoint
 
     endpoint = free_endpoint()

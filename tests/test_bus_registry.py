@@ -9,7 +9,7 @@ import time
 import pytest
 import zenoh
 
-from agents.process import ChildProcess, vantage_command
+from launch.process import ChildProcess, vantage_command
 from conftest import ROOT
 from protocol import keys
 from protocol.codec import Decoder, encode

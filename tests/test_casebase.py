@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from agents.launch import run
+from launch.run import run
 from casebase.matching import kabsch, recall
 from casebase.signature import signature_of
 from casebase.store import SCHEMA_VERSION, Case, CaseBase

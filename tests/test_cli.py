@@ -18,6 +18,26 @@ def test_help_works_both_ways():
         assert done.returncode == 0 and "features" in done.stdout and "evaluate" in done.stdout
 
 
+def test_help_lists_run_first_then_planning_then_services(capsys):
+    with pytest.raises(SystemExit):
+        launcher.main(["--help"])
+    listed = [line.split()[0] for line in capsys.readouterr().out.splitlines() if line.startswith("    ")
+              and not line.startswith("     ")]
+    assert listed[0] == "run"
+    services = [listed.index(verb) for verb in ("bus", "registry", "scene-server", "agent")]
+    planning = [listed.index(verb) for verb in ("trace", "replay", "evaluate", "features", "greedy", "optimum")]
+    assert max(planning) < min(services)
+
+
+def test_version_is_the_project_version(capsys):
+    import tomllib
+
+    with pytest.raises(SystemExit) as done:
+        launcher.main(["--version"])
+    expected = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert done.value.code == 0 and capsys.readouterr().out.strip() == f"vantage {expected}"
+
+
 def test_features_csv_rows(cube_scenario, tmp_path, capsys):
     out = tmp_path / "features.csv"
     assert launcher.main(["features", str(cube_scenario), "--out", str(out)]) == 0

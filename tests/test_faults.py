@@ -12,13 +12,13 @@ import pytest
 import yaml
 import zenoh
 
-from agents.launch import run
-from agents.process import ChildProcess, vantage_command
+from launch.run import run
+from launch.process import ChildProcess, vantage_command
 from conftest import ROOT
 from protocol import keys
 from protocol.transport import client_config, free_endpoint
-from scene.coverage_instance import instance_of
-from scene.optimum import solve_coverage
+from planning.instance import instance_of
+from planning.optimum import solve_coverage
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 

@@ -8,7 +8,7 @@ import threading
 import numpy as np
 import zenoh
 
-from agents.launch import run
+from launch.run import run
 from conftest import ROOT
 from protocol import keys
 from protocol.codec import encode, to_wire

@@ -8,8 +8,8 @@ import subprocess
 
 import pytest
 
-from agents.launch import run
-from agents.process import ChildProcess, vantage_command
+from launch.run import run
+from launch.process import ChildProcess, vantage_command
 from conftest import ROOT
 from protocol.transport import free_endpoint
 

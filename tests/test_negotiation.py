@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import launcher
-from agents.launch import run
+from launch.run import run
 from conftest import ROOT
 from scene.candidates import conflict
 from scene.evaluation import Placement, evaluate
@@ -81,7 +81,7 @@ def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path):
     for k, (reverse, delays) in enumerate([(False, None), (True, None),
                                            (True, {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)})]):
         out = tmp_path / f"run{k}"
-        assert run(scenario, out=str(out), mode=mode, reverse=reverse, start_delays=delays) == 0
+        assert run(scenario, out=str(out), mode=mode, reverse=reverse, start_delays=delays or {}) == 0
         outcomes.append(placement_and_counts(read(out)[0]))
     assert outcomes[0] == outcomes[1] == outcomes[2]
 
@@ -134,7 +134,7 @@ def test_sigterm_to_the_launcher_stops_every_child(tmp_path):
 
     import psutil
 
-    from agents.process import vantage_command
+    from launch.process import vantage_command
 
     launcher_process = subprocess.Popen(vantage_command("run", str(ROOT / "scenarios" / "cell_16cams.yaml"), "--out",
                                                         str(tmp_path / "out")), stdout=subprocess.DEVNULL,

@@ -11,11 +11,11 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
-from scene.baselines import random_placement, selfish_placement
-from scene.coverage_instance import Instance, conflicting_pairs, covered_share, greedy_actions, instance_of, placements_of
+from planning.baselines import random_placement, selfish_placement
+from planning.instance import Instance, conflicting_pairs, covered_share, greedy_actions, instance_of, placements_of
 from scene.evaluation import evaluate
-from scene.exhaustive import enumerate_pairs, solve_thesis
-from scene.optimum import solve_coverage
+from planning.exhaustive import enumerate_pairs, solve_thesis
+from planning.optimum import solve_coverage
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from agents.process import ChildProcess, vantage_command
+from launch.process import ChildProcess, vantage_command
 from conftest import ROOT
 from protocol.transport import client_config
 from scene.client import SceneClient, SceneError

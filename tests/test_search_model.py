@@ -17,7 +17,7 @@ from search.belief import Belief, CubeGrid
 from search.detection import AngleSize, angle_sizes, detection_values, reference_b0, to_reference
 from search.knowledge import SensedSphere, Solidity
 from search.planner import choose_look, look_cost
-from search.spec import Costs, Detection
+from scene.search_spec import Costs, Detection
 from search.sphere import Tessellation, unit_vectors, view_directions
 from search.world import SearchWorld, load_triangles
 

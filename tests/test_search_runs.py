@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 import launcher
-from agents.launch import run
+from launch.run import run
 from conftest import ROOT
 from scene.scenario import load_scenario, scenario_files
 from search.team import simulate

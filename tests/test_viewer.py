@@ -11,7 +11,7 @@ import pytest
 from rerun.chunk import RrdReader
 
 import launcher
-from agents.launch import run
+from launch.run import run
 from conftest import ROOT
 from scene.model import load_scene
 from scene.scenario import load_scenario
@@ -109,7 +109,7 @@ def test_live_view_logs_what_the_saved_recording_holds(saved, tmp_path, monkeypa
     """The live path, with the spawned viewer replaced by a file sink (the one stand-in of this test)."""
     import rerun as rr
 
-    from agents.trace import read_trace
+    from launch.recorder import read_trace
     from scene.problem import build_problem
     from viewer.recording import LiveView
 

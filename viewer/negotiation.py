@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
-from agents.trace import message_data
+from protocol.trace import message_data
 from scene.candidates import conflict
 from scene.evaluation import Placement, evaluate
 from scene.problem import Problem

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from agents.trace import ordered
+from protocol.trace import ordered
 from scene.problem import Problem
 from viewer.negotiation import NegotiationLog
 

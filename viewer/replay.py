@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from agents.trace import read_trace
 from scene.errors import InputError
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -28,11 +27,11 @@ def _run_of(trace_path: Path) -> dict:
         raise InputError(result_path, "run.scenario_file", "missing or unreadable: name the scenario") from None
 
 
-def replay(trace: str, rrd: str, scenario: str | None = None, agents: int | None = None, seed: int | None = None,
-           mode: str | None = None) -> NegotiationLog:
-    """Write ``rrd`` from a trace; the run's settings come from its result file unless a scenario is given."""
+def replay(messages: list[dict], trace: str, rrd: str, scenario: str | None = None, agents: int | None = None,
+           seed: int | None = None, mode: str | None = None) -> NegotiationLog:
+    """Write ``rrd`` from the ``messages`` read from the trace file ``trace``; the run's settings come from
+    the result file beside it unless a scenario is given."""
     trace_path = Path(trace)
-    messages = read_trace(trace_path)
     if scenario is None:
         run = _run_of(trace_path)
         scenario, agents = run["scenario"], run["agents"]

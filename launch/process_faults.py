@@ -7,7 +7,7 @@ import signal
 import sys
 from collections.abc import Callable
 
-from agents.process import ChildProcess
+from launch.process import ChildProcess
 
 
 class ProcessFaults:

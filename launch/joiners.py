@@ -6,7 +6,7 @@ import queue
 
 import zenoh
 
-from agents.trace import TraceRecorder
+from launch.recorder import TraceRecorder
 from registry.registry import AgentRecord, PresenceWatcher, list_agents
 from scene.scenario import Camera, Scenario
 

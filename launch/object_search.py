@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import sys
 import time
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from agents.launch import (EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, StatusLine, _common_args, _Launch,
-                           output_logs)
-from agents.trace import counts, write_trace
+from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
+from launch.recorder import write_trace
+from protocol.trace import counts
 from scene.output import write_json
 from search.belief import CubeGrid
 from search.team import DetectionCurve, LookRecord, SearchOutcome, outcome_of
@@ -73,14 +72,12 @@ def search_result(scenario, pids: dict, finals: dict, messages: list[dict], elap
             "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items()))}}
 
 
-def run_search(scenario_path: str, scenario, agents: int | None, seed: int | None, out: str,
-               connect: str | None, config_file: str | None, session_id: str | None, rerun: str = "off") -> int:
-    """``rerun``: off, save (OUT/search.rrd) or spawn (a viewer, once the search has ended)."""
-    session_id = session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
-    launch = _Launch(scenario_path, scenario, session_id, _common_args(agents, seed, None), str(Path(out) / "casebase"),
-                     output_logs(out))
+def run_search(scenario_path: str, scenario, options: RunOptions) -> int:
+    """``options.rerun``: off, save (OUT/search.rrd) or spawn (a viewer, once the search has ended)."""
+    launch = Session(scenario_path, scenario, options)
+    out = Path(options.out)
     try:
-        finals, messages, _ = launch.run_session(connect, config_file, SearchProgress(scenario))
+        finals, messages, _ = launch.run_session(SearchProgress(scenario))
     except InfrastructureError as error:
         print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
         return EXIT_INFRA
@@ -88,12 +85,12 @@ def run_search(scenario_path: str, scenario, agents: int | None, seed: int | Non
         launch.stop()
     pids = {name: p.pid for name, p in launch.agents.items()}
     result = search_result(scenario, pids, finals, messages, time.monotonic() - launch.started)
-    result["run"] = {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": agents}
-    write_trace(Path(out) / "trace.jsonl", messages)
-    write_json(Path(out) / "result.json", result)
+    result["run"] = options.run_record(scenario_path)
+    write_trace(out / "trace.jsonl", messages)
+    write_json(out / "result.json", result)
     if launch.router_lost:
         return EXIT_INFRA
-    _record(rerun, scenario, messages, Path(out) / "search.rrd", session_id)
+    _record(options.rerun, scenario, messages, out / "search.rrd", launch.session_id)
     # as in a negotiation: the search ended if every searcher that did not fail ended it
     return EXIT_OK if any(f is not None for f in finals.values()) else EXIT_UNCONVERGED
 

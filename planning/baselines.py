@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from scene.candidates import conflict_limit
-from scene.coverage_instance import greedy_actions, instance_of, placements_of
+from planning.instance import greedy_actions, instance_of, placements_of
 from scene.evaluation import Placement
 from scene.problem import Problem
 

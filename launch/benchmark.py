@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.launch import run
-from scene.baselines import random_placement, selfish_placement
-from scene.coverage_instance import greedy_actions, instance_of, placements_of
+from launch.run import run
+from planning.baselines import random_placement, selfish_placement
+from planning.instance import greedy_actions, instance_of, placements_of
 from scene.evaluation import evaluate, read_placements
-from scene.exhaustive import enumerate_pairs, solve_thesis
-from scene.optimum import solve_coverage
+from planning.exhaustive import enumerate_pairs, solve_thesis
+from planning.optimum import solve_coverage
 from scene.output import atomic_write
 from scene.problem import build_problem
 from scene.scenario import load_scenario

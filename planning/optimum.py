@@ -24,7 +24,7 @@ import numpy as np
 import highspy
 from scipy.sparse import coo_matrix, csr_matrix, hstack, vstack
 
-from scene.coverage_instance import Instance, conflicting_pairs, greedy_actions
+from planning.instance import Instance, conflicting_pairs, greedy_actions
 
 
 @dataclass(frozen=True)

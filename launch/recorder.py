@@ -1,20 +1,18 @@
-"""The trace of a run: every message on the session's bus, recorded by the launcher, written as
-``trace.jsonl`` and printed as thesis table 5.7 by ``vantage trace``."""
+"""The trace of a run: every message on the session's bus, recorded by the launcher and written as
+``trace.jsonl`` (read back by ``vantage trace`` and ``vantage replay``)."""
 from __future__ import annotations
 
 import json
 import threading
-from collections import Counter
 from pathlib import Path
 
 import zenoh
 
 from protocol import keys
 from protocol.codec import Decoder, to_wire
+from protocol.trace import ordered
+from scene.errors import InputError
 from scene.output import atomic_write
-
-TYPE_ORDER = {kind: k for k, kind in enumerate(("FVL", "ALU", "RNR", "RND", "FP", "ACK", "NAK", "PING", "TERM",
-                                                  "LOOK", "MOVE", "RESULT"))}
 
 
 class TraceRecorder:
@@ -56,36 +54,13 @@ class TraceRecorder:
         self._subscriber.undeclare()
 
 
-def ordered(messages: list[dict]) -> list[dict]:
-    """Messages in (round, sender, msg_id) order: the same file for the same run, whatever the timing."""
-    return sorted(messages, key=lambda m: (m["round"], m["sender"], m["msg_id"]))
-
-
 def write_trace(path: str | Path, messages: list[dict]) -> None:
     with atomic_write(path) as stream:
         for message in ordered(messages):
             stream.write(json.dumps(message, separators=(",", ":")) + "\n")
 
 
-def counts(messages: list[dict]) -> tuple[Counter, dict[str, Counter]]:
-    by_type, by_agent = Counter(), {}
-    for message in messages:
-        by_type[message["type"]] += 1
-        by_agent.setdefault(message["sender"], Counter())[message["type"]] += 1
-    return by_type, by_agent
-
-
-def liveness_messages(messages: list[dict]) -> int:
-    """PINGs and the ACKs answering them: how many depends on how loaded the machine was, not on the
-    negotiation (the rest of a trace is the same for the same scenario and seed)."""
-    pings = {(m["sender"], m["msg_id"]) for m in messages if m["type"] == "PING"}
-    answers = sum(1 for m in messages if m["type"] == "ACK" and (m["receiver"], m["content"]["in_reply_to"]) in pings)
-    return len(pings) + answers
-
-
 def read_trace(path: str | Path) -> list[dict]:
-    from scene.errors import InputError
-
     messages = []
     try:
         lines = Path(path).read_text(encoding="utf-8").splitlines()
@@ -101,34 +76,3 @@ def read_trace(path: str | Path) -> list[dict]:
             raise InputError(path, f"line {number}", "not a trace record") from None
         messages.append(message)
     return messages
-
-
-def message_data(message: dict) -> str:
-    """The data column of table 5.7: position, utility or value, NAK reason."""
-    content = message["content"]
-    parts = []
-    if "position" in content:
-        parts.append(",".join(f"{v:.4f}" for v in content["position"]))
-    for key in ("utility", "adjusted_utility", "value"):
-        if key in content:
-            parts.append(f"{content[key]:.4f}")
-    if "reason" in content and content["reason"]:
-        parts.append(content["reason"])
-    return " ".join(parts) or message["type"]
-
-
-def table(messages: list[dict]) -> list[str]:
-    """Thesis table 5.7: line, type, from, to, message data; a message repeating the sender's previous
-    message of the same type and data is left out."""
-    rows = [f"{'line':>5}  {'type':<5} {'from':<10} {'to':<10} message data"]
-    last: dict[tuple[str, str], str] = {}
-    line = 0
-    for message in ordered(messages):
-        data = message_data(message)
-        key = (message["sender"], message["type"])
-        if last.get(key) == data and message["type"] not in ("RNR",):
-            continue
-        last[key] = data
-        line += 1
-        rows.append(f"{line:>5}  {message['type']:<5} {message['sender']:<10} {message['receiver']:<10} {data}")
-    return rows

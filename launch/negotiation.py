@@ -1,0 +1,111 @@
+"""``vantage run`` of an inspection scenario: the session's processes negotiate a placement; then
+``result.json`` and ``trace.jsonl``, written atomically, and the recording if asked for.
+
+Bad input is found before anything starts (exit 2)."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from launch.recorder import write_trace
+from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
+from protocol.trace import counts, liveness_messages
+from scene.evaluation import Placement, evaluate
+from scene.output import write_json
+from scene.problem import build_problem
+from viewer.recording import LiveView, save_recording, warn
+
+
+class Progress(StatusLine):
+    """The live status line: round, live agents, global utility estimate, messages."""
+
+    def __init__(self, problem, stream=sys.stderr):
+        super().__init__(stream)
+        self.problem = problem
+
+    def update(self, messages: list[dict], live: int, final: bool = False) -> None:
+        if not self.due(final):
+            return
+        targets = self.problem.scene.targets
+        latest: dict[str, dict] = {}
+        for message in messages:
+            if message["type"] == "FVL":
+                latest[message["sender"]] = message["content"]
+        covered = np.zeros(targets.n_faces, dtype=bool)
+        for content in latest.values():
+            covered[[f for f in content["inspected"] if f < targets.n_faces]] = True
+        share = float(targets.face_areas[covered].sum() / targets.face_areas.sum())
+        rounds = max((m["round"] for m in messages), default=0)
+        self.show(f"round {rounds:>4}  live agents {live:>3}  coverage {share:6.1%}  messages {len(messages):>6}", final)
+
+
+def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
+    """Run one negotiation; ``options.rerun`` save writes OUT/negotiation.rrd, spawn opens a live viewer."""
+    problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
+    launch = Session(scenario_path, scenario, options)
+    out = Path(options.out)
+    try:
+        live_view = LiveView(problem, launch.session_id) if options.rerun == "spawn" else None
+        finals, messages, joiners = launch.run_session(Progress(problem), live_view)
+    except InfrastructureError as error:
+        print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
+        return EXIT_INFRA
+    finally:
+        launch.stop()
+    problem.scenario = scenario = scenario.model_copy(update={"cameras": joiners.cameras(scenario)})
+    pids = {name: p.pid for name, p in launch.agents.items()} | {j: r.pid for j, r in joiners.records.items()}
+    # the survivors converged: every agent that did not fail reached its final position
+    survivors = [f for f in finals.values() if f is not None]
+    converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
+    result = _result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started)
+    result["run"] = options.run_record(scenario_path)
+    write_trace(out / "trace.jsonl", messages)
+    write_json(out / "result.json", result)
+    if launch.router_lost:
+        return EXIT_INFRA
+    if options.rerun == "save":
+        try:
+            save_recording(problem, messages, out / "negotiation.rrd", launch.session_id)
+        except Exception as error:  # the result is written; a viewer problem is only a warning
+            warn(error)
+    return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> dict:
+    # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
+    placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
+                  for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
+    report = evaluate(problem, list(placements.values()))
+    by_type, by_agent = counts(messages)
+    evaluated = {agent["id"]: agent for agent in report["agents"]}
+    agents = []
+    for camera in scenario.cameras:
+        final = finals.get(camera.id)
+        entry = {"id": camera.id, "pid": pids[camera.id],
+                 "status": final["status"] if final else "failed"}
+        if camera.id in evaluated:
+            e = evaluated[camera.id]
+            entry |= {"position": e["position"], "target": e["target"], "look_at": e["look_at"],
+                      "utility": e["utility"], "adjusted_utility": e["adjusted_utility"]}
+        entry["messages_sent"] = dict(sorted(by_agent.get(camera.id, {}).items()))
+        if final is not None:
+            entry["messages_dropped"] = final.get("dropped", {})
+        agents.append(entry)
+    rounds = max((m["round"] for m in messages), default=0)
+    return {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
+            "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
+            "global_utility": report["global_utility"], "coverage": report["coverage"],
+            "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
+                         "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
+
+
+def _dropped_totals(finals: dict) -> dict[str, int]:
+    """Messages the agents dropped (malformed, foreign, oversize, duplicate, unknown sender), summed."""
+    totals: dict[str, int] = {}
+    for final in finals.values():
+        for reason, count in (final or {}).get("dropped", {}).items():
+            totals[reason] = totals.get(reason, 0) + count
+    return dict(sorted(totals.items()))

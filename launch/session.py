@@ -1,0 +1,225 @@
+"""The processes of one session (router, scene server, one agent per camera), started, watched and
+stopped here whatever happens (exit 4 if one of them fails to come up), and what they report."""
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from launch.joiners import Joiners
+from launch.process import ChildProcess, vantage_command
+from launch.process_faults import ProcessFaults
+from launch.recorder import TraceRecorder
+from protocol.transport import RouterWatch, client_config, free_endpoint, lease_for
+from scene.errors import InputError
+
+EXIT_OK, EXIT_UNCONVERGED, EXIT_INFRA = 0, 3, 4
+STARTUP_S = 300.0
+
+
+class InfrastructureError(Exception):
+    """A process of the run could not be started or died unexpectedly."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What ``vantage run`` was asked for beside the scenario file.
+
+    ``agents``, ``seed`` and ``mode`` override the file (every process gets the same overrides);
+    ``connect`` names an existing router; ``rerun`` is off, save or spawn; ``session_id`` fixes the
+    session id (default: a fresh one), for cameras joining by hand. ``start_delays`` (seconds per camera)
+    and ``reverse`` start order exist to show that neither changes the outcome."""
+
+    agents: int | None = None
+    seed: int | None = None
+    mode: str | None = None
+    out: str = "out"
+    connect: str | None = None
+    config_file: str | None = None
+    casebase: str | None = None
+    rerun: str = "off"
+    session_id: str | None = None
+    start_delays: dict[str, float] = field(default_factory=dict)
+    reverse: bool = False
+
+    def overrides(self) -> list[str]:
+        """The override flags of every child process."""
+        extra = [] if self.mode is None else ["--mode", self.mode]
+        if self.agents is not None:
+            extra += ["--agents", str(self.agents)]
+        if self.seed is not None:
+            extra += ["--seed", str(self.seed)]
+        return extra
+
+    def run_record(self, scenario_path: str) -> dict:
+        """result.json's ``run``: enough for ``vantage replay`` to rebuild the run from its trace."""
+        return {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": self.agents}
+
+
+class StatusLine:
+    """One line rewritten in place on a terminal (only the final one elsewhere), at most every ``every_s``."""
+
+    def __init__(self, stream=sys.stderr, every_s: float = 0.25):
+        self.stream, self.every_s, self._last = stream, every_s, 0.0
+
+    def due(self, final: bool) -> bool:
+        now = time.monotonic()
+        if not final and now - self._last < self.every_s:
+            return False
+        self._last = now
+        return True
+
+    def show(self, text: str, final: bool) -> None:
+        if self.stream.isatty():
+            self.stream.write("\r" + text + ("\n" if final else ""))
+        elif final:
+            self.stream.write(text + "\n")
+        self.stream.flush()
+
+
+class Session:
+    """The processes of one run (all stopped at the end, whatever happens) and what the run learned."""
+
+    def __init__(self, scenario_path: str, scenario, options: RunOptions):
+        self.scenario_path, self.scenario, self.options = scenario_path, scenario, options
+        self.session_id = options.session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
+        self.extra = options.overrides()
+        self.casebase = options.casebase if options.casebase is not None else str(Path(options.out) / "casebase")
+        self.logs = output_logs(options.out)
+        self.negotiation = scenario.spec.negotiation
+        self.processes: list[ChildProcess] = []
+        self.agents: dict[str, ChildProcess] = {}
+        self.servers: list[ChildProcess] = []
+        self.router_lost = False
+        self.started = time.monotonic()
+        """When the negotiation began: every agent was ready."""
+
+    def _start(self, command: list[str], name: str) -> ChildProcess:
+        process = ChildProcess(command, name, log=self.logs / f"{name}.log")
+        self.processes.append(process)
+        return process
+
+    def start_bus(self) -> str:
+        endpoint = free_endpoint()
+        bus = self._start(vantage_command("bus", "--listen", endpoint, "--lease-s",
+                                          str(lease_for(self.negotiation.liveness_timeout_s))), "bus")
+        _ready(bus, 30)
+        return endpoint
+
+    def _server_command(self, connect: str) -> list[str]:
+        return vantage_command("scene-server", self.scenario_path, "--connect", connect, "--session", self.session_id,
+                               *self.extra)
+
+    def start_scene_server(self, connect: str) -> None:
+        self.connect = connect
+        self.servers.append(self._start(self._server_command(connect), "scene-server"))
+        _ready(self.servers[0], STARTUP_S)
+
+    def restart_scene_server(self) -> None:
+        # not waited for (the old one is reaped at the end): running agents hold their tables
+        self.servers[-1].signal(signal.SIGTERM)
+        self.servers.append(self._start(self._server_command(self.connect), f"scene-server-{len(self.servers) + 1}"))
+
+    def start_agents(self, reverse: bool, start_delays: dict[str, float]) -> None:
+        for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
+            time.sleep(start_delays.get(camera.id, 0.0))
+            command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
+                                      self.connect, "--session", self.session_id, "--casebase", self.casebase,
+                                      *self.extra)
+            self.agents[camera.id] = self._start(command, camera.id)
+        for process in self.agents.values():
+            _ready(process, STARTUP_S)
+        self.started = time.monotonic()
+
+    def watch(self, session: zenoh.Session, recorder: TraceRecorder, joiners: Joiners, live_view, progress) -> None:
+        """Until every agent has exited: progress, the viewer, joining cameras, injected faults, the router."""
+        router = RouterWatch(session, self.negotiation.liveness_timeout_s)
+        faults = ProcessFaults(self.scenario.spec.faults, self.agents, self.restart_scene_server)
+        deadline = self.started + self.negotiation.timeout_s + 30.0
+        while time.monotonic() < deadline:
+            live = [p for p in self.agents.values() if p.popen.poll() is None]
+            messages = recorder.snapshot()
+            progress.update(messages, len(live))
+            if live_view is not None:
+                live_view.feed(messages)
+            joiners.poll()
+            if not live:
+                return
+            faults.fire(max((m["round"] for m in messages), default=0), time.monotonic() - self.started)
+            if not self.router_lost and router.lost(time.monotonic()):
+                self.router_lost = True
+                print(f"vantage: error: lost the router at {self.connect}; writing the best arrangement so far",
+                      file=sys.stderr, flush=True)
+                # the agents noticed too, as long ago, and report what they hold as they stop
+                deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s)
+            time.sleep(0.05)
+
+    def run_session(self, progress, live_view=None) -> tuple[dict, list[dict], Joiners]:
+        """The bus (unless the options name one), the scene server and the agents, watched to the end:
+        (each agent's final report, every message, the joiners); raises InfrastructureError."""
+        connect = self.options.connect or self.start_bus()
+        config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.config_file)
+        with zenoh.open(config) as session:
+            recorder = TraceRecorder(session, self.session_id, {camera.id for camera in self.scenario.cameras})
+            joiners = Joiners(session, self.session_id, self.scenario, recorder)
+            self.start_scene_server(connect)
+            self.start_agents(self.options.reverse, self.options.start_delays)
+            self.watch(session, recorder, joiners, live_view, progress)
+            finals = self.finals(recorder) | joiners.finals(recorder.snapshot())
+            messages = recorder.snapshot()
+            progress.update(messages, 0, final=True)
+            recorder.close()
+            joiners.close()
+        if live_view is not None:
+            live_view.feed(messages)
+            live_view.finish()
+        return finals, messages, joiners
+
+    def finals(self, recorder: TraceRecorder) -> dict[str, dict | None]:
+        """Each agent's FINAL report (None: it failed), once the trace holds what they say they sent."""
+        finals = {name: _final_line(process, 0.2 if self.router_lost else 5.0) for name, process in self.agents.items()}
+        if not self.router_lost:
+            _await_trace(recorder, finals)
+        return finals
+
+    def stop(self) -> None:
+        for process in reversed(self.processes):
+            process.stop(0.5 if self.router_lost else 5.0)  # without a router nothing is left to close cleanly
+
+
+def output_logs(out: str) -> Path:
+    """OUT/logs, where every process's own lines go (LOST, JOINED, PAIR, ...), for a look afterwards."""
+    logs = Path(out) / "logs"
+    try:
+        logs.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise InputError(out, "--out", f"cannot create the output directory: {error.strerror}") from None
+    return logs
+
+
+def _ready(process: ChildProcess, timeout_s: float) -> None:
+    try:
+        process.wait_ready(timeout_s)
+    except (TimeoutError, RuntimeError) as error:
+        raise InfrastructureError(str(error)) from None
+
+
+def _final_line(process: ChildProcess, timeout_s: float) -> dict | None:
+    try:
+        return json.loads(process.wait_for("FINAL ", timeout_s)[len("FINAL "):])
+    except (TimeoutError, RuntimeError, ValueError):
+        return None
+
+
+def _await_trace(recorder: TraceRecorder, finals: dict, timeout_s: float = 3.0) -> None:
+    """Wait until the recorder holds every message the agents say they sent (bounded)."""
+    expected = sum(f.get("sent", 0) for f in finals.values() if f)
+    deadline = time.monotonic() + timeout_s
+    while len(recorder.snapshot()) < expected and time.monotonic() < deadline:
+        time.sleep(0.02)
