@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -57,8 +58,9 @@ def _problem(scenario_path: str, agents: int | None = None):
 
 
 def cmd_features(args: argparse.Namespace) -> int:
-    from scene.output import write_feature_table
+    from scene.output import check_output_file, write_feature_table
 
+    check_output_file(args.out, "--out")
     problem = _problem(args.scenario)
     out = Path(args.out)
     theta = problem.scenario.utility.orientation_threshold_deg
@@ -91,8 +93,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def cmd_greedy(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
     from planning.baselines import greedy_placement
-    from scene.output import write_json
+    from scene.output import check_output_file, write_json
 
+    if args.out:
+        check_output_file(args.out, "--out")
     problem = _problem(args.scenario, args.agents)
     for entry in problem.models:
         problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
@@ -190,9 +194,13 @@ def cmd_trace(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from launch.recorder import read_trace
+    from scene.output import check_output_file
     from viewer.replay import replay
     from viewer.snapshot import write_png
 
+    check_output_file(args.rrd, "--rrd")
+    if args.png:
+        check_output_file(args.png, "--png")
     log = replay(read_trace(args.trace), args.trace, args.rrd, args.scenario, args.agents, args.seed, args.mode)
     print(f"wrote {args.rrd}: {len(log.intentions)} cameras; open it with: rerun {args.rrd}")
     if args.png:
@@ -206,6 +214,11 @@ def _overrides(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, help="override the count of the first camera entry")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
+
+
+def _cache_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-cache", action="store_true",
+                        help="compute feature tables afresh, without the table cache (scene/table_cache.py)")
 
 
 def _bus_client(parser: argparse.ArgumentParser, session: bool = True) -> None:
@@ -242,8 +255,10 @@ def cmd_optimum(args: argparse.Namespace) -> int:
 
 def cmd_bench(args: argparse.Namespace) -> int:
     from launch.benchmark import learning_rows, scenario_rows, thesis_row, write
+    from scene.output import check_output_folder
     from scene.scenario import scenario_files
 
+    check_output_folder(args.out, "--out")
     root = Path(__file__).resolve().parent
     paths = [Path(p) for p in args.scenarios] or scenario_files(root / "scenarios")
     rows = []
@@ -275,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--session", help="session id (default: a fresh one); cameras join it with vantage agent --join")
     run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
+    _cache_flag(run)
     run.set_defaults(handler=cmd_run)
 
     trace = commands.add_parser("trace", help="print a trace.jsonl as thesis table 5.7")
@@ -287,23 +303,27 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--scenario", help="the run's scenario, if no result.json is beside the trace")
     _overrides(replay)
     replay.add_argument("--png", help="also write the overview and final camera views as one PNG")
+    _cache_flag(replay)
     replay.set_defaults(handler=cmd_replay)
 
     evaluate = commands.add_parser("evaluate", help="recompute utilities and coverage of a placement in a result file")
     evaluate.add_argument("scenario")
     evaluate.add_argument("result", help="JSON file with agents[].id/position/target")
+    _cache_flag(evaluate)
     evaluate.set_defaults(handler=cmd_evaluate)
 
 
     features = commands.add_parser("features", help="write the per-action, per-facet feature table (thesis table 4.1)")
     features.add_argument("scenario")
     features.add_argument("--out", required=True, help="output file: .csv (one row per action and facet) or .npz")
+    _cache_flag(features)
     features.set_defaults(handler=cmd_features)
 
     greedy = commands.add_parser("greedy", help="centralised sequential greedy placement (a baseline)")
     greedy.add_argument("scenario")
     greedy.add_argument("--agents", type=int, help="override the count of the first camera entry")
     greedy.add_argument("--out", help="also write the placement as JSON here")
+    _cache_flag(greedy)
     greedy.set_defaults(handler=cmd_greedy)
 
     optimum = commands.add_parser("optimum", help="the best placement: exact MILP (coverage) or exhaustive (thesis)")
@@ -311,12 +331,14 @@ def build_parser() -> argparse.ArgumentParser:
     optimum.add_argument("--agents", type=int, help="override the count of the first camera entry")
     optimum.add_argument("--objective", choices=("coverage", "thesis"), default="coverage")
     optimum.add_argument("--time-limit", type=float, default=120.0, help="HiGHS time limit, seconds")
+    _cache_flag(optimum)
     optimum.set_defaults(handler=cmd_optimum)
 
     bench = commands.add_parser("bench", help="every placement method on bundled scenarios, as one table")
     bench.add_argument("scenarios", nargs="*", help="scenario files (default: every bundled one)")
     bench.add_argument("--out", default="out/bench", help="folder for bench.csv and bench.md")
     bench.add_argument("--docs", action="store_true", help="also regenerate docs/results.md")
+    _cache_flag(bench)
     bench.set_defaults(handler=cmd_bench)
 
     bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
@@ -336,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     server.add_argument("scenario")
     _bus_client(server)
     _overrides(server)
+    _cache_flag(server)
     server.set_defaults(handler=cmd_scene_server)
 
     agent = commands.add_parser("agent", help="run one camera agent (the launcher starts them this way)")
@@ -354,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
     from protocol.transport import exit_on_sigterm
     from scene.errors import InputError
 
+    if getattr(args, "no_cache", False):
+        os.environ["VANTAGE_NO_CACHE"] = "1"  # the children of a run inherit it
     if args.command in ("run", "bench"):
         exit_on_sigterm(128 + 15)  # SIGTERM unwinds through the finally blocks that stop every child
     try:

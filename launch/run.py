@@ -3,14 +3,28 @@ from __future__ import annotations
 
 from launch.negotiation import run_negotiation
 from launch.object_search import run_search
+from pathlib import Path
+
 from launch.session import RunOptions
+from scene.output import check_output_file, check_output_folder
 from scene.scenario import load_scenario
 
 
 def run(scenario_path: str, **options) -> int:
     """Run the scenario with :class:`~launch.session.RunOptions` ``options``; the exit code of the run."""
     options = RunOptions(**options)
+    check_outputs(options)
     scenario = load_scenario(scenario_path, agents=options.agents, seed=options.seed, mode=options.mode)
     if scenario.spec.task == "search":
         return run_search(scenario_path, scenario, options)
     return run_negotiation(scenario_path, scenario, options)
+
+
+def check_outputs(options: RunOptions) -> None:
+    """Every path the run will write, checked before anything starts (InputError: exit 2)."""
+    out = check_output_folder(options.out, "--out")
+    for name in ("result.json", "trace.jsonl") + (("negotiation.rrd", "search.rrd") if options.rerun == "save" else ()):
+        check_output_file(out / name, "--out")
+    check_output_folder(out / "logs", "--out")
+    if options.casebase is not None:
+        check_output_folder(options.casebase, "--casebase")

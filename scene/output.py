@@ -1,23 +1,87 @@
-"""Writing result files atomically, and the per-facet feature table (thesis table 4.1)."""
+"""Writing result files: checked before any work, written atomically (or through a device, FIFO or
+socket, never replacing one), and the per-facet feature table (thesis table 4.1)."""
 from __future__ import annotations
 
 import csv
 import json
 import os
+import socket
+import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
+from scene.errors import InputError
 from scene.features import FeatureTable, orientation_bits
 from scene.model import TargetSet
 
 
+def writes_through(path: str | Path) -> bool:
+    """Whether ``path`` is a device, FIFO or socket, which output is written into, never replaces."""
+    return _special(Path(path)) is not None
+
+
+def _special(path: Path) -> int | None:
+    """The file type of ``path`` if it is a character or block device, FIFO or socket, else None."""
+    try:
+        mode = path.stat().st_mode
+    except OSError:
+        return None
+    return None if stat.S_ISREG(mode) or stat.S_ISDIR(mode) else stat.S_IFMT(mode)
+
+
+def _existing_parent(path: Path, option: str, kind: str) -> None:
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(path, option, f"cannot hold a {kind}: {parent} is not a directory")
+            return
+
+
+def check_output_file(path: str | Path, option: str) -> Path:
+    """An output file, checked before any work: a directory there (or a file where its folder should
+    be) is InputError; a device, FIFO or socket is fine (it is written through)."""
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(path, option, "is a directory; a file is expected")
+    _existing_parent(path, option, "file")
+    return path
+
+
+def check_output_folder(path: str | Path, option: str) -> Path:
+    """An output folder, checked before any work: anything but a directory there is InputError."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(path, option, "is not a directory; a folder is expected")
+    _existing_parent(path, option, "folder")
+    return path
+
+
+@contextmanager
+def _write_through(path: Path, kind: int, mode: str):
+    """Write into a device, FIFO or socket as it is: replacing it would swap out, say, /dev/null."""
+    if kind == stat.S_IFSOCK:
+        with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as connection:
+            connection.connect(str(path))
+            with connection.makefile("wb" if "b" in mode else "w") as stream:
+                yield stream
+        return
+    with open(path, mode) as stream:
+        yield stream
+
+
 @contextmanager
 def atomic_write(path: str | Path, mode: str = "w"):
-    """Open a temporary file beside ``path``; it replaces ``path`` only if the block succeeds."""
+    """Open a temporary file beside ``path``; it replaces ``path`` only if the block succeeds. A device,
+    FIFO or socket at ``path`` is written through instead."""
     path = Path(path)
+    kind = _special(path)
+    if kind is not None:
+        with _write_through(path, kind, mode) as stream:
+            yield stream
+        return
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     umask = os.umask(0)

@@ -14,6 +14,7 @@ from scene.features import FeatureTable, Progress, compute_features
 from scene.model import SceneModel, load_scene
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario
+from scene.table_cache import TableCache, table_key
 from scene.types import FloatArray
 from scene.visibility import SegmentOccluder
 
@@ -43,11 +44,26 @@ class Problem:
         return self.models[camera.entry]
 
     def features(self, entry: int, progress: Progress | None = None) -> FeatureTable:
-        """The feature table of a camera entry, computed on first use."""
+        """The feature table of a camera entry, computed on first use (or read from the table cache)."""
         if entry not in self._features:
             model = self.models[entry]
-            self._features[entry] = self.features_at(model, model.candidates, progress)
+            cache = TableCache.in_force()
+            key = table_key(self._table_inputs(model)) if cache is not None else ""
+            table = cache.get(key) if cache is not None else None
+            if table is None:
+                table = self.features_at(model, model.candidates, progress)
+                if cache is not None:
+                    cache.put(key, table)
+            elif progress is not None:
+                progress(len(model.candidates), len(model.candidates))
+            self._features[entry] = table
         return self._features[entry]
+
+    def _table_inputs(self, model: CameraModel) -> list:
+        """Everything a camera entry's feature table is computed from (see scene/table_cache.py)."""
+        return [self.scene.triangles, self.scene.triangle_object, self.scene.targets.to_bytes(),
+                [(obj.name, obj.is_target) for obj in self.scene.objects],
+                model.optics, model.candidates, self.scenario.utility.orientation_threshold_deg]
 
     def features_at(self, model: CameraModel, positions: FloatArray, progress: Progress | None = None) -> FeatureTable:
         """Feature table of arbitrary positions (n, 3) for a camera model."""

@@ -2,7 +2,10 @@
 from __future__ import annotations
 
 import copy
+import os
+import shutil
 import signal
+import tempfile
 import sys
 import time
 from pathlib import Path
@@ -33,8 +36,18 @@ CUBE_FACES = np.array([
 
 def pytest_configure(config):
     """SIGTERM (a CI timeout, a kill) stops the session as Ctrl-C does, so that the ``finally`` blocks of
-    in-process runs stop their router, scene server and agents: the default action left them running."""
+    in-process runs stop their router, scene server and agents: the default action left them running.
+
+    The feature-table cache of the whole session (and of every process it starts) is a fresh folder:
+    each bundled scenario's tables are computed once per test session, and never come from a user's
+    cache or an earlier session."""
     signal.signal(signal.SIGTERM, signal.default_int_handler)
+    os.environ.pop("VANTAGE_NO_CACHE", None)
+    os.environ["VANTAGE_CACHE"] = tempfile.mkdtemp(prefix="vantage-test-cache-")
+
+
+def pytest_unconfigure(config):
+    shutil.rmtree(os.environ.get("VANTAGE_CACHE", ""), ignore_errors=True)
 
 
 def obj_text(objects: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:

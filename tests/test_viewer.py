@@ -97,8 +97,13 @@ def test_replay_without_a_scenario_is_one_clear_line(saved, tmp_path, capsys):
     assert not (tmp_path / "x.rrd").exists()
 
 
-def test_a_viewer_failure_is_a_warning(tmp_path, capsys):
-    (tmp_path / "negotiation.rrd").mkdir()  # the recording cannot be written there
+def test_a_viewer_failure_is_a_warning(tmp_path, capsys, monkeypatch):
+    import rerun as rr
+
+    def failing_save(stream, path):  # the one stand-in of this test: a disk that refuses the recording
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rr.RecordingStream, "save", failing_save)
     assert run(str(ROOT / "scenarios" / "cube_two_cameras.yaml"), out=str(tmp_path), rerun="save") == 0
     assert "warning: rerun viewer disabled" in capsys.readouterr().err
     assert json.loads((tmp_path / "result.json").read_text())["converged"]

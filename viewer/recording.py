@@ -15,6 +15,7 @@ from pathlib import Path
 import rerun as rr
 
 from protocol.trace import ordered
+from scene.output import writes_through
 from scene.problem import Problem
 from viewer.negotiation import NegotiationLog
 
@@ -37,9 +38,15 @@ def _viewer_on_path() -> None:
 def _saved(path: str | Path, recording_id: str, fill):
     """Write a recording to ``path``, complete or not at all; ``fill(stream)`` logs everything."""
     path = Path(path)
+    stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
+    if writes_through(path):  # e.g. /dev/null: written into, never replaced
+        stream.save(path)
+        log = fill(stream)
+        stream.flush()
+        stream.disconnect()
+        return log
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(f".{path.name}.partial")
-    stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
     try:
         stream.save(partial)
         log = fill(stream)

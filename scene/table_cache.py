@@ -1,0 +1,135 @@
+"""Feature tables kept on disk between processes and runs, keyed by everything they are computed from.
+
+A run computes the same tables in the scene server, in the launcher (for the result and the
+recording) and again in every repeat, sweep or learned run of the scene. The key is a SHA-256 of the
+scene's triangles and target set (after units and transform), the optics, the candidate positions,
+the orientation threshold, the source of the geometry code and the versions of the libraries that
+compute the answers, so a changed input or a changed engine never meets an old table. Each entry
+carries the digest of its own bytes: a truncated or corrupt file is detected, removed and recomputed,
+never used.
+
+Where: ``$VANTAGE_CACHE`` if set, else ``$XDG_CACHE_HOME/vantage/tables`` (default
+``~/.cache/vantage/tables``). ``VANTAGE_NO_CACHE=1`` (``--no-cache`` on the command line) bypasses it.
+The folder is kept under ``VANTAGE_CACHE_MB`` megabytes (default 2048) by removing the least recently
+used entries. A cache that cannot be written is skipped silently: it only ever saves time.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from functools import lru_cache
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+
+from scene.features import FeatureTable
+
+DIGEST_BYTES = 32
+DEFAULT_LIMIT_MB = 2048
+_ENGINE = ("numpy", "numba", "embreex", "trimesh")
+
+
+def cache_folder() -> Path | None:
+    """The cache folder in force, or None when caching is off."""
+    if os.environ.get("VANTAGE_NO_CACHE", "") not in ("", "0"):
+        return None
+    if os.environ.get("VANTAGE_CACHE"):
+        return Path(os.environ["VANTAGE_CACHE"])
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "vantage" / "tables"
+
+
+@lru_cache(maxsize=1)
+def _engine_fingerprint() -> bytes:
+    """The geometry code (every scene/ module) and the versions of the libraries it calls."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(__file__).resolve().parent.glob("*.py")):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    for name in _ENGINE:
+        try:
+            digest.update(f"{name}={metadata.version(name)}".encode())
+        except metadata.PackageNotFoundError:
+            digest.update(f"{name}=?".encode())
+    return digest.digest()
+
+
+def table_key(parts: list) -> str:
+    """SHA-256 hex of ``parts`` (arrays by dtype, shape and bytes; anything else by repr) and the engine."""
+    digest = hashlib.sha256(_engine_fingerprint())
+    for part in parts:
+        if isinstance(part, np.ndarray):
+            array = np.ascontiguousarray(part)
+            digest.update(f"{array.dtype.str}{array.shape}".encode() + array.tobytes())
+        else:
+            digest.update(repr(part).encode())
+        digest.update(b"\x1f")
+    return digest.hexdigest()
+
+
+class TableCache:
+    """Feature tables by key in one folder; every failure to read or write is a miss, never an error."""
+
+    def __init__(self, folder: Path, limit_bytes: int | None = None):
+        self.folder = folder
+        self.limit_bytes = limit_bytes if limit_bytes is not None else _limit_from_env()
+
+    @classmethod
+    def in_force(cls) -> "TableCache | None":
+        folder = cache_folder()
+        return None if folder is None else cls(folder)
+
+    def _path(self, key: str) -> Path:
+        return self.folder / f"{key}.table"
+
+    def get(self, key: str) -> FeatureTable | None:
+        path = self._path(key)
+        try:
+            data = path.read_bytes()
+        except OSError:
+            return None
+        payload = data[DIGEST_BYTES:]
+        try:
+            if len(data) <= DIGEST_BYTES or hashlib.sha256(payload).digest() != data[:DIGEST_BYTES]:
+                raise ValueError("digest mismatch")
+            table = FeatureTable.from_bytes(payload)
+        except (ValueError, KeyError, OSError):
+            path.unlink(missing_ok=True)  # corrupt or foreign: recomputed by the caller
+            return None
+        os.utime(path)  # recently used: kept longest
+        return table
+
+    def put(self, key: str, table: FeatureTable) -> None:
+        payload = table.to_bytes()
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            handle, partial = tempfile.mkstemp(dir=self.folder, prefix=".", suffix=".partial")
+            with os.fdopen(handle, "wb") as stream:
+                stream.write(hashlib.sha256(payload).digest() + payload)
+            os.replace(partial, self._path(key))
+            self._trim()
+        except OSError:
+            return
+
+    def _trim(self) -> None:
+        entries = []
+        for path in self.folder.glob("*.table"):
+            try:
+                status = path.stat()
+            except OSError:
+                continue
+            entries.append((status.st_mtime, status.st_size, path))
+        total = sum(size for _, size, _ in entries)
+        for _, size, path in sorted(entries, key=lambda entry: entry[0]):
+            if total <= self.limit_bytes:
+                break
+            path.unlink(missing_ok=True)
+            total -= size
+
+
+def _limit_from_env() -> int:
+    try:
+        return int(float(os.environ.get("VANTAGE_CACHE_MB", DEFAULT_LIMIT_MB)) * 2**20)
+    except ValueError:
+        return DEFAULT_LIMIT_MB * 2**20

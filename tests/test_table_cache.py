@@ -1,0 +1,86 @@
+"""The feature-table cache: a hit equals a fresh computation, any input change misses, a corrupt entry is
+recomputed (never used), the folder stays within its bound, and it can be turned off."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from scene.features import FeatureTable
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+from scene.table_cache import TableCache, cache_folder, table_key
+
+SCENARIO = ROOT / "scenarios" / "multi_target_2cams.yaml"
+
+
+@pytest.fixture
+def own_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("VANTAGE_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def tables_equal(a: FeatureTable, b: FeatureTable) -> bool:
+    return all(np.array_equal(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(FeatureTable))
+
+
+def test_a_hit_equals_a_fresh_computation(own_cache, monkeypatch):
+    fresh = build_problem(load_scenario(SCENARIO)).features(0)
+    assert len(list(own_cache.glob("*.table"))) == 1
+    monkeypatch.setattr("scene.problem.compute_features", lambda *a, **k: pytest.fail("recomputed on a hit"))
+    cached = build_problem(load_scenario(SCENARIO)).features(0)
+    assert tables_equal(fresh, cached)
+
+
+def test_a_changed_input_misses(own_cache):
+    problem = build_problem(load_scenario(SCENARIO))
+    model = problem.models[0]
+    key = table_key(problem._table_inputs(model))
+    other_optics = dataclasses.replace(model.optics, aperture=model.optics.aperture * 1.01)
+    assert table_key(problem._table_inputs(dataclasses.replace(model, optics=other_optics))) != key
+    assert table_key(problem._table_inputs(dataclasses.replace(model, candidates=model.candidates[1:]))) != key
+    shifted = dataclasses.replace(problem.scene, triangles=problem.scene.triangles + 1e-9)
+    assert table_key(dataclasses.replace(problem, scene=shifted)._table_inputs(model)) != key
+    assert table_key(problem._table_inputs(model)) == key
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "empty"])
+def test_a_corrupt_entry_is_recomputed_not_used(own_cache, damage):
+    fresh = build_problem(load_scenario(SCENARIO)).features(0)
+    (entry,) = own_cache.glob("*.table")
+    data = entry.read_bytes()
+    entry.write_bytes({"truncate": data[: len(data) // 2],
+                       "flip": data[:-100] + bytes([data[-100] ^ 0xFF]) + data[-99:],
+                       "empty": b""}[damage])
+    again = build_problem(load_scenario(SCENARIO)).features(0)
+    assert tables_equal(fresh, again)
+    assert entry.read_bytes() == data  # written anew
+
+
+def test_the_folder_stays_within_its_bound(tmp_path):
+    problem = build_problem(load_scenario(SCENARIO))
+    table = problem.features(0)
+    size = len(table.to_bytes()) + 32
+    cache = TableCache(tmp_path, limit_bytes=int(2.5 * size))
+    for k in range(5):
+        cache.put(f"{k:064x}", table)
+    kept = sorted(path.stem for path in tmp_path.glob("*.table"))
+    assert len(kept) == 2 and all(cache.get(key) is not None for key in kept)
+    assert not list(tmp_path.glob(".*.partial"))
+
+
+def test_no_cache_turns_it_off(own_cache, monkeypatch):
+    monkeypatch.setenv("VANTAGE_NO_CACHE", "1")
+    assert cache_folder() is None
+    build_problem(load_scenario(SCENARIO)).features(0)
+    assert not own_cache.exists()
+
+
+def test_an_unwritable_cache_only_costs_time(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    monkeypatch.setenv("VANTAGE_CACHE", str(blocker / "cache"))
+    table = build_problem(load_scenario(SCENARIO)).features(0)
+    assert table.n_candidates > 0
