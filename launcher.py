@@ -80,13 +80,15 @@ def cmd_features(args: argparse.Namespace) -> int:
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate, read_placements
+    from scene.invariants import arrangement_violations, invariants
     from scene.problem import build_problem
     from scene.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     problem = build_problem(scenario)
     placements = read_placements(args.result, scenario, problem.scene.targets.names)
-    print(json.dumps(evaluate(problem, placements), indent=2))
+    report = evaluate(problem, placements) | {"invariants": invariants(arrangement_violations(problem, placements))}
+    print(json.dumps(report, indent=2))
     return EXIT_OK
 
 
@@ -137,10 +139,16 @@ def cmd_registry(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def cmd_scene_server(args: argparse.Namespace) -> int:
+def _task(args: argparse.Namespace) -> str:
+    """The scenario's task, read with the same overrides the process will apply (a fault may name a
+    camera that only ``--agents`` creates)."""
     from scene.scenario import load_scenario
 
-    if load_scenario(args.scenario).spec.task == "search":
+    return load_scenario(args.scenario, agents=args.agents, seed=args.seed, mode=args.mode).spec.task
+
+
+def cmd_scene_server(args: argparse.Namespace) -> int:
+    if _task(args) == "search":
         from search.service import main as search_server_main
 
         return search_server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
@@ -151,9 +159,7 @@ def cmd_scene_server(args: argparse.Namespace) -> int:
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
-    from scene.scenario import load_scenario
-
-    if load_scenario(args.scenario).spec.task == "search":
+    if _task(args) == "search":
         from agents.search_agent import main as search_main
 
         return search_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.zenoh_config)

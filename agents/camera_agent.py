@@ -475,9 +475,18 @@ class CameraAgent(AgentBase):
                 "position": list(self._position()), "target": self.kb.target_name(self.action),
                 "look_at": self.kb.look_at(self.action).tolist(), "action": int(self.action),
                 "expected_utility": float(evaluation.utility[self.action]), "sent": self.bus.sent,
-                "dropped": self.dropped(),
+                "dropped": self.dropped(), "view": self._view(),
             }), flush=True)
         self.stop(code)
+
+
+    def _view(self) -> dict[str, list[float] | None]:
+        """Where this agent last knew each camera it negotiated with (None: dropped), for the launcher to
+        check against what each of them reports."""
+        intentions = self.model.intentions()
+        return {peer: (None if peer in self.lost or peer not in intentions
+                       else list(map(float, intentions[peer].position)))
+                for peer in sorted(self.peers | self.lost | set(intentions))}
 
 
 def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,

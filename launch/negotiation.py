@@ -14,6 +14,7 @@ from launch.recorder import write_trace
 from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
 from protocol.trace import counts, liveness_messages
 from scene.evaluation import Placement, evaluate
+from scene.invariants import agreement_violations, arrangement_violations, invariants
 from scene.output import write_json
 from scene.problem import build_problem
 from viewer.recording import LiveView, save_recording, warn
@@ -61,6 +62,12 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
     result = _result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started)
+    if converged and not result["invariants"]["ok"]:  # never a wrong arrangement reported as converged
+        result["converged"] = converged = False
+        violations = result["invariants"]["violations"]
+        more = f" (and {len(violations) - 3} more in result.json)" if len(violations) > 3 else ""
+        print(f"vantage: error: the agents ended on an arrangement that breaks the invariants: "
+              f"{'; '.join(violations[:3])}{more}", file=sys.stderr)
     result["run"] = options.run_record(scenario_path)
     write_trace(out / "trace.jsonl", messages)
     write_json(out / "result.json", result)
@@ -79,6 +86,9 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> di
     placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
     report = evaluate(problem, list(placements.values()))
+    views = {name: final["view"] for name, final in finals.items() if final is not None and "view" in final}
+    violations = arrangement_violations(problem, list(placements.values()))
+    violations += agreement_violations(views, {name: p.position for name, p in placements.items()})
     by_type, by_agent = counts(messages)
     evaluated = {agent["id"]: agent for agent in report["agents"]}
     agents = []
@@ -98,6 +108,7 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> di
     return {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
             "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
             "global_utility": report["global_utility"], "coverage": report["coverage"],
+            "invariants": invariants(violations),
             "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                          "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
 

@@ -1,25 +1,30 @@
-"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process at a round or after
-some seconds, and a restart of the scene server at a round. Message faults are the agents' own
+"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process, or a pause of it
+(SIGSTOP, then SIGCONT), at a round or after some seconds, and a restart of the scene server at a round. Message faults are the agents' own
 (:mod:`protocol.faults`)."""
 from __future__ import annotations
 
 import signal
 import sys
+import time
 from collections.abc import Callable
 
 from launch.process import ChildProcess
 
 
 class ProcessFaults:
-    """Fires each kill or restart fault once, when its round or time has come."""
+    """Fires each kill, pause or restart fault once, when its round or time has come; resumes each
+    paused agent when its pause is over."""
 
     def __init__(self, faults: list, agents: dict[str, ChildProcess], restart_server: Callable[[], None]):
-        self.pending = [f for f in faults if f.kind in ("kill", "restart-scene-server")]
+        self.pending = [f for f in faults if f.kind in ("kill", "pause", "restart-scene-server")]
         self.agents, self.restart_server = agents, restart_server
         self.killed: list[str] = []
+        self.paused: dict[str, float] = {}
+        """agent -> when to resume it (monotonic seconds)."""
 
     def fire(self, round_: int, elapsed_s: float) -> None:
         """``round_``: the highest round seen on the bus; ``elapsed_s``: since the negotiation began."""
+        self._resume(time.monotonic())
         # kills first: a restart takes a while, and the round a kill waits for may be gone after it
         for fault in sorted(self.pending, key=lambda f: f.kind != "kill"):
             if not _due(fault, round_, elapsed_s):
@@ -27,6 +32,8 @@ class ProcessFaults:
             self.pending.remove(fault)
             if fault.kind == "kill":
                 self._kill(fault.agent)
+            elif fault.kind == "pause":
+                self._pause(fault.agent, fault.seconds)
             else:
                 print("vantage: fault: restarting the scene server", file=sys.stderr, flush=True)
                 self.restart_server()
@@ -38,6 +45,27 @@ class ProcessFaults:
         print(f"vantage: fault: SIGKILL {agent_id} (pid {process.pid})", file=sys.stderr, flush=True)
         process.signal(signal.SIGKILL)
         self.killed.append(agent_id)
+
+
+    def _pause(self, agent_id: str, seconds: float) -> None:
+        process = self.agents.get(agent_id)
+        if process is None or process.popen.poll() is not None:
+            return
+        print(f"vantage: fault: SIGSTOP {agent_id} (pid {process.pid}) for {seconds:g} s", file=sys.stderr, flush=True)
+        process.signal(signal.SIGSTOP)
+        self.paused[agent_id] = time.monotonic() + seconds
+
+    def _resume(self, now: float, everyone: bool = False) -> None:
+        for agent_id, until in list(self.paused.items()):
+            if everyone or now >= until:
+                del self.paused[agent_id]
+                if self.agents[agent_id].popen.poll() is None:
+                    print(f"vantage: fault: SIGCONT {agent_id}", file=sys.stderr, flush=True)
+                    self.agents[agent_id].signal(signal.SIGCONT)
+
+    def close(self) -> None:
+        """Resume every agent still paused: a stopped process cannot be stopped cleanly."""
+        self._resume(time.monotonic(), everyone=True)
 
 
 def _due(fault, round_: int, elapsed_s: float) -> bool:

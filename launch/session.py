@@ -142,6 +142,12 @@ class Session:
         router = RouterWatch(session, self.negotiation.liveness_timeout_s)
         faults = ProcessFaults(self.scenario.spec.faults, self.agents, self.restart_scene_server)
         deadline = self.started + self.negotiation.timeout_s + 30.0
+        try:
+            self._watch_until(deadline, router, faults, recorder, joiners, live_view, progress)
+        finally:
+            faults.close()
+
+    def _watch_until(self, deadline, router, faults, recorder, joiners, live_view, progress) -> None:
         while time.monotonic() < deadline:
             live = [p for p in self.agents.values() if p.popen.poll() is None]
             messages = recorder.snapshot()

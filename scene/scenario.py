@@ -137,17 +137,29 @@ class NegotiationSpec(_Strict):
     liveness_timeout_s: Positive = 2.0
 
 
-class KillFault(_Strict):
-    kind: Literal["kill"]
+class _AgentFault(_Strict):
+    """A fault the launcher does to one agent's process, at a round or after some seconds."""
+
     agent: str
     round: Annotated[int, Field(ge=0)] | None = None
     after_s: Annotated[float, Field(ge=0)] | None = None
 
     @model_validator(mode="after")
-    def _one_trigger(self) -> "KillFault":
+    def _one_trigger(self) -> "_AgentFault":
         if (self.round is None) == (self.after_s is None):
             raise ValueError("give exactly one of round or after_s")
         return self
+
+
+class KillFault(_AgentFault):
+    kind: Literal["kill"]
+
+
+class PauseFault(_AgentFault):
+    """SIGSTOP, then SIGCONT ``seconds`` later: a process that is slow (swapped out, starved), not dead."""
+
+    kind: Literal["pause"]
+    seconds: Positive
 
 
 class DelayFault(_Strict):
@@ -171,7 +183,7 @@ class RestartSceneServerFault(_Strict):
 
 
 Fault = Annotated[
-    Union[KillFault, DelayFault, DropFault, DuplicateFault, RestartSceneServerFault],
+    Union[KillFault, PauseFault, DelayFault, DropFault, DuplicateFault, RestartSceneServerFault],
     Field(discriminator="kind"),
 ]
 
@@ -283,7 +295,7 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
             raise InputError(path, f"cameras[{camera.entry}].id", f"camera id {camera.id!r} is used twice")
         seen.add(camera.id)
     for index, fault in enumerate(spec.faults):
-        if fault.kind == "kill" and fault.agent not in seen:
+        if fault.kind in ("kill", "pause") and fault.agent not in seen:
             raise InputError(path, f"faults[{index}].agent", f"no camera {fault.agent!r}; cameras are {', '.join(sorted(seen))}")
     scene_path = (path.parent / spec.scene.file).resolve()
     if not scene_path.is_file():

@@ -29,6 +29,7 @@ def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys):
     assert run(str(path), out=str(tmp_path), mode=mode, seed=3) == 0
     result, trace = read(tmp_path)
     assert result["converged"] and result["seed"] == 3 and result["utility_mode"] == mode
+    assert result["invariants"] == {"ok": True, "violations": []}
     scenario = load_scenario(path, mode=mode)
     problem = build_problem(scenario)
     agents = result["agents"]
