@@ -379,6 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from launch.process import die_with_launcher
+
+    die_with_launcher()
     args = build_parser().parse_args(argv)
     from protocol.transport import exit_on_sigterm
     from scene.errors import InputError

@@ -15,6 +15,31 @@ ROOT = Path(__file__).resolve().parent.parent
 ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
 """A run is many processes on few cores: a BLAS thread pool in each of them would fight the others (16
 agents' 64 x 64 products took 20x longer with pools than without)."""
+LAUNCHER_PID = "VANTAGE_LAUNCHER_PID"
+PR_SET_PDEATHSIG = 1
+
+
+def die_with_launcher() -> None:
+    """In a child of a run: end (SIGTERM, which every Vantage process turns into a clean exit) when the
+    process that started it ends, SIGKILL included, so that no bus, scene server or agent outlives its
+    launcher. Linux's PR_SET_PDEATHSIG; elsewhere nothing is done."""
+    parent = os.environ.get(LAUNCHER_PID)
+    if not parent:
+        return  # started by hand: it lives as long as its user wants
+    try:
+        import ctypes
+
+        if ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM) != 0:
+            return
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != int(parent):  # a wrapper (ip netns exec) between us, or the launcher already gone
+        try:
+            os.kill(int(parent), 0)
+        except ProcessLookupError:
+            os._exit(4)  # it died before the request took effect
+        except (PermissionError, ValueError):
+            pass
 
 
 def vantage_command(*args: str) -> list[str]:
@@ -29,7 +54,8 @@ class ChildProcess:
         self.name, self.log = name, log
         self.popen = subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL, text=True,
-            start_new_session=True, env={**os.environ, **ONE_THREAD, **(env or {})}, cwd=ROOT,
+            start_new_session=True, env={**os.environ, **ONE_THREAD, LAUNCHER_PID: str(os.getpid()), **(env or {})},
+            cwd=ROOT,
         )
         self.lines: queue.Queue[str | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)

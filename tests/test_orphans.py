@@ -1,0 +1,60 @@
+"""No orphans: when the launcher of a run dies, SIGKILL included, its bus, scene server and agents end
+within the liveness timeout (issue 14 item 6)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import yaml
+
+from conftest import ROOT
+
+LIVENESS_S = 2.0
+
+
+def _slow_scenario(tmp_path) -> str:
+    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data["faults"] = [{"kind": "delay", "ms": [300, 400]}]  # rounds of a third of a second: time to kill
+    data.setdefault("negotiation", {})["liveness_timeout_s"] = LIVENESS_S
+    path = tmp_path / "slow.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def _all_ready(logs, names, deadline) -> bool:
+    while time.monotonic() < deadline:
+        if all((logs / f"{n}.log").exists() and "READY" in (logs / f"{n}.log").read_text() for n in names):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_a_sigkilled_launcher_leaves_no_process_behind(tmp_path):
+    out = tmp_path / "out"
+    launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", _slow_scenario(tmp_path),
+                                 "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)
+    children: list[psutil.Process] = []
+    try:
+        assert _all_ready(out / "logs", ["scene-server", "cam-1", "cam-2", "cam-3"], time.monotonic() + 120)
+        children = psutil.Process(launcher.pid).children(recursive=True)
+        assert len(children) >= 5 and launcher.poll() is None  # bus, scene server, 3 agents, mid-run
+        os.kill(launcher.pid, signal.SIGKILL)
+        launcher.wait(10)
+        gone, alive = psutil.wait_procs(children, timeout=3 * LIVENESS_S)
+        assert not alive, f"left behind: {[(p.pid, p.cmdline()) for p in alive]}"
+        assert not (out / "result.json").exists()  # nothing half-written either
+    finally:
+        for child in children:
+            try:
+                child.kill()
+            except psutil.NoSuchProcess:
+                pass
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+            launcher.wait(10)
