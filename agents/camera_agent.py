@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from casebase.matching import recall
-from casebase.signature import Signature, signature_of
+from scene.signature import Signature
 from casebase.store import Case, CaseBase
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.action_history import ActionHistory
@@ -42,10 +42,9 @@ from agents.mental_model import Intention, MentalModel
 from agents.settle import settle, snap
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, Envelope
-from scene.candidates import conflict
+from scene.conflict import conflict
 from scene.client import SceneClient
 from scene.errors import InputError
-from scene.model import load_scene
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario, load_scenario
 
@@ -117,6 +116,8 @@ class CameraAgent(AgentBase):
         client = SceneClient(self.session, self.session_id)
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
         self.tables = self._tables(client)
+        if self.case_base is not None and self.signature is None:
+            self.signature = client.signature()
         self.model = MentalModel(self.kb.targets.n_vertices, self.kb.targets.n_faces)
         self.initial_action = self._recall()
         self.waiting_since = time.monotonic()
@@ -447,8 +448,8 @@ class CameraAgent(AgentBase):
     def _intention(self, utility: float) -> FVL:
         """My current action as an FVL."""
         return FVL(position=self._position(), target=self.kb.target_name(self.action),
-                   visible=np.flatnonzero(self.kb.visible[self.action]).tolist(),
-                   inspected=np.flatnonzero(self.kb.inspected[self.action]).tolist(), utility=utility)
+                   visible=self.kb.visible.ids(self.action).tolist(),
+                   inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility)
 
     def _status(self, content, status: Status) -> None:
         self.status[self.round] = status
@@ -496,13 +497,12 @@ def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agent
     cameras = {camera.id: camera for camera in scenario.cameras}
     if agent_id not in cameras:
         raise InputError(scenario_path, "cameras", f"no camera {agent_id!r}; cameras are {', '.join(cameras)}")
-    case_base = signature = None
+    case_base = None
     if casebase is not None:
         case_base = CaseBase(Path(casebase) / f"{agent_id}.sqlite")  # one file per agent: no shared writer
-        signature = signature_of(load_scene(scenario))
     try:
         return CameraAgent(scenario, cameras[agent_id], session_id, connect, config_file=config_file,
-                           case_base=case_base, signature=signature, join=join).start()
+                           case_base=case_base, join=join).start()
     finally:
         if case_base is not None:
             case_base.close()

@@ -10,7 +10,7 @@ import numpy as np
 from agents.action_history import ActionHistory
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
-from scene.candidates import conflict_limit
+from scene.conflict import conflict_limit
 from scene.scenario import UtilitySpec
 from scene.types import BoolArray, FloatArray
 from scene.utility import adjusted_utility, conflict_probability
@@ -54,9 +54,9 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     feasible = ~conflict_mask(kb.positions, others, spec, body_radius, np.full(len(others), other_radius))
     if spec.mode == "coverage":
         area = kb.targets.face_areas
-        utility = 100.0 * (kb.inspected_rows @ np.where(model.others_inspected(), 0.0, area)) / area.sum()
+        utility = 100.0 * (kb.inspected.dot(np.where(model.others_inspected(), 0.0, area))) / area.sum()
     else:
-        shared = np.rint(kb.visible_rows @ model.others_visible().astype(np.float64)).astype(np.int64)
+        shared = np.rint(kb.visible.dot(model.others_visible().astype(np.float64))).astype(np.int64)
         n_conflicts = history.conflict_counts(kb.positions, spec.min_separation)
         p_conflict = conflict_probability(kb.positions, others, n_conflicts, n_live, spec.conflict_scale)
         utility = adjusted_utility(kb.mu, shared, kb.targets, spec.gamma, p_conflict)
@@ -111,12 +111,12 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
         if len(mine) == 0 or len(theirs) == 0:
             continue
         free = free_area[k]
-        a, b = kb.inspected[mine].astype(np.float64), peer_kbs[peer].inspected[theirs].astype(np.float64)
+        a, b = kb.inspected.rows(mine).astype(np.float64), peer_kbs[peer].inspected.rows(theirs).astype(np.float64)
         together = (a @ free)[:, None] + (b @ free)[None, :] - (a * free) @ b.T
         apart = np.linalg.norm(kb.positions[mine][:, None] - peer_kbs[peer].positions[theirs][None, :], axis=2)
         together[apart < conflict_limit(spec.min_separation, radius, radius_of.get(peer, 0.0))] = -np.inf
         i, j = np.unravel_index(int(np.argmax(together)), together.shape)
-        gain = scale * (together[i, j] - free[kb.inspected[current] | inspected_by[k]].sum())
+        gain = scale * (together[i, j] - free[kb.inspected.row(current) | inspected_by[k]].sum())
         if mine[i] != current and (best is None or gain > best.gain):
             best = PairMove(int(mine[i]), peer, int(theirs[j]), float(gain))
     return best
@@ -133,7 +133,7 @@ class _PartnerTables:
     def _values(self, kb: KnowledgeBase, radius: float) -> tuple[FloatArray, BoolArray]:
         key = (id(kb), radius)
         if key not in self._cache:
-            added = kb.inspected_rows @ self.free_area.T  # (A, P)
+            added = kb.inspected.dot(self.free_area.T)  # (A, P)
             distance = np.linalg.norm(kb.positions[:, None, :] - self.positions[None, :, :], axis=2)
             blocked = distance < conflict_limit(self.spec.min_separation, radius, self.radii[None, :])
             self._cache[key] = (added, blocked)

@@ -5,49 +5,40 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
 
+from agents.bit_rows import BitRows
 from scene.client import SceneClient
-from scene.features import FeatureTable
-from scene.model import TargetSet
-from scene.types import BoolArray, FloatArray, IntArray
+from scene.feature_table import FeatureTable
+from scene.target_set import TargetSet
+from scene.types import FloatArray, IntArray
 from scene.utility import local_utility
 
 
 @dataclass(frozen=True)
 class KnowledgeBase:
     """positions : (A, 3) float, metres; target : (A,) int; mu : (A,) float, eq 4.3 points;
-    visible : (A, V) bool; inspected : (A, F) bool.
-
-    ``visible_rows`` and ``inspected_rows`` hold the same bits as sparse (A, V) and (A, F) float
-    matrices: an action sees a few percent of the facets, so "area each action would add" is a
-    sparse product, 100x faster than the dense one at 20,000 actions.
+    visible : A rows of V vertex bits; inspected : A rows of F facet bits (agents/bit_rows.py: an
+    action sees a few percent of the facets, so "area each action would add" is a sum over set bits,
+    100x faster than a dense product at 20,000 actions).
     """
 
     targets: TargetSet
     positions: FloatArray
     target: IntArray
     mu: FloatArray
-    visible: BoolArray
-    inspected: BoolArray
-    visible_rows: sparse.csr_array
-    inspected_rows: sparse.csr_array
+    visible: BitRows
+    inspected: BitRows
 
     @classmethod
     def from_table(cls, targets: TargetSet, table: FeatureTable, beta: tuple[float, ...]) -> "KnowledgeBase":
-        n_targets = table.n_targets
-        flat_visible = table.visible.reshape(table.n_candidates * n_targets, -1)
-        visible = np.unpackbits(flat_visible, axis=1, count=table.n_vertices).astype(bool)
-        inspected = table.inspected_matrix()
+        n_targets, n_actions = table.n_targets, table.n_candidates * table.n_targets
         return cls(
             targets=targets,
             positions=np.repeat(table.positions, n_targets, axis=0),
             target=np.tile(np.arange(n_targets), table.n_candidates),
             mu=local_utility(table.counts.reshape(-1, 5), targets, beta),
-            visible=visible,
-            inspected=inspected,
-            visible_rows=sparse.csr_array(visible, dtype=np.float64),
-            inspected_rows=sparse.csr_array(inspected, dtype=np.float64),
+            visible=BitRows.from_packed(table.visible.reshape(n_actions, -1), table.n_vertices),
+            inspected=BitRows.from_packed(table.inspected.reshape(n_actions, -1), table.n_faces),
         )
 
     @classmethod

@@ -65,7 +65,7 @@ def _model_without(name: str, actions: dict[str, int], tables: dict[str, Knowled
         if other != name:
             table = tables[other]
             model.peer(other).intention = Intention(table.positions[action], table.target_name(action),
-                                                    table.visible[action], table.inspected[action])
+                                                    table.visible.row(action), table.inspected.row(action))
     return model
 
 

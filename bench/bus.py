@@ -23,7 +23,7 @@ from protocol.codec import Decoder, encode  # noqa: E402
 from protocol.messages import FVL, Envelope  # noqa: E402
 from protocol.transport import client_config, exit_on_sigterm, free_endpoint  # noqa: E402
 from scene.client import SceneClient  # noqa: E402
-from scene.features import FeatureTable  # noqa: E402
+from scene.feature_table import FeatureTable  # noqa: E402
 from scene.problem import build_problem  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
 

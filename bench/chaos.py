@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from launch.run import run  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
-from scene.candidates import conflict  # noqa: E402
+from scene.conflict import conflict  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
 
 DEFAULT_SCENARIOS = ["cube_two_cameras", "multi_target_2cams", "multi_target_3cams", "single_target_3cams", "dxf_cell"]

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from casebase.signature import Signature
+from scene.signature import Signature
 from casebase.store import Case
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from casebase.signature import Signature
+from scene.signature import Signature
 
 SCHEMA_VERSION = 2
 """1: one camera's solution; 2: also the whole final arrangement (files of 1 are upgraded in place)."""

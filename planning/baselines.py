@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene.candidates import conflict_limit
+from scene.conflict import conflict_limit
 from planning.instance import greedy_actions, instance_of, placements_of
 from scene.evaluation import Placement
 from scene.problem import Problem

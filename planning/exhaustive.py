@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scene.candidates import conflict_limit
+from scene.conflict import conflict_limit
 from scene.evaluation import Placement
 from scene.problem import Problem
 

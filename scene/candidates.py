@@ -95,18 +95,3 @@ def candidate_positions(scene: SceneModel, world: CollisionWorld, box: Box, voxe
     """(n, 3) float, metres: the feasible candidate viewpoints of one range of motion."""
     centres = voxel_centres(box, voxel_size)
     return centres[feasible_mask(scene, world, centres, body_radius)]
-
-
-SAME_POINT = 1e-9
-"""Two cameras never share a point, even with no separation and no body radius."""
-
-
-def conflict_limit(min_separation: float, radius_a, radius_b):
-    """Distance under which two camera positions conflict (SPEC 3.6); scalars or arrays."""
-    return np.maximum(np.maximum(min_separation, np.asarray(radius_a) + np.asarray(radius_b)), SAME_POINT)
-
-
-def conflict(a: FloatArray, b: FloatArray, radius_a: float, radius_b: float, min_separation: float) -> bool:
-    """SPEC 3.6: closer than ``min_separation`` or body spheres intersecting."""
-    distance = float(np.linalg.norm(np.asarray(a) - np.asarray(b)))
-    return bool(distance < conflict_limit(min_separation, radius_a, radius_b))

@@ -7,9 +7,10 @@ import numpy as np
 import zenoh
 
 from protocol import keys
-from scene.features import FeatureTable
-from scene.model import TargetSet
+from scene.feature_table import FeatureTable
+from scene.target_set import TargetSet
 from scene.npz import npz_arrays
+from scene.signature import Signature
 
 BATCH = 512
 
@@ -49,6 +50,10 @@ class SceneClient:
         parts = [FeatureTable.from_bytes(self.ask("features", {"entry": entry, "candidates": list(range(start, min(start + BATCH, n_candidates)))}))
                  for start in range(0, n_candidates, BATCH)]
         return concatenate_tables(parts)
+
+    def signature(self) -> Signature:
+        """The scene's signature (thesis 4.9), for recalling cases."""
+        return Signature.from_json(json.loads(self.ask("signature")))
 
     def feasible(self, positions, body_radius: float) -> list[bool]:
         answer = json.loads(self.ask("collision", {"positions": np.asarray(positions).tolist(), "body_radius": body_radius}))

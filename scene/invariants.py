@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene.candidates import conflict
+from scene.conflict import conflict
 from scene.evaluation import Placement
 from scene.problem import Problem
 

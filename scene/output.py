@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 
 from scene.errors import InputError
-from scene.features import FeatureTable, orientation_bits
-from scene.model import TargetSet
+from scene.feature_table import FeatureTable
+from scene.features import orientation_bits
+from scene.target_set import TargetSet
 
 
 def writes_through(path: str | Path) -> bool:

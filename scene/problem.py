@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 from scene.candidates import CollisionWorld, candidate_positions
 from scene.errors import InputError
-from scene.features import FeatureTable, Progress, compute_features
+from scene.feature_table import FeatureTable
+from scene.features import Progress, compute_features
 from scene.model import SceneModel, load_scene
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario

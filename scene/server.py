@@ -11,6 +11,7 @@ under ``vantage/<session>/scene/``:
 - ``focus``: JSON ``{"entry": e, "camera": [x, y, z], "look_at": [x, y, z], "points": [[x, y, z]]}``
   -> JSON depths and in-focus flags.
 - ``collision``: JSON ``{"positions": [[x, y, z]], "body_radius": r}`` -> JSON feasible flags (python-fcl).
+- ``signature``: JSON of the scene's :class:`~scene.signature.Signature` (thesis 4.9), for the case bases.
 
 Every failure is a typed error reply ``{"error": KIND, "message": TEXT}``, never a timeout
 (scene/queries.py). A ``task: search`` scenario is served by search/service.py instead.
@@ -31,6 +32,7 @@ from scene.npz import arrays_to_npz
 from scene.problem import Problem, build_problem
 from scene.queries import RequestError, serve
 from scene.scenario import Point3, load_scenario
+from scene.signature import signature_of
 
 MAX_BATCH = 4096
 
@@ -64,7 +66,7 @@ class CollisionRequest(_Request):
 class SceneService:
     """The answers, independent of Zenoh (the queryables only move bytes)."""
 
-    QUERIES = ("targets", "candidates", "features", "focus", "collision")
+    QUERIES = ("targets", "candidates", "features", "focus", "collision", "signature")
 
     def __init__(self, problem: Problem):
         self.problem = problem
@@ -104,6 +106,9 @@ class SceneService:
         in_focus = (depth >= optics.near) & (depth <= optics.far)
         return json.dumps({"near": optics.near, "far": optics.far, "depth": depth.tolist(),
                            "in_focus": in_focus.tolist()}).encode()
+
+    def signature(self, _: bytes) -> bytes:
+        return json.dumps(signature_of(self.problem.scene).to_json()).encode()
 
     def collision(self, payload: bytes) -> bytes:
         request = CollisionRequest.model_validate_json(payload)

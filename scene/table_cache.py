@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scene.features import FeatureTable
+from scene.feature_table import FeatureTable
 
 DIGEST_BYTES = 32
 DEFAULT_LIMIT_MB = 2048

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene.model import TargetSet
+from scene.target_set import TargetSet
 from scene.types import BoolArray, FloatArray
 
 
 def points(counts: np.ndarray, n_vertices: int, n_edges: int, n_faces: int, beta: tuple[float, ...]) -> FloatArray:
-    """mu of eq 4.3, 100 sum_k beta_k count_k / total_k; counts (..., 5) as :data:`scene.features.COUNT_NAMES`."""
+    """mu of eq 4.3, 100 sum_k beta_k count_k / total_k; counts (..., 5) as :data:`scene.feature_table.COUNT_NAMES`."""
     totals = np.array([n_vertices] * 3 + [n_edges, n_faces], dtype=np.float64)
     return 100.0 * (np.asarray(counts, dtype=np.float64) / totals) @ np.asarray(beta, dtype=np.float64)
 

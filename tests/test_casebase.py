@@ -11,7 +11,7 @@ import trimesh
 
 from launch.run import run
 from casebase.matching import kabsch, recall
-from casebase.signature import signature_of
+from scene.signature import signature_of
 from casebase.store import SCHEMA_VERSION, Case, CaseBase
 from conftest import ROOT
 from scene.model import load_scene

@@ -11,7 +11,7 @@ import pytest
 import launcher
 from launch.run import run
 from conftest import ROOT
-from scene.candidates import conflict
+from scene.conflict import conflict
 from scene.evaluation import Placement, evaluate
 from scene.problem import build_problem
 from scene.scenario import load_scenario, scenario_files

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from scene.features import FeatureTable
+from scene.feature_table import FeatureTable
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 from scene.table_cache import TableCache, cache_folder, table_key

@@ -17,7 +17,7 @@ import numpy as np
 import rerun as rr
 
 from protocol.trace import message_data
-from scene.candidates import conflict
+from scene.conflict import conflict
 from scene.evaluation import Placement, evaluate
 from scene.problem import Problem
 from scene.render import PinholeView, SceneRenderer, colour_image, world_from_camera

@@ -4,10 +4,12 @@ tell one placement of the scene from another)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from scene.model import SceneModel
+if TYPE_CHECKING:  # an agent receives signatures from the scene server, and never loads meshes itself
+    from scene.model import SceneModel
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,85 @@
+"""Rows of bits (which vertices each action sees, which facets it inspects), kept packed as they come
+from the scene server, with a column index (for each bit, the rows that have it) for the sums an agent
+needs every round: "what would each action add" touches only the bits whose weight is not zero, which
+in coverage mode are the few facets nobody else inspects yet. Plain numpy: an agent imports no sparse
+matrix library, and holds ~5x less than a dense bool matrix.
+
+Every sum runs over a row's bits in increasing bit order starting from 0.0 and skips zero weights
+(x + 0.0 == x): the same floats, to the last bit, as the CSR product it replaces, so that placements
+and message counts do not move.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from scene.types import BoolArray, FloatArray, IntArray, PackedBits
+
+CHUNK_ROWS = 4096
+"""Rows unpacked at a time while indexing: the dense form of a whole table is never held."""
+
+
+@dataclass(frozen=True)
+class BitRows:
+    """packed : (A, ceil(N / 8)) uint8 rows of ``np.packbits``; width : N; column_offsets : (N + 1,)
+    int64 into ``column_rows``; column_rows : (nnz,) int32, for each bit the rows having it, increasing."""
+
+    packed: PackedBits
+    width: int
+    column_offsets: IntArray
+    column_rows: IntArray
+
+    @classmethod
+    def from_packed(cls, packed: PackedBits, width: int) -> "BitRows":
+        packed = np.ascontiguousarray(packed)
+        counts = np.zeros(width, dtype=np.int64)
+        for dense in _chunks(packed, width):
+            counts += dense.sum(axis=0)
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        rows = np.empty(int(offsets[-1]), dtype=np.int32)
+        filled = offsets[:-1].copy()
+        for start, dense in zip(range(0, len(packed), CHUNK_ROWS), _chunks(packed, width)):
+            columns, chunk_rows = np.nonzero(dense.T)  # by column, then row: rows stay increasing
+            first = np.searchsorted(columns, np.arange(width))
+            rows[filled[columns] + np.arange(len(columns)) - first[columns]] = chunk_rows + start
+            filled += np.bincount(columns, minlength=width)
+        return cls(packed, width, offsets, rows)
+
+    @classmethod
+    def from_dense(cls, dense: BoolArray) -> "BitRows":
+        dense = np.asarray(dense, dtype=bool)
+        return cls.from_packed(np.packbits(dense, axis=1), dense.shape[1])
+
+    def __len__(self) -> int:
+        return len(self.packed)
+
+    def row(self, row: int) -> BoolArray:
+        """(N,) bool."""
+        return np.unpackbits(self.packed[row], count=self.width).astype(bool)
+
+    def rows(self, rows: IntArray) -> BoolArray:
+        """(len(rows), N) bool."""
+        return np.unpackbits(self.packed[np.asarray(rows, dtype=np.int64)], axis=1, count=self.width).astype(bool)
+
+    def ids(self, row: int) -> IntArray:
+        """The set bits of one row, increasing."""
+        return np.flatnonzero(self.row(row))
+
+    def dot(self, weights: FloatArray) -> FloatArray:
+        """Each row's sum of ``weights`` over its set bits: weights (N,) -> (A,), or (N, P) -> (A, P)."""
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.ndim == 2:
+            return np.stack([self.dot(column) for column in weights.T], axis=1).reshape(len(self), -1)
+        bits = np.flatnonzero(weights)
+        lengths = self.column_offsets[bits + 1] - self.column_offsets[bits]
+        # the column segments of those bits, one after the other, in increasing bit order
+        starts = np.repeat(self.column_offsets[bits] - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+        entries = starts + np.arange(int(lengths.sum()))
+        # bincount adds in array order from 0.0, so each row's sum runs over its bits in increasing order
+        return np.bincount(self.column_rows[entries], weights=np.repeat(weights[bits], lengths), minlength=len(self))
+
+
+def _chunks(packed: PackedBits, width: int):
+    for start in range(0, len(packed), CHUNK_ROWS):
+        yield np.unpackbits(packed[start:start + CHUNK_ROWS], axis=1, count=width).astype(bool)
