@@ -17,6 +17,7 @@ from scene.evaluation import Placement, evaluate
 from scene.invariants import agreement_violations, arrangement_violations, invariants
 from scene.output import write_json
 from scene.problem import build_problem
+from scene.resources import check_session
 from viewer.recording import LiveView, save_recording, warn
 
 
@@ -46,6 +47,7 @@ class Progress(StatusLine):
 def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     """Run one negotiation; ``options.rerun`` save writes OUT/negotiation.rrd, spawn opens a live viewer."""
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
+    check_session(scenario, problem.scene.targets)
     launch = Session(scenario_path, scenario, options)
     out = Path(options.out)
     try:

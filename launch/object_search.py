@@ -12,6 +12,7 @@ from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, Infrastructure
 from launch.recorder import write_trace
 from protocol.trace import counts
 from scene.output import write_json
+from scene.resources import check_agents
 from search.belief import CubeGrid
 from search.team import DetectionCurve, LookRecord, SearchOutcome, outcome_of
 from viewer.recording import save_search_recording, spawn_search_recording, warn
@@ -74,6 +75,7 @@ def search_result(scenario, pids: dict, finals: dict, messages: list[dict], elap
 
 def run_search(scenario_path: str, scenario, options: RunOptions) -> int:
     """``options.rerun``: off, save (OUT/search.rrd) or spawn (a viewer, once the search has ended)."""
+    check_agents(scenario)
     launch = Session(scenario_path, scenario, options)
     out = Path(options.out)
     try:

@@ -12,6 +12,7 @@ import fcl
 import numpy as np
 
 from scene.model import SceneModel
+from scene.resources import axis_counts
 from scene.scenario import Box
 from scene.types import BoolArray, FloatArray
 
@@ -21,10 +22,8 @@ def voxel_centres(box: Box, voxel_size: float) -> FloatArray:
 
     Ordered x fastest, then y, then z, so that candidate ids are stable.
     """
-    axes = []
-    for lo, hi in zip(box.min, box.max):
-        count = int(np.floor((hi - lo) / voxel_size - 0.5 + 1e-9)) + 1
-        axes.append(np.round(lo + voxel_size * (0.5 + np.arange(max(count, 0))), 12))
+    axes = [np.round(lo + voxel_size * (0.5 + np.arange(count)), 12)
+            for lo, count in zip(box.min, axis_counts(box.min, box.max, voxel_size))]
     zz, yy, xx = np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")
     return np.stack([xx.ravel(), yy.ravel(), zz.ravel()], axis=1)
 

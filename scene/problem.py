@@ -14,6 +14,7 @@ from scene.feature_table import FeatureTable
 from scene.features import Progress, compute_features
 from scene.model import SceneModel, load_scene
 from scene.optics import OpticsModel
+from scene.resources import check_tables
 from scene.scenario import Camera, Scenario
 from scene.table_cache import TableCache, table_key
 from scene.types import FloatArray
@@ -78,6 +79,8 @@ def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | Non
         raise InputError(scenario.path, "task", f"this is a task: {scenario.spec.task} scenario; only vantage run "
                                                 "takes it (placement commands need task: inspect)")
     scene = load_scene(scenario)
+    targets = scene.targets
+    check_tables(scenario, targets)
     collisions = CollisionWorld.from_scene(scene)
     models: dict[int, CameraModel] = {}
     for camera in scenario.cameras:

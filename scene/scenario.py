@@ -22,6 +22,7 @@ from pydantic import (
 )
 
 from scene.errors import InputError
+from scene.resources import check_candidates
 from scene.search_spec import SearchSpec
 
 SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf")
@@ -253,7 +254,7 @@ def _field_path(loc: tuple) -> str:
     for part in loc:
         if isinstance(part, int):
             path += f"[{part}]"
-        elif part in ("kill", "delay", "drop", "duplicate", "restart-scene-server", "uniform", "gaussian", "regions"):
+        elif part in ("kill", "pause", "delay", "drop", "duplicate", "restart-scene-server", "uniform", "gaussian", "regions"):
             continue  # discriminator tags pydantic inserts into the location
         else:
             path += f".{part}" if path else str(part)
@@ -288,6 +289,8 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     if agents is not None and agents < 1:
         raise InputError(path, "cameras[0].count", f"--agents must be at least 1, got {agents}")
     _check_task(spec, path)
+    if spec.task == "inspect":
+        check_candidates(path, spec.cameras)
     cameras = expand_cameras(spec.cameras, agents)
     seen: set[str] = set()
     for camera in cameras:

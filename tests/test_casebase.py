@@ -113,17 +113,18 @@ def messages(out) -> tuple[int, dict]:
     return result["messages"]["total"], result
 
 
-def test_learning_shortens_a_repeat_and_a_new_camera_joins(tmp_path):
+def test_learning_shortens_a_repeat_and_a_new_camera_joins(tmp_path, shared_bus):
     casebase = tmp_path / "cases"
-    assert run(str(LEARNING), out=str(tmp_path / "first"), casebase=str(casebase)) == 0
+    assert run(str(LEARNING), out=str(tmp_path / "first"), casebase=str(casebase), connect=shared_bus) == 0
     first, first_result = messages(tmp_path / "first")
     assert sorted(p.name for p in casebase.glob("*.sqlite")) == ["cam-1.sqlite", "cam-2.sqlite", "cam-3.sqlite"]
-    assert run(str(LEARNING), out=str(tmp_path / "repeat"), casebase=str(casebase)) == 0
+    assert run(str(LEARNING), out=str(tmp_path / "repeat"), casebase=str(casebase), connect=shared_bus) == 0
     repeat, repeat_result = messages(tmp_path / "repeat")
     assert repeat <= 0.4 * first
     assert repeat_result["coverage"]["all"] >= first_result["coverage"]["all"] - 1e-12
     # a fourth camera with an empty case base negotiates beside the three experienced ones
-    assert run(str(LEARNING), agents=4, out=str(tmp_path / "four"), casebase=str(casebase)) == 0
+    assert run(str(LEARNING), agents=4, out=str(tmp_path / "four"), casebase=str(casebase),
+               connect=shared_bus) == 0
     _, four = messages(tmp_path / "four")
     assert [a["status"] for a in four["agents"]] == ["final"] * 4
     assert (casebase / "cam-4.sqlite").exists()

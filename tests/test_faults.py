@@ -41,12 +41,12 @@ def _placement(out) -> dict:
 
 
 @pytest.mark.parametrize("name", ["multi_target_3cams", "single_target_3cams"])
-def test_loss_delay_and_duplication_leave_the_placement_as_it_is(name, tmp_path):
+def test_loss_delay_and_duplication_leave_the_placement_as_it_is(name, tmp_path, shared_bus):
     lossy = [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05}, {"kind": "delay", "ms": [0, 80]}]
     assert run(str(ROOT / "scenarios" / f"{name}.yaml"), out=str(tmp_path / "clean"), mode="coverage",
-               casebase=str(tmp_path / "cb-clean")) == 0
+               casebase=str(tmp_path / "cb-clean"), connect=shared_bus) == 0
     assert run(_scenario_with(tmp_path, name, lossy), out=str(tmp_path / "lossy"), mode="coverage",
-               casebase=str(tmp_path / "cb-lossy")) == 0
+               casebase=str(tmp_path / "cb-lossy"), connect=shared_bus) == 0
     assert _placement(tmp_path / "lossy") == _placement(tmp_path / "clean")
     dropped = json.loads((tmp_path / "lossy" / "result.json").read_text())["messages"]["dropped"]
     assert dropped["duplicate"] > 0  # duplicates and retransmissions arrived and were set aside

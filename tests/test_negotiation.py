@@ -25,8 +25,8 @@ def read(out):
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
-def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys):
-    assert run(str(path), out=str(tmp_path), mode=mode, seed=3) == 0
+def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys, shared_bus):
+    assert run(str(path), out=str(tmp_path), mode=mode, seed=3, connect=shared_bus) == 0
     result, trace = read(tmp_path)
     assert result["converged"] and result["seed"] == 3 and result["utility_mode"] == mode
     assert result["invariants"] == {"ok": True, "violations": []}
@@ -75,14 +75,15 @@ def placement_and_counts(result):
 
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
-def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path):
+def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path, shared_bus):
     scenario = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
     outcomes = []
     rng = np.random.default_rng(11)
     for k, (reverse, delays) in enumerate([(False, None), (True, None),
                                            (True, {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)})]):
         out = tmp_path / f"run{k}"
-        assert run(scenario, out=str(out), mode=mode, reverse=reverse, start_delays=delays or {}) == 0
+        assert run(scenario, out=str(out), mode=mode, reverse=reverse, start_delays=delays or {},
+                   connect=shared_bus) == 0
         outcomes.append(placement_and_counts(read(out)[0]))
     assert outcomes[0] == outcomes[1] == outcomes[2]
 

@@ -24,8 +24,8 @@ def test_there_are_bundled_searches():
 
 
 @pytest.mark.parametrize("path", SEARCHES, ids=[p.stem for p in SEARCHES])
-def test_bundled_search_runs_as_processes_like_the_simulation(path, tmp_path):
-    assert run(str(path), out=str(tmp_path)) == 0
+def test_bundled_search_runs_as_processes_like_the_simulation(path, tmp_path, shared_bus):
+    assert run(str(path), out=str(tmp_path), connect=shared_bus) == 0
     result = json.loads((tmp_path / "result.json").read_text())
     scenario = load_scenario(path)
     spec = scenario.spec.search

@@ -1,0 +1,121 @@
+"""What a scenario will need, estimated before anything is built or started, against what this machine
+has: a scenario that cannot fit is bad input (exit 2, one line), not a MemoryError or a machine
+starved by thousands of processes.
+
+The limit is the memory available now (``psutil``), or ``VANTAGE_MEMORY_LIMIT_MB`` when set (for a run
+whose agents go to other machines, or to accept the risk). Estimates, per camera entry, from the
+range of motion and voxel size (an upper bound on the candidates: infeasible ones are dropped later)
+and, once the scene is loaded, its target set:
+
+- feature table: actions x (3 V + E + F) bits packed, plus counts (SPEC 3; scene/feature_table.py);
+- an agent: ~80 MiB of interpreter, libraries and bus, plus the tables it holds packed and their
+  column index (agents/bit_rows.py, ~15% of the bits set in the bundled scenes);
+- the scene server: ~300 MiB plus every table.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+from scene.errors import InputError
+
+MIB = 2**20
+AGENT_BASE_BYTES = 80 * MIB
+SERVER_BASE_BYTES = 300 * MIB
+CANDIDATE_BYTES = 64
+"""Building one candidate: its centre, the feasibility masks, the collision query (before any table)."""
+SET_BIT_SHARE = 0.15
+LIMIT_VARIABLE = "VANTAGE_MEMORY_LIMIT_MB"
+
+
+def axis_counts(low, high, voxel_size: float) -> list[int]:
+    """Voxel centres along each axis: from ``low + voxel/2`` in steps of ``voxel`` while ``<= high``."""
+    return [max(int(math.floor((hi - lo) / voxel_size - 0.5 + 1e-9)) + 1, 0) for lo, hi in zip(low, high)]
+
+
+def memory_limit() -> tuple[int, str]:
+    """(bytes, where the number comes from)."""
+    if os.environ.get(LIMIT_VARIABLE):
+        try:
+            return int(float(os.environ[LIMIT_VARIABLE]) * MIB), f"{LIMIT_VARIABLE}={os.environ[LIMIT_VARIABLE]}"
+        except ValueError:
+            raise InputError(LIMIT_VARIABLE, "(environment)", f"not a number of megabytes: "
+                                                             f"{os.environ[LIMIT_VARIABLE]!r}") from None
+    import psutil
+
+    return int(psutil.virtual_memory().available), "available memory"
+
+
+def _size(n_bytes: float) -> str:
+    for unit, scale in (("TiB", 2**40), ("GiB", 2**30), ("MiB", MIB)):
+        if n_bytes >= scale:
+            return f"{n_bytes / scale:.3g} {unit}"
+    return f"{n_bytes:.0f} B"
+
+
+def _refuse(path, field: str, need: float, what: str) -> None:
+    limit, source = memory_limit()
+    if need > limit:
+        raise InputError(path, field, f"{what} need about {_size(need)}, more than this machine's {_size(limit)} "
+                                      f"({source}; set {LIMIT_VARIABLE} to override)")
+
+
+def check_candidates(path, entries) -> None:
+    """Before anything is built: each camera entry's voxel grid must fit (``entries``: CameraSpec)."""
+    for index, entry in enumerate(entries):
+        if entry.range_of_motion is None or entry.voxel_size is None:
+            continue
+        count = math.prod(axis_counts(entry.range_of_motion.min, entry.range_of_motion.max, entry.voxel_size))
+        _refuse(path, f"cameras[{index}].voxel_size", count * CANDIDATE_BYTES,
+                f"{entry.voxel_size} m gives {count:.3g} candidate viewpoints, which")
+
+
+def check_agents(scenario) -> None:
+    """Before a search's processes start: one process per camera must fit."""
+    _refuse(scenario.path, "cameras", len(scenario.cameras) * AGENT_BASE_BYTES,
+            f"{len(scenario.cameras)} agent processes")
+
+
+@dataclass(frozen=True)
+class SessionEstimate:
+    table_bytes: dict[int, float]
+    """camera entry -> its feature table, packed."""
+    agent_bytes: float
+    """all agents together."""
+    server_bytes: float
+
+
+def table_bytes(candidates: int, n_targets: int, n_vertices: int, n_edges: int, n_faces: int) -> float:
+    actions = candidates * n_targets
+    return actions * ((3 * n_vertices + n_edges + n_faces) / 8 + 20) + candidates * n_faces / 8
+
+
+def estimate_session(scenario, targets) -> SessionEstimate:
+    """``targets``: the loaded scene's TargetSet."""
+    n_targets, n_vertices, n_edges, n_faces = len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces
+    tables = {}
+    for camera in scenario.cameras:
+        if camera.entry not in tables:
+            box = camera.range_of_motion
+            count = math.prod(axis_counts(box.min, box.max, camera.voxel_size))
+            tables[camera.entry] = table_bytes(count, n_targets, n_vertices, n_edges, n_faces)
+    index_share = 1 + SET_BIT_SHARE * 32  # packed bits plus a 32-bit row id for each set bit
+    agents = 0.0
+    for camera in scenario.cameras:
+        held = tables.values() if scenario.utility.mode == "coverage" else [tables[camera.entry]]
+        agents += AGENT_BASE_BYTES + sum(held) * index_share
+    return SessionEstimate(tables, agents, SERVER_BASE_BYTES + sum(tables.values()))
+
+
+def check_tables(scenario, targets) -> None:
+    """Once the scene is loaded, before candidates and tables are built: each entry's table must fit."""
+    for entry, size in estimate_session(scenario, targets).table_bytes.items():
+        _refuse(scenario.path, f"cameras[{entry}].voxel_size", size, "its feature table would")
+
+
+def check_session(scenario, targets) -> None:
+    """Before a negotiation's processes start: the scene server and every agent must fit together."""
+    estimate = estimate_session(scenario, targets)
+    _refuse(scenario.path, "cameras", estimate.server_bytes + estimate.agent_bytes,
+            f"the scene server and {len(scenario.cameras)} agents")

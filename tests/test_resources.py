@@ -1,0 +1,71 @@
+"""Resources are checked before anything starts (issue 14 item 7): a scenario that cannot fit this machine
+is exit 2 with one line, before any process is spawned; the estimates are close to what is built."""
+from __future__ import annotations
+
+import math
+
+import psutil
+import pytest
+import yaml
+
+import launcher
+from conftest import ROOT
+from scene.candidates import voxel_centres
+from scene.problem import build_problem
+from scene.resources import axis_counts, estimate_session
+from scene.scenario import load_scenario
+
+SCENARIO = ROOT / "scenarios" / "multi_target_3cams.yaml"
+
+
+def _variant(tmp_path, **camera) -> str:
+    data = yaml.safe_load(SCENARIO.read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data["cameras"][0].update(camera)
+    path = tmp_path / "variant.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def _refused(argv, capsys) -> str:
+    children = len(psutil.Process().children(recursive=True))
+    assert launcher.main(argv) == 2
+    assert len(psutil.Process().children(recursive=True)) == children  # nothing was spawned
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1
+    return lines[0]
+
+
+def test_a_tiny_voxel_is_refused_before_anything_is_built(tmp_path, capsys):
+    line = _refused(["run", _variant(tmp_path, voxel_size=0.0001), "--out", str(tmp_path / "out")], capsys)
+    assert "cameras[0].voxel_size: 0.0001 m gives" in line and "candidate viewpoints" in line
+    assert "VANTAGE_MEMORY_LIMIT_MB" in line
+    assert not (tmp_path / "out" / "result.json").exists()
+
+
+def test_too_many_agents_are_refused_before_any_process_starts(tmp_path, capsys):
+    line = _refused(["run", _variant(tmp_path, count=20000), "--out", str(tmp_path / "out")], capsys)
+    assert "20000 agents need about" in line
+
+
+def test_the_limit_can_be_set(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("VANTAGE_MEMORY_LIMIT_MB", "50")
+    line = _refused(["run", str(SCENARIO), "--out", str(tmp_path / "out")], capsys)
+    assert "VANTAGE_MEMORY_LIMIT_MB=50" in line
+    monkeypatch.setenv("VANTAGE_MEMORY_LIMIT_MB", "lots")
+    assert "not a number of megabytes" in _refused(["run", str(SCENARIO), "--out", str(tmp_path / "out")], capsys)
+
+
+def test_the_voxel_count_is_the_candidate_grid():
+    camera = load_scenario(SCENARIO).cameras[0]
+    box = camera.range_of_motion
+    assert len(voxel_centres(box, camera.voxel_size)) == math.prod(axis_counts(box.min, box.max, camera.voxel_size))
+
+
+@pytest.mark.parametrize("name", ["multi_target_3cams", "cell_16cams"])
+def test_the_table_estimate_bounds_the_real_table(name):
+    problem = build_problem(load_scenario(ROOT / "scenarios" / f"{name}.yaml"))
+    estimate = estimate_session(problem.scenario, problem.scene.targets)
+    for entry in problem.models:
+        real = problem.features(entry).nbytes
+        assert real <= estimate.table_bytes[entry] <= 3 * real  # an upper bound, not a wild one
