@@ -5,9 +5,10 @@
 ``READY agent <id>`` and runs the loop until ``stop()``; ``on_stop`` runs on the way out, whatever the reason.
 Messages that arrive before the loop runs wait in the bus inbox, so none is
 lost to a slow start. PINGs are answered here, on a thread of their own so
-that an agent busy computing a long round still answers; silent peers are
-PINGed and, after three unanswered PINGs, dropped, as are peers whose
-liveliness token vanishes.
+that an agent busy computing a long round still answers. A peer is dropped
+only when its liveliness token vanishes (the Zenoh runtime keeps it alive
+while the process lives, busy or not); a peer this agent waits for and that
+stays quiet for long, by its own pace, is PINGed (agents/liveness.py).
 """
 from __future__ import annotations
 
@@ -24,8 +25,10 @@ from protocol.bus import MessageBus
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
 from protocol.transport import RouterWatch, client_config, exit_on_sigterm, lease_for
-from registry.registry import PresenceWatcher, Registration, new_record
+from registry.registry import PresenceWatcher, Registration, StartingWatcher, new_record
 
+START_TIMEOUT_S = 30.0
+"""How long round 0 waits for a camera that nobody reports as starting (one started by hand)."""
 TICK_S = 0.02
 LEAVE_GRACE_S = 0.2
 TERM_COPIES = 3
@@ -42,6 +45,8 @@ class AgentBase:
         self.sensor = sensor or {}
         self.liveness = LivenessMonitor(liveness_timeout_s)
         self.peers: set[str] = set()
+        self.expected: set[str] = set()
+        """The other cameras of the scenario, whom round 0 waits for."""
         self.round = 0
         self.exit_code = 0
         self._next_msg_id = 0
@@ -53,6 +58,8 @@ class AgentBase:
         self._send_lock = threading.Lock()
         self._presence: list = []
         """Join and leave events not acted on yet, in arrival order."""
+        self._connected_since: float | None = None
+        """Since when a router is connected (None: not now)."""
         self.retransmit_s = liveness_timeout_s / 4
         self._progress = (0, 0.0, self.retransmit_s)
         """(round, when it or the last resend began, wait before the next resend)."""
@@ -93,6 +100,7 @@ class AgentBase:
             responder.start()
             self.router = RouterWatch(session, self.liveness.timeout_s)
             presence = PresenceWatcher(session, self.session_id)
+            self.starting = StartingWatcher(session, self.session_id)
             registration = None
             try:
                 self.on_start()
@@ -108,6 +116,7 @@ class AgentBase:
                 self._running = False
                 self.on_stop()
                 presence.close()
+                self.starting.close()
                 self._pings.put(None)
                 responder.join(timeout=1.0)
                 self.bus.close()  # delayed messages leave before the token goes, so peers get them first
@@ -118,6 +127,13 @@ class AgentBase:
     def stop(self, exit_code: int = 0) -> None:
         self.exit_code = exit_code
         self._running = False
+
+    def team_assembled(self, since: float, now: float) -> bool:
+        """Whether round 0 may begin: every expected camera is here, or those missing have been awaited
+        for START_TIMEOUT_S (since ``since``) and no launcher reports them as starting. A launcher
+        starting 64 agents on 2 cores may take minutes; a camera someone forgot to start never comes."""
+        missing = self.expected - self.peers
+        return not missing or (now - since > START_TIMEOUT_S and not missing & self.starting.names())
 
     def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
         """Send ``content``; replies pass the round of the message they answer, so that a trace does not
@@ -160,30 +176,37 @@ class AgentBase:
         now = time.monotonic()
         for peer in self.peers:
             if not self.expects_from(peer):
-                self.liveness.heard(peer, now)  # quiet is normal now: the clock starts when it is not
+                self.liveness.quiet_is_normal(peer, now)  # the clock starts when something is awaited
         self._retransmit_if_stalled(now)
-        to_ping, to_drop = self.liveness.due(now) if self.router.connected() else ([], [])
-        for peer in to_drop:
-            self._lose(peer, "3 PINGs unanswered")
-        for peer in to_ping:
+        for peer in self.liveness.due(now) if self.router.connected() else []:
             if peer in self.peers:
                 self.send(peer, PING())
         self.on_tick(now)
 
     def _presence_events(self, presence: PresenceWatcher, now: float) -> None:
         """Joins at once; a leave only after LEAVE_GRACE_S, since a peer's last messages and its token's
-        end reach us on different threads; none while there is no router (every token vanishes then)."""
+        end reach us on different threads; none while there is no router (every token vanishes then),
+        nor until LEAVE_GRACE_S after it is back; a leave followed by a join of the same peer is a flap of
+        this agent's own link (it was stopped or cut off), not a peer that went: the peer is kept."""
         while True:
             try:
                 self._presence.append(presence.events.get_nowait())
             except queue.Empty:
                 break
-        while self._presence and self.router.connected():
+        if not self.router.connected():
+            self._connected_since = None
+            return
+        self._connected_since = self._connected_since or now
+        while self._presence:
             event = self._presence[0]
-            if not event.joined and now - event.at < LEAVE_GRACE_S:
+            if not event.joined and now - max(event.at, self._connected_since) < LEAVE_GRACE_S:
                 break
             self._presence.pop(0)
             if event.agent_id == self.agent_id:
+                continue
+            rejoin = next((e for e in self._presence if e.agent_id == event.agent_id and e.joined), None)
+            if not event.joined and rejoin is not None and event.agent_id in self.peers:
+                self._presence.remove(rejoin)
                 continue
             if event.joined and event.agent_id not in self.peers:
                 self.peers.add(event.agent_id)

@@ -35,7 +35,7 @@ from scene.signature import Signature
 from casebase.store import Case, CaseBase
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.action_history import ActionHistory
-from agents.base import EXIT_ROUTER_LOST, AgentBase
+from agents.base import EXIT_ROUTER_LOST, START_TIMEOUT_S, AgentBase
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
@@ -48,7 +48,6 @@ from scene.errors import InputError
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario, load_scenario
 
-START_TIMEOUT_S = 30.0
 FAULT_STREAM = 1
 MAX_PAIR_MOVES = 2
 """Pair moves one agent may lead: among many agents another may answer a pair move's dip before the
@@ -101,6 +100,10 @@ class CameraAgent(AgentBase):
         self.joining = join
         """Started by hand into a running session: waits for the others' intentions, then takes their round."""
         self.welcomes: dict[str, Envelope] = {}
+        self.join_wait_s = START_TIMEOUT_S
+        """How long a joiner waits for every peer's welcome before it starts from those it has."""
+        self.started: float | None = None
+        """When this agent's negotiation began (monotonic seconds; kept across a rejoin)."""
         """peer -> the intention it sent this late joiner, stamped with the peer's round."""
         self.pair_moves = 0
         self.lost: set[str] = set()
@@ -156,11 +159,14 @@ class CameraAgent(AgentBase):
         return f"{[round(float(v), 4) for v in self.kb.positions[action]]} looking at {self.kb.target_name(action)}"
 
     def on_peer_joined(self, peer: str) -> None:
+        returning = peer in self.lost
+        self.lost.discard(peer)  # a peer whose token comes back is taken back: lost is not forever
         if self.phase not in ("negotiating", "finishing") or self.action is None:
             return
-        # a camera joined a running negotiation: it needs my intention, and my final position may change
+        # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
+        # welcome), and my final position may change
         self.send(peer, self._intention(float(self._evaluate().utility[self.action])), self.round)
-        print(f"JOINED {peer} at round {self.round}", flush=True)
+        print(f"{'READMITTED' if returning else 'JOINED'} {peer} at round {self.round}", flush=True)
         self._team_changed()
 
     def on_peer_lost(self, peer: str, reason: str) -> None:
@@ -191,20 +197,35 @@ class CameraAgent(AgentBase):
             self.pending_fp.append(envelope)
             self.buffer.append(envelope)
         elif envelope.type != "PING":
-            if self.joining and self.phase == "waiting" and envelope.type == "FVL" and envelope.receiver == self.agent_id:
+            welcome = envelope.type == "FVL" and envelope.receiver == self.agent_id
+            if welcome and self.phase in ("negotiating", "finishing") and envelope.round > self.round:
+                self._rejoin(envelope)
+            elif self.joining and self.phase == "waiting" and welcome:
                 self.welcomes[envelope.sender] = envelope  # an intention, not that peer's status of its round
             else:
                 self.buffer.append(envelope)
+
+    def _rejoin(self, welcome: Envelope) -> None:
+        """A peer welcomed me back at a round ahead of mine: the others went on without me (they lost my
+        token: I was stopped, or cut off, for longer than the lease). I join them as a late joiner does,
+        from their intentions at their round, instead of waiting for rounds that are gone."""
+        print(f"REJOINING at round {welcome.round} (was at round {self.round}), welcomed by {welcome.sender}",
+              flush=True)
+        self.phase, self.joining, self.waiting_since = "waiting", True, time.monotonic()
+        self.join_wait_s = self.lease_s  # every peer that lost my token welcomes me as it comes back
+        self.welcomes = {welcome.sender: welcome}
+        self.initial_action = self.action  # where this camera stands: the others hear it at once
+        self.lost.clear()
 
     def on_tick(self, now: float) -> None:
         self._answer_fps()
         if self.phase == "waiting":
             if self.joining:
-                if (self.peers and self.peers <= set(self.welcomes)) or now - self.waiting_since > START_TIMEOUT_S:
-                    self.started = now
+                if (self.peers and self.peers <= set(self.welcomes)) or now - self.waiting_since > self.join_wait_s:
+                    self.started = self.started if self.started is not None else now
                     # the earliest round among the others: those ahead take my status as a past one
                     self._round_zero(min((e.round for e in self.welcomes.values()), default=0))
-            elif self.expected <= self.peers or now - self.waiting_since > START_TIMEOUT_S:
+            elif self.team_assembled(self.waiting_since, now):
                 self.started = now
                 self._round_zero()
         elif self.phase == "negotiating":

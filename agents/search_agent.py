@@ -27,7 +27,6 @@ from search.actions import Look
 from search.searcher import Decision, Searcher
 from search.team import starts_of
 
-START_TIMEOUT_S = 30.0
 
 
 class SearchAgent(AgentBase):
@@ -102,7 +101,7 @@ class SearchAgent(AgentBase):
         return self.phase == "searching" and peer in self._blockers()
 
     def on_tick(self, now: float) -> None:
-        if self.phase == "waiting" and (self.expected <= self.peers or now - self.waiting_since > START_TIMEOUT_S):
+        if self.phase == "waiting" and self.team_assembled(self.waiting_since, now):
             self.phase = "searching"
         if self.phase == "searching" and not self._blockers():
             self._act()

@@ -16,6 +16,7 @@ from launch.joiners import Joiners
 from launch.process import ChildProcess, vantage_command
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
+from protocol import keys
 from protocol.transport import RouterWatch, client_config, free_endpoint, lease_for
 from scene.errors import InputError
 
@@ -126,15 +127,23 @@ class Session:
         self.servers[-1].signal(signal.SIGTERM)
         self.servers.append(self._start(self._server_command(self.connect), f"scene-server-{len(self.servers) + 1}"))
 
-    def start_agents(self, reverse: bool, start_delays: dict[str, float]) -> None:
-        for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
-            time.sleep(start_delays.get(camera.id, 0.0))
-            command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
-                                      self.connect, "--session", self.session_id, "--casebase", self.casebase,
-                                      *self.extra)
-            self.agents[camera.id] = self._start(command, camera.id)
-        for process in self.agents.values():
-            _ready(process, STARTUP_S)
+    def start_agents(self, session: zenoh.Session, reverse: bool, start_delays: dict[str, float]) -> None:
+        """Start one agent process per camera; until all are ready, the launcher holds a ``starting`` token
+        for each, so that round 0 waits for them however long a loaded machine takes to start them."""
+        liveliness = session.liveliness()
+        starting = [liveliness.declare_token(keys.starting(self.session_id, c.id)) for c in self.scenario.cameras]
+        try:
+            for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
+                time.sleep(start_delays.get(camera.id, 0.0))
+                command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
+                                          self.connect, "--session", self.session_id, "--casebase", self.casebase,
+                                          *self.extra)
+                self.agents[camera.id] = self._start(command, camera.id)
+            for process in self.agents.values():
+                _ready(process, STARTUP_S)
+        finally:
+            for token in starting:
+                token.undeclare()
         self.started = time.monotonic()
 
     def watch(self, session: zenoh.Session, recorder: TraceRecorder, joiners: Joiners, live_view, progress) -> None:
@@ -175,7 +184,7 @@ class Session:
             recorder = TraceRecorder(session, self.session_id, {camera.id for camera in self.scenario.cameras})
             joiners = Joiners(session, self.session_id, self.scenario, recorder)
             self.start_scene_server(connect)
-            self.start_agents(self.options.reverse, self.options.start_delays)
+            self.start_agents(session, self.options.reverse, self.options.start_delays)
             self.watch(session, recorder, joiners, live_view, progress)
             finals = self.finals(recorder) | joiners.finals(recorder.snapshot())
             messages = recorder.snapshot()

@@ -38,6 +38,11 @@ def scene(session: str, query: str) -> str:
     return f"{ROOT}/{session}/scene/{query}"
 
 
+def starting(session: str, agent_id: str = "*") -> str:
+    """Liveliness token a launcher holds for an agent process it started that is not ready yet."""
+    return f"{ROOT}/{session}/starting/{agent_id}"
+
+
 def scene_alive(session: str) -> str:
     return f"{ROOT}/{session}/scene-server"
 

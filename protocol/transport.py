@@ -89,7 +89,10 @@ class RouterWatch:
 
     def lost(self, now: float) -> bool:
         if now - self._last_check >= self.CHECK_EVERY_S:
+            # time this process did not run (stopped, starved) is not time without a router: the
+            # client reconnects as soon as it runs again, so the clock restarts then
+            paused = now - self._last_check > max(self.timeout_s, 10 * self.CHECK_EVERY_S)
             self._last_check = now
-            if self.connected() or self._last_seen is None:
+            if self.connected() or self._last_seen is None or paused:
                 self._last_seen = now
         return now - self._last_seen > self.timeout_s

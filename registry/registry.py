@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import queue
 import socket
+import threading
 import time
 from dataclasses import dataclass
 
@@ -90,6 +91,29 @@ class PresenceEvent:
     joined: bool
     at: float
     """time.monotonic() when the event reached this process."""
+
+
+class StartingWatcher:
+    """The agents a launcher reports as starting: processes it started that live but are not ready yet
+    (their ``starting`` tokens); kept up to date on Zenoh's thread, read on the owner's."""
+
+    def __init__(self, session: zenoh.Session, session_id: str):
+        self._names: set[str] = set()
+        self._lock = threading.Lock()
+        self._subscriber = session.liveliness().declare_subscriber(keys.starting(session_id), self._on_sample,
+                                                                   history=True)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            (self._names.add if sample.kind == zenoh.SampleKind.PUT else self._names.discard)(
+                agent_of(str(sample.key_expr)))
+
+    def names(self) -> set[str]:
+        with self._lock:
+            return set(self._names)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
 
 
 class PresenceWatcher:

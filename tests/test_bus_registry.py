@@ -86,19 +86,21 @@ def test_kill_minus_nine_is_noticed_within_a_second(router, agents):
     assert "liveliness" in line and delay < 1.0
 
 
-def test_stopped_agent_is_dropped_after_three_pings(router, agents):
-    """A SIGSTOPped agent keeps its socket, so its token lives until the lease (30 s here) runs out:
-    only PING can tell, after 0.5 s of silence and 3 unanswered PINGs 0.5 s apart."""
-    watcher = agents("cam-1", liveness=0.5, lease=30)
-    victim = agents("cam-2", liveness=0.5, lease=30)
+def test_a_stopped_agent_is_suspected_and_pinged_but_dropped_only_when_its_token_goes(router, agents):
+    """Slow is not dead: a SIGSTOPped agent keeps its token until the lease (3 s here) runs out. Before
+    that it is only PINGed (it cannot answer); it is dropped when the token vanishes, not on PINGs."""
+    watcher = agents("cam-1", liveness=0.5, lease=3)
+    victim = agents("cam-2", liveness=0.5, lease=3)
     wait_line(watcher, "JOINED cam-2", 10)
     stopped_at = time.time()
     victim.signal(signal.SIGSTOP)
-    line = wait_line(watcher, "LOST cam-2", 15)
+    try:
+        line = wait_line(watcher, "LOST cam-2", 15)
+    finally:
+        victim.signal(signal.SIGCONT)
     delay = float(line.split()[2]) - stopped_at
-    assert "3 PINGs unanswered" in line
-    assert 1.5 <= delay < 5.0, delay
-    victim.signal(signal.SIGCONT)
+    assert "liveliness token vanished" in line
+    assert 3.0 <= delay < 8.0, delay
 
 
 def test_sessions_do_not_see_each_other(router, agents):

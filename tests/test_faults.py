@@ -157,3 +157,17 @@ def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
     assert set(agents) == {"cam-1", "cam-2", "cam-3"} and all(a["status"] == "final" for a in agents.values())
     assert agents["cam-3"]["position"] == final["position"]
     assert result["coverage"]["all"] > 0
+
+
+def test_an_agent_paused_longer_than_the_lease_is_taken_back(tmp_path, shared_bus):
+    """SIGSTOP cam-5 of 16 for 7 s (the lease is 6 s): the others lose its token and go on; when it runs
+    again they take it back, it rejoins at their round, and the run converges on one shared arrangement."""
+    scenario = _scenario_with(tmp_path, "multi_target_3cams",
+                              [{"kind": "pause", "agent": "cam-5", "after_s": 1.0, "seconds": 7.0}])
+    code = run(scenario, agents=16, mode="coverage", out=str(tmp_path / "out"), connect=shared_bus)
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    logs = "".join(p.read_text() for p in (tmp_path / "out" / "logs").glob("cam-*.log"))
+    assert "LOST cam-5 liveliness token vanished" in logs and "READMITTED cam-5" in logs  # the pause was real
+    assert code == 0 and result["converged"], result["invariants"]
+    assert result["invariants"] == {"ok": True, "violations": []}
+    assert all(a["status"] == "final" for a in result["agents"])

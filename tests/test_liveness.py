@@ -1,0 +1,56 @@
+"""Suspicion without drops (agents/liveness.py): a peer is PINGed only after a silence that is long by
+its own pace and at least the liveness timeout, then with a doubling wait; it is never dropped here."""
+from __future__ import annotations
+
+import math
+
+from agents.liveness import MAX_BACKOFF, PHI_SUSPECT, LivenessMonitor
+
+
+def monitor_with_pace(gap_s: float, timeout_s: float = 1.0) -> LivenessMonitor:
+    monitor = LivenessMonitor(timeout_s)
+    for k in range(20):
+        monitor.heard("cam-2", k * gap_s)
+    return monitor
+
+
+def test_a_regular_peer_is_suspected_after_phi_silence_and_not_before():
+    monitor = monitor_with_pace(0.5)
+    last = 19 * 0.5
+    threshold = PHI_SUSPECT * 0.5 * math.log(10)  # phi = silence / (mean ln 10)
+    assert monitor.due(last + threshold - 0.01) == []
+    assert monitor.due(last + threshold + 0.01) == ["cam-2"]
+
+
+def test_a_busy_peer_with_long_gaps_earns_a_longer_silence():
+    fast, slow = monitor_with_pace(0.2), monitor_with_pace(2.0)
+    for monitor, last in ((fast, 19 * 0.2), (slow, 19 * 2.0)):
+        assert monitor.due(last + 5.0) == (["cam-2"] if monitor is fast else [])
+
+
+def test_never_before_the_timeout_even_for_a_chatty_peer():
+    monitor = monitor_with_pace(0.11, timeout_s=3.0)  # phi reaches 8 after ~2.0 s of silence
+    last = 19 * 0.11
+    assert monitor.due(last + 2.5) == [] and monitor.due(last + 3.01) == ["cam-2"]
+
+
+def test_a_burst_is_one_arrival():
+    monitor = LivenessMonitor(1.0)
+    for k in range(50):
+        monitor.heard("cam-2", 10.0 + k * 0.001)  # one round's statuses and answers
+    assert len(monitor.peers["cam-2"].gaps) == 0
+
+
+def test_pings_back_off_and_stop_on_any_message():
+    monitor = monitor_with_pace(0.2, timeout_s=1.0)
+    now, sent = 3.8 + 1.0, []
+    while now < 60:
+        if monitor.due(now):
+            sent.append(now)
+        now += 0.05
+    waits = [b - a for a, b in zip(sent, sent[1:])]
+    assert all(w2 >= w1 - 0.06 for w1, w2 in zip(waits, waits[1:]))  # non-decreasing
+    assert max(waits) <= MAX_BACKOFF * 1.0 + 0.06 and len(sent) < 15
+    assert "cam-2" in monitor.peers  # suspected, never dropped
+    monitor.heard("cam-2", now)
+    assert monitor.due(now + 0.5) == []
