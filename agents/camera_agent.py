@@ -161,6 +161,14 @@ class CameraAgent(AgentBase):
     def on_peer_joined(self, peer: str) -> None:
         returning = peer in self.lost
         self.lost.discard(peer)  # a peer whose token comes back is taken back: lost is not forever
+        if returning:
+            self._forget_answers(peer)
+            if self.rnr_id is not None and peer not in self.rnd_from:
+                # it was away when I asked for seniority numbers: its number is known, or it is asked again
+                if self.model.peer(peer).seniority is not None:
+                    self.rnd_from.add(peer)
+                else:
+                    self.rnr_id, self.rnd_from = self.broadcast(RNR()).msg_id, set()
         if self.phase not in ("negotiating", "finishing") or self.action is None:
             return
         # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
@@ -216,6 +224,15 @@ class CameraAgent(AgentBase):
         self.welcomes = {welcome.sender: welcome}
         self.initial_action = self.action  # where this camera stands: the others hear it at once
         self.lost.clear()
+        for peer in list(self.peers):
+            self._forget_answers(peer)
+        self.rnr_id, self.rnd_from = None, set()  # the answers to my RNR went by while I was away
+
+    def _forget_answers(self, peer: str) -> None:
+        """Answers to FPs exchanged with ``peer`` before it was cut off may never have arrived (they were
+        on the way while it was stopped): each side answers the other's FPs afresh."""
+        self.answers = {key: answer for key, answer in self.answers.items() if key[0] != peer}
+        self.answered = {key: sent for key, sent in self.answered.items() if key[0] != peer}
 
     def on_tick(self, now: float) -> None:
         self._answer_fps()

@@ -1,20 +1,28 @@
-"""Scaling benchmark: rounds, messages per agent and negotiation time for 2..32 agents.
+"""Scaling benchmark: rounds, messages per agent, liveness share, agent memory, start and negotiation
+time for 2..64 agents.
 
-    .venv/bin/python bench/scale.py [--agents 2 4 8 16 32] [--mode coverage] [SCENARIO]
+    .venv/bin/python bench/scale.py [--agents 2 4 8 16 32 64] [--mode coverage] [SCENARIO]
 
 Each run is a real ``vantage run`` (router, scene server, one process per camera). Messages are the
-negotiation's (PINGs and the ACKs answering them are counted apart: their number follows the load of
-the machine); the ratio column compares negotiation messages per agent / N with the 2-agent run
-measured in the same invocation (1.0 everywhere: linear growth).
+negotiation's (PINGs and the ACKs answering them are counted apart, as ``liveness``: their number
+follows the load of the machine; ``share`` is their part of all messages); the ratio column compares
+negotiation messages per agent / N with the smallest run of the same invocation (1.0: linear
+growth). ``agent MB`` is the largest peak RSS of an agent process, sampled twice a second; ``start s``
+the time from the launch to every agent ready. First, the imports of one agent process are measured
+on their own (CPU seconds and peak RSS, in a fresh interpreter).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+
+import psutil
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -23,22 +31,63 @@ from launch.run import run  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 
 
+def agent_imports() -> tuple[float, float]:
+    """(CPU seconds, peak RSS MiB) of a fresh interpreter importing what an agent process imports."""
+    code = ("import resource, time, launcher, agents.camera_agent, agents.search_agent, zenoh; "
+            "u = resource.getrusage(resource.RUSAGE_SELF); print(u.ru_utime + u.ru_stime, u.ru_maxrss)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    cpu, rss_kib = done.stdout.split()
+    return float(cpu), float(rss_kib) / 1024
+
+
+class AgentMemory:
+    """Peak RSS of every agent process under this one, sampled until stopped."""
+
+    def __init__(self, every_s: float = 0.5):
+        self.peak: dict[int, int] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._sample, args=(every_s,), daemon=True)
+        self._thread.start()
+
+    def _sample(self, every_s: float) -> None:
+        me = psutil.Process()
+        while not self._stop.wait(every_s):
+            for child in me.children(recursive=True):
+                try:
+                    if " agent " in " ".join(child.cmdline()):
+                        self.peak[child.pid] = max(self.peak.get(child.pid, 0), child.memory_info().rss)
+                except psutil.Error:
+                    continue
+
+    def stop(self) -> float:
+        self._stop.set()
+        self._thread.join()
+        return max(self.peak.values(), default=0) / 2**20
+
+
 def main(scenario: Path, counts: list[int], mode: str) -> None:
-    print(f"{'agents':>6} {'exit':>4} {'rounds':>6} {'messages':>9} {'per agent':>10} {'ratio':>6} "
-          f"{'liveness':>8} {'negotiation s':>13} {'wall s':>7} {'coverage':>8}")
+    cpu, rss = agent_imports()
+    print(f"agent imports: {cpu:.2f} s CPU, {rss:.0f} MiB peak RSS (goal <= 0.3 s, <= 100 MiB)")
+    print(f"{'agents':>6} {'exit':>4} {'ok':>3} {'rounds':>6} {'messages':>9} {'per agent':>10} {'ratio':>6} "
+          f"{'liveness':>8} {'share':>6} {'agent MB':>8} {'start s':>7} {'negotiation s':>13} {'wall s':>7} "
+          f"{'coverage':>8}")
     baseline = None
     for n in counts:
         with tempfile.TemporaryDirectory() as out:
+            memory = AgentMemory()
             started = time.monotonic()
             code = run(str(scenario), agents=n, out=out, mode=mode)
             wall = time.monotonic() - started
+            agent_mb = memory.stop()
             result = json.loads((Path(out) / "result.json").read_text())
         liveness = result["messages"]["liveness"]
         negotiation = result["messages"]["total"] - liveness
         per_agent = negotiation / n
         baseline = baseline or per_agent / n
-        print(f"{n:>6} {code:>4} {result['rounds']:>6} {negotiation:>9} {per_agent:>10.1f} "
-              f"{per_agent / n / baseline:>6.2f} {liveness:>8} {result['negotiation_time_s']:>13.2f} {wall:>7.1f} "
+        print(f"{n:>6} {code:>4} {'yes' if result['invariants']['ok'] else 'NO':>3} {result['rounds']:>6} "
+              f"{negotiation:>9} {per_agent:>10.1f} {per_agent / n / baseline:>6.2f} {liveness:>8} "
+              f"{liveness / max(result['messages']['total'], 1):>6.1%} {agent_mb:>8.0f} "
+              f"{result.get('start_time_s', float('nan')):>7.1f} {result['negotiation_time_s']:>13.2f} {wall:>7.1f} "
               f"{result['coverage']['all']:>8.1%}", flush=True)
 
 
@@ -46,7 +95,7 @@ if __name__ == "__main__":
     exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", type=Path, default=ROOT / "scenarios" / "multi_target_3cams.yaml")
-    parser.add_argument("--agents", type=int, nargs="+", default=[2, 4, 8, 16, 32])
+    parser.add_argument("--agents", type=int, nargs="+", default=[2, 4, 8, 16, 32, 64])
     parser.add_argument("--mode", choices=("thesis", "coverage"), default="coverage")
     arguments = parser.parse_args()
     main(arguments.scenario, arguments.agents, arguments.mode)

@@ -70,6 +70,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         more = f" (and {len(violations) - 3} more in result.json)" if len(violations) > 3 else ""
         print(f"vantage: error: the agents ended on an arrangement that breaks the invariants: "
               f"{'; '.join(violations[:3])}{more}", file=sys.stderr)
+    result["start_time_s"] = round(launch.started - launch.began, 3)  # spawn to every agent ready
     result["run"] = options.run_record(scenario_path)
     write_trace(out / "trace.jsonl", messages)
     write_json(out / "result.json", result)

@@ -98,7 +98,8 @@ class Session:
         self.agents: dict[str, ChildProcess] = {}
         self.servers: list[ChildProcess] = []
         self.router_lost = False
-        self.started = time.monotonic()
+        self.began = time.monotonic()
+        self.started = self.began
         """When the negotiation began: every agent was ready."""
 
     def _start(self, command: list[str], name: str) -> ChildProcess:
