@@ -20,7 +20,7 @@ run: $(STAMP)
 	$(BIN)/vantage trace out/trace.jsonl
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadgroup
 
 bench: $(STAMP)
 	$(BIN)/python bench/visibility.py

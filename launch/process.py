@@ -105,14 +105,22 @@ class ChildProcess:
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
         """SIGTERM the process group, then SIGKILL what is left after ``timeout_s``."""
-        if self.popen.poll() is None:
-            self.signal(signal.SIGCONT)  # a stopped process cannot act on SIGTERM
-            self.signal(signal.SIGTERM)
-            try:
-                self.popen.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.signal(signal.SIGKILL)
-                self.popen.wait(timeout_s)
-        else:
-            self.signal(signal.SIGKILL)  # the leader is gone; reap anything it left in its group
-        return self.popen.returncode
+        return stop_all([self], timeout_s)[0]
+
+
+def stop_all(processes: list[ChildProcess], timeout_s: float = 5.0) -> list[int | None]:
+    """SIGTERM every process group at once, then SIGKILL what is left after ``timeout_s`` in all: a run
+    of 64 agents stops in one timeout, not 64."""
+    for process in processes:
+        if process.popen.poll() is None:
+            process.signal(signal.SIGCONT)  # a stopped process cannot act on SIGTERM
+            process.signal(signal.SIGTERM)
+    deadline = time.monotonic() + timeout_s
+    for process in processes:
+        try:
+            process.popen.wait(max(deadline - time.monotonic(), 0.0))
+        except subprocess.TimeoutExpired:
+            pass
+        process.signal(signal.SIGKILL)  # what is left, and anything the leader left in its group
+        process.popen.wait(timeout_s)
+    return [process.popen.returncode for process in processes]

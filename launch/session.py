@@ -13,7 +13,7 @@ from pathlib import Path
 import zenoh
 
 from launch.joiners import Joiners
-from launch.process import ChildProcess, vantage_command
+from launch.process import ChildProcess, stop_all, vantage_command
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
 from protocol import keys
@@ -172,8 +172,9 @@ class Session:
                 self.router_lost = True
                 print(f"vantage: error: lost the router at {self.connect}; writing the best arrangement so far",
                       file=sys.stderr, flush=True)
-                # the agents noticed too, as long ago, and report what they hold as they stop
-                deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s)
+                # the agents noticed too, as long ago (the same timeout, checked as often), and report what
+                # they hold as they stop: half a timeout is ample for their last lines
+                deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s / 2)
             time.sleep(0.05)
 
     def run_session(self, progress, live_view=None) -> tuple[dict, list[dict], Joiners]:
@@ -205,8 +206,11 @@ class Session:
         return finals
 
     def stop(self) -> None:
-        for process in reversed(self.processes):
-            process.stop(0.5 if self.router_lost else 5.0)  # without a router nothing is left to close cleanly
+        # agents first: they leave while the router and scene server still answer; without a router
+        # nothing is left to close cleanly
+        agents = [p for p in reversed(self.processes) if p not in self.servers and p.name != "bus"]
+        stop_all(agents, 0.5 if self.router_lost else 5.0)
+        stop_all([p for p in reversed(self.processes) if p not in agents], 0.5 if self.router_lost else 5.0)
 
 
 def output_logs(out: str) -> Path:

@@ -38,16 +38,27 @@ def pytest_configure(config):
     """SIGTERM (a CI timeout, a kill) stops the session as Ctrl-C does, so that the ``finally`` blocks of
     in-process runs stop their router, scene server and agents: the default action left them running.
 
-    The feature-table cache of the whole session (and of every process it starts) is a fresh folder:
-    each bundled scenario's tables are computed once per test session, and never come from a user's
-    cache or an earlier session."""
+    The feature-table cache of the whole session (and of every process it starts, and of every xdist
+    worker: they inherit the controller's) is a fresh folder: each bundled scenario's tables are
+    computed once per test session, and never come from a user's cache or an earlier session."""
     signal.signal(signal.SIGTERM, signal.default_int_handler)
     os.environ.pop("VANTAGE_NO_CACHE", None)
-    os.environ["VANTAGE_CACHE"] = tempfile.mkdtemp(prefix="vantage-test-cache-")
+    if not _is_worker():
+        os.environ["VANTAGE_CACHE"] = tempfile.mkdtemp(prefix="vantage-test-cache-")
 
 
 def pytest_unconfigure(config):
-    shutil.rmtree(os.environ.get("VANTAGE_CACHE", ""), ignore_errors=True)
+    if not _is_worker():
+        shutil.rmtree(os.environ.get("VANTAGE_CACHE", ""), ignore_errors=True)
+
+
+def _is_worker() -> bool:
+    return "PYTEST_XDIST_WORKER" in os.environ
+
+
+HEAVY = pytest.mark.xdist_group("heavy")
+"""Tests of many processes (16 agents, long pauses): ``make test`` runs them one after the other on one
+worker, so that two of them never share the two cores."""
 
 
 def obj_text(objects: dict[str, tuple[np.ndarray, np.ndarray]]) -> str:

@@ -14,7 +14,7 @@ import zenoh
 
 from launch.run import run
 from launch.process import ChildProcess, vantage_command
-from conftest import ROOT
+from conftest import HEAVY, ROOT
 from protocol import keys
 from protocol.transport import client_config, free_endpoint
 from planning.instance import instance_of
@@ -72,6 +72,7 @@ def _agent_pid(launcher: ChildProcess, camera_id: str) -> int:
     raise LookupError(camera_id)
 
 
+@HEAVY  # timed: never beside a 16-agent run
 def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=LIVENESS_S)
     endpoint = free_endpoint()
@@ -119,6 +120,7 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     assert waited < 3 * LIVENESS_S, f"the launcher_process ended {waited:.1f} s after the router died"
 
 
+@HEAVY
 def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
     # delayed messages and a stop of cam-2 the moment it registers keep the session running while cam-3
     # starts, however loaded the machine is (stopping it on its first FVL raced the whole negotiation)
@@ -159,6 +161,7 @@ def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
     assert result["coverage"]["all"] > 0
 
 
+@HEAVY
 def test_an_agent_paused_longer_than_the_lease_is_taken_back(tmp_path, shared_bus):
     """SIGSTOP cam-5 of 16 for 7 s (the lease is 6 s): the others lose its token and go on; when it runs
     again they take it back, it rejoins at their round, and the run converges on one shared arrangement."""

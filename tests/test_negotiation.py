@@ -10,7 +10,7 @@ import pytest
 
 import launcher
 from launch.run import run
-from conftest import ROOT
+from conftest import HEAVY, ROOT
 from scene.conflict import conflict
 from scene.evaluation import Placement, evaluate
 from scene.problem import build_problem
@@ -24,7 +24,8 @@ def read(out):
 
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
-@pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=HEAVY) if p.stem == "cell_16cams" else p for p in SCENARIOS],
+                         ids=[p.stem for p in SCENARIOS])
 def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys, shared_bus):
     assert run(str(path), out=str(tmp_path), mode=mode, seed=3, connect=shared_bus) == 0
     result, trace = read(tmp_path)
