@@ -27,8 +27,6 @@ from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
 from protocol.transport import RouterWatch, client_config, exit_on_sigterm, lease_for
 from registry.registry import PresenceWatcher, Registration, StartingWatcher, new_record
 
-START_TIMEOUT_S = 30.0
-"""How long round 0 waits for a camera that nobody reports as starting (one started by hand)."""
 TICK_S = 0.02
 LEAVE_GRACE_S = 0.2
 TERM_COPIES = 3
@@ -38,7 +36,8 @@ EXIT_ROUTER_LOST = 4
 class AgentBase:
     def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
                  lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
-                 faults: LinkFaults | None = None, fault_rng: np.random.Generator | None = None):
+                 faults: LinkFaults | None = None, fault_rng: np.random.Generator | None = None,
+                 start_timeout_s: float = 30.0):
         self.agent_id, self.session_id, self.connect = agent_id, session_id, connect
         self.lease_s = lease_s if lease_s is not None else lease_for(liveness_timeout_s)
         self.config_file = config_file
@@ -47,6 +46,7 @@ class AgentBase:
         self.peers: set[str] = set()
         self.expected: set[str] = set()
         """The other cameras of the scenario, whom round 0 waits for."""
+        self.start_timeout_s = start_timeout_s
         self.round = 0
         self.exit_code = 0
         self._next_msg_id = 0
@@ -130,10 +130,10 @@ class AgentBase:
 
     def team_assembled(self, since: float, now: float) -> bool:
         """Whether round 0 may begin: every expected camera is here, or those missing have been awaited
-        for START_TIMEOUT_S (since ``since``) and no launcher reports them as starting. A launcher
+        for ``start_timeout_s`` (since ``since``) and no launcher reports them as starting. A launcher
         starting 64 agents on 2 cores may take minutes; a camera someone forgot to start never comes."""
         missing = self.expected - self.peers
-        return not missing or (now - since > START_TIMEOUT_S and not missing & self.starting.names())
+        return not missing or (now - since > self.start_timeout_s and not missing & self.starting.names())
 
     def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
         """Send ``content``; replies pass the round of the message they answer, so that a trace does not

@@ -35,7 +35,7 @@ from scene.signature import Signature
 from casebase.store import Case, CaseBase
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.action_history import ActionHistory
-from agents.base import EXIT_ROUTER_LOST, START_TIMEOUT_S, AgentBase
+from agents.base import EXIT_ROUTER_LOST, AgentBase
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
@@ -74,7 +74,8 @@ class CameraAgent(AgentBase):
         # message faults come from their own stream of the seed: injecting them leaves alpha and seniority as they are
         super().__init__(camera.id, session_id, connect, negotiation.liveness_timeout_s, sensor=sensor,
                          config_file=config_file, faults=LinkFaults.from_scenario(scenario.spec.faults),
-                         fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]))
+                         fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]),
+                         start_timeout_s=negotiation.start_timeout_s)
         self.scenario, self.camera, self.spec = scenario, camera, scenario.utility
         self.expected = set(ids) - {camera.id}
         self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
@@ -100,7 +101,7 @@ class CameraAgent(AgentBase):
         self.joining = join
         """Started by hand into a running session: waits for the others' intentions, then takes their round."""
         self.welcomes: dict[str, Envelope] = {}
-        self.join_wait_s = START_TIMEOUT_S
+        self.join_wait_s = negotiation.start_timeout_s
         """How long a joiner waits for every peer's welcome before it starts from those it has."""
         self.started: float | None = None
         """When this agent's negotiation began (monotonic seconds; kept across a rejoin)."""

@@ -136,6 +136,8 @@ class NegotiationSpec(_Strict):
     max_rounds: Annotated[int, Field(ge=1)] = 200
     timeout_s: Positive = 60.0
     liveness_timeout_s: Positive = 2.0
+    start_timeout_s: Positive = 30.0
+    """How long round 0 waits for a camera that no launcher reports as starting (one started by hand)."""
 
 
 class _AgentFault(_Strict):

@@ -174,3 +174,16 @@ def test_an_agent_paused_longer_than_the_lease_is_taken_back(tmp_path, shared_bu
     assert code == 0 and result["converged"], result["invariants"]
     assert result["invariants"] == {"ok": True, "violations": []}
     assert all(a["status"] == "final" for a in result["agents"])
+
+
+def test_round_0_waits_for_cameras_the_launcher_is_still_starting(tmp_path, shared_bus):
+    """Start barrier: cam-3 is spawned 4 s after the others, far past start_timeout_s (1 s); as the
+    launcher reports it starting, round 0 waits for it, and the run is the undelayed one."""
+    scenario = _scenario_with(tmp_path, "multi_target_3cams", [], start_timeout_s=1.0)
+    assert run(scenario, mode="coverage", out=str(tmp_path / "late"), connect=shared_bus,
+               start_delays={"cam-3": 4.0}) == 0
+    assert run(scenario, mode="coverage", out=str(tmp_path / "prompt"), connect=shared_bus) == 0
+    late = [json.loads(line) for line in (tmp_path / "late" / "trace.jsonl").read_text().splitlines()]
+    assert {m["sender"] for m in late if m["type"] == "FVL" and m["round"] == 0} == {"cam-1", "cam-2", "cam-3"}
+    assert "JOINED" not in "".join(p.read_text() for p in (tmp_path / "late" / "logs").glob("cam-*.log"))
+    assert _placement(tmp_path / "late") == _placement(tmp_path / "prompt")
