@@ -16,7 +16,7 @@ from launch.run import run
 from launch.process import ChildProcess, vantage_command
 from conftest import HEAVY, ROOT
 from protocol import keys
-from protocol.transport import client_config, free_endpoint
+from protocol.transport import client_config, free_endpoint, lease_for
 from planning.instance import instance_of
 from planning.optimum import solve_coverage
 from scene.problem import build_problem
@@ -76,7 +76,8 @@ def _agent_pid(launcher: ChildProcess, camera_id: str) -> int:
 def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=LIVENESS_S)
     endpoint = free_endpoint()
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint, "--lease-s", str(LIVENESS_S)), "bus")
+    # the lease a run's own router gets: cam-2, held below, keeps its token until the router is gone
+    bus = ChildProcess(vantage_command("bus", "--listen", endpoint, "--lease-s", str(lease_for(LIVENESS_S))), "bus")
     launcher_process = None
     try:
         bus.wait_ready(30)
