@@ -32,12 +32,15 @@ from protocol.transport import exit_on_sigterm  # noqa: E402
 
 
 def agent_imports() -> tuple[float, float]:
-    """(CPU seconds, peak RSS MiB) of a fresh interpreter importing what an agent process imports."""
-    code = ("import resource, time, launcher, agents.camera_agent, agents.search_agent, zenoh; "
-            "u = resource.getrusage(resource.RUSAGE_SELF); print(u.ru_utime + u.ru_stime, u.ru_maxrss)")
+    """(CPU seconds, peak RSS MiB) of a fresh interpreter importing what a camera agent process imports
+    (a search agent still imports the ray caster for its solid-cube occluder)."""
+    # VmHWM, not ru_maxrss: that one carries the forking parent's peak across exec
+    code = ("import resource, launcher, agents.camera_agent, zenoh; u = resource.getrusage(resource.RUSAGE_SELF); "
+            "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]; "
+            "print(u.ru_utime + u.ru_stime, hwm)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
-    cpu, rss_kib = done.stdout.split()
-    return float(cpu), float(rss_kib) / 1024
+    cpu, hwm_kib = done.stdout.split()
+    return float(cpu), float(hwm_kib) / 1024
 
 
 class AgentMemory:
