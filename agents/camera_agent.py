@@ -101,11 +101,11 @@ class CameraAgent(AgentBase):
         self.joining = join
         """Started by hand into a running session: waits for the others' intentions, then takes their round."""
         self.welcomes: dict[str, Envelope] = {}
+        """peer -> the intention it sent this late joiner, stamped with the peer's round."""
         self.join_wait_s = negotiation.start_timeout_s
         """How long a joiner waits for every peer's welcome before it starts from those it has."""
         self.started: float | None = None
         """When this agent's negotiation began (monotonic seconds; kept across a rejoin)."""
-        """peer -> the intention it sent this late joiner, stamped with the peer's round."""
         self.pair_moves = 0
         self.lost: set[str] = set()
         self.team_round = -1

@@ -208,9 +208,9 @@ class Session:
     def stop(self) -> None:
         # agents first: they leave while the router and scene server still answer; without a router
         # nothing is left to close cleanly
-        agents = [p for p in reversed(self.processes) if p not in self.servers and p.name != "bus"]
-        stop_all(agents, 0.5 if self.router_lost else 5.0)
-        stop_all([p for p in reversed(self.processes) if p not in agents], 0.5 if self.router_lost else 5.0)
+        timeout_s = 0.5 if self.router_lost else 5.0
+        stop_all(list(self.agents.values()), timeout_s)
+        stop_all([p for p in reversed(self.processes) if p not in self.agents.values()], timeout_s)
 
 
 def output_logs(out: str) -> Path:

@@ -56,10 +56,13 @@ def _engine_fingerprint() -> bytes:
 
 
 def table_key(parts: list) -> str:
-    """SHA-256 hex of ``parts`` (arrays by dtype, shape and bytes; anything else by repr) and the engine."""
+    """SHA-256 hex of ``parts`` (arrays by dtype, shape and bytes; bytes as they are; anything else by
+    repr) and the engine."""
     digest = hashlib.sha256(_engine_fingerprint())
     for part in parts:
-        if isinstance(part, np.ndarray):
+        if isinstance(part, bytes):
+            digest.update(part)  # its repr would be a copy four times the size
+        elif isinstance(part, np.ndarray):
             array = np.ascontiguousarray(part)
             digest.update(f"{array.dtype.str}{array.shape}".encode() + array.tobytes())
         else:
