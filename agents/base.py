@@ -216,14 +216,18 @@ class AgentBase:
                 self._lose(event.agent_id, "liveliness token vanished")
 
     def _retransmit_if_stalled(self, now: float) -> None:
-        """A round that does not end may wait for a message a peer lost: send the recent ones again,
-        after retransmit_s, then twice as long each time (up to the liveness timeout), so that many slow
-        agents do not flood the bus with copies."""
+        """A round that does not end may wait for a peer that lost a message of mine (it is a round
+        behind because of it): send the recent ones again to each peer I wait for, after retransmit_s,
+        then twice as long each time (up to the liveness timeout). Copies go only to those peers, so that
+        64 slow agents do not flood each other. What a peer sent and I lost comes back with its answer to
+        my PING."""
         round_, since, wait = self._progress
         if round_ != self.round:
             self._progress = (self.round, now, self.retransmit_s)
         elif now - since > wait:
-            self.bus.resend_recent()
+            for peer in sorted(self.peers):
+                if self.expects_from(peer):
+                    self.bus.resend_recent(to=peer)
             self._progress = (self.round, now, min(2 * wait, self.liveness.timeout_s))
 
     def _receive(self, envelope: Envelope, now: float) -> None:
@@ -237,10 +241,12 @@ class AgentBase:
         self.on_message(envelope)
 
     def _answer_pings(self) -> None:
-        """ACK every PING from a peer (or an expected one) as it arrives, until ``None`` is queued."""
+        """ACK every PING from a peer (or an expected one) as it arrives, until ``None`` is queued, and
+        send the pinger again what I sent it lately: it waits for something of mine, which may be lost."""
         while (ping := self._pings.get()) is not None:
             if ping.receiver == self.agent_id and (ping.sender in self.peers or self.accepts_sender(ping.sender)):
                 self.send(ping.sender, ACK(in_reply_to=ping.msg_id), ping.round)
+                self.bus.resend_recent(to=ping.sender)
 
     def _lose(self, peer: str, reason: str) -> None:
         self.peers.discard(peer)

@@ -263,7 +263,9 @@ class CameraAgent(AgentBase):
 
     def expects_from(self, peer: str) -> bool:
         """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
-        current round, or whose ACK of my final position, has not arrived."""
+        current round, seniority number, or ACK of my final position, has not arrived."""
+        if self.rnr_id is not None and peer not in self.rnd_from and self.phase in ("negotiating", "finishing"):
+            return True
         if self.phase == "negotiating":
             arrived = any(e.sender == peer and e.round == self.round and e.type in STATUS_TYPES for e in self.buffer)
             return not arrived and not self.model.peer(peer).terminated

@@ -18,7 +18,7 @@ import zenoh
 from protocol import keys
 from protocol.codec import Decoder, encode
 from protocol.faults import FaultyLink, LinkFaults
-from protocol.messages import Envelope
+from protocol.messages import BROADCAST, Envelope
 from protocol.transport import exit_on_sigterm, zenoh_config
 
 READY = "READY"
@@ -41,8 +41,8 @@ class MessageBus:
 
     Received messages wait in :attr:`inbox` (a thread-safe queue) so that the
     agent's own thread, never a Zenoh callback thread, acts on them. What was
-    sent in recent rounds is kept, so that it can be sent again when a peer
-    may have missed it (receivers drop what they already have). PINGs are also
+    sent in recent rounds is kept, so that it can be sent again, to one peer
+    that may have missed it (receivers drop what they already have). PINGs are also
     handed to ``on_ping`` as they arrive, so that an agent busy computing still
     proves itself alive; ``send`` may be called from several threads.
     """
@@ -58,17 +58,19 @@ class MessageBus:
         self.resent = 0
         self._faults = FaultyLink(self._put, faults, rng or np.random.default_rng()) if faults and faults.any else None
         self._recent: list[tuple[int, str, bytes]] = []
-        """(sender's round when sent, key, payload) of the last KEEP_ROUNDS rounds."""
+        """(sender's round when sent, receiver, payload) of the last KEEP_ROUNDS rounds."""
         self.on_ping = on_ping
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
-        # one subscriber for the whole session: two (inbox and broadcasts) would deliver on separate threads
-        self._mine = (keys.inbox(session_id, agent_id)[:-1], keys.broadcasts(session_id)[:-1])
-        self._subscribers = [session.declare_subscriber(keys.all_messages(session_id), self._on_sample)]
+        # The router delivers only what is addressed to this agent or to all: with one subscriber to
+        # every message, each of 64 agents took in the ~8,000 FP answers the others exchange. The two
+        # subscribers call back on two threads, so a peer's unicast and its next broadcast may arrive
+        # swapped: nothing depends on their order (statuses are applied by round, answers by the FP
+        # they answer, seniority numbers never change).
+        self._subscribers = [session.declare_subscriber(expression, self._on_sample)
+                             for expression in (keys.inbox(session_id, agent_id), keys.broadcasts(session_id))]
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        if not str(sample.key_expr).startswith(self._mine):
-            return  # another agent's unicast
         with self._lock:
             envelope = self.decoder.decode(sample.payload.to_bytes())
         if envelope is not None and envelope.sender != self.agent_id:
@@ -78,20 +80,22 @@ class MessageBus:
 
     def send(self, envelope: Envelope, epoch: int = 0) -> None:
         """Publish ``envelope``; ``epoch`` is the sender's round now (replies may carry an older one)."""
-        key = keys.message(self.session_id, envelope.receiver, envelope.sender)
         payload = encode(envelope)
         with self._send_lock:
             self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
-            self._recent.append((epoch, key, payload))
-            self._publish(key, payload)
+            self._recent.append((epoch, envelope.receiver, payload))
+            self._publish(keys.message(self.session_id, envelope.receiver, self.agent_id), payload)
             self.sent += 1
 
-    def resend_recent(self) -> None:
-        """Publish again everything sent in the last KEEP_ROUNDS rounds."""
+    def resend_recent(self, to: str = BROADCAST) -> None:
+        """Publish again what was sent in the last KEEP_ROUNDS rounds: to one peer, what was sent to it
+        or to all (a copy only it receives); to all, the broadcasts."""
         with self._send_lock:
-            for _, key, payload in self._recent:
-                self._publish(key, payload)
-                self.resent += 1
+            key = keys.message(self.session_id, to, self.agent_id)
+            for _, receiver, payload in self._recent:
+                if receiver in (BROADCAST, to):
+                    self._publish(key, payload)
+                    self.resent += 1
 
     def _publish(self, key: str, payload: bytes) -> None:
         if self._faults is not None:
