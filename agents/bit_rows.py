@@ -11,6 +11,7 @@ and message counts do not move.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -22,29 +23,41 @@ CHUNK_ROWS = 4096
 
 @dataclass(frozen=True)
 class BitRows:
-    """packed : (A, ceil(N / 8)) uint8 rows of ``np.packbits``; width : N; column_offsets : (N + 1,)
-    int64 into ``column_rows``; column_rows : (nnz,) int32, for each bit the rows having it, increasing."""
+    """packed : (A, ceil(N / 8)) uint8 rows of ``np.packbits``; width : N."""
 
     packed: PackedBits
     width: int
-    column_offsets: IntArray
-    column_rows: IntArray
 
     @classmethod
     def from_packed(cls, packed: PackedBits, width: int) -> "BitRows":
-        packed = np.ascontiguousarray(packed)
-        counts = np.zeros(width, dtype=np.int64)
-        for dense in _chunks(packed, width):
+        return cls(np.ascontiguousarray(packed), width)
+
+    @cached_property
+    def column_offsets(self) -> IntArray:
+        """(N + 1,) int64 into :attr:`column_rows`."""
+        return self._column_index[0]
+
+    @cached_property
+    def column_rows(self) -> IntArray:
+        """(nnz,) int32, for each bit the rows having it, increasing."""
+        return self._column_index[1]
+
+    @cached_property
+    def _column_index(self) -> tuple[IntArray, IntArray]:
+        """Built at the first sum, not before: rows that are only read (the visible vertices an agent
+        reports, in coverage mode) never cost an index."""
+        counts = np.zeros(self.width, dtype=np.int64)
+        for dense in _chunks(self.packed, self.width):
             counts += dense.sum(axis=0)
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         rows = np.empty(int(offsets[-1]), dtype=np.int32)
         filled = offsets[:-1].copy()
-        for start, dense in zip(range(0, len(packed), CHUNK_ROWS), _chunks(packed, width)):
+        for start, dense in zip(range(0, len(self.packed), CHUNK_ROWS), _chunks(self.packed, self.width)):
             columns, chunk_rows = np.nonzero(dense.T)  # by column, then row: rows stay increasing
-            first = np.searchsorted(columns, np.arange(width))
+            first = np.searchsorted(columns, np.arange(self.width))
             rows[filled[columns] + np.arange(len(columns)) - first[columns]] = chunk_rows + start
-            filled += np.bincount(columns, minlength=width)
-        return cls(packed, width, offsets, rows)
+            filled += np.bincount(columns, minlength=self.width)
+        return offsets, rows
 
     @classmethod
     def from_dense(cls, dense: BoolArray) -> "BitRows":

@@ -13,6 +13,9 @@ from scene.target_set import TargetSet
 from scene.types import FloatArray, IntArray
 from scene.utility import local_utility
 
+FETCHED = ("visible", "inspected", "counts")
+"""What an agent takes of its feature table: the bits it tells the others and sums, and the counts of eq 4.3."""
+
 
 @dataclass(frozen=True)
 class KnowledgeBase:
@@ -31,21 +34,28 @@ class KnowledgeBase:
 
     @classmethod
     def from_table(cls, targets: TargetSet, table: FeatureTable, beta: tuple[float, ...]) -> "KnowledgeBase":
-        n_targets, n_actions = table.n_targets, table.n_candidates * table.n_targets
+        return cls.from_arrays(targets, {name: getattr(table, name) for name in ("positions", *FETCHED)}, beta)
+
+    @classmethod
+    def from_arrays(cls, targets: TargetSet, arrays: dict[str, np.ndarray], beta: tuple[float, ...]) -> "KnowledgeBase":
+        """From ``positions`` and the :data:`FETCHED` arrays of a feature table (scene/feature_table.py)."""
+        counts = arrays["counts"]
+        n_candidates, n_targets = counts.shape[:2]
+        n_actions = n_candidates * n_targets
         return cls(
             targets=targets,
-            positions=np.repeat(table.positions, n_targets, axis=0),
-            target=np.tile(np.arange(n_targets), table.n_candidates),
-            mu=local_utility(table.counts.reshape(-1, 5), targets, beta),
-            visible=BitRows.from_packed(table.visible.reshape(n_actions, -1), table.n_vertices),
-            inspected=BitRows.from_packed(table.inspected.reshape(n_actions, -1), table.n_faces),
+            positions=np.repeat(arrays["positions"], n_targets, axis=0),
+            target=np.tile(np.arange(n_targets), n_candidates),
+            mu=local_utility(counts.reshape(-1, 5), targets, beta),
+            visible=BitRows.from_packed(arrays["visible"].reshape(n_actions, -1), targets.n_vertices),
+            inspected=BitRows.from_packed(arrays["inspected"].reshape(n_actions, -1), targets.n_faces),
         )
 
     @classmethod
     def fetch(cls, client: SceneClient, entry: int, beta: tuple[float, ...]) -> "KnowledgeBase":
         targets = client.targets()
         candidates = client.candidates(entry)
-        return cls.from_table(targets, client.features(entry, len(candidates)), beta)
+        return cls.from_arrays(targets, client.feature_arrays(entry, len(candidates), FETCHED), beta)
 
     @property
     def n_actions(self) -> int:

@@ -54,6 +54,9 @@ def zenoh_config(
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("transport/link/tx/lease", json.dumps(int(lease_s * 1000)))
     config.insert_json5("transport/link/tx/keep_alive", "4")
+    # No shared memory: every process mapped the 16 MB pool of each other one (64 agents: 1 GB of RSS
+    # apiece) and left its segment in /dev/shm when killed; messages here are small and TCP on loopback is ample.
+    config.insert_json5("transport/shared_memory/enabled", "false")
     return config
 
 

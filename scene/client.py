@@ -7,7 +7,7 @@ import numpy as np
 import zenoh
 
 from protocol import keys
-from scene.feature_table import FeatureTable
+from scene.feature_table import ARRAY_NAMES, FeatureTable
 from scene.target_set import TargetSet
 from scene.npz import npz_arrays
 from scene.signature import Signature
@@ -46,10 +46,23 @@ class SceneClient:
         return npz_arrays(self.ask("candidates", {"entry": entry}))["positions"]
 
     def features(self, entry: int, n_candidates: int) -> FeatureTable:
-        """The whole feature table of a camera entry, fetched in batches of candidates."""
-        parts = [FeatureTable.from_bytes(self.ask("features", {"entry": entry, "candidates": list(range(start, min(start + BATCH, n_candidates)))}))
-                 for start in range(0, n_candidates, BATCH)]
-        return concatenate_tables(parts)
+        """The whole feature table of a camera entry."""
+        targets = self.targets()
+        return FeatureTable(look_at=targets.centroids, n_vertices=targets.n_vertices, n_edges=targets.n_edges,
+                            n_faces=targets.n_faces, **self.feature_arrays(entry, n_candidates, ARRAY_NAMES))
+
+    def feature_arrays(self, entry: int, n_candidates: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """``positions`` and the arrays ``names`` of an entry's feature table (:data:`ARRAY_NAMES`),
+        fetched in batches of candidates into arrays allocated once: no second copy of a table is held."""
+        arrays: dict[str, np.ndarray] = {}
+        for start in range(0, n_candidates, BATCH):
+            stop = min(start + BATCH, n_candidates)
+            request = {"entry": entry, "candidates": list(range(start, stop)), "fields": list(names)}
+            for name, values in npz_arrays(self.ask("features", request)).items():
+                if name not in arrays:
+                    arrays[name] = np.empty((n_candidates, *values.shape[1:]), dtype=values.dtype)
+                arrays[name][start:stop] = values
+        return arrays
 
     def signature(self) -> Signature:
         """The scene's signature (thesis 4.9), for recalling cases."""
@@ -59,10 +72,3 @@ class SceneClient:
         answer = json.loads(self.ask("collision", {"positions": np.asarray(positions).tolist(), "body_radius": body_radius}))
         return answer["feasible"]
 
-
-def concatenate_tables(parts: list[FeatureTable]) -> FeatureTable:
-    first = parts[0]
-    stacked = {name: np.concatenate([getattr(part, name) for part in parts])
-               for name in ("positions", "in_view", "visible", "in_focus", "resolved", "oriented", "inspected", "counts")}
-    return FeatureTable(look_at=first.look_at, n_vertices=first.n_vertices, n_edges=first.n_edges,
-                        n_faces=first.n_faces, **stacked)

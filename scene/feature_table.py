@@ -7,7 +7,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from scene.npz import dataclass_to_npz, npz_fields
+from scene.npz import arrays_to_npz, dataclass_to_npz, npz_fields
 from scene.types import BoolArray, FloatArray, PackedBits
 from scene.utility import points
 
@@ -15,6 +15,8 @@ COUNT_NAMES = ("VIS", "FOV", "DOF", "RES", "FOR")
 """Columns of :attr:`FeatureTable.counts`: V_vis, V_fov, V_dof, E_res, F_or (eq 4.3)."""
 
 PACKED_NAMES = ("in_view", "visible", "in_focus", "resolved", "oriented", "inspected")
+ARRAY_NAMES = PACKED_NAMES + ("counts",)
+"""The per-candidate arrays a reader may ask the scene server for, one by one."""
 
 
 @dataclass(frozen=True)
@@ -75,8 +77,11 @@ class FeatureTable:
             values[name] = values[name][rows]
         return FeatureTable(**values)
 
-    def to_bytes(self) -> bytes:
-        return dataclass_to_npz(self)
+    def to_bytes(self, names: tuple[str, ...] | None = None) -> bytes:
+        """npz of the whole table, or of ``positions`` and the arrays ``names`` only (what a reader needs)."""
+        if names is None:
+            return dataclass_to_npz(self)
+        return arrays_to_npz(**{name: getattr(self, name) for name in ("positions", *names)})
 
     @classmethod
     def from_bytes(cls, payload: bytes) -> "FeatureTable":

@@ -6,8 +6,9 @@ under ``vantage/<session>/scene/``:
 - ``targets``: the target set (npz of :class:`~scene.model.TargetSet`).
 - ``candidates``: JSON ``{"entry": e}`` -> npz ``positions`` of that entry's candidates.
 - ``features``: JSON ``{"entry": e, "candidates": [ids]}`` or ``{"entry": e, "positions": [[x, y, z]]}``
-  -> npz of a :class:`~scene.features.FeatureTable` (per vertex in view / visible / in focus, per
-  edge resolved, per facet oriented / inspected, counts for the utilities).
+  -> npz of a :class:`~scene.feature_table.FeatureTable` (per vertex in view / visible / in focus, per
+  edge resolved, per facet oriented / inspected, counts for the utilities); with ``"fields": [names]``
+  only ``positions`` and those arrays.
 - ``focus``: JSON ``{"entry": e, "camera": [x, y, z], "look_at": [x, y, z], "points": [[x, y, z]]}``
   -> JSON depths and in-focus flags.
 - ``collision``: JSON ``{"positions": [[x, y, z]], "body_radius": r}`` -> JSON feasible flags (python-fcl).
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import json
 import time
+from typing import Literal
 
 import numpy as np
 import zenoh
@@ -28,6 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from protocol import keys
 from protocol.transport import client_config, exit_on_sigterm, lease_for
 from scene.candidates import feasible_mask
+from scene.feature_table import ARRAY_NAMES
 from scene.npz import arrays_to_npz
 from scene.problem import Problem, build_problem
 from scene.queries import RequestError, serve
@@ -49,6 +52,8 @@ class FeaturesRequest(_Request):
     entry: int = 0
     candidates: list[int] | None = Field(default=None, max_length=MAX_BATCH)
     positions: list[Point3] | None = Field(default=None, max_length=MAX_BATCH)
+    fields: list[Literal[ARRAY_NAMES]] | None = None
+    """Only these arrays (and ``positions``): an agent holds two of the six bit arrays."""
 
 
 class FocusRequest(_Request):
@@ -88,12 +93,13 @@ class SceneService:
         model = self._model(request.entry)
         if (request.candidates is None) == (request.positions is None):
             raise RequestError("bad_request", "give exactly one of candidates or positions")
+        names = None if request.fields is None else tuple(request.fields)
         if request.positions is not None:
-            return self.problem.features_at(model, np.asarray(request.positions, dtype=np.float64)).to_bytes()
+            return self.problem.features_at(model, np.asarray(request.positions, dtype=np.float64)).to_bytes(names)
         ids = np.asarray(request.candidates, dtype=np.int64)
         if len(ids) and (ids.min() < 0 or ids.max() >= len(model.candidates)):
             raise RequestError("bad_request", f"candidate ids must lie in [0, {len(model.candidates)})")
-        return self.problem.features(request.entry).subset(ids).to_bytes()
+        return self.problem.features(request.entry).subset(ids).to_bytes(names)
 
     def focus(self, payload: bytes) -> bytes:
         request = FocusRequest.model_validate_json(payload)

@@ -50,6 +50,14 @@ def test_answers_equal_the_engine(scene_client, local_problem):
         np.testing.assert_array_equal(getattr(table, name), getattr(local, name), err_msg=name)
 
 
+def test_an_agent_gets_only_the_arrays_it_holds(scene_client, local_problem):
+    local = local_problem.features(0)
+    arrays = scene_client.feature_arrays(0, local.n_candidates, ("inspected", "counts"))
+    assert set(arrays) == {"positions", "inspected", "counts"}
+    for name, values in arrays.items():
+        np.testing.assert_array_equal(values, getattr(local, name), err_msg=name)
+
+
 def test_collision_and_focus(scene_client, local_problem):
     inside = local_problem.scene.targets.centroids[0].tolist()
     assert scene_client.feasible([inside, [0.0, 0.0, 2.0]], 0.05) == [False, True]
@@ -64,6 +72,7 @@ def test_collision_and_focus(scene_client, local_problem):
     ("features", {"entry": 7, "candidates": [0]}, "bad_request"),
     ("features", {"entry": 0, "candidates": [10**9]}, "bad_request"),
     ("features", {"entry": 0}, "bad_request"),
+    ("features", {"entry": 0, "candidates": [0], "fields": ["mesh"]}, "bad_request"),
     ("collision", {"positions": "nowhere"}, "bad_request"),
     ("focus", {"camera": [0, 0, 0], "look_at": [0, 0, 0], "points": []}, "bad_request"),
 ])
