@@ -16,6 +16,7 @@ import os
 import queue
 import threading
 import time
+from collections import deque
 
 import numpy as np
 import zenoh
@@ -27,10 +28,14 @@ from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
 from protocol.transport import RouterWatch, client_config, exit_on_sigterm, lease_for
 from registry.registry import PresenceWatcher, Registration, StartingWatcher, new_record
 
-TICK_S = 0.02
+TICK_S = 0.1
+"""The longest wait for a message before the timers are looked at (a message ends the wait at once). At
+0.02 s an idle agent cost 19 ms of CPU a second in wake-ups alone: 64 of them kept both cores busy."""
 LEAVE_GRACE_S = 0.2
 TERM_COPIES = 3
 EXIT_ROUTER_LOST = 4
+ROUND_WINDOW = 9
+"""Rounds whose median length sets when a round is late."""
 
 
 class AgentBase:
@@ -63,6 +68,9 @@ class AgentBase:
         self.retransmit_s = liveness_timeout_s / 4
         self._progress = (0, 0.0, self.retransmit_s)
         """(round, when it or the last resend began, wait before the next resend)."""
+        self._round_began = 0.0
+        self._round_times: deque[float] = deque(maxlen=ROUND_WINDOW)
+        """How long the last rounds took, seconds: a round is late only by that measure."""
 
     # ---- hooks ---------------------------------------------------------------------------
     def on_start(self) -> None: ...
@@ -84,9 +92,10 @@ class AgentBase:
         """Messages dropped so far, by reason."""
         return self.bus.decoder.counters() | {"unknown_sender": self.unknown_senders}
 
-    def expects_from(self, peer: str) -> bool:
-        """Whether silence from ``peer`` is suspicious now (it is PINGed only then)."""
-        return True
+    def awaited(self) -> set[str]:
+        """The peers whose silence is suspicious now (only they are PINGed): those this agent waits for.
+        Asked once a tick."""
+        return set(self.peers)
 
     # ---- fixed lifecycle -------------------------------------------------------------------
     def start(self) -> int:
@@ -174,10 +183,10 @@ class AgentBase:
             pass
         self._presence_events(presence, now)
         now = time.monotonic()
-        for peer in self.peers:
-            if not self.expects_from(peer):
-                self.liveness.quiet_is_normal(peer, now)  # the clock starts when something is awaited
-        self._retransmit_if_stalled(now)
+        awaited = self.awaited()
+        for peer in self.peers - awaited:
+            self.liveness.quiet_is_normal(peer, now)  # the clock starts when something is awaited
+        self._retransmit_if_stalled(now, awaited)
         for peer in self.liveness.due(now) if self.router.connected() else []:
             if peer in self.peers:
                 self.send(peer, PING())
@@ -215,20 +224,24 @@ class AgentBase:
             elif not event.joined and event.agent_id in self.peers:
                 self._lose(event.agent_id, "liveliness token vanished")
 
-    def _retransmit_if_stalled(self, now: float) -> None:
+    def _retransmit_if_stalled(self, now: float, awaited: set[str]) -> None:
         """A round that does not end may wait for a peer that lost a message of mine (it is a round
-        behind because of it): send the recent ones again to each peer I wait for, after retransmit_s,
-        then twice as long each time (up to the liveness timeout). Copies go only to those peers, so that
-        64 slow agents do not flood each other. What a peer sent and I lost comes back with its answer to
-        my PING."""
+        behind because of it): send the recent ones again to each peer I wait for, once the round has
+        taken twice as long as rounds usually do here (at least retransmit_s), then after twice as long
+        each time. Copies go only to those peers, and only when the round is late by this team's own pace:
+        64 agents on 2 cores take seconds a round, and copies every half second were most of the traffic.
+        What a peer sent and I lost comes back with its answer to my PING."""
         round_, since, wait = self._progress
         if round_ != self.round:
-            self._progress = (self.round, now, self.retransmit_s)
+            if self._round_began:
+                self._round_times.append(now - self._round_began)
+            self._round_began = now
+            usual = sorted(self._round_times)[len(self._round_times) // 2] if self._round_times else 0.0
+            self._progress = (self.round, now, max(self.retransmit_s, 2 * usual))
         elif now - since > wait:
-            for peer in sorted(self.peers):
-                if self.expects_from(peer):
-                    self.bus.resend_recent(to=peer)
-            self._progress = (self.round, now, min(2 * wait, self.liveness.timeout_s))
+            for peer in sorted(awaited & self.peers):
+                self.bus.resend_recent(to=peer)
+            self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
 
     def _receive(self, envelope: Envelope, now: float) -> None:
         if envelope.receiver not in (BROADCAST, self.agent_id):

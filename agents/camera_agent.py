@@ -261,17 +261,19 @@ class CameraAgent(AgentBase):
     def accepts_sender(self, sender: str) -> bool:
         return sender in self.expected  # a peer whose token has not reached us yet
 
-    def expects_from(self, peer: str) -> bool:
+    def awaited(self) -> set[str]:
         """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
         current round, seniority number, or ACK of my final position, has not arrived."""
-        if self.rnr_id is not None and peer not in self.rnd_from and self.phase in ("negotiating", "finishing"):
-            return True
+        awaited = set()
+        if self.rnr_id is not None and self.phase in ("negotiating", "finishing"):
+            awaited |= self.peers - self.rnd_from
         if self.phase == "negotiating":
-            arrived = any(e.sender == peer and e.round == self.round and e.type in STATUS_TYPES for e in self.buffer)
-            return not arrived and not self.model.peer(peer).terminated
-        if self.phase == "finishing":
-            return self.answers.get((peer, self._position_key())) != "ACK"
-        return False
+            arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
+            awaited |= {p for p in self.peers - arrived if not self.model.peer(p).terminated}
+        elif self.phase == "finishing":
+            key = self._position_key()
+            awaited |= {p for p in self.peers if self.answers.get((p, key)) != "ACK"}
+        return awaited
 
     def on_router_lost(self) -> None:
         self._finish(EXIT_ROUTER_LOST)  # the best arrangement so far, for the launcher to write

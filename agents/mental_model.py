@@ -41,7 +41,10 @@ class MentalModel:
     peers: dict[str, PeerState] = field(default_factory=dict)
 
     def peer(self, agent_id: str) -> PeerState:
-        return self.peers.setdefault(agent_id, PeerState())
+        known = self.peers.get(agent_id)
+        if known is None:  # not setdefault: a new PeerState per call, thousands a round with 64 agents
+            known = self.peers[agent_id] = PeerState()
+        return known
 
     def drop(self, agent_id: str) -> None:
         self.peers.pop(agent_id, None)

@@ -97,9 +97,9 @@ class SearchAgent(AgentBase):
     def dropped(self) -> dict[str, int]:
         return super().dropped() | {"invalid": self.invalid}
 
-    def expects_from(self, peer: str) -> bool:
+    def awaited(self) -> set[str]:
         """Silence is suspicious only from an agent this one waits for."""
-        return self.phase == "searching" and peer in self._blockers()
+        return set(self._blockers()) if self.phase == "searching" else set()
 
     def on_tick(self, now: float) -> None:
         if self.phase == "waiting" and self.team_assembled(self.waiting_since, now):
