@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import queue
+import signal
 import threading
 import time
 from collections import deque
@@ -25,7 +26,7 @@ from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
-from protocol.transport import RouterWatch, client_config, exit_on_sigterm, lease_for
+from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for
 from registry.registry import PresenceWatcher, Registration, StartingWatcher, new_record
 
 TICK_S = 0.1
@@ -60,6 +61,7 @@ class AgentBase:
         self.bus: MessageBus | None = None
         self.faults, self.fault_rng = faults, fault_rng
         self._pings: queue.Queue[Envelope | None] = queue.Queue()
+        self._router_gone = threading.Event()
         self._send_lock = threading.Lock()
         self._presence: list = []
         """Join and leave events not acted on yet, in arrival order."""
@@ -81,7 +83,7 @@ class AgentBase:
     def on_stop(self) -> None: ...
 
     def on_router_lost(self) -> None:
-        """The router has been gone for a liveness timeout: nothing can be negotiated any more."""
+        """The router has been gone for a lease, or the launcher says it is: nothing can be negotiated any more."""
         self.stop(EXIT_ROUTER_LOST)
 
     def accepts_sender(self, sender: str) -> bool:
@@ -107,7 +109,10 @@ class AgentBase:
                                   on_ping=self._pings.put)
             responder = threading.Thread(target=self._answer_pings, name=f"{self.agent_id}-pings", daemon=True)
             responder.start()
-            self.router = RouterWatch(session, self.liveness.timeout_s)
+            # a lease without a router, not a liveness timeout: a cut link comes back (the launcher, which
+            # watches its router, says at once when it is gone)
+            self.router = RouterWatch(session, self.lease_s)
+            signal.signal(ROUTER_GONE, lambda *_: self._router_gone.set())
             presence = PresenceWatcher(session, self.session_id)
             self.starting = StartingWatcher(session, self.session_id)
             registration = None
@@ -168,7 +173,7 @@ class AgentBase:
     # ---- the loop --------------------------------------------------------------------------
     def _step(self, presence: PresenceWatcher) -> None:
         now = time.monotonic()
-        if self.router.lost(now):
+        if self._router_gone.is_set() or self.router.lost(now):
             # stdout, like READY and FINAL: the launcher reads it and says it once for everyone
             print(f"ROUTER-LOST agent {self.agent_id}: no router at {self.connect}", flush=True)
             self.on_router_lost()

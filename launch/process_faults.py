@@ -1,5 +1,6 @@
-"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process, or a pause of it
-(SIGSTOP, then SIGCONT), at a round or after some seconds, and a restart of the scene server at a round. Message faults are the agents' own
+"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process, a pause of it
+(SIGSTOP, then SIGCONT) or a cut of its link to the router (launch/relay.py), at a round or after some
+seconds, and a restart of the scene server at a round. Message faults are the agents' own
 (:mod:`protocol.faults`)."""
 from __future__ import annotations
 
@@ -9,18 +10,22 @@ import time
 from collections.abc import Callable
 
 from launch.process import ChildProcess
+from launch.relay import Relay
 
 
 class ProcessFaults:
-    """Fires each kill, pause or restart fault once, when its round or time has come; resumes each
-    paused agent when its pause is over."""
+    """Fires each kill, pause, partition or restart fault once, when its round or time has come;
+    resumes each paused agent, and restores each cut link, when its time is over."""
 
-    def __init__(self, faults: list, agents: dict[str, ChildProcess], restart_server: Callable[[], None]):
-        self.pending = [f for f in faults if f.kind in ("kill", "pause", "restart-scene-server")]
-        self.agents, self.restart_server = agents, restart_server
+    def __init__(self, faults: list, agents: dict[str, ChildProcess], restart_server: Callable[[], None],
+                 relays: dict[str, Relay] | None = None):
+        self.pending = [f for f in faults if f.kind in ("kill", "pause", "partition", "restart-scene-server")]
+        self.agents, self.restart_server, self.relays = agents, restart_server, relays or {}
         self.killed: list[str] = []
         self.paused: dict[str, float] = {}
         """agent -> when to resume it (monotonic seconds)."""
+        self.cut: dict[str, float] = {}
+        """agent -> when to restore its link (monotonic seconds)."""
 
     def fire(self, round_: int, elapsed_s: float) -> None:
         """``round_``: the highest round seen on the bus; ``elapsed_s``: since the negotiation began."""
@@ -34,6 +39,10 @@ class ProcessFaults:
                 self._kill(fault.agent)
             elif fault.kind == "pause":
                 self._pause(fault.agent, fault.seconds)
+            elif fault.kind == "partition":
+                print(f"vantage: fault: link of {fault.agent} cut for {fault.seconds:g} s", file=sys.stderr, flush=True)
+                self.relays[fault.agent].cut()
+                self.cut[fault.agent] = time.monotonic() + fault.seconds
             else:
                 print("vantage: fault: restarting the scene server", file=sys.stderr, flush=True)
                 self.restart_server()
@@ -56,6 +65,11 @@ class ProcessFaults:
         self.paused[agent_id] = time.monotonic() + seconds
 
     def _resume(self, now: float, everyone: bool = False) -> None:
+        for agent_id, until in list(self.cut.items()):
+            if everyone or now >= until:
+                del self.cut[agent_id]
+                print(f"vantage: fault: link of {agent_id} back", file=sys.stderr, flush=True)
+                self.relays[agent_id].restore()
         for agent_id, until in list(self.paused.items()):
             if everyone or now >= until:
                 del self.paused[agent_id]
@@ -64,7 +78,8 @@ class ProcessFaults:
                     self.agents[agent_id].signal(signal.SIGCONT)
 
     def close(self) -> None:
-        """Resume every agent still paused: a stopped process cannot be stopped cleanly."""
+        """Resume every agent still paused, restore every cut link: a stopped process, or one cut off,
+        cannot be stopped cleanly."""
         self._resume(time.monotonic(), everyone=True)
 
 

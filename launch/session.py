@@ -16,8 +16,9 @@ from launch.joiners import Joiners
 from launch.process import ChildProcess, stop_all, vantage_command
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
+from launch.relay import Relay
 from protocol import keys
-from protocol.transport import RouterWatch, client_config, free_endpoint, lease_for
+from protocol.transport import ROUTER_GONE, RouterWatch, client_config, free_endpoint, lease_for
 from scene.errors import InputError
 
 EXIT_OK, EXIT_UNCONVERGED, EXIT_INFRA = 0, 3, 4
@@ -97,6 +98,8 @@ class Session:
         self.processes: list[ChildProcess] = []
         self.agents: dict[str, ChildProcess] = {}
         self.servers: list[ChildProcess] = []
+        self.relays: dict[str, Relay] = {}
+        """agent -> the relay its link to the router goes through (partition faults)."""
         self.router_lost = False
         self.began = time.monotonic()
         self.started = self.began
@@ -137,8 +140,8 @@ class Session:
             for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
                 time.sleep(start_delays.get(camera.id, 0.0))
                 command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
-                                          self.connect, "--session", self.session_id, "--casebase", self.casebase,
-                                          *self.extra)
+                                          self._agent_endpoint(camera.id), "--session", self.session_id,
+                                          "--casebase", self.casebase, *self.extra)
                 self.agents[camera.id] = self._start(command, camera.id)
             for process in self.agents.values():
                 _ready(process, STARTUP_S)
@@ -147,10 +150,17 @@ class Session:
                 token.undeclare()
         self.started = time.monotonic()
 
+    def _agent_endpoint(self, agent_id: str) -> str:
+        """The router, or a relay to it for an agent whose link a ``partition`` fault cuts."""
+        if any(f.kind == "partition" and f.agent == agent_id for f in self.scenario.spec.faults):
+            self.relays[agent_id] = Relay(self.connect)
+            return self.relays[agent_id].endpoint
+        return self.connect
+
     def watch(self, session: zenoh.Session, recorder: TraceRecorder, joiners: Joiners, live_view, progress) -> None:
         """Until every agent has exited: progress, the viewer, joining cameras, injected faults, the router."""
         router = RouterWatch(session, self.negotiation.liveness_timeout_s)
-        faults = ProcessFaults(self.scenario.spec.faults, self.agents, self.restart_scene_server)
+        faults = ProcessFaults(self.scenario.spec.faults, self.agents, self.restart_scene_server, self.relays)
         deadline = self.started + self.negotiation.timeout_s + 30.0
         try:
             self._watch_until(deadline, router, faults, recorder, joiners, live_view, progress)
@@ -172,6 +182,8 @@ class Session:
                 self.router_lost = True
                 print(f"vantage: error: lost the router at {self.connect}; writing the best arrangement so far",
                       file=sys.stderr, flush=True)
+                for process in live:  # they would wait out a lease first: a link may only be down a while
+                    process.signal(ROUTER_GONE)
                 # the agents noticed too, as long ago (the same timeout, checked as often), and report what
                 # they hold as they stop: half a timeout is ample for their last lines
                 deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s / 2)
@@ -211,6 +223,8 @@ class Session:
         timeout_s = 0.5 if self.router_lost else 5.0
         stop_all(list(self.agents.values()), timeout_s)
         stop_all([p for p in reversed(self.processes) if p not in self.agents.values()], timeout_s)
+        for relay in self.relays.values():
+            relay.close()
 
 
 def output_logs(out: str) -> Path:

@@ -22,6 +22,11 @@ vanished and came back, and the others had dropped them for good; a hung process
 three unanswered PINGs."""
 
 
+ROUTER_GONE = signal.SIGUSR1
+"""What a launcher sends its agents when its router is gone (it watches it): they end at once, instead of
+waiting a lease for a link that may only be down a while."""
+
+
 def lease_for(liveness_timeout_s: float) -> float:
     return LEASE_FACTOR * liveness_timeout_s
 

@@ -165,6 +165,14 @@ class PauseFault(_AgentFault):
     seconds: Positive
 
 
+class PartitionFault(_AgentFault):
+    """The agent's link to the router cut for ``seconds``, then back (launch/relay.py): it is alive but
+    unreachable, and the others neither hear it nor are heard by it."""
+
+    kind: Literal["partition"]
+    seconds: Positive
+
+
 class DelayFault(_Strict):
     kind: Literal["delay"]
     ms: tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]]
@@ -186,7 +194,7 @@ class RestartSceneServerFault(_Strict):
 
 
 Fault = Annotated[
-    Union[KillFault, PauseFault, DelayFault, DropFault, DuplicateFault, RestartSceneServerFault],
+    Union[KillFault, PauseFault, PartitionFault, DelayFault, DropFault, DuplicateFault, RestartSceneServerFault],
     Field(discriminator="kind"),
 ]
 
@@ -256,7 +264,7 @@ def _field_path(loc: tuple) -> str:
     for part in loc:
         if isinstance(part, int):
             path += f"[{part}]"
-        elif part in ("kill", "pause", "delay", "drop", "duplicate", "restart-scene-server", "uniform", "gaussian", "regions"):
+        elif part in ("kill", "pause", "partition", "delay", "drop", "duplicate", "restart-scene-server", "uniform", "gaussian", "regions"):
             continue  # discriminator tags pydantic inserts into the location
         else:
             path += f".{part}" if path else str(part)
@@ -300,7 +308,7 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
             raise InputError(path, f"cameras[{camera.entry}].id", f"camera id {camera.id!r} is used twice")
         seen.add(camera.id)
     for index, fault in enumerate(spec.faults):
-        if fault.kind in ("kill", "pause") and fault.agent not in seen:
+        if fault.kind in ("kill", "pause", "partition") and fault.agent not in seen:
             raise InputError(path, f"faults[{index}].agent", f"no camera {fault.agent!r}; cameras are {', '.join(sorted(seen))}")
     scene_path = (path.parent / spec.scene.file).resolve()
     if not scene_path.is_file():
