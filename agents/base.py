@@ -27,7 +27,7 @@ from protocol.bus import MessageBus
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for
-from registry.registry import PresenceWatcher, Registration, StartingWatcher, new_record
+from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
 
 TICK_S = 0.1
 """The longest wait for a message before the timers are looked at (a message ends the wait at once). At
@@ -50,6 +50,8 @@ class AgentBase:
         self.sensor = sensor or {}
         self.liveness = LivenessMonitor(liveness_timeout_s)
         self.peers: set[str] = set()
+        self.unreachable: set[str] = set()
+        """Peers whose token is gone but whose process a launcher reports as living."""
         self.expected: set[str] = set()
         """The other cameras of the scenario, whom round 0 waits for."""
         self.start_timeout_s = start_timeout_s
@@ -114,7 +116,7 @@ class AgentBase:
             self.router = RouterWatch(session, self.lease_s)
             signal.signal(ROUTER_GONE, lambda *_: self._router_gone.set())
             presence = PresenceWatcher(session, self.session_id)
-            self.starting = StartingWatcher(session, self.session_id)
+            self.launched = LaunchedWatcher(session, self.session_id)
             registration = None
             try:
                 self.on_start()
@@ -130,7 +132,7 @@ class AgentBase:
                 self._running = False
                 self.on_stop()
                 presence.close()
-                self.starting.close()
+                self.launched.close()
                 self._pings.put(None)
                 responder.join(timeout=1.0)
                 self.bus.close()  # delayed messages leave before the token goes, so peers get them first
@@ -144,10 +146,10 @@ class AgentBase:
 
     def team_assembled(self, since: float, now: float) -> bool:
         """Whether round 0 may begin: every expected camera is here, or those missing have been awaited
-        for ``start_timeout_s`` (since ``since``) and no launcher reports them as starting. A launcher
-        starting 64 agents on 2 cores may take minutes; a camera someone forgot to start never comes."""
+        for ``start_timeout_s`` (since ``since``) and no launcher reports their processes as living. A
+        launcher starting 64 agents on 2 cores may take minutes; a camera someone forgot to start never comes."""
         missing = self.expected - self.peers
-        return not missing or (now - since > self.start_timeout_s and not missing & self.starting.names())
+        return not missing or (now - since > self.start_timeout_s and not missing & self.launched.names())
 
     def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
         """Send ``content``; replies pass the round of the message they answer, so that a trace does not
@@ -226,8 +228,16 @@ class AgentBase:
                 self.peers.add(event.agent_id)
                 self.liveness.heard(event.agent_id, now)
                 self.on_peer_joined(event.agent_id)
+            elif event.joined and event.agent_id in self.unreachable:
+                self.unreachable.discard(event.agent_id)
+                print(f"REACHABLE {event.agent_id} again", flush=True)
             elif not event.joined and event.agent_id in self.peers:
-                self._lose(event.agent_id, "liveliness token vanished")
+                self.unreachable.add(event.agent_id)
+        # a peer whose token is gone is dropped only once no launcher reports its process as living: one
+        # stopped, starved or cut off for longer than the lease is waited for, like any slow peer
+        for peer in sorted(self.unreachable - self.launched.names()):
+            self.unreachable.discard(peer)
+            self._lose(peer, "liveliness token vanished")
 
     def _retransmit_if_stalled(self, now: float, awaited: set[str]) -> None:
         """A round that does not end may wait for a peer that lost a message of mine (it is a round

@@ -99,6 +99,8 @@ class Session:
         self.agents: dict[str, ChildProcess] = {}
         self.servers: list[ChildProcess] = []
         self.relays: dict[str, Relay] = {}
+        self.launched: dict[str, zenoh.LivelinessToken] = {}
+        """agent -> the token saying its process lives (held until the process has exited)."""
         """agent -> the relay its link to the router goes through (partition faults)."""
         self.router_lost = False
         self.began = time.monotonic()
@@ -132,23 +134,29 @@ class Session:
         self.servers.append(self._start(self._server_command(self.connect), f"scene-server-{len(self.servers) + 1}"))
 
     def start_agents(self, session: zenoh.Session, reverse: bool, start_delays: dict[str, float]) -> None:
-        """Start one agent process per camera; until all are ready, the launcher holds a ``starting`` token
-        for each, so that round 0 waits for them however long a loaded machine takes to start them."""
+        """Start one agent process per camera. From spawn until it has exited the launcher holds a
+        ``launched`` token for each, so that round 0 waits for them however long a loaded machine takes
+        to start them, and a peer that cannot be heard for a while is waited for, not dropped."""
         liveliness = session.liveliness()
-        starting = [liveliness.declare_token(keys.starting(self.session_id, c.id)) for c in self.scenario.cameras]
-        try:
-            for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
-                time.sleep(start_delays.get(camera.id, 0.0))
-                command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
-                                          self._agent_endpoint(camera.id), "--session", self.session_id,
-                                          "--casebase", self.casebase, *self.extra)
-                self.agents[camera.id] = self._start(command, camera.id)
-            for process in self.agents.values():
-                _ready(process, STARTUP_S)
-        finally:
-            for token in starting:
-                token.undeclare()
+        for camera in self.scenario.cameras:
+            self.launched[camera.id] = liveliness.declare_token(keys.launched(self.session_id, camera.id))
+        for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
+            time.sleep(start_delays.get(camera.id, 0.0))
+            command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
+                                      self._agent_endpoint(camera.id), "--session", self.session_id,
+                                      "--casebase", self.casebase, *self.extra)
+            self.agents[camera.id] = self._start(command, camera.id)
+        for process in self.agents.values():
+            _ready(process, STARTUP_S)
         self.started = time.monotonic()
+
+    def _release_exited(self) -> None:
+        """Undeclare the ``launched`` token of every agent whose process has exited: it is gone for good."""
+        for agent_id, token in list(self.launched.items()):
+            process = self.agents.get(agent_id)
+            if process is None or process.popen.poll() is not None:
+                token.undeclare()
+                del self.launched[agent_id]
 
     def _agent_endpoint(self, agent_id: str) -> str:
         """The router, or a relay to it for an agent whose link a ``partition`` fault cuts."""
@@ -169,6 +177,7 @@ class Session:
 
     def _watch_until(self, deadline, router, faults, recorder, joiners, live_view, progress) -> None:
         while time.monotonic() < deadline:
+            self._release_exited()
             live = [p for p in self.agents.values() if p.popen.poll() is None]
             messages = recorder.snapshot()
             progress.update(messages, len(live))
@@ -198,9 +207,14 @@ class Session:
             recorder = TraceRecorder(session, self.session_id, {camera.id for camera in self.scenario.cameras})
             joiners = Joiners(session, self.session_id, self.scenario, recorder)
             self.start_scene_server(connect)
-            self.start_agents(session, self.options.reverse, self.options.start_delays)
-            self.watch(session, recorder, joiners, live_view, progress)
-            finals = self.finals(recorder) | joiners.finals(recorder.snapshot())
+            try:
+                self.start_agents(session, self.options.reverse, self.options.start_delays)
+                self.watch(session, recorder, joiners, live_view, progress)
+                finals = self.finals(recorder) | joiners.finals(recorder.snapshot())
+            finally:
+                for token in self.launched.values():
+                    token.undeclare()
+                self.launched.clear()
             messages = recorder.snapshot()
             progress.update(messages, 0, final=True)
             recorder.close()

@@ -38,9 +38,11 @@ def scene(session: str, query: str) -> str:
     return f"{ROOT}/{session}/scene/{query}"
 
 
-def starting(session: str, agent_id: str = "*") -> str:
-    """Liveliness token a launcher holds for an agent process it started that is not ready yet."""
-    return f"{ROOT}/{session}/starting/{agent_id}"
+def launched(session: str, agent_id: str = "*") -> str:
+    """Liveliness token a launcher holds for each agent process it started, from spawn until the process
+    has exited: a peer whose own token is gone but whose process lives is unreachable (stopped, starved,
+    cut off), not dead."""
+    return f"{ROOT}/{session}/launched/{agent_id}"
 
 
 def scene_alive(session: str) -> str:

@@ -93,14 +93,14 @@ class PresenceEvent:
     """time.monotonic() when the event reached this process."""
 
 
-class StartingWatcher:
-    """The agents a launcher reports as starting: processes it started that live but are not ready yet
-    (their ``starting`` tokens); kept up to date on Zenoh's thread, read on the owner's."""
+class LaunchedWatcher:
+    """The agents a launcher reports as living processes (their ``launched`` tokens), ready or not;
+    kept up to date on Zenoh's thread, read on the owner's."""
 
     def __init__(self, session: zenoh.Session, session_id: str):
         self._names: set[str] = set()
         self._lock = threading.Lock()
-        self._subscriber = session.liveliness().declare_subscriber(keys.starting(session_id), self._on_sample,
+        self._subscriber = session.liveliness().declare_subscriber(keys.launched(session_id), self._on_sample,
                                                                    history=True)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:

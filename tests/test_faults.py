@@ -162,19 +162,39 @@ def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
     assert result["coverage"]["all"] > 0
 
 
+def _positions(out) -> dict[str, list[float]]:
+    return {a["id"]: a["position"] for a in json.loads((out / "result.json").read_text())["agents"]}
+
+
 @HEAVY
-def test_an_agent_paused_longer_than_the_lease_is_taken_back(tmp_path, shared_bus):
-    """SIGSTOP cam-5 of 16 for 7 s (the lease is 6 s): the others lose its token and go on; when it runs
-    again they take it back, it rejoins at their round, and the run converges on one shared arrangement."""
+def test_an_agent_paused_longer_than_the_lease_is_waited_for(tmp_path, shared_bus):
+    """SIGSTOP cam-5 of 16 for 7 s (the lease is 6 s): its token goes, but its process lives, so the others
+    wait for it instead of dropping it, and the run ends on the arrangement of the run without the pause."""
+    assert run(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), agents=16, mode="coverage",
+               out=str(tmp_path / "clean"), connect=shared_bus) == 0
     scenario = _scenario_with(tmp_path, "multi_target_3cams",
                               [{"kind": "pause", "agent": "cam-5", "after_s": 1.0, "seconds": 7.0}])
     code = run(scenario, agents=16, mode="coverage", out=str(tmp_path / "out"), connect=shared_bus)
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     logs = "".join(p.read_text() for p in (tmp_path / "out" / "logs").glob("cam-*.log"))
-    assert "LOST cam-5 liveliness token vanished" in logs and "READMITTED cam-5" in logs  # the pause was real
-    assert code == 0 and result["converged"], result["invariants"]
-    assert result["invariants"] == {"ok": True, "violations": []}
-    assert all(a["status"] == "final" for a in result["agents"])
+    assert "REACHABLE cam-5 again" in logs and "LOST cam-5" not in logs  # its token went: the pause was real
+    assert code == 0 and result["invariants"] == {"ok": True, "violations": []}
+    assert _positions(tmp_path / "out") == _positions(tmp_path / "clean")
+
+
+def test_a_partitioned_agent_is_waited_for(tmp_path, shared_bus):
+    """cam-2's link to the router cut for 10 s (longer than the 6 s lease) after round 1: both sides lose
+    the other's tokens; nobody ends without it, and the run ends on the placement of the run without the cut."""
+    assert run(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), mode="coverage", out=str(tmp_path / "clean"),
+               casebase=str(tmp_path / "cb-clean"), connect=shared_bus) == 0
+    scenario = _scenario_with(tmp_path, "multi_target_3cams",
+                              [{"kind": "partition", "agent": "cam-2", "round": 1, "seconds": 10.0}])
+    code = run(scenario, mode="coverage", out=str(tmp_path / "out"), casebase=str(tmp_path / "cb"), connect=shared_bus)
+    result = json.loads((tmp_path / "out" / "result.json").read_text())
+    logs = {p.stem: p.read_text() for p in (tmp_path / "out" / "logs").glob("cam-*.log")}
+    assert "REACHABLE cam-2 again" in logs["cam-1"] and "REACHABLE cam-2 again" in logs["cam-3"]
+    assert code == 0 and result["invariants"] == {"ok": True, "violations": []}
+    assert _positions(tmp_path / "out") == _positions(tmp_path / "clean")
 
 
 def test_round_0_waits_for_cameras_the_launcher_is_still_starting(tmp_path, shared_bus):
