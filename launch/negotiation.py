@@ -13,7 +13,9 @@ import numpy as np
 from launch.recorder import write_trace
 from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
 from protocol.trace import counts, liveness_messages
-from scene.evaluation import Placement, evaluate
+from planning.bound import certificate, coverage_bound
+from planning.instance import instance_of
+from scene.evaluation import Placement, evaluate, inspected_union
 from scene.invariants import agreement_violations, arrangement_violations, invariants
 from scene.output import write_json
 from scene.problem import build_problem
@@ -108,12 +110,16 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> di
             entry["messages_dropped"] = final.get("dropped", {})
         agents.append(entry)
     rounds = max((m["round"] for m in messages), default=0)
-    return {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
-            "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
-            "global_utility": report["global_utility"], "coverage": report["coverage"],
-            "invariants": invariants(violations),
-            "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
-                         "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
+    result = {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
+              "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
+              "global_utility": report["global_utility"], "coverage": report["coverage"],
+              "invariants": invariants(violations),
+              "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
+                           "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
+    if scenario.utility.mode == "coverage":
+        covered = inspected_union(problem, list(placements.values()))
+        result |= certificate(report["coverage"]["all"], coverage_bound(instance_of(problem), covered))
+    return result
 
 
 def _dropped_totals(finals: dict) -> dict[str, int]:

@@ -12,6 +12,7 @@ from scene.candidates import feasible_mask
 from scene.errors import InputError
 from scene.problem import Problem
 from scene.scenario import Point3, Scenario, first_problem
+from scene.types import BoolArray
 from scene.utility import adjusted_utility, coverage, local_utility, shared_counts
 
 
@@ -58,19 +59,11 @@ def read_placements(path: str | Path, scenario: Scenario, target_names: tuple[st
 def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     """Per-camera utility, adjusted utility (P_c = 0: it depends on history), global utility, coverage."""
     targets = problem.scene.targets
-    cameras = {camera.id: camera for camera in problem.scenario.cameras}
     utility_spec = problem.scenario.utility
-    rows, visible, inspected = [], [], []
-    for index, placement in enumerate(placements):
-        if placement.target not in targets.names:
-            raise ValueError(f"placement {index}: no target {placement.target!r} in the scene")
-        camera = cameras[placement.camera_id]
-        model = problem.model_of(camera)
-        t = targets.target_index(placement.target)
-        table = problem.features_at(model, np.asarray([placement.position], dtype=np.float64))
-        visible.append(table.bits("visible", 0, t))
-        inspected.append(table.bits("inspected", 0, t))
-        rows.append((camera, model, table.counts[0, t], t))
+    rows = _rows(problem, placements)
+    visible = [table.bits("visible", 0, t) for _, _, table, t in rows]
+    inspected = [table.bits("inspected", 0, t) for _, _, table, t in rows]
+    rows = [(camera, model, table.counts[0, t], t) for camera, model, table, t in rows]
     shared = shared_counts(np.array(visible)) if visible else np.zeros(0, dtype=int)
     agents, global_thesis = [], 0.0
     for (camera, model, counts, t), shared_k, placement in zip(rows, shared, placements):
@@ -87,6 +80,29 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     global_utility = global_thesis if utility_spec.mode == "thesis" else 100.0 * cover["all"]
     return {"scenario": problem.scenario.name, "utility_mode": utility_spec.mode, "agents": agents,
             "global_utility": round(global_utility, 6), "coverage": cover}
+
+
+def inspected_union(problem: Problem, placements: list[Placement]) -> BoolArray:
+    """(F,) bool: the facets at least one of the placements inspects."""
+    union = np.zeros(problem.scene.targets.n_faces, dtype=bool)
+    for _, _, table, t in _rows(problem, placements):
+        union |= table.bits("inspected", 0, t)
+    return union
+
+
+def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:
+    """(camera, its model, the one-row feature table at its position, target index) per placement."""
+    targets = problem.scene.targets
+    cameras = {camera.id: camera for camera in problem.scenario.cameras}
+    rows = []
+    for index, placement in enumerate(placements):
+        if placement.target not in targets.names:
+            raise ValueError(f"placement {index}: no target {placement.target!r} in the scene")
+        camera = cameras[placement.camera_id]
+        model = problem.model_of(camera)
+        table = problem.features_at(model, np.asarray([placement.position], dtype=np.float64))
+        rows.append((camera, model, table, targets.target_index(placement.target)))
+    return rows
 
 
 def _feasible(problem: Problem, body_radius: float, position) -> bool:

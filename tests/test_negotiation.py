@@ -68,6 +68,9 @@ def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys, shared_bus):
                                                      message["content"]["target"])
         selfish = evaluate(problem, list(first.values()))["coverage"]["all"]
         assert result["coverage"]["all"] >= selfish - 1e-12
+        # the certificate: a bound no lower than what was reached, and the gap between them
+        assert result["bound"] >= result["coverage"]["all"] - 1e-9
+        assert result["gap"] == pytest.approx(1 - result["coverage"]["all"] / result["bound"], abs=1e-6)
 
 
 def placement_and_counts(result):

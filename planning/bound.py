@@ -1,0 +1,48 @@
+"""A certificate for an arrangement: a proven upper bound on the coverage any arrangement of the same
+cameras could reach, from the feature tables alone (no MILP).
+
+Coverage f (the share of target area inspected by at least one camera) is monotone and submodular, so
+for the best arrangement OPT and any arrangement S: f(OPT) <= f(S u OPT) <= f(S) + sum over OPT's
+actions o of the area o adds to S. OPT takes ``count[e]`` actions of camera entry e, at distinct
+positions (two cameras at one position conflict), so that sum is at most, per entry, the ``count[e]``
+largest of each candidate position's best gain over its targets. Conflicts between cameras only shrink
+the set OPT is chosen from: the bound holds with them. It is also capped by what every action together
+inspects. Nemhauser, Wolsey & Fisher (1978) give the inequality.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planning.instance import Instance
+from scene.types import BoolArray
+
+CHUNK_ROWS = 4096
+"""Rows of an inspected matrix multiplied at a time (as floats, 8 bytes a facet)."""
+
+
+def coverage_bound(instance: Instance, covered: BoolArray) -> float:
+    """Upper bound on the covered share of target area, given what one arrangement covers.
+
+    covered : (F,) bool, the facets arrangement S inspects; returns a share in [0, 1].
+    """
+    areas = instance.areas
+    free = np.where(covered, 0.0, areas)
+    everything = covered.copy()
+    gain = 0.0
+    for inspected, count in zip(instance.inspected, instance.count):
+        added = np.concatenate([inspected[start:start + CHUNK_ROWS] @ free
+                                for start in range(0, len(inspected), CHUNK_ROWS)] or [np.zeros(0)])
+        per_position = added.reshape(-1, instance.n_targets).max(axis=1, initial=0.0)
+        gain += float(np.sort(per_position)[::-1][:count].sum())
+        everything |= inspected.any(axis=0)
+    total = float(areas.sum())
+    return min(float(areas[covered].sum()) + gain, float(areas[everything].sum())) / total
+
+
+def certificate(coverage: float, bound: float) -> dict[str, float]:
+    """``{"bound", "gap"}`` for result.json: gap = 1 - coverage / bound (0: proven optimal). The bound is
+    rounded up to 6 decimals (rounded to nearest, a bound at the coverage reached fell below it)."""
+    bound = min(math.ceil(bound * 1e6) / 1e6, 1.0)
+    return {"bound": bound, "gap": max(round(1.0 - coverage / bound, 6), 0.0) if bound > 0 else 0.0}

@@ -1,0 +1,69 @@
+"""The coverage certificate: the bound is never below the exact optimum (random small instances, a
+bundled scenario), never below the arrangement it certifies, and exact when nothing is left to add."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import ROOT
+from planning.baselines import selfish_placement
+from planning.bound import certificate, coverage_bound
+from planning.instance import Instance, covered_share, greedy_actions, instance_of, placements_of
+from planning.optimum import solve_coverage
+from scene.evaluation import inspected_union
+from scene.problem import build_problem
+from scene.scenario import load_scenario
+from test_optimum import brute_force, instances
+
+
+def _covered(instance: Instance, actions: list[list[int]]) -> np.ndarray:
+    covered = np.zeros(len(instance.areas), dtype=bool)
+    for e, ids in enumerate(actions):
+        for action in ids:
+            covered |= instance.inspected[e][action]
+    return covered
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances(), st.integers(0, 2**32 - 1))
+def test_the_bound_is_never_below_the_optimum(instance, seed):
+    optimum = brute_force(instance)
+    if optimum is None:
+        return
+    rng = np.random.default_rng(seed)
+    # any arrangement S, good or bad, even one breaking the conflict rule: the bound holds for all
+    actions = [sorted(rng.choice(len(i), size=min(c, len(i)), replace=False).tolist())
+               for i, c in zip(instance.inspected, instance.count)]
+    bound = coverage_bound(instance, _covered(instance, actions))
+    assert bound >= optimum - 1e-9
+    assert bound >= covered_share(instance, actions) - 1e-9
+    assert bound <= 1.0 + 1e-12
+
+
+def test_the_bound_is_exact_when_nothing_is_left_to_add():
+    # two candidates of one target, two cameras: both taken cover everything any action covers
+    inspected = np.array([[1, 1, 0, 0], [0, 0, 1, 0]], dtype=bool)
+    instance = Instance([np.array([[0.0, 0, 0], [1.0, 0, 0]])], [inspected], [0.0], [2],
+                        np.array([1.0, 2.0, 3.0, 4.0]), 1, 0.0)
+    bound = coverage_bound(instance, _covered(instance, [[0, 1]]))
+    assert bound == pytest.approx(6.0 / 10.0)
+    assert certificate(0.6, bound)["gap"] == pytest.approx(0.0)
+    # one camera at candidate 1 (facet 2, area 3): candidate 0 would add facets 0 and 1 (area 3), so the
+    # bound is 3/10 + 3/10, and the optimum is 3/10: the bound is valid, not tight
+    one = Instance(instance.positions, [inspected], [0.0], [1], instance.areas, 1, 0.0)
+    assert coverage_bound(one, _covered(one, [[1]])) == pytest.approx(0.6)
+
+
+def test_the_bound_tops_the_optimum_of_a_bundled_scenario():
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_2cams.yaml"))
+    instance = instance_of(problem)
+    optimum = solve_coverage(instance)
+    assert optimum.optimal
+    for placements in (selfish_placement(problem), placements_of(problem, greedy_actions(instance))):
+        covered = inspected_union(problem, placements)
+        assert coverage_bound(instance, covered) >= optimum.share - 1e-9
+    # certifying the optimum itself
+    covered = inspected_union(problem, placements_of(problem, optimum.actions))
+    assert coverage_bound(instance, covered) >= optimum.share - 1e-9
