@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -160,7 +161,7 @@ def clean_coverage(name: str, agents: int, folder: Path) -> float:
     return json.loads((folder / f"clean-{agents}" / "result.json").read_text())["coverage"]["all"]
 
 
-def main(names: list[str], runs: int, seed: int) -> int:
+def main(names: list[str], runs: int, seed: int, keep: Path | None = None) -> int:
     rng = np.random.default_rng(seed)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -180,6 +181,8 @@ def main(names: list[str], runs: int, seed: int) -> int:
             run_folder = folder / f"run-{index}"
             run_folder.mkdir()
             row = one_run(name, faults, beside, clean[name], run_folder)
+            if keep is not None and _failed(row) and (run_folder / "out").is_dir():
+                shutil.copytree(run_folder / "out", keep / f"run-{index}", dirs_exist_ok=True)
             rows.append(row)
             print(f"{index:>4} {name:<20} {row['code']:>4} {row['wall_s']:>6.1f} {row['crashed']:>7} "
                   f"{row['conflicts']:>9} {row['left']:>4} {row['ratio']:>6.3f}  "
@@ -196,8 +199,13 @@ def summary(rows: list[dict]) -> int:
     print(f"coverage ratio to fault-free where no agent died ({len(ratios)} runs): "
           f"mean {np.mean(ratios):.3f}, min {min(ratios, default=float('nan')):.3f}, "
           f"below 0.98: {sum(r < 0.98 for r in ratios)}")
-    bad = hangs or any(r["crashed"] or r["conflicts"] or r["false_success"] or r["left"] for r in rows)
-    return 1 if bad or any(r < 0.98 for r in ratios) else 0
+    return 1 if hangs or any(_failed(r) for r in rows) else 0
+
+
+def _failed(row: dict) -> bool:
+    """A run that misses a goal of the benchmark (a run where an agent died may cover less)."""
+    below = not row["someone_died"] and row["ratio"] < 0.98
+    return bool(row["hang"] or row["crashed"] or row["conflicts"] or row["false_success"] or row["left"] or below)
 
 
 if __name__ == "__main__":
@@ -206,5 +214,6 @@ if __name__ == "__main__":
     parser.add_argument("scenarios", nargs="*", default=DEFAULT_SCENARIOS)
     parser.add_argument("--runs", type=int, default=50)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--keep", type=Path, help="copy the out/ folder (result, trace, logs) of each failed run here")
     arguments = parser.parse_args()
-    sys.exit(main(arguments.scenarios, arguments.runs, arguments.seed))
+    sys.exit(main(arguments.scenarios, arguments.runs, arguments.seed, arguments.keep))
