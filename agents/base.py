@@ -35,6 +35,9 @@ TICK_S = 0.1
 LEAVE_GRACE_S = 0.2
 TERM_COPIES = 3
 EXIT_ROUTER_LOST = 4
+ROUTER_PATIENCE = 3
+"""Leases without a router before an agent gives up on it (chaos: with one lease, an agent cut off for 10 s
+on a loaded machine gave up before its client had reconnected)."""
 ROUND_WINDOW = 9
 """Rounds whose median length sets when a round is late."""
 
@@ -85,7 +88,8 @@ class AgentBase:
     def on_stop(self) -> None: ...
 
     def on_router_lost(self) -> None:
-        """The router has been gone for a lease, or the launcher says it is: nothing can be negotiated any more."""
+        """The router has been gone for ROUTER_PATIENCE leases, or the launcher says it is: nothing can be
+        negotiated any more."""
         self.stop(EXIT_ROUTER_LOST)
 
     def accepts_sender(self, sender: str) -> bool:
@@ -111,9 +115,10 @@ class AgentBase:
                                   on_ping=self._pings.put)
             responder = threading.Thread(target=self._answer_pings, name=f"{self.agent_id}-pings", daemon=True)
             responder.start()
-            # a lease without a router, not a liveness timeout: a cut link comes back (the launcher, which
+            # ROUTER_PATIENCE leases without a router, not a liveness timeout: a cut link comes back, and the
+            # client's reconnection may come seconds after it on a loaded machine (the launcher, which
             # watches its router, says at once when it is gone)
-            self.router = RouterWatch(session, self.lease_s)
+            self.router = RouterWatch(session, ROUTER_PATIENCE * self.lease_s)
             signal.signal(ROUTER_GONE, lambda *_: self._router_gone.set())
             presence = PresenceWatcher(session, self.session_id)
             self.launched = LaunchedWatcher(session, self.session_id)
