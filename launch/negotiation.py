@@ -13,7 +13,7 @@ import numpy as np
 from launch.recorder import write_trace
 from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
 from protocol.trace import counts, liveness_messages
-from planning.bound import certificate, coverage_bound
+from planning.bound import certificate
 from planning.instance import instance_of
 from scene.evaluation import Placement, evaluate, inspected_union
 from scene.invariants import agreement_violations, arrangement_violations, invariants
@@ -118,7 +118,7 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> di
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
     if scenario.utility.mode == "coverage":
         covered = inspected_union(problem, list(placements.values()))
-        result |= certificate(report["coverage"]["all"], coverage_bound(instance_of(problem), covered))
+        result |= certificate(instance_of(problem), covered, report["coverage"]["all"])
     return result
 
 

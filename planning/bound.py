@@ -7,7 +7,8 @@ actions o of the area o adds to S. OPT takes ``count[e]`` actions of camera entr
 positions (two cameras at one position conflict), so that sum is at most, per entry, the ``count[e]``
 largest of each candidate position's best gain over its targets. Conflicts between cameras only shrink
 the set OPT is chosen from: the bound holds with them. It is also capped by what every action together
-inspects. Nemhauser, Wolsey & Fisher (1978) give the inequality.
+inspects. Nemhauser, Wolsey & Fisher (1978) give the inequality. It is loose where cameras overlap; the
+MILP's linear relaxation (planning/optimum.py) is usually tight, and the certificate takes the lower.
 """
 from __future__ import annotations
 
@@ -16,8 +17,11 @@ import math
 import numpy as np
 
 from planning.instance import Instance
+from planning.optimum import relaxation_bound
 from scene.types import BoolArray
 
+LP_TIME_S = 10.0
+"""How long the linear relaxation may take (measured: 1.4-8 s on the bundled scenarios, 2 loaded cores)."""
 CHUNK_ROWS = 4096
 """Rows of an inspected matrix multiplied at a time (as floats, 8 bytes a facet)."""
 
@@ -41,8 +45,15 @@ def coverage_bound(instance: Instance, covered: BoolArray) -> float:
     return min(float(areas[covered].sum()) + gain, float(areas[everything].sum())) / total
 
 
-def certificate(coverage: float, bound: float) -> dict[str, float]:
-    """``{"bound", "gap"}`` for result.json: gap = 1 - coverage / bound (0: proven optimal). The bound is
-    rounded up to 6 decimals (rounded to nearest, a bound at the coverage reached fell below it)."""
+def certificate(instance: Instance, covered: BoolArray, coverage: float, lp_time_s: float = LP_TIME_S) -> dict:
+    """``{"bound", "bound_method", "gap"}`` for result.json: the tighter of the submodular bound and the
+    MILP's linear relaxation (when HiGHS proves it within ``lp_time_s``); gap = 1 - coverage / bound (0:
+    proven optimal). The bound is rounded up to 6 decimals (rounded to nearest, a bound at the coverage
+    reached fell below it)."""
+    bound, method = coverage_bound(instance, covered), "submodular"
+    relaxed = relaxation_bound(instance, lp_time_s)
+    if relaxed is not None and relaxed < bound:
+        bound, method = relaxed, "lp-relaxation"
     bound = min(math.ceil(bound * 1e6) / 1e6, 1.0)
-    return {"bound": bound, "gap": max(round(1.0 - coverage / bound, 6), 0.0) if bound > 0 else 0.0}
+    gap = max(round(1.0 - coverage / bound, 6), 0.0) if bound > 0 else 0.0
+    return {"bound": bound, "bound_method": method, "gap": gap}

@@ -99,6 +99,26 @@ def solve_coverage(instance: Instance, time_limit_s: float = 120.0) -> Solution:
     return Solution(actions, area, area / float(instance.areas.sum()), gap, time.perf_counter() - started, optimal)
 
 
+def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | None:
+    """The optimum of the MILP's linear relaxation (x and y in [0, 1]) as a share of the target area: an
+    upper bound on every arrangement's coverage, usually far tighter than the submodular one
+    (planning/bound.py); None if HiGHS does not prove the LP optimum within ``time_limit_s``."""
+    cost, matrix, lower, upper, *_ = _model(instance)
+    highs = _quiet_highs()
+    highs.setOptionValue("time_limit", float(time_limit_s))
+    highs.setOptionValue("threads", 1)
+    n = len(cost)
+    highs.addCols(n, cost, np.zeros(n), np.ones(n), 0, np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))
+    highs.addRows(len(lower), lower, upper, matrix.nnz, matrix.indptr[:-1].astype(np.int32),
+                  matrix.indices.astype(np.int32), matrix.data)
+    highs.run()
+    if highs.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+        return None
+    total = float(instance.areas.sum())
+    # the LP's optimum is proven to its feasibility tolerance (1e-7): a margin keeps the bound a bound
+    return min((-float(highs.getInfo().objective_function_value) + 1e-6 * total) / total, 1.0)
+
+
 def _start(instance: Instance, groups: np.ndarray, offsets: np.ndarray, n: int) -> np.ndarray | None:
     """The greedy placement as a full MILP solution, or None if greedy could not place every camera."""
     actions = greedy_actions(instance)

@@ -11,7 +11,7 @@ from conftest import ROOT
 from planning.baselines import selfish_placement
 from planning.bound import certificate, coverage_bound
 from planning.instance import Instance, covered_share, greedy_actions, instance_of, placements_of
-from planning.optimum import solve_coverage
+from planning.optimum import relaxation_bound, solve_coverage
 from scene.evaluation import inspected_union
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -47,9 +47,9 @@ def test_the_bound_is_exact_when_nothing_is_left_to_add():
     inspected = np.array([[1, 1, 0, 0], [0, 0, 1, 0]], dtype=bool)
     instance = Instance([np.array([[0.0, 0, 0], [1.0, 0, 0]])], [inspected], [0.0], [2],
                         np.array([1.0, 2.0, 3.0, 4.0]), 1, 0.0)
-    bound = coverage_bound(instance, _covered(instance, [[0, 1]]))
-    assert bound == pytest.approx(6.0 / 10.0)
-    assert certificate(0.6, bound)["gap"] == pytest.approx(0.0)
+    covered = _covered(instance, [[0, 1]])
+    assert coverage_bound(instance, covered) == pytest.approx(6.0 / 10.0)
+    assert certificate(instance, covered, 0.6)["gap"] == pytest.approx(0.0, abs=1e-5)
     # one camera at candidate 1 (facet 2, area 3): candidate 0 would add facets 0 and 1 (area 3), so the
     # bound is 3/10 + 3/10, and the optimum is 3/10: the bound is valid, not tight
     one = Instance(instance.positions, [inspected], [0.0], [1], instance.areas, 1, 0.0)
@@ -64,6 +64,20 @@ def test_the_bound_tops_the_optimum_of_a_bundled_scenario():
     for placements in (selfish_placement(problem), placements_of(problem, greedy_actions(instance))):
         covered = inspected_union(problem, placements)
         assert coverage_bound(instance, covered) >= optimum.share - 1e-9
-    # certifying the optimum itself
+    # certifying the optimum itself: the linear relaxation proves it (nearly) optimal
     covered = inspected_union(problem, placements_of(problem, optimum.actions))
     assert coverage_bound(instance, covered) >= optimum.share - 1e-9
+    relaxed = relaxation_bound(instance)
+    assert relaxed is not None and optimum.share - 1e-9 <= relaxed
+    found = certificate(instance, covered, optimum.share)
+    assert found["bound"] >= optimum.share and found["gap"] < 0.05
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances())
+def test_the_linear_relaxation_is_never_below_the_optimum(instance):
+    optimum = brute_force(instance)
+    if optimum is None:
+        return
+    relaxed = relaxation_bound(instance)
+    assert relaxed is not None and relaxed >= optimum - 1e-9
