@@ -183,7 +183,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             print(f"{found}, {summary['actions']} looks by the team, {summary['moves']} moves, "
                   f"{summary['messages']['total']} messages; wrote {result} and {result.with_name('trace.jsonl')}")
             return code
-        bound = f" (no arrangement of these cameras exceeds {summary['bound']:.1%})" if "bound" in summary else ""
+        bound = f" (no arrangement of these cameras exceeds {summary['bound']:.1%})" if summary.get("bound") else ""
         print(f"{'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
               f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}{bound}, "
               f"global utility {summary['global_utility']:.2f}; wrote {result} and {result.with_name('trace.jsonl')}")

@@ -117,9 +117,21 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> di
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
     if scenario.utility.mode == "coverage":
-        covered = inspected_union(problem, list(placements.values()))
-        result |= certificate(instance_of(problem), covered, report["coverage"]["all"])
+        result |= _certificate(problem, list(placements.values()), report["coverage"]["all"])
     return result
+
+
+CERTIFICATE_MB = 512
+"""The largest dense action x facet matrix the certificate builds; a bigger scene gets none."""
+
+
+def _certificate(problem, placements: list[Placement], coverage: float) -> dict:
+    size_mb = sum(len(problem.models[e].candidates) for e in problem.models) * len(
+        problem.scene.targets.names) * problem.scene.targets.n_faces / 2**20
+    if size_mb > CERTIFICATE_MB:
+        return {"bound": None, "bound_method": f"none: the action x facet matrix would take {size_mb:.0f} MB",
+                "gap": None}
+    return certificate(instance_of(problem), inspected_union(problem, placements), coverage)
 
 
 def _dropped_totals(finals: dict) -> dict[str, int]:

@@ -12,7 +12,7 @@ from planning.baselines import selfish_placement
 from planning.bound import certificate, coverage_bound
 from planning.instance import Instance, covered_share, greedy_actions, instance_of, placements_of
 from planning.optimum import relaxation_bound, solve_coverage
-from scene.evaluation import inspected_union
+from scene.evaluation import evaluate, inspected_union
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 from test_optimum import brute_force, instances
@@ -81,3 +81,16 @@ def test_the_linear_relaxation_is_never_below_the_optimum(instance):
         return
     relaxed = relaxation_bound(instance)
     assert relaxed is not None and relaxed >= optimum - 1e-9
+
+
+def test_a_scene_too_big_for_the_certificate_gets_none(monkeypatch):
+    import launch.negotiation as negotiation
+
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_2cams.yaml"))
+    placements = selfish_placement(problem)
+    coverage = evaluate(problem, placements)["coverage"]["all"]
+    monkeypatch.setattr(negotiation, "CERTIFICATE_MB", 0)
+    skipped = negotiation._certificate(problem, placements, coverage)
+    assert skipped["bound"] is None and skipped["gap"] is None and "MB" in skipped["bound_method"]
+    monkeypatch.setattr(negotiation, "CERTIFICATE_MB", 512)
+    assert negotiation._certificate(problem, placements, coverage)["bound"] >= coverage
