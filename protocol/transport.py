@@ -99,7 +99,9 @@ class RouterWatch:
         if now - self._last_check >= self.CHECK_EVERY_S:
             # time this process did not run (stopped, starved) is not time without a router: the
             # client reconnects as soon as it runs again, so the clock restarts then
-            paused = now - self._last_check > max(self.timeout_s, 10 * self.CHECK_EVERY_S)
+            # (a gap in these checks longer than 10 of them: with the timeout as the measure, an agent
+            # paused 17.9 s against an 18 s timeout gave up as soon as it ran again; chaos run 31)
+            paused = now - self._last_check > 10 * self.CHECK_EVERY_S
             self._last_check = now
             if self.connected() or self._last_seen is None or paused:
                 self._last_seen = now

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from agents.liveness import MAX_BACKOFF, PHI_SUSPECT, LivenessMonitor
+from protocol.transport import RouterWatch
 
 
 def monitor_with_pace(gap_s: float, timeout_s: float = 1.0) -> LivenessMonitor:
@@ -54,3 +55,43 @@ def test_pings_back_off_and_stop_on_any_message():
     assert "cam-2" in monitor.peers  # suspected, never dropped
     monitor.heard("cam-2", now)
     assert monitor.due(now + 0.5) == []
+
+
+class _Session:
+    """A session whose router is connected until ``gone`` is set."""
+
+    def __init__(self):
+        self.gone = False
+        self.info = self
+
+    def routers_zid(self):
+        return [] if self.gone else ["router"]
+
+
+def _checks(watch: RouterWatch, start: float, stop: float, every: float = 0.2) -> float | None:
+    """Check the watch as a running agent does, every ``every`` s: when it first says lost (or None)."""
+    now = start
+    while now < stop:
+        if watch.lost(now):
+            return now
+        now += every
+    return None
+
+
+def test_an_agent_paused_nearly_as_long_as_its_router_patience_does_not_give_up_when_it_runs_again():
+    session = _Session()
+    watch = RouterWatch(session, timeout_s=18.0)
+    assert _checks(watch, 0.0, 1.0) is None
+    session.gone = True  # its link expired while it was stopped, from 1.0 s to 17.5 s
+    lost_at = _checks(watch, 17.5, 60.0)
+    # the time it was stopped is not time without a router: the whole timeout runs from when it runs again
+    assert lost_at is not None and 17.5 + 18.0 <= lost_at <= 17.5 + 18.5
+
+
+def test_a_router_gone_while_the_agent_runs_is_noticed_after_the_timeout():
+    session = _Session()
+    watch = RouterWatch(session, timeout_s=1.0)
+    assert _checks(watch, 0.0, 0.6) is None
+    session.gone = True
+    lost_at = _checks(watch, 0.6, 5.0)
+    assert lost_at is not None and 0.8 <= lost_at - 0.6 <= 1.5
