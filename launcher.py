@@ -92,6 +92,31 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from launch.sweep import METHODS, parse_counts, sweep
+    from scene.errors import InputError
+
+    methods = tuple(m.strip() for m in args.methods.split(","))
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise InputError("--methods", "(value)", f"unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+    if args.goal is not None and not 0.0 < args.goal <= 1.0:
+        raise InputError("--goal", "(value)", f"{args.goal} is not a share in (0, 1]")
+    counts = parse_counts(args.agents)
+    result = sweep(args.scenario, counts, methods, args.goal, args.out, args.time_limit, ProgressLine("sweep"))
+    for method in methods:
+        best = max((r["coverage"] for r in result["rows"] if r["method"] == method and r["coverage"] is not None),
+                   default=0.0)
+        if args.goal is None:
+            print(f"{method}: best coverage {best:.1%} with up to {counts[-1]} cameras")
+        elif result["fewest"][method] is None:
+            print(f"{method}: no count up to {counts[-1]} reaches {args.goal:.0%} (best {best:.1%})")
+        else:
+            print(f"{method}: {result['fewest'][method]} cameras reach {args.goal:.0%}")
+    print(f"wrote {Path(args.out) / 'sweep.json'} and {Path(args.out) / 'sweep.png'}")
+    return EXIT_OK
+
+
 def cmd_greedy(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
     from planning.baselines import greedy_placement
@@ -333,6 +358,16 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(greedy)
     greedy.set_defaults(handler=cmd_greedy)
 
+    sweep = commands.add_parser("sweep", help="coverage against the number of cameras, by each method")
+    sweep.add_argument("scenario")
+    sweep.add_argument("--agents", default="1..4", help="counts of the first camera entry: A..B or A,B,C (default 1..4)")
+    sweep.add_argument("--methods", default="agents,greedy,optimum", help="comma list of agents, greedy, optimum")
+    sweep.add_argument("--goal", type=float, help="coverage share to reach, e.g. 0.9")
+    sweep.add_argument("--time-limit", type=float, default=120.0, help="HiGHS time limit per optimum, seconds")
+    sweep.add_argument("--out", default="out/sweep", help="folder for sweep.json, sweep.png and each row's result")
+    _cache_flag(sweep)
+    sweep.set_defaults(handler=cmd_sweep)
+
     optimum = commands.add_parser("optimum", help="the best placement: exact MILP (coverage) or exhaustive (thesis)")
     optimum.add_argument("scenario")
     optimum.add_argument("--agents", type=int, help="override the count of the first camera entry")
@@ -389,7 +424,7 @@ def main(argv: list[str] | None = None) -> int:
 
     if getattr(args, "no_cache", False):
         os.environ["VANTAGE_NO_CACHE"] = "1"  # the children of a run inherit it
-    if args.command in ("run", "bench"):
+    if args.command in ("run", "bench", "sweep"):
         exit_on_sigterm(128 + 15)  # SIGTERM unwinds through the finally blocks that stop every child
     try:
         return args.handler(args)
