@@ -240,7 +240,7 @@ class AgentBase:
                 self.unreachable.add(event.agent_id)
         # a peer whose token is gone is dropped only once no launcher reports its process as living: one
         # stopped, starved or cut off for longer than the lease is waited for, like any slow peer
-        for peer in sorted(self.unreachable - self.launched.names()):
+        for peer in sorted(p for p in self.unreachable if self.launched.gone(p)):
             self.unreachable.discard(peer)
             self._lose(peer, "liveliness token vanished")
 

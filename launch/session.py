@@ -100,7 +100,8 @@ class Session:
         self.servers: list[ChildProcess] = []
         self.relays: dict[str, Relay] = {}
         self.launched: dict[str, zenoh.LivelinessToken] = {}
-        """agent -> the token saying its process lives (held until the process has exited)."""
+        """agent -> the token saying its process lives (held until the process has exited); "" -> the
+        launcher's own token, held as long as it holds any."""
         """agent -> the relay its link to the router goes through (partition faults)."""
         self.router_lost = False
         self.began = time.monotonic()
@@ -140,6 +141,7 @@ class Session:
         liveliness = session.liveliness()
         for camera in self.scenario.cameras:
             self.launched[camera.id] = liveliness.declare_token(keys.launched(self.session_id, camera.id))
+        self.launched[""] = liveliness.declare_token(keys.launcher(self.session_id))
         for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
             time.sleep(start_delays.get(camera.id, 0.0))
             command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
@@ -154,7 +156,7 @@ class Session:
         """Undeclare the ``launched`` token of every agent whose process has exited: it is gone for good."""
         for agent_id, token in list(self.launched.items()):
             process = self.agents.get(agent_id)
-            if process is None or process.popen.poll() is not None:
+            if agent_id and (process is None or process.popen.poll() is not None):
                 token.undeclare()
                 del self.launched[agent_id]
 

@@ -45,6 +45,12 @@ def launched(session: str, agent_id: str = "*") -> str:
     return f"{ROOT}/{session}/launched/{agent_id}"
 
 
+def launcher(session: str) -> str:
+    """Liveliness token of the launcher of a session, held while it holds ``launched`` tokens: without it,
+    their vanishing says nothing of the processes (the launcher, or the link to it, is gone)."""
+    return f"{ROOT}/{session}/launcher"
+
+
 def scene_alive(session: str) -> str:
     return f"{ROOT}/{session}/scene-server"
 

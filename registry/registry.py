@@ -94,26 +94,43 @@ class PresenceEvent:
 
 
 class LaunchedWatcher:
-    """The agents a launcher reports as living processes (their ``launched`` tokens), ready or not;
-    kept up to date on Zenoh's thread, read on the owner's."""
+    """The agents a launcher reports as living processes (their ``launched`` tokens), ready or not, and
+    whether that launcher is there to say so; kept up to date on Zenoh's threads, read on the owner's."""
 
     def __init__(self, session: zenoh.Session, session_id: str):
         self._names: set[str] = set()
+        self._launcher: bool | None = None
+        """Whether the launcher's token is there (None: never seen: agents started by hand)."""
         self._lock = threading.Lock()
-        self._subscriber = session.liveliness().declare_subscriber(keys.launched(session_id), self._on_sample,
-                                                                   history=True)
+        liveliness = session.liveliness()
+        self._subscribers = [
+            liveliness.declare_subscriber(keys.launched(session_id), self._on_launched, history=True),
+            liveliness.declare_subscriber(keys.launcher(session_id), self._on_launcher, history=True),
+        ]
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
+    def _on_launched(self, sample: zenoh.Sample) -> None:
         with self._lock:
             (self._names.add if sample.kind == zenoh.SampleKind.PUT else self._names.discard)(
                 agent_of(str(sample.key_expr)))
+
+    def _on_launcher(self, sample: zenoh.Sample) -> None:
+        with self._lock:
+            self._launcher = sample.kind == zenoh.SampleKind.PUT
 
     def names(self) -> set[str]:
         with self._lock:
             return set(self._names)
 
+    def gone(self, agent_id: str) -> bool:
+        """Whether ``agent_id``'s process is known not to live: no launcher ever reported on it, or the
+        launcher, still there, no longer does. A launcher that is itself unheard of proves nothing (a
+        router shutting down drops the launcher's tokens before the agents' own link)."""
+        with self._lock:
+            return agent_id not in self._names and self._launcher is not False
+
     def close(self) -> None:
-        self._subscriber.undeclare()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
 
 
 class PresenceWatcher:
