@@ -250,7 +250,9 @@ class AgentBase:
         taken twice as long as rounds usually do here (at least retransmit_s), then after twice as long
         each time. Copies go only to those peers, and only when the round is late by this team's own pace:
         64 agents on 2 cores take seconds a round, and copies every half second were most of the traffic.
-        What a peer sent and I lost comes back with its answer to my PING."""
+        What a peer sent and I lost comes back with its answer to a PING, sent with the copies once the
+        round has lasted a liveness timeout (16 agents waited 60 s at round 3 for an FVL lost while one of
+        them was paused: with the pace the pause had taught, phi would have PINGed after a minute)."""
         round_, since, wait = self._progress
         if round_ != self.round:
             if self._round_began:
@@ -259,8 +261,11 @@ class AgentBase:
             usual = sorted(self._round_times)[len(self._round_times) // 2] if self._round_times else 0.0
             self._progress = (self.round, now, max(self.retransmit_s, 2 * usual))
         elif now - since > wait:
+            late = now - self._round_began >= self.liveness.timeout_s
             for peer in sorted(awaited & self.peers):
                 self.bus.resend_recent(to=peer)
+                if late:  # its answer carries what it sent me: a peer of slow pace is PINGed by phi too late
+                    self.send(peer, PING())
             self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
 
     def _receive(self, envelope: Envelope, now: float) -> None:

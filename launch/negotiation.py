@@ -65,7 +65,8 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     # the survivors converged: every agent that did not fail reached its final position
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
-    result = _result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started)
+    result = _result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started,
+                     certify=not launch.router_lost)
     if converged and not result["invariants"]["ok"]:  # never a wrong arrangement reported as converged
         result["converged"] = converged = False
         violations = result["invariants"]["violations"]
@@ -86,7 +87,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     return EXIT_OK if converged else EXIT_UNCONVERGED
 
 
-def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> dict:
+def _result(problem, scenario, pids, finals, messages, converged, elapsed, certify: bool = True) -> dict:
     # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
     placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
@@ -116,7 +117,9 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed) -> di
               "invariants": invariants(violations),
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
-    if scenario.utility.mode == "coverage":
+    if scenario.utility.mode == "coverage" and not certify:  # the router died: exit 4 without seconds of LP
+        result |= {"bound": None, "bound_method": "none: the router was lost", "gap": None}
+    elif scenario.utility.mode == "coverage":
         result |= _certificate(problem, list(placements.values()), report["coverage"]["all"])
     return result
 

@@ -154,6 +154,8 @@ class Session:
 
     def _release_exited(self) -> None:
         """Undeclare the ``launched`` token of every agent whose process has exited: it is gone for good."""
+        if self.router_lost:
+            return  # nobody to tell; the session's end drops the tokens
         for agent_id, token in list(self.launched.items()):
             process = self.agents.get(agent_id)
             if agent_id and (process is None or process.popen.poll() is not None):
@@ -214,8 +216,9 @@ class Session:
                 self.watch(session, recorder, joiners, live_view, progress)
                 finals = self.finals(recorder) | joiners.finals(recorder.snapshot())
             finally:
-                for token in self.launched.values():
-                    token.undeclare()
+                if not self.router_lost:  # without a router an undeclaration waits for nothing; the session's end drops them
+                    for token in self.launched.values():
+                        token.undeclare()
                 self.launched.clear()
             messages = recorder.snapshot()
             progress.update(messages, 0, final=True)
