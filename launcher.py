@@ -32,8 +32,9 @@ def version() -> str:
 class ProgressLine:
     """One self-overwriting status line on stderr for long work (plain lines when not a tty)."""
 
-    def __init__(self, label: str, stream=sys.stderr):
-        self.label, self.stream, self.started = label, stream, time.monotonic()
+    def __init__(self, label: str, stream=None):
+        # sys.stderr as it is now, not as it was at import (a test's captured stream, closed since)
+        self.label, self.stream, self.started = label, stream or sys.stderr, time.monotonic()
         self._last = 0.0
 
     def __call__(self, done: int, total: int) -> None:

@@ -13,9 +13,8 @@ import numpy as np
 from launch.recorder import write_trace
 from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
 from protocol.trace import counts, liveness_messages
-from planning.bound import certificate
-from planning.instance import instance_of
-from scene.evaluation import Placement, evaluate, inspected_union
+from planning.bound import certify
+from scene.evaluation import Placement, evaluate
 from scene.invariants import agreement_violations, arrangement_violations, invariants
 from scene.output import write_json
 from scene.problem import build_problem
@@ -26,7 +25,7 @@ from viewer.recording import LiveView, save_recording, warn
 class Progress(StatusLine):
     """The live status line: round, live agents, global utility estimate, messages."""
 
-    def __init__(self, problem, stream=sys.stderr):
+    def __init__(self, problem, stream=None):
         super().__init__(stream)
         self.problem = problem
 
@@ -66,7 +65,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
     result = _result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started,
-                     certify=not launch.router_lost)
+                     certified=not launch.router_lost)
     if converged and not result["invariants"]["ok"]:  # never a wrong arrangement reported as converged
         result["converged"] = converged = False
         violations = result["invariants"]["violations"]
@@ -87,7 +86,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     return EXIT_OK if converged else EXIT_UNCONVERGED
 
 
-def _result(problem, scenario, pids, finals, messages, converged, elapsed, certify: bool = True) -> dict:
+def _result(problem, scenario, pids, finals, messages, converged, elapsed, certified: bool = True) -> dict:
     # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
     placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
@@ -117,24 +116,11 @@ def _result(problem, scenario, pids, finals, messages, converged, elapsed, certi
               "invariants": invariants(violations),
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
-    if scenario.utility.mode == "coverage" and not certify:  # the router died: exit 4 without seconds of LP
+    if scenario.utility.mode == "coverage" and not certified:  # the router died: exit 4 without seconds of LP
         result |= {"bound": None, "bound_method": "none: the router was lost", "gap": None}
     elif scenario.utility.mode == "coverage":
-        result |= _certificate(problem, list(placements.values()), report["coverage"]["all"])
+        result |= certify(problem, list(placements.values()), report["coverage"]["all"])
     return result
-
-
-CERTIFICATE_MB = 512
-"""The largest dense action x facet matrix the certificate builds; a bigger scene gets none."""
-
-
-def _certificate(problem, placements: list[Placement], coverage: float) -> dict:
-    size_mb = sum(len(problem.models[e].candidates) for e in problem.models) * len(
-        problem.scene.targets.names) * problem.scene.targets.n_faces / 2**20
-    if size_mb > CERTIFICATE_MB:
-        return {"bound": None, "bound_method": f"none: the action x facet matrix would take {size_mb:.0f} MB",
-                "gap": None}
-    return certificate(instance_of(problem), inspected_union(problem, placements), coverage)
 
 
 def _dropped_totals(finals: dict) -> dict[str, int]:

@@ -22,7 +22,7 @@ class SearchProgress(StatusLine):
     """The live status line: looks, moves, live agents, P[F] so far (updated with the new messages only;
     P[F] of a set of looks does not depend on their order, seed Lemma 2)."""
 
-    def __init__(self, scenario, stream=sys.stderr):
+    def __init__(self, scenario, stream=None):
         super().__init__(stream, every_s=0.5)
         self.curve = DetectionCurve(scenario.spec.search, CubeGrid.of(scenario.spec.search))
         self.detection, self.looks, self.moves, self._fed = 0.0, 0, 0, 0

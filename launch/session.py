@@ -67,8 +67,9 @@ class RunOptions:
 class StatusLine:
     """One line rewritten in place on a terminal (only the final one elsewhere), at most every ``every_s``."""
 
-    def __init__(self, stream=sys.stderr, every_s: float = 0.25):
-        self.stream, self.every_s, self._last = stream, every_s, 0.0
+    def __init__(self, stream=None, every_s: float = 0.25):
+        # sys.stderr as it is now, not as it was at import (a test's captured stream, closed since)
+        self.stream, self.every_s, self._last = stream or sys.stderr, every_s, 0.0
 
     def due(self, final: bool) -> bool:
         now = time.monotonic()
