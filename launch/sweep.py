@@ -15,12 +15,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from launch.run import run
-from planning.baselines import greedy_placement
-from planning.bound import certificate
-from planning.instance import instance_of, placements_of
+from planning.bound import certify
+from planning.instance import greedy_actions, instance_of, placements_of
 from planning.optimum import solve_coverage
 from scene.errors import InputError
-from scene.evaluation import evaluate, inspected_union
+from scene.evaluation import evaluate
 from scene.output import atomic_write, check_output_folder, write_json
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -76,9 +75,9 @@ def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_li
         result = json.loads(result_path.read_text())
         row |= {"converged": result["converged"], "exit": code, "bound": result.get("bound")}
     else:
-        instance = instance_of(problem)
+        instance = instance_of(problem)  # once for the method and its certificate
         if method == "greedy":
-            placements = greedy_placement(problem)
+            placements = placements_of(problem, greedy_actions(instance))
         else:
             try:
                 solution = solve_coverage(instance, time_limit_s)
@@ -87,7 +86,7 @@ def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_li
             placements = placements_of(problem, solution.actions)
             row |= {"optimal": solution.optimal, "mip_gap": solution.gap}
         result = evaluate(problem, placements) | {"method": method}
-        result |= certificate(instance, inspected_union(problem, placements), result["coverage"]["all"])
+        result |= certify(problem, placements, result["coverage"]["all"], instance)
         result_path.parent.mkdir(parents=True, exist_ok=True)
         write_json(result_path, result)
     row |= {"coverage": result["coverage"]["all"], "time_s": round(time.monotonic() - started, 3),

@@ -16,12 +16,16 @@ import math
 
 import numpy as np
 
-from planning.instance import Instance
+from planning.instance import Instance, instance_of
 from planning.optimum import relaxation_bound
+from scene.evaluation import Placement, inspected_union
+from scene.problem import Problem
 from scene.types import BoolArray
 
 LP_TIME_S = 10.0
 """How long the linear relaxation may take (measured: 1.4-8 s on the bundled scenarios, 2 loaded cores)."""
+CERTIFICATE_MB = 512
+"""The largest dense action x facet matrix the certificate builds; a bigger scene gets none."""
 CHUNK_ROWS = 4096
 """Rows of an inspected matrix multiplied at a time (as floats, 8 bytes a facet)."""
 
@@ -57,3 +61,16 @@ def certificate(instance: Instance, covered: BoolArray, coverage: float, lp_time
     bound = min(math.ceil(bound * 1e6) / 1e6, 1.0)
     gap = max(round(1.0 - coverage / bound, 6), 0.0) if bound > 0 else 0.0
     return {"bound": bound, "bound_method": method, "gap": gap}
+
+
+def certify(problem: Problem, placements: list[Placement], coverage: float, instance: Instance | None = None) -> dict:
+    """The certificate of ``placements`` (which reach ``coverage``) in a scene, or ``bound: None`` with the
+    reason where the dense instance would pass CERTIFICATE_MB (a big CAD scene must not run out of memory
+    after its run). ``instance``: the problem's, if already built."""
+    targets = problem.scene.targets
+    size_mb = sum(len(m.candidates) for m in problem.models.values()) * len(targets.names) * targets.n_faces / 2**20
+    if size_mb > CERTIFICATE_MB:
+        return {"bound": None, "bound_method": f"none: the action x facet matrix would take {size_mb:.0f} MB",
+                "gap": None}
+    instance = instance if instance is not None else instance_of(problem)
+    return certificate(instance, inspected_union(problem, placements), coverage)

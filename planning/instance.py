@@ -87,11 +87,17 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
     return chosen
 
 
-def covered_share(instance: Instance, actions: list[list[int]]) -> float:
+def covered_by(instance: Instance, actions: list[list[int]]) -> np.ndarray:
+    """(F,) bool: the facets some of ``actions`` (per entry, action ids) inspects."""
     covered = np.zeros(len(instance.areas), dtype=bool)
     for e, ids in enumerate(actions):
         for action in ids:
             covered |= instance.inspected[e][action]
+    return covered
+
+
+def covered_share(instance: Instance, actions: list[list[int]]) -> float:
+    covered = covered_by(instance, actions)
     return float(instance.areas[covered].sum() / instance.areas.sum())
 
 

@@ -10,20 +10,12 @@ from hypothesis import strategies as st
 from conftest import ROOT
 from planning.baselines import selfish_placement
 from planning.bound import certificate, coverage_bound
-from planning.instance import Instance, covered_share, greedy_actions, instance_of, placements_of
+from planning.instance import Instance, covered_by, covered_share, greedy_actions, instance_of, placements_of
 from planning.optimum import relaxation_bound, solve_coverage
 from scene.evaluation import evaluate, inspected_union
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 from test_optimum import brute_force, instances
-
-
-def _covered(instance: Instance, actions: list[list[int]]) -> np.ndarray:
-    covered = np.zeros(len(instance.areas), dtype=bool)
-    for e, ids in enumerate(actions):
-        for action in ids:
-            covered |= instance.inspected[e][action]
-    return covered
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -36,7 +28,7 @@ def test_the_bound_is_never_below_the_optimum(instance, seed):
     # any arrangement S, good or bad, even one breaking the conflict rule: the bound holds for all
     actions = [sorted(rng.choice(len(i), size=min(c, len(i)), replace=False).tolist())
                for i, c in zip(instance.inspected, instance.count)]
-    bound = coverage_bound(instance, _covered(instance, actions))
+    bound = coverage_bound(instance, covered_by(instance, actions))
     assert bound >= optimum - 1e-9
     assert bound >= covered_share(instance, actions) - 1e-9
     assert bound <= 1.0 + 1e-12
@@ -47,13 +39,13 @@ def test_the_bound_is_exact_when_nothing_is_left_to_add():
     inspected = np.array([[1, 1, 0, 0], [0, 0, 1, 0]], dtype=bool)
     instance = Instance([np.array([[0.0, 0, 0], [1.0, 0, 0]])], [inspected], [0.0], [2],
                         np.array([1.0, 2.0, 3.0, 4.0]), 1, 0.0)
-    covered = _covered(instance, [[0, 1]])
+    covered = covered_by(instance, [[0, 1]])
     assert coverage_bound(instance, covered) == pytest.approx(6.0 / 10.0)
     assert certificate(instance, covered, 0.6)["gap"] == pytest.approx(0.0, abs=1e-5)
     # one camera at candidate 1 (facet 2, area 3): candidate 0 would add facets 0 and 1 (area 3), so the
     # bound is 3/10 + 3/10, and the optimum is 3/10: the bound is valid, not tight
     one = Instance(instance.positions, [inspected], [0.0], [1], instance.areas, 1, 0.0)
-    assert coverage_bound(one, _covered(one, [[1]])) == pytest.approx(0.6)
+    assert coverage_bound(one, covered_by(one, [[1]])) == pytest.approx(0.6)
 
 
 def test_the_bound_tops_the_optimum_of_a_bundled_scenario():
@@ -84,13 +76,13 @@ def test_the_linear_relaxation_is_never_below_the_optimum(instance):
 
 
 def test_a_scene_too_big_for_the_certificate_gets_none(monkeypatch):
-    import launch.negotiation as negotiation
+    import planning.bound as bound
 
     problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_2cams.yaml"))
     placements = selfish_placement(problem)
     coverage = evaluate(problem, placements)["coverage"]["all"]
-    monkeypatch.setattr(negotiation, "CERTIFICATE_MB", 0)
-    skipped = negotiation._certificate(problem, placements, coverage)
+    monkeypatch.setattr(bound, "CERTIFICATE_MB", 0)
+    skipped = bound.certify(problem, placements, coverage)
     assert skipped["bound"] is None and skipped["gap"] is None and "MB" in skipped["bound_method"]
-    monkeypatch.setattr(negotiation, "CERTIFICATE_MB", 512)
-    assert negotiation._certificate(problem, placements, coverage)["bound"] >= coverage
+    monkeypatch.setattr(bound, "CERTIFICATE_MB", 512)
+    assert bound.certify(problem, placements, coverage)["bound"] >= coverage
