@@ -93,6 +93,26 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    from scene.errors import InputError
+    from scene.output import check_output_file
+    from viewer.export import load_arrangement, write_cameras_json, write_coverage_ply
+    from viewer.gltf import write_gltf
+
+    writers = [(path, option, write) for path, option, write in (
+        (args.gltf, "--gltf", write_gltf), (args.json, "--json", write_cameras_json),
+        (args.ply, "--ply", write_coverage_ply)) if path]
+    if not writers:
+        raise InputError("vantage export", "(options)", "nothing to write: give --gltf, --json or --ply")
+    for path, option, _ in writers:
+        check_output_file(path, option)
+    arrangement = load_arrangement(args.result, args.scenario, args.agents)
+    for path, _, write in writers:
+        write(path, arrangement)
+        print(f"wrote {path}")
+    return EXIT_OK
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from launch.sweep import METHODS, parse_counts, sweep
     from scene.errors import InputError
@@ -345,6 +365,15 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(evaluate)
     evaluate.set_defaults(handler=cmd_evaluate)
 
+    export = commands.add_parser("export", help="a result's cameras as glTF, camera JSON (OpenCV poses, K) or PLY")
+    export.add_argument("result", help="result.json of vantage run (or of greedy/optimum, with --scenario)")
+    export.add_argument("--gltf", help="write the scene, cameras, frusta and coverage colours as .glb")
+    export.add_argument("--json", help="write each camera's world_from_camera, K, image size and facets")
+    export.add_argument("--ply", help="write the target facets with their camera counts as .ply")
+    export.add_argument("--scenario", help="the scenario, if the result does not name one (default: the run's)")
+    export.add_argument("--agents", type=int, help="with --scenario: override the count of the first camera entry")
+    _cache_flag(export)
+    export.set_defaults(handler=cmd_export)
 
     features = commands.add_parser("features", help="write the per-action, per-facet feature table (thesis table 4.1)")
     features.add_argument("scenario")

@@ -28,32 +28,60 @@ class Placement:
 class _AgentEntry(BaseModel):
     model_config = ConfigDict(extra="ignore")
     id: str
-    position: Point3
-    target: str
+    position: Point3 | None = None  # absent for a camera that failed: it has no pose
+    target: str | None = None
+
+
+class _RunRecord(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+    scenario_file: str
+    agents_override: int | None = None
 
 
 class _ResultFile(BaseModel):
     model_config = ConfigDict(extra="ignore")
     agents: list[_AgentEntry]
+    seed: int | None = None
+    utility_mode: str | None = None
+    run: _RunRecord | None = None
 
 
-def read_placements(path: str | Path, scenario: Scenario, target_names: tuple[str, ...]) -> list[Placement]:
-    """The ``agents[].id/position/target`` of a result file, checked against the scenario and its targets."""
+def _read_result(path: str | Path) -> _ResultFile:
     try:
-        result = _ResultFile.model_validate(json.loads(Path(path).read_text(encoding="utf-8")))
+        return _ResultFile.model_validate(json.loads(Path(path).read_text(encoding="utf-8")))
     except FileNotFoundError:
         raise InputError(path, "(file)", "no such file") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
         raise InputError(path, "(file)", f"not a readable JSON file: {error}") from None
     except ValidationError as error:
         raise InputError(path, *first_problem(error)) from None
+
+
+def read_placements(path: str | Path, scenario: Scenario, target_names: tuple[str, ...]) -> list[Placement]:
+    """The ``agents[].id/position/target`` of a result file, checked against the scenario and its targets;
+    a camera without a position (it failed) is left out."""
+    result = _read_result(path)
     ids = {camera.id for camera in scenario.cameras}
+    placements = []
     for index, agent in enumerate(result.agents):
         if agent.id not in ids:
             raise InputError(path, f"agents[{index}].id", f"no camera {agent.id!r} in {scenario.path}")
+        if agent.position is None:
+            continue
         if agent.target not in target_names:
             raise InputError(path, f"agents[{index}].target", f"no target {agent.target!r} in the scene")
-    return [Placement(agent.id, agent.position, agent.target) for agent in result.agents]
+        placements.append(Placement(agent.id, agent.position, agent.target))
+    return placements
+
+
+def run_settings(path: str | Path) -> dict:
+    """The scenario file, agent count, seed and utility mode a ``vantage run`` result records
+    (``load_scenario``'s keywords and the path); exit 2 naming the field when it records none."""
+    result = _read_result(path)
+    if result.run is None:
+        raise InputError(path, "run.scenario_file", "missing: not a vantage run result; name the scenario")
+    return {"path": result.run.scenario_file, "agents": result.run.agents_override, "seed": result.seed,
+            "mode": result.utility_mode}
 
 
 def evaluate(problem: Problem, placements: list[Placement]) -> dict:
@@ -82,12 +110,15 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
             "global_utility": round(global_utility, 6), "coverage": cover}
 
 
+def inspected_by(problem: Problem, placements: list[Placement]) -> BoolArray:
+    """(n, F) bool: the target facets each of the n placements inspects."""
+    rows = [table.bits("inspected", 0, t) for _, _, table, t in _rows(problem, placements)]
+    return np.array(rows, dtype=bool).reshape(len(rows), problem.scene.targets.n_faces)
+
+
 def inspected_union(problem: Problem, placements: list[Placement]) -> BoolArray:
     """(F,) bool: the facets at least one of the placements inspects."""
-    union = np.zeros(problem.scene.targets.n_faces, dtype=bool)
-    for _, _, table, t in _rows(problem, placements):
-        union |= table.bits("inspected", 0, t)
-    return union
+    return inspected_by(problem, placements).any(axis=0)
 
 
 def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:

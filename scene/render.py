@@ -1,6 +1,6 @@
 """What a camera sees: ray-cast images of the scene (thesis figures 5.8, 5.13: each camera's view).
 
-Camera frames follow the RDF convention of rerun's pinhole (x right, y down,
+Camera frames and their roll are scene.camera_frame's (OpenCV / rerun RDF: x right, y down,
 z forward), so ``world_from_camera`` poses a rerun frustum directly.
 """
 from __future__ import annotations
@@ -9,26 +9,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scene.camera_frame import world_from_camera
 from scene.model import SceneModel
 from scene.types import FloatArray, IntArray
 from scene.visibility import RayScene
-
-UP = np.array([0.0, 0.0, 1.0])
-
-
-def world_from_camera(position: FloatArray, look_at: FloatArray) -> FloatArray:
-    """(3, 3) float rotation whose columns are the camera's right, down and forward axes in the world.
-
-    The image's "up" is the world z axis; a camera looking straight up or down takes world y instead.
-    """
-    position, look_at = np.asarray(position, dtype=np.float64), np.asarray(look_at, dtype=np.float64)
-    forward = look_at - position
-    forward /= max(np.linalg.norm(forward), 1e-12)
-    up = UP if abs(forward @ UP) < 0.999 else np.array([0.0, 1.0, 0.0])
-    right = np.cross(forward, up)
-    right /= np.linalg.norm(right)
-    down = np.cross(forward, right)
-    return np.column_stack([right, down, forward])
 
 
 @dataclass(frozen=True)

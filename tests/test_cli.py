@@ -56,9 +56,10 @@ def evaluate_cube(factory, tmp_path, capsys, first, second) -> dict:
     factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
     scenario = factory.scenario(base_scenario())
     result = tmp_path / "result.json"
+    failed = {"id": "cam-2", "status": "failed"}
     result.write_text(json.dumps({"agents": [
         {"id": "cam-1", "position": first, "target": "Target1"},
-        {"id": "cam-2", "position": second, "target": "Target1"}]}))
+        failed if second is None else failed | {"position": second, "target": "Target1"}]}))
     capsys.readouterr()
     assert launcher.main(["evaluate", str(scenario), str(result)]) == 0
     return json.loads(capsys.readouterr().out)
@@ -78,6 +79,12 @@ def test_evaluate_overlap_is_subtracted(factory, tmp_path, capsys):
     # both see the same 4 vertices: mu_adj = mu - 100 x 4/8
     for agent in report["agents"]:
         assert agent["adjusted_utility"] == pytest.approx(agent["utility"] - 50.0)
+
+
+def test_evaluate_leaves_out_a_camera_that_failed(factory, tmp_path, capsys):
+    # a run's result names a killed camera with no position: it inspects nothing
+    report = evaluate_cube(factory, tmp_path, capsys, [0.0, -5.0, 0.0], None)
+    assert [a["id"] for a in report["agents"]] == ["cam-1"] and report["coverage"]["all"] == pytest.approx(1 / 6)
 
 
 def test_evaluate_rejects_unknown_camera(cube_scenario, tmp_path, capsys):

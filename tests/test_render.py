@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from conftest import CUBE_FACES, CUBE_VERTICES, base_scenario
+from scene.camera_frame import world_from_camera
 from scene.model import load_scene
-from scene.render import PinholeView, SceneRenderer, colour_image, world_from_camera
+from scene.render import PinholeView, SceneRenderer, colour_image
 from scene.scenario import load_scenario
 
 FOV = 0.5

@@ -17,10 +17,11 @@ import numpy as np
 import rerun as rr
 
 from protocol.trace import message_data
+from scene.camera_frame import world_from_camera
 from scene.conflict import conflict
 from scene.evaluation import Placement, evaluate
 from scene.problem import Problem
-from scene.render import PinholeView, SceneRenderer, colour_image, world_from_camera
+from scene.render import PinholeView, SceneRenderer, colour_image
 from viewer import palette
 
 ROUND = "round"

@@ -19,13 +19,23 @@ def cycle(index: int) -> tuple[int, int, int]:
     return tuple(int(c) for c in _CYCLE[index % len(_CYCLE)])
 
 
-def ramp(values: np.ndarray) -> np.ndarray:
-    """(n, 3) uint8: values (n,) mapped low -> high onto dark blue -> teal -> yellow (viridis' ends)."""
+def ramp(values: np.ndarray, low: float | None = None, high: float | None = None) -> np.ndarray:
+    """(n, 3) uint8: values (n,) mapped ``low`` -> ``high`` (default: their own range) onto dark blue ->
+    teal -> yellow (viridis' ends)."""
     values = np.asarray(values, dtype=np.float64)
-    span = values.max(initial=0.0) - values.min(initial=0.0)
-    share = (values - values.min(initial=0.0)) / span if span > 0 else np.zeros_like(values)
+    low = values.min(initial=0.0) if low is None else low
+    span = (values.max(initial=0.0) if high is None else high) - low
+    share = np.clip((values - low) / span, 0.0, 1.0) if span > 0 else np.zeros_like(values)
     stops = np.array([(68, 1, 84), (33, 145, 140), (253, 231, 37)], dtype=np.float64)
     position = share * (len(stops) - 1)
-    low = np.minimum(position.astype(int), len(stops) - 2)
-    weight = (position - low)[:, None]
-    return np.round(stops[low] * (1 - weight) + stops[low + 1] * weight).astype(np.uint8)
+    lower = np.minimum(position.astype(int), len(stops) - 2)
+    weight = (position - lower)[:, None]
+    return np.round(stops[lower] * (1 - weight) + stops[lower + 1] * weight).astype(np.uint8)
+
+
+def camera_counts(counts: np.ndarray) -> np.ndarray:
+    """(n, 3) uint8: facets inspected by no camera grey, by 1 to the most cameras dark blue to yellow."""
+    counts = np.asarray(counts)
+    colours = ramp(counts, low=1, high=max(int(counts.max(initial=0)), 2))
+    colours[counts == 0] = UNINSPECTED
+    return colours

@@ -5,10 +5,10 @@ named in the ``result.json`` beside the trace (or given with ``--scenario``).
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from scene.errors import InputError
+from scene.evaluation import run_settings
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 from viewer.negotiation import NegotiationLog
@@ -17,14 +17,9 @@ from viewer.recording import save_recording
 
 def _run_of(trace_path: Path) -> dict:
     result_path = trace_path.with_name("result.json")
-    try:
-        result = json.loads(result_path.read_text(encoding="utf-8"))
-        return {"scenario": result["run"]["scenario_file"], "agents": result["run"]["agents_override"],
-                "seed": result["seed"], "mode": result["utility_mode"]}
-    except FileNotFoundError:
-        raise InputError(trace_path, "--scenario", f"no {result_path.name} beside the trace: name the scenario") from None
-    except (OSError, ValueError, KeyError, TypeError):
-        raise InputError(result_path, "run.scenario_file", "missing or unreadable: name the scenario") from None
+    if not result_path.is_file():
+        raise InputError(trace_path, "--scenario", f"no {result_path.name} beside the trace: name the scenario")
+    return run_settings(result_path)
 
 
 def replay(messages: list[dict], trace: str, rrd: str, scenario: str | None = None, agents: int | None = None,
@@ -34,7 +29,7 @@ def replay(messages: list[dict], trace: str, rrd: str, scenario: str | None = No
     trace_path = Path(trace)
     if scenario is None:
         run = _run_of(trace_path)
-        scenario, agents = run["scenario"], run["agents"]
+        scenario, agents = run["path"], run["agents"]
         seed, mode = (seed if seed is not None else run["seed"]), (mode or run["mode"])
     problem = build_problem(load_scenario(scenario, agents=agents, seed=seed, mode=mode))
     unknown = sorted({m["sender"] for m in messages} - {camera.id for camera in problem.scenario.cameras})

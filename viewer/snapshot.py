@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw
 
+from scene.camera_frame import world_from_camera
 from scene.output import atomic_write
-from scene.render import PinholeView, SceneRenderer, colour_image, world_from_camera
+from scene.render import PinholeView, SceneRenderer, colour_image
 from viewer import palette
 from viewer.negotiation import VIEW_SIZE, NegotiationLog
 
