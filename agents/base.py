@@ -39,7 +39,9 @@ ROUTER_PATIENCE = 3
 """Leases without a router before an agent gives up on it (chaos: with one lease, an agent cut off for 10 s
 on a loaded machine gave up before its client had reconnected)."""
 ROUND_WINDOW = 9
-"""Rounds whose median length sets when a round is late."""
+"""Rounds whose lower median length sets when a round is late."""
+LATE_CAP_TIMEOUTS = 4
+"""A round is late after this many liveness timeouts at most, whatever the pace learned."""
 
 
 class AgentBase:
@@ -77,7 +79,8 @@ class AgentBase:
         """(round, when it or the last resend began, wait before the next resend)."""
         self._round_began = 0.0
         self._round_times: deque[float] = deque(maxlen=ROUND_WINDOW)
-        """How long the last rounds took, seconds: a round is late only by that measure."""
+        """How long the last rounds that needed no copies took, seconds: a round is late only by that measure."""
+        self._round_repaired = False
 
     # ---- hooks ---------------------------------------------------------------------------
     def on_start(self) -> None: ...
@@ -247,23 +250,29 @@ class AgentBase:
     def _retransmit_if_stalled(self, now: float, awaited: set[str]) -> None:
         """A round that does not end may wait for a peer that lost a message of mine (it is a round
         behind because of it): send the recent ones again to each peer I wait for, once the round has
-        taken twice as long as rounds usually do here (at least retransmit_s), then after twice as long
-        each time. Copies go only to those peers, and only when the round is late by this team's own pace:
-        64 agents on 2 cores take seconds a round, and copies every half second were most of the traffic.
+        taken twice as long as rounds usually do here (at least retransmit_s, at most LATE_CAP_TIMEOUTS
+        liveness timeouts), then after twice as long each time. Copies go only to those peers, and only
+        when the round is late by this team's own pace: 64 agents on 2 cores take seconds a round, and
+        copies every half second were most of the traffic. The pace is learned from rounds that needed
+        no copies: one that waited out a lost message or a paused peer says nothing of the pace, and
+        with 10% of messages lost every round then waited 8 s, teaching a pace of 8 s.
         What a peer sent and I lost comes back with its answer to a PING, sent with the copies once the
         round has lasted a liveness timeout (16 agents waited 60 s at round 3 for an FVL lost while one of
         them was paused: with the pace the pause had taught, phi would have PINGed after a minute)."""
         round_, since, wait = self._progress
         if round_ != self.round:
-            if self._round_began:
+            if self._round_began and not self._round_repaired:
                 self._round_times.append(now - self._round_began)
-            self._round_began = now
-            usual = sorted(self._round_times)[len(self._round_times) // 2] if self._round_times else 0.0
-            self._progress = (self.round, now, max(self.retransmit_s, 2 * usual))
+            self._round_began, self._round_repaired = now, False
+            # the lower median: of two rounds, the quicker
+            usual = sorted(self._round_times)[(len(self._round_times) - 1) // 2] if self._round_times else 0.0
+            late_after = min(max(self.retransmit_s, 2 * usual), LATE_CAP_TIMEOUTS * self.liveness.timeout_s)
+            self._progress = (self.round, now, late_after)
         elif now - since > wait:
             late = now - self._round_began >= self.liveness.timeout_s
             for peer in sorted(awaited & self.peers):
                 self.bus.resend_recent(to=peer)
+                self._round_repaired = True
                 if late:  # its answer carries what it sent me: a peer of slow pace is PINGed by phi too late
                     self.send(peer, PING())
             self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
