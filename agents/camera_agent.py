@@ -24,6 +24,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import sys
 import time
 from pathlib import Path
 from dataclasses import dataclass
@@ -114,6 +117,10 @@ class CameraAgent(AgentBase):
         """The contribution this agent last told the others (FVL utility or ALU contribution)."""
         self.fp_positions: dict[int, tuple] = {}
         """msg_id of each FP this agent sent -> the position it proposed."""
+        self.kill_round = next((f.round for f in scenario.spec.faults
+                                if f.kind == "kill" and f.agent == camera.id and f.round is not None), None)
+        """An injected kill at a round: this process SIGKILLs itself as it begins that round. The launcher,
+        watching the bus, came too late when rounds were quick: under load the victim had finished."""
 
     # ---- lifecycle hooks -----------------------------------------------------------------
     def on_start(self) -> None:
@@ -252,6 +259,10 @@ class CameraAgent(AgentBase):
                 self._finish(3)
             elif self._round_complete():
                 self.round += 1
+                if self.round == self.kill_round:
+                    print(f"vantage: fault: SIGKILL {self.agent_id} (itself, at round {self.round})",
+                          file=sys.stderr, flush=True)
+                    os.kill(os.getpid(), signal.SIGKILL)
                 self._play_round()
         elif self.phase == "finishing" and all(self.answers.get((p, self._position_key())) == "ACK"
                                                for p in self._live()):

@@ -1,7 +1,7 @@
-"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process, a pause of it
-(SIGSTOP, then SIGCONT) or a cut of its link to the router (launch/relay.py), at a round or after some
-seconds, and a restart of the scene server at a round. Message faults are the agents' own
-(:mod:`protocol.faults`)."""
+"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process after some seconds,
+a pause of it (SIGSTOP, then SIGCONT) or a cut of its link to the router (launch/relay.py), at a round or
+after some seconds, and a restart of the scene server at a round. Message faults, and a kill at a round,
+are the agents' own (:mod:`protocol.faults`, agents/camera_agent.py)."""
 from __future__ import annotations
 
 import signal
@@ -19,7 +19,9 @@ class ProcessFaults:
 
     def __init__(self, faults: list, agents: dict[str, ChildProcess], restart_server: Callable[[], None],
                  relays: dict[str, Relay] | None = None):
-        self.pending = [f for f in faults if f.kind in ("kill", "pause", "partition", "restart-scene-server")]
+        # a kill at a round is the victim's own (agents/camera_agent.py): it dies as it begins the round
+        self.pending = [f for f in faults if f.kind in ("pause", "partition", "restart-scene-server")
+                        or (f.kind == "kill" and f.after_s is not None)]
         self.agents, self.restart_server, self.relays = agents, restart_server, relays or {}
         self.killed: list[str] = []
         self.paused: dict[str, float] = {}
