@@ -236,6 +236,22 @@ def cmd_run(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_objects(args: argparse.Namespace) -> int:
+    from scene.model import describe_objects
+
+    rows = describe_objects(args.file, args.units)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return EXIT_OK
+    width = max(len("object"), *(len(row["name"]) for row in rows))
+    print(f"{'object':<{width}} {'triangles':>10} {'vertices':>10} {'closed':>6}  bounds (m)")
+    for row in rows:
+        bounds = "-" if row["bounds"] is None else " .. ".join(
+            "(" + ", ".join(f"{v:.4g}" for v in corner) + ")" for corner in row["bounds"])
+        print(f"{row['name']:<{width}} {row['triangles']:>10} {row['vertices']:>10} {'yes' if row['closed'] else 'no':>6}  {bounds}")
+    return EXIT_OK
+
+
 def cmd_trace(args: argparse.Namespace) -> int:
     from launch.recorder import read_trace
     from protocol.trace import table
@@ -345,6 +361,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
     _cache_flag(run)
     run.set_defaults(handler=cmd_run)
+
+    objects = commands.add_parser("objects", help="what a scene file holds: names, sizes, bounds, closed or not")
+    objects.add_argument("file", help="a scene file: .obj .stl .ply .glb .gltf .off .dxf .step .stp")
+    objects.add_argument("--units", choices=("m", "cm", "mm", "in", "ft"), help="the unit of a file without units (default m)")
+    objects.add_argument("--json", action="store_true", help="print the rows as JSON")
+    objects.set_defaults(handler=cmd_objects)
 
     trace = commands.add_parser("trace", help="print a trace.jsonl as thesis table 5.7")
     trace.add_argument("trace")

@@ -89,8 +89,10 @@ class BitRows:
         # the column segments of those bits, one after the other, in increasing bit order
         starts = np.repeat(self.column_offsets[bits] - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
         entries = starts + np.arange(int(lengths.sum()))
-        # bincount adds in array order from 0.0, so each row's sum runs over its bits in increasing order
-        return np.bincount(self.column_rows[entries], weights=np.repeat(weights[bits], lengths), minlength=len(self))
+        # bincount adds in array order from 0.0, so each row's sum runs over its bits in increasing order;
+        # with no bits at all it counts integers (no free area left: an int array took no -inf)
+        sums = np.bincount(self.column_rows[entries], weights=np.repeat(weights[bits], lengths), minlength=len(self))
+        return sums.astype(np.float64, copy=False)
 
 
 def _chunks(packed: PackedBits, width: int):

@@ -55,7 +55,6 @@ class ChildProcess:
         self.popen = subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL, text=True,
             start_new_session=True, env={**os.environ, **ONE_THREAD, LAUNCHER_PID: str(os.getpid()), **(env or {})},
-            cwd=ROOT,
         )
         self.lines: queue.Queue[str | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)

@@ -1,10 +1,10 @@
 """``vantage run``: one session of the scenario's task, a negotiation or an object search."""
 from __future__ import annotations
 
+import os
+
 from launch.negotiation import run_negotiation
 from launch.object_search import run_search
-from pathlib import Path
-
 from launch.session import RunOptions
 from scene.output import check_output_file, check_output_folder
 from scene.scenario import load_scenario
@@ -13,6 +13,7 @@ from scene.scenario import load_scenario
 def run(scenario_path: str, **options) -> int:
     """Run the scenario with :class:`~launch.session.RunOptions` ``options``; the exit code of the run."""
     options = RunOptions(**options)
+    scenario_path = os.path.abspath(scenario_path)  # relative to the caller; the children get it absolute
     check_outputs(options)
     scenario = load_scenario(scenario_path, agents=options.agents, seed=options.seed, mode=options.mode)
     if scenario.spec.task == "search":

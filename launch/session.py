@@ -3,6 +3,7 @@ stopped here whatever happens (exit 4 if one of them fails to come up), and what
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 import time
@@ -49,6 +50,12 @@ class RunOptions:
     session_id: str | None = None
     start_delays: dict[str, float] = field(default_factory=dict)
     reverse: bool = False
+
+    def __post_init__(self) -> None:
+        # a path is the caller's, relative to where the caller is; children are given it absolute
+        for name in ("out", "config_file", "casebase"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, os.path.abspath(getattr(self, name)))
 
     def overrides(self) -> list[str]:
         """The override flags of every child process."""

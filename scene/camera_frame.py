@@ -41,8 +41,11 @@ def world_from_camera_pose(position: FloatArray, look_at: FloatArray) -> FloatAr
 
 
 def image_size_px(optics: OpticsModel) -> tuple[int, int]:
-    """(width, height) in pixels. Thesis optics give only the sensor's smaller side ``image_min_dim``
-    (the field of view is the cone it spans), so the image is taken square, that side in pixels."""
+    """(width, height) in pixels: the sensor's, if the optics name it (a datasheet's do); else, since
+    thesis optics give only the sensor's smaller side ``image_min_dim`` (the field of view is the cone
+    it spans), a square image, that side in pixels."""
+    if optics.width_px is not None and optics.height_px is not None:
+        return optics.width_px, optics.height_px
     side = max(1, round(optics.image_min_dim / optics.pixel_size))
     return side, side
 

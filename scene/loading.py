@@ -3,11 +3,13 @@
 Object names must survive loading, since targets are picked by name.
 trimesh merges the ``o``/``g`` objects of an OBJ file into one geometry, so
 OBJ is parsed here; DXF ``3DFACE`` entities are grouped by layer with ezdxf;
-GLB/GLTF/PLY/STL/OFF go through trimesh's scene loader, one object per
-scene-graph node.
+GLB/GLTF/PLY/STL/OFF, and STEP (through cascadio, OpenCASCADE, which trimesh
+uses and which converts to metres), go through trimesh's scene loader, one
+object per scene-graph node, repeated names made unique.
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -15,6 +17,9 @@ import numpy as np
 
 from scene.errors import InputError
 from scene.types import FloatArray, IntArray
+
+
+_INDEX_NAME = re.compile(r"^\d+(_\d+)*$")
 
 
 @dataclass(frozen=True)
@@ -104,18 +109,31 @@ def read_trimesh_scene(path: Path) -> list[RawObject]:
         scene = trimesh.load_scene(str(path), process=False)
     except Exception as error:  # trimesh raises many exception types for corrupt files
         raise InputError(path, "(file)", f"not a readable mesh file: {type(error).__name__}: {error}") from None
-    objects = []
+    objects, taken = [], set()
     for node in scene.graph.nodes_geometry:
         world_from_node, geometry_name = scene.graph[node]
         mesh = scene.geometry[geometry_name]
         if not isinstance(mesh, trimesh.Trimesh):
             continue
         vertices = trimesh.transform_points(np.asarray(mesh.vertices, dtype=np.float64), world_from_node)
-        name = str(geometry_name if node == geometry_name or str(node).startswith(geometry_name) else node)
+        # the node's name, unless it is trimesh's stand-in for a node the file left unnamed (its index)
+        unnamed = _INDEX_NAME.match(str(node)) is not None
+        name = str(geometry_name if unnamed or node == geometry_name or str(node).startswith(geometry_name) else node)
         if name == path.name:  # single-mesh formats are named after the file: Target1.stl -> Target1
             name = path.stem
+        name = _unique(name, taken)  # instances of one part (a STEP assembly's bolts) are objects of their own
         objects.append(RawObject(name, vertices, np.asarray(mesh.faces, dtype=np.int64)))
     return objects
+
+
+def _unique(name: str, taken: set[str]) -> str:
+    """``name``, or ``name-2``, ``name-3``, ... if it is taken; the result is taken from now on."""
+    unique, k = name, 1
+    while unique in taken:
+        k += 1
+        unique = f"{name}-{k}"
+    taken.add(unique)
+    return unique
 
 
 def read_scene_file(path: str | Path) -> list[RawObject]:

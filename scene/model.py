@@ -5,6 +5,7 @@ its distinct undirected edges, facets its triangles with outward normals.
 """
 from __future__ import annotations
 
+import fnmatch
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from scene.loading import RawObject, read_scene_file
 from scene.scenario import DEFAULT_TARGET_PATTERN, Scenario, Transform
 from scene.target_set import TargetSet
 from scene.types import FloatArray, IntArray
+from scene.units import metres_per_file_unit
 
 MERGE_DIGITS = 8
 """Vertices closer than 1e-8 m are one vertex, as in trimesh's processing."""
@@ -124,10 +126,13 @@ def select_targets(path: Path, names: list[str], wanted: list[str] | None) -> li
         if not chosen:
             raise InputError(path, "scene.targets", f"no object is named like Target<N>; objects are: {', '.join(names)}")
         return chosen
-    missing = [name for name in wanted if name not in names]
-    if missing:
-        raise InputError(path, "scene.targets", f"no object named {missing[0]!r}; objects are: {', '.join(names)}")
-    return list(dict.fromkeys(wanted))
+    chosen = []
+    for pattern in wanted:
+        matched = fnmatch.filter(names, pattern) if pattern not in names else [pattern]
+        if not matched:
+            raise InputError(path, "scene.targets", f"no object named {pattern!r}; objects are: {', '.join(names)}")
+        chosen += matched
+    return list(dict.fromkeys(chosen))
 
 
 def _target_set(
@@ -189,7 +194,8 @@ def build_scene(objects: list[SceneObject]) -> SceneModel:
 def load_scene(scenario: Scenario) -> SceneModel:
     """Read the scenario's scene file, apply its transform and label the targets."""
     raw = read_scene_file(scenario.scene_path)
-    world_from_file = world_from_scene(scenario.spec.scene.transform)
+    scale = metres_per_file_unit(scenario.scene_path, scenario.spec.scene.units, (scenario.path, "scene.units"))
+    world_from_file = world_from_scene(scenario.spec.scene.transform) @ np.diag([scale, scale, scale, 1.0])
     names = [obj.name for obj in raw]
     target_names = select_targets(scenario.path, names, scenario.spec.scene.targets)
     by_name = {obj.name: obj for obj in raw}
@@ -200,3 +206,16 @@ def load_scene(scenario: Scenario) -> SceneModel:
             raise InputError(scenario.scene_path, f"object {obj.name}", "every facet is degenerate (zero area)")
     return build_scene(objects)
 
+
+
+def describe_objects(path: str | Path, units: str | None = None) -> list[dict]:
+    """What a scene file holds, as ``vantage objects`` prints it: per object its name, triangles and
+    vertices (after merging), bounds in metres and whether it is closed; InputError for a bad file."""
+    path = Path(path)
+    scale = metres_per_file_unit(path, units, (path, "--units"))
+    rows = []
+    for obj in read_scene_file(path):
+        mesh = clean_mesh(obj, np.diag([scale, scale, scale, 1.0]))
+        rows.append({"name": obj.name, "triangles": len(mesh.faces), "vertices": len(mesh.vertices),
+                     "bounds": mesh.bounds.tolist() if len(mesh.faces) else None, "closed": bool(mesh.is_watertight)})
+    return rows

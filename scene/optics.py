@@ -18,6 +18,8 @@ class OpticsModel:
     blur_circle: float
     pixel_size: float
     min_edge_pixels: float
+    width_px: int | None = None
+    height_px: int | None = None
 
     @classmethod
     def from_spec(cls, spec: Optics) -> "OpticsModel":

@@ -21,11 +21,12 @@ from pydantic import (
     model_validator,
 )
 
+from scene.datasheet import thesis_form_of
 from scene.errors import InputError
 from scene.resources import check_candidates
 from scene.search_spec import SearchSpec
 
-SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf")
+SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf", ".step", ".stp")
 DEFAULT_TARGET_PATTERN = re.compile(r"^Target\d*$")
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
@@ -47,6 +48,9 @@ class Transform(_Strict):
 class SceneSpec(_Strict):
     file: str
     targets: list[str] | None = None
+    """Object names or glob patterns (``["*"]``: every object); default: every object named Target<N>."""
+    units: Literal["m", "cm", "mm", "in", "ft"] | None = None
+    """The length unit of a file without units (default m), applied before ``transform``."""
     transform: Transform | None = None
 
     @field_validator("file")
@@ -77,7 +81,8 @@ class Box(_Strict):
 
 
 class Optics(_Strict):
-    """Camera optics, metres (thesis 4.5.1)."""
+    """Camera optics, metres (thesis 4.5.1), given in these terms or a datasheet's (scene/datasheet.py);
+    ``width_px``/``height_px``, the image size, only shape the exported camera (square if not given)."""
 
     focal_length: Positive
     aperture: Positive
@@ -86,6 +91,13 @@ class Optics(_Strict):
     blur_circle: Positive
     pixel_size: Positive
     min_edge_pixels: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 2
+    width_px: Annotated[int, Field(gt=0)] | None = None
+    height_px: Annotated[int, Field(gt=0)] | None = None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _datasheet_form(cls, data: object) -> object:
+        return thesis_form_of(data)
 
     @model_validator(mode="after")
     def _image_behind_focus(self) -> "Optics":

@@ -24,6 +24,8 @@ def test_rows_and_sums_equal_the_dense_and_csr_forms(density):
     csr = sparse.csr_array(dense, dtype=np.float64)
     assert np.array_equal(rows.dot(weights), csr @ weights)  # bit for bit, not approximately
     assert np.array_equal(rows.dot(matrix), csr @ matrix)
+    # sums are floats even when no weight is set (density 0, or no free area left): they take -inf
+    assert rows.dot(np.zeros(77)).dtype == rows.dot(np.zeros((77, 2))).dtype == np.float64
 
 
 def test_unpacking_in_chunks_gives_the_same_rows(monkeypatch):
