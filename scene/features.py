@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from scene import facet_kernels
 from scene.target_set import TargetSet
 from scene.optics import OpticsModel
 from scene.feature_table import PACKED_NAMES, FeatureTable
@@ -26,21 +27,16 @@ def _pack(bits: BoolArray) -> PackedBits:
 
 
 def view_geometry(targets: TargetSet, optics: OpticsModel, r0: FloatArray):
-    """Depths (m, T, V), in-view and in-focus bits of a chunk of candidates r0 (m, 3)."""
-    rel = targets.vertices[None, :, :] - r0[:, None, :]
-    distance = np.linalg.norm(rel, axis=2)
-    look = targets.centroids[None, :, :] - r0[:, None, :]
-    look /= np.linalg.norm(look, axis=2, keepdims=True)
-    depth = np.einsum("mvk,mtk->mtv", rel, look)
-    half = optics.fov_full_angle / 2.0
-    in_view = (depth > 0) & (depth >= distance[:, None, :] * math.cos(half) - 1e-12)
-    in_focus = (depth >= optics.near) & (depth <= optics.far)
-    return look, depth, in_view, in_focus
+    """Viewing directions (m, T, 3), depths (m, T, V), in-view and in-focus bits of a chunk of candidates
+    r0 (m, 3) (scene/facet_kernels.py)."""
+    return facet_kernels.view_geometry(targets.vertices, targets.centroids, np.asarray(r0, dtype=np.float64),
+                                       math.cos(optics.fov_full_angle / 2.0), optics.near, optics.far)
 
 
 def edge_image_lengths(targets: TargetSet, optics: OpticsModel, r0: FloatArray, look: FloatArray,
                        depth: FloatArray) -> FloatArray:
-    """(m, T, E) float, metres on the sensor: eq 3.13, d l |v x (e x (r0 - A))| / (z_A z_B).
+    """(m, T, E) float, metres on the sensor: eq 3.13, d l |v x (e x (r0 - A))| / (z_A z_B); the
+    numpy statement of what facet_kernels.resolved_edges compares with the resolution limit.
 
     r0 : (m, 3) camera centres; look : (m, T, 3) unit viewing directions;
     depth : (m, T, V) vertex depths along ``look``. NaN or inf where a depth is 0.
@@ -57,20 +53,12 @@ def edge_image_lengths(targets: TargetSet, optics: OpticsModel, r0: FloatArray, 
         return optics.image_distance * length * perpendicular / (depth[:, :, a_index] * depth[:, :, b_index])
 
 
-def _resolved(targets: TargetSet, optics: OpticsModel, r0: FloatArray, look: FloatArray, depth: FloatArray) -> BoolArray:
-    """(m, T, E) bool: both end depths positive and the image at least ``min_image_length``."""
-    positive = (depth[:, :, targets.edges[:, 0]] > 0) & (depth[:, :, targets.edges[:, 1]] > 0)
-    return positive & (edge_image_lengths(targets, optics, r0, look, depth) >= optics.min_image_length)
-
-
 def orientation_bits(targets: TargetSet, r0: FloatArray, theta_deg: float) -> BoolArray:
     """(m, F, 3) bool: acos(unit(r0 - P) . n) <= theta for each vertex P of each facet."""
     to_camera = r0[:, None, :] - targets.vertices[None, :, :]
     to_camera /= np.maximum(np.linalg.norm(to_camera, axis=2, keepdims=True), 1e-300)
     cosines = np.einsum("mfck,fk->mfc", to_camera[:, targets.faces, :], targets.face_normals)
     return cosines >= math.cos(math.radians(theta_deg)) - 1e-12
-
-
 
 
 def _chunk_features(
@@ -83,14 +71,12 @@ def _chunk_features(
     blocked = np.zeros_like(any_view)
     blocked[cand, vert] = occluder.occluded(r0, cand, vert)
     visible = in_view & ~blocked[:, None, :]
-    resolved = _resolved(targets, optics, r0, look, depth)
-    oriented = orientation_bits(targets, r0, theta_deg).all(axis=2)
-    good_vertex = visible & in_focus
-    inspected = (
-        good_vertex[:, :, targets.faces].all(axis=3)
-        & resolved[:, :, targets.face_edges].all(axis=3)
-        & oriented[:, None, :]
-    )
+    # compiled: in numpy these took 80% of an 82k-facet part's table, at 0.3 M candidate-facet pairs/s
+    resolved = facet_kernels.resolved_edges(targets.vertices, targets.edges, r0, look, depth,
+                                            optics.image_distance, optics.min_image_length)
+    oriented = facet_kernels.oriented_facets(targets.vertices, targets.faces, targets.face_normals, r0,
+                                             math.cos(math.radians(theta_deg)) - 1e-12)
+    inspected = facet_kernels.inspected_facets(targets.faces, targets.face_edges, visible & in_focus, resolved, oriented)
     counts = np.stack(
         [visible.sum(2), in_view.sum(2), in_focus.sum(2), resolved.sum(2),
          np.broadcast_to(oriented.sum(1)[:, None], visible.shape[:2])],

@@ -105,3 +105,64 @@ def hits_of_rays(prim: np.ndarray, which: np.ndarray, vertex_ids: np.ndarray, co
         else:
             blocked[which[k]] = True
     return grazing[:g]
+
+
+@numba.njit(**KERNEL)
+def convex_vertex_planes(vertices: np.ndarray, incident_offsets: np.ndarray, incident_prims: np.ndarray,
+                         triangle_object: np.ndarray, closed: np.ndarray, triangle_normals: np.ndarray,
+                         triangles: np.ndarray, epsilon: float):
+    """The self-occlusion set-up of scene/self_occlusion.py, one pass per target vertex: (K, 3) its
+    distinct incident unit normals (rounded to 12 decimals, deduplicated), (E + 1,) CSR offsets into
+    them, (V,) each vertex's eligible row or -1. A vertex is eligible when its >= 3 incident triangles
+    belong to one closed target and every corner of them lies on or behind every incident plane
+    (within ``epsilon``, metres).
+
+    vertices : (V, 3) float64; incident_offsets (V + 1,), incident_prims (I,) int64 CSR;
+    triangle_object (N,) int64; closed (objects,) bool; triangle_normals (N, 3); triangles (N, 3, 3)
+    """
+    n_vertices = len(vertices)
+    rows = np.full(n_vertices, -1, dtype=np.int64)
+    planes = np.empty((len(incident_prims), 3), dtype=np.float64)
+    offsets = np.empty(n_vertices + 1, dtype=np.int64)
+    offsets[0] = 0
+    n_rows, n_planes = 0, 0
+    for v in range(n_vertices):
+        start, stop = incident_offsets[v], incident_offsets[v + 1]
+        if stop - start < 3:
+            continue
+        owner = triangle_object[incident_prims[start]]
+        if not closed[owner]:
+            continue
+        one_object = True
+        for i in range(start, stop):
+            one_object &= triangle_object[incident_prims[i]] == owner
+        if not one_object:
+            continue
+        found = 0  # distinct rounded normals, kept from planes[n_planes] on
+        for i in range(start, stop):
+            p = incident_prims[i]
+            nx, ny, nz = np.round(triangle_normals[p, 0], 12), np.round(triangle_normals[p, 1], 12), np.round(triangle_normals[p, 2], 12)
+            seen = False
+            for j in range(n_planes, n_planes + found):
+                seen |= planes[j, 0] == nx and planes[j, 1] == ny and planes[j, 2] == nz
+            if not seen:
+                planes[n_planes + found, 0], planes[n_planes + found, 1], planes[n_planes + found, 2] = nx, ny, nz
+                found += 1
+        convex = True
+        for i in range(start, stop):
+            for corner in range(3):
+                dx = triangles[incident_prims[i], corner, 0] - vertices[v, 0]
+                dy = triangles[incident_prims[i], corner, 1] - vertices[v, 1]
+                dz = triangles[incident_prims[i], corner, 2] - vertices[v, 2]
+                for j in range(n_planes, n_planes + found):
+                    convex &= planes[j, 0] * dx + planes[j, 1] * dy + planes[j, 2] * dz <= epsilon
+        if not convex:
+            continue  # not convex here: the half-space argument does not hold
+        for j in range(n_planes, n_planes + found):
+            length = np.sqrt(planes[j, 0] ** 2 + planes[j, 1] ** 2 + planes[j, 2] ** 2)
+            planes[j, 0], planes[j, 1], planes[j, 2] = planes[j, 0] / length, planes[j, 1] / length, planes[j, 2] / length
+        rows[v] = n_rows
+        n_rows += 1
+        n_planes += found
+        offsets[n_rows] = n_planes
+    return planes[:n_planes].copy(), offsets[:n_rows + 1].copy(), rows

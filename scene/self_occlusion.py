@@ -55,27 +55,11 @@ def _closed_target_objects(scene: SceneModel) -> np.ndarray:
 
 def _convex_vertex_planes(scene: SceneModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(K, 3) distinct incident unit normals of the eligible vertices, (E + 1,) offsets into them, and
-    (V,) each target vertex's eligible row or -1."""
-    closed = _closed_target_objects(scene)
-    normals_of = scene.triangle_normals
-    epsilon = CONVEX_TOLERANCE * max(scene.diagonal, 1e-9)
-    vertices = scene.targets.vertices
-    rows = np.full(scene.targets.n_vertices, -1, dtype=np.int64)
-    planes, offsets = [], [0]
-    for v in range(scene.targets.n_vertices):
-        prims = scene.incident(v)
-        objects = scene.triangle_object[prims]
-        if len(prims) < 3 or not closed[objects[0]] or (objects != objects[0]).any():
-            continue
-        normals = np.unique(np.round(normals_of[prims], 12), axis=0)
-        neighbours = scene.triangles[prims].reshape(-1, 3) - vertices[v]
-        if (normals @ neighbours.T > epsilon).any():
-            continue  # not convex here: the half-space argument does not hold
-        rows[v] = len(offsets) - 1
-        planes.append(normals / np.linalg.norm(normals, axis=1, keepdims=True))
-        offsets.append(offsets[-1] + len(normals))
-    normals = np.concatenate(planes) if planes else np.zeros((0, 3))
-    return normals, np.asarray(offsets, dtype=np.int64), rows
+    (V,) each target vertex's eligible row or -1 (compiled: a Python loop took 4.9 s at 42k vertices)."""
+    return segment_kernels.convex_vertex_planes(
+        scene.targets.vertices, scene.incident_offsets, scene.incident_prims, scene.triangle_object.astype(np.int64),
+        _closed_target_objects(scene), scene.triangle_normals, scene.triangles,
+        CONVEX_TOLERANCE * max(scene.diagonal, 1e-9))
 
 
 def _plane_points(scene: SceneModel, offsets: np.ndarray, rows: np.ndarray) -> np.ndarray:

@@ -10,7 +10,8 @@ import trimesh
 
 from conftest import CUBE_FACES, CUBE_VERTICES, OPTICS
 from scene.candidates import CollisionWorld, candidate_positions, voxel_centres
-from scene.features import compute_features, edge_image_lengths, view_geometry
+from scene import facet_kernels
+from scene.features import compute_features, edge_image_lengths, orientation_bits, view_geometry
 from scene.model import SceneObject, build_scene, clean_mesh
 from scene.loading import RawObject
 from scene.optics import OpticsModel
@@ -163,6 +164,28 @@ def test_eq_3_13_equals_pinhole_projection():
             expected = pinhole_length(targets.vertices[i], targets.vertices[j], cameras[m], look[m, 0],
                                       THESIS_OPTICS.image_distance)
             assert lengths[m, 0, e] == pytest.approx(expected, rel=1e-9)
+
+
+def test_the_compiled_edges_and_facets_equal_their_numpy_statement():
+    """facet_kernels against features.edge_image_lengths and orientation_bits, on a sphere from cameras
+    all around (some inside the focus range, some at the resolution limit), bit for bit."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    targets = scene_of({"Target1": (sphere.vertices, sphere.faces)}).targets
+    rng = np.random.default_rng(11)
+    directions = rng.normal(size=(40, 3))
+    cameras = directions / np.linalg.norm(directions, axis=1, keepdims=True) * rng.uniform(1.0, 12.0, size=(40, 1))
+    look, depth, _, _ = view_geometry(targets, THESIS_OPTICS, cameras)
+    lengths = edge_image_lengths(targets, THESIS_OPTICS, cameras, look, depth)
+    positive = (depth[:, :, targets.edges[:, 0]] > 0) & (depth[:, :, targets.edges[:, 1]] > 0)
+    expected = positive & (lengths >= THESIS_OPTICS.min_image_length)
+    assert 0 < expected.mean() < 1  # the limit cuts through the cameras
+    resolved = facet_kernels.resolved_edges(targets.vertices, targets.edges, cameras, look, depth,
+                                            THESIS_OPTICS.image_distance, THESIS_OPTICS.min_image_length)
+    assert np.array_equal(resolved, expected)
+    theta = 75.0
+    oriented = facet_kernels.oriented_facets(targets.vertices, targets.faces, targets.face_normals, cameras,
+                                             math.cos(math.radians(theta)) - 1e-12)
+    assert np.array_equal(oriented, orientation_bits(targets, cameras, theta).all(axis=2))
 
 
 def test_short_edges_are_not_resolved():
