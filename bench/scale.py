@@ -22,25 +22,41 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import psutil
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from launch.process import ensure_bytecode  # noqa: E402
 from launch.run import run  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 
 
-def agent_imports() -> tuple[float, float]:
-    """(CPU seconds, peak RSS MiB) of a fresh interpreter importing what a camera agent process imports
-    (a search agent still imports the ray caster for its solid-cube occluder)."""
+IMPORTS = {"agent": "import launcher, agents.camera_agent, zenoh", "bare": "import numpy, zenoh, pydantic"}
+"""What a camera agent process imports, and the issue's reference: its three dependencies alone."""
+
+
+def _imports(statement: str) -> tuple[float, float]:
+    """(CPU seconds, peak RSS MiB) of a fresh interpreter running ``statement``."""
     # VmHWM, not ru_maxrss: that one carries the forking parent's peak across exec
-    code = ("import resource, launcher, agents.camera_agent, zenoh; u = resource.getrusage(resource.RUSAGE_SELF); "
+    code = (f"import resource; {statement}; u = resource.getrusage(resource.RUSAGE_SELF); "
             "hwm = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0].split()[1]; "
             "print(u.ru_utime + u.ru_stime, hwm)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     cpu, hwm_kib = done.stdout.split()
     return float(cpu), float(hwm_kib) / 1024
+
+
+def agent_imports(repeat: int = 9) -> dict[str, tuple[float, float]]:
+    """Median (CPU seconds, peak RSS MiB) of the agent's imports and of the bare dependencies, measured
+    alternately in the same run (the machine is shared: absolute CPU times move by 30% run to run)."""
+    ensure_bytecode()  # as a run does before it starts agents
+    samples = {name: [] for name in IMPORTS}
+    for _ in range(repeat):
+        for name, statement in IMPORTS.items():
+            samples[name].append(_imports(statement))
+    return {name: tuple(float(np.median(column)) for column in zip(*values)) for name, values in samples.items()}
 
 
 class AgentMemory:
@@ -69,8 +85,10 @@ class AgentMemory:
 
 
 def main(scenario: Path, counts: list[int], mode: str) -> None:
-    cpu, rss = agent_imports()
-    print(f"agent imports: {cpu:.2f} s CPU, {rss:.0f} MiB peak RSS (goal <= 0.3 s, <= 100 MiB)")
+    imports = agent_imports()
+    (cpu, rss), (bare_cpu, bare_rss) = imports["agent"], imports["bare"]
+    print(f"agent imports: {cpu:.3f} s CPU, {rss:.0f} MiB peak RSS (goal <= 0.3 s, <= 100 MiB); "
+          f"numpy+zenoh+pydantic alone: {bare_cpu:.3f} s, {bare_rss:.0f} MiB; ratio {cpu / bare_cpu:.2f} (medians of 9)")
     print(f"{'agents':>6} {'exit':>4} {'ok':>3} {'rounds':>6} {'messages':>9} {'per agent':>10} {'ratio':>6} "
           f"{'liveness':>8} {'share':>6} {'agent MB':>8} {'start s':>7} {'negotiation s':>13} {'wall s':>7} "
           f"{'coverage':>8}")

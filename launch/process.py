@@ -42,6 +42,19 @@ def die_with_launcher() -> None:
             pass
 
 
+def ensure_bytecode() -> None:
+    """Compile Vantage's modules to bytecode where it is missing or stale. With PYTHONDONTWRITEBYTECODE
+    set (as on CI machines) no process writes it, and every agent compiled every module from source:
+    ~50 ms of CPU each, 64 times. Reading bytecode is never disabled; an unwritable tree is left as it is."""
+    if not sys.dont_write_bytecode:
+        return
+    import compileall
+
+    for package in sorted(init.parent for init in ROOT.glob("*/__init__.py")):
+        compileall.compile_dir(package, quiet=2)
+    compileall.compile_file(ROOT / "launcher.py", quiet=2)
+
+
 def vantage_command(*args: str) -> list[str]:
     """The command line of a ``vantage`` subcommand, run with this interpreter."""
     return [sys.executable, str(ROOT / "launcher.py"), *args]

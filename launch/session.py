@@ -14,7 +14,7 @@ from pathlib import Path
 import zenoh
 
 from launch.joiners import Joiners
-from launch.process import ChildProcess, stop_all, vantage_command
+from launch.process import ChildProcess, ensure_bytecode, stop_all, vantage_command
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
 from launch.relay import Relay
@@ -146,6 +146,7 @@ class Session:
         """Start one agent process per camera. From spawn until it has exited the launcher holds a
         ``launched`` token for each, so that round 0 waits for them however long a loaded machine takes
         to start them, and a peer that cannot be heard for a while is waited for, not dropped."""
+        ensure_bytecode()
         liveliness = session.liveliness()
         for camera in self.scenario.cameras:
             self.launched[camera.id] = liveliness.declare_token(keys.launched(self.session_id, camera.id))
