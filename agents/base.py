@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 from collections import deque
@@ -48,8 +49,10 @@ class AgentBase:
     def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
                  lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
                  faults: LinkFaults | None = None, fault_rng: np.random.Generator | None = None,
-                 start_timeout_s: float = 30.0):
+                 start_timeout_s: float = 30.0, kill_round: int | None = None):
         self.agent_id, self.session_id, self.connect = agent_id, session_id, connect
+        self.kill_round = kill_round
+        """An injected kill: this process SIGKILLs itself as it begins that round (protocol.faults.kill_round)."""
         self.lease_s = lease_s if lease_s is not None else lease_for(liveness_timeout_s)
         self.config_file = config_file
         self.sensor = sensor or {}
@@ -158,6 +161,13 @@ class AgentBase:
         launcher starting 64 agents on 2 cores may take minutes; a camera someone forgot to start never comes."""
         missing = self.expected - self.peers
         return not missing or (now - since > self.start_timeout_s and not missing & self.launched.names())
+
+    def begin_round(self, round_: int) -> None:
+        """Enter ``round_``, before anything of it is sent."""
+        self.round = round_
+        if round_ == self.kill_round:
+            print(f"vantage: fault: SIGKILL {self.agent_id} (itself, at round {round_})", file=sys.stderr, flush=True)
+            os.kill(os.getpid(), signal.SIGKILL)
 
     def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
         """Send ``content``; replies pass the round of the message they answer, so that a trace does not

@@ -24,9 +24,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
-import sys
 import time
 from pathlib import Path
 from dataclasses import dataclass
@@ -43,7 +40,7 @@ from agents.decision import Evaluation, PairMove, best_pair_move, confidence, ev
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
 from agents.settle import settle, snap
-from protocol.faults import LinkFaults
+from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, Envelope
 from scene.conflict import conflict
 from scene.client import SceneClient
@@ -78,7 +75,8 @@ class CameraAgent(AgentBase):
         super().__init__(camera.id, session_id, connect, negotiation.liveness_timeout_s, sensor=sensor,
                          config_file=config_file, faults=LinkFaults.from_scenario(scenario.spec.faults),
                          fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]),
-                         start_timeout_s=negotiation.start_timeout_s)
+                         start_timeout_s=negotiation.start_timeout_s,
+                         kill_round=kill_round(scenario.spec.faults, camera.id))
         self.scenario, self.camera, self.spec = scenario, camera, scenario.utility
         self.expected = set(ids) - {camera.id}
         self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
@@ -117,10 +115,6 @@ class CameraAgent(AgentBase):
         """The contribution this agent last told the others (FVL utility or ALU contribution)."""
         self.fp_positions: dict[int, tuple] = {}
         """msg_id of each FP this agent sent -> the position it proposed."""
-        self.kill_round = next((f.round for f in scenario.spec.faults
-                                if f.kind == "kill" and f.agent == camera.id and f.round is not None), None)
-        """An injected kill at a round: this process SIGKILLs itself as it begins that round. The launcher,
-        watching the bus, came too late when rounds were quick: under load the victim had finished."""
 
     # ---- lifecycle hooks -----------------------------------------------------------------
     def on_start(self) -> None:
@@ -258,11 +252,7 @@ class CameraAgent(AgentBase):
             if now - self.started > negotiation.timeout_s or self.round >= negotiation.max_rounds:
                 self._finish(3)
             elif self._round_complete():
-                self.round += 1
-                if self.round == self.kill_round:
-                    print(f"vantage: fault: SIGKILL {self.agent_id} (itself, at round {self.round})",
-                          file=sys.stderr, flush=True)
-                    os.kill(os.getpid(), signal.SIGKILL)
+                self.begin_round(self.round + 1)
                 self._play_round()
         elif self.phase == "finishing" and all(self.answers.get((p, self._position_key())) == "ACK"
                                                for p in self._live()):

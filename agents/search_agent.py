@@ -18,7 +18,7 @@ import numpy as np
 
 from agents.base import AgentBase
 from agents.camera_agent import FAULT_STREAM
-from protocol.faults import LinkFaults
+from protocol.faults import LinkFaults, kill_round
 from protocol.messages import LOOK, MOVE, RESULT, Envelope
 from scene.client import SceneClient
 from scene.errors import InputError
@@ -37,7 +37,8 @@ class SearchAgent(AgentBase):
                          sensor={"task": "search", "entry": camera.entry}, config_file=config_file,
                          faults=LinkFaults.from_scenario(scenario.spec.faults),
                          fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]),
-                         start_timeout_s=scenario.spec.negotiation.start_timeout_s)
+                         start_timeout_s=scenario.spec.negotiation.start_timeout_s,
+                         kill_round=kill_round(scenario.spec.faults, camera.id))
         self.spec = scenario.spec.search
         self.ids = ids
         self.index_of = {name: k for k, name in enumerate(self.ids)}
@@ -145,7 +146,7 @@ class SearchAgent(AgentBase):
         if decision.kind == "stop":
             return self._finish(decision.reason)
         self.searcher.taken(decision)
-        self.round = self.seq
+        self.begin_round(self.seq)
         self.seq += 1
         envelope = self.broadcast(self._announcement(decision))
         if decision.kind == "move":

@@ -8,12 +8,19 @@ the obvious way to write it) and (b) one plain single-threaded embreex
 ``OCCLUDED`` call over all segments without incident-triangle handling.
 Also times the whole feature table of the largest bundled scenario and
 prints the peak RSS and the projected size of a 10,000 x 2 x 5,000 table.
+
+Then large parts, generated: a sphere of 81,920 facets (41k vertices) beside a box, and one of
+1,310,720 facets (655k vertices): the self-occlusion set-up, the visibility engine alone on every
+(candidate, vertex) segment, the whole feature table on the same candidates (goals: within 3x of the
+engine, >= 30 M candidate-facet pairs/s, set-up < 0.5 s at 42k vertices), and the time a real
+``vantage scene-server`` takes to READY on the 82k-facet part (tables computed, no cache).
 """
 from __future__ import annotations
 
 import argparse
 import resource
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from embreex import mesh_construction, rtcore_scene  # noqa: E402
 
+from scene.output import write_feature_table  # noqa: E402
 from scene.problem import build_problem  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
 from scene.visibility import SegmentOccluder  # noqa: E402
@@ -102,9 +110,92 @@ def main(scenario_path: Path, largest: Path) -> None:
     print(f"peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
 
 
+LARGE = {"82k facets": 6, "1.3M facets": 8}
+"""Icosphere subdivisions of each large part."""
+
+
+def large_part(folder: Path, subdivisions: int) -> Path:
+    """A scenario (coverage, 4 cameras, ~100 candidates) of a sphere target beside a box fixture."""
+    import trimesh
+    import yaml
+
+    scene = trimesh.Scene()
+    sphere = trimesh.creation.icosphere(subdivisions=subdivisions, radius=0.3)
+    scene.add_geometry(sphere.apply_translation([0, 0, 0.5]), geom_name="Target1", node_name="Target1")
+    box = trimesh.creation.box((0.4, 0.4, 0.8)).apply_translation([0.8, 0, 0.4])
+    scene.add_geometry(box, geom_name="Fixture", node_name="Fixture")
+    scene.export(folder / f"part{subdivisions}.glb")
+    optics = {"focal_length": 0.012, "aperture": 0.003, "image_distance": 0.01207, "image_min_dim": 0.0048,
+              "blur_circle": 1e-5, "pixel_size": 1e-5, "min_edge_pixels": 2}
+    data = {"name": f"part{subdivisions}", "seed": 1, "scene": {"file": f"part{subdivisions}.glb"},
+            "utility": {"mode": "coverage"},
+            "cameras": [{"id": "cam", "count": 4, "range_of_motion": {"min": [-2, -2, 0.2], "max": [2, 2, 2.2]},
+                         "voxel_size": 0.8, "body_radius": 0.05, "optics": optics}]}
+    path = folder / f"part{subdivisions}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def bench_large(name: str, scenario: Path) -> None:
+    from scene.self_occlusion import SelfOcclusion
+
+    started = time.perf_counter()
+    problem = build_problem(load_scenario(scenario))
+    built = time.perf_counter() - started
+    targets, candidates = problem.scene.targets, problem.models[0].candidates
+    setup, _ = timed(lambda: SelfOcclusion(problem.scene), repeat=1)
+    camera_index = np.repeat(np.arange(len(candidates)), targets.n_vertices)
+    vertex_ids = np.tile(np.arange(targets.n_vertices), len(candidates))
+    engine, _ = timed(lambda: SegmentOccluder(problem.scene).occluded(candidates, camera_index, vertex_ids), repeat=1)
+    table_s, table = timed(lambda: problem.features_at(problem.models[0], candidates), repeat=1)
+    pairs = len(candidates) * targets.n_faces
+    with tempfile.TemporaryDirectory() as folder:
+        npz = Path(folder) / "features.npz"
+        theta = problem.scenario.utility.orientation_threshold_deg
+        write_s, rows = timed(lambda: write_feature_table(npz, table, targets, theta), repeat=1)
+        npz_mb = npz.stat().st_size / 1e6
+    print(f"{name}: {targets.n_faces:,} facets, {targets.n_vertices:,} vertices, {len(candidates)} candidates; "
+          f"scene and candidates {built:.2f} s; self-occlusion set-up {setup:.3f} s (goal < 0.5 s at 42k vertices)")
+    print(f"  visibility engine alone {engine:.2f} s ({len(vertex_ids) / engine / 1e6:.1f} M segments/s); whole table "
+          f"{table_s:.2f} s = {table_s / engine:.2f}x the engine (goal <= 3x), "
+          f"{pairs / table_s / 1e6:.1f} M candidate-facet pairs/s (goal >= 30 M)")
+    print(f"  vantage features --out .npz: {rows:,} rows in {write_s:.2f} s ({npz_mb:.0f} MB); "
+          f"peak RSS so far: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
+
+
+def scene_server_ready_s(scenario: Path) -> float:
+    """Seconds from spawning ``vantage scene-server --no-cache`` on a fresh router to its READY line."""
+    from launch.process import ChildProcess, vantage_command
+    from protocol.transport import free_endpoint
+
+    endpoint = free_endpoint()
+    bus = ChildProcess(vantage_command("bus", "--listen", endpoint), "bus")
+    try:
+        bus.wait_ready(30)
+        started = time.perf_counter()
+        server = ChildProcess(vantage_command("scene-server", str(scenario), "--connect", endpoint, "--session",
+                                              "bench", "--no-cache"), "scene-server")
+        try:
+            server.wait_ready(600)
+            return time.perf_counter() - started
+        finally:
+            server.stop()
+    finally:
+        bus.stop()
+
+
+def main_large() -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        scenarios = {name: large_part(Path(folder), subdivisions) for name, subdivisions in LARGE.items()}
+        for name, scenario in scenarios.items():
+            bench_large(name, scenario)
+        print(f"scene server READY on the 82k-facet part: {scene_server_ready_s(scenarios['82k facets']):.1f} s")
+
+
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", type=Path, default=ROOT / "scenarios" / "multi_target_2cams.yaml")
     parser.add_argument("--largest", type=Path, default=ROOT / "scenarios" / "cell_16cams.yaml")
     arguments = parser.parse_args()
     main(arguments.scenario, arguments.largest)
+    main_large()

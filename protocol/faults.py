@@ -40,6 +40,13 @@ class LinkFaults:
         return cls(**values)
 
 
+def kill_round(faults: list, agent_id: str) -> int | None:
+    """The round at whose start ``agent_id`` is to SIGKILL itself (a scenario ``kill`` fault given by
+    round), or None. The launcher, watching the bus, came too late when rounds were quick: under load
+    the victim had already finished."""
+    return next((f.round for f in faults if f.kind == "kill" and f.agent == agent_id and f.round is not None), None)
+
+
 class FaultyLink:
     """Wraps ``publish(key, payload)``: each message is dropped, duplicated and delayed as drawn."""
 

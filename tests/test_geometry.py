@@ -267,3 +267,40 @@ def test_candidates_inside_or_touching_are_dropped():
     np.testing.assert_allclose(positions, expected)
     small = candidate_positions(scene, world, Box(min=(-1.5,) * 3, max=(1.5,) * 3), 0.5, 0.1)
     assert len(small) > len(positions)  # 0.75 clears the cube by 0.25 > 0.1
+
+
+def _bowl() -> trimesh.Trimesh:
+    """A sphere of radius 1 with its lower cap cut away: an open shell, as scans and glTF shells are."""
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    keep = sphere.triangles_center[:, 2] > -0.5
+    return trimesh.Trimesh(sphere.vertices, sphere.faces[keep], process=True)
+
+
+@pytest.mark.parametrize("shape", ["closed", "open"])
+def test_the_self_occlusion_shortcut_answers_as_ray_casting_does(shape):
+    """The shortcut applies to closed targets only (an open one has no eligible vertex), and where it
+    applies it answers as plain ray casting: the same segments, with the shortcut switched off."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0) if shape == "closed" else _bowl()
+    assert mesh.is_watertight == (shape == "closed")
+    scene = scene_of({"Target1": (mesh.vertices, mesh.faces)})
+    rng = np.random.default_rng(4)
+    directions = rng.normal(size=(30, 3))
+    cameras = directions / np.linalg.norm(directions, axis=1, keepdims=True) * rng.uniform(1.5, 6.0, size=(30, 1))
+    camera_index = np.repeat(np.arange(30), scene.targets.n_vertices)
+    vertex_ids = np.tile(np.arange(scene.targets.n_vertices), 30)
+    occluder = SegmentOccluder(scene)
+    eligible = occluder._self_occlusion._row_of >= 0
+    assert eligible.any() if shape == "closed" else not eligible.any()
+    with_shortcut = occluder.occluded(cameras, camera_index, vertex_ids)
+    occluder._self_occlusion._row_of = np.full_like(occluder._self_occlusion._row_of, -1)  # every segment cast
+    assert np.array_equal(with_shortcut, occluder.occluded(cameras, camera_index, vertex_ids))
+    assert 0.2 < with_shortcut.mean() < 0.8
+
+
+def test_a_camera_inside_an_open_shell_is_a_candidate_and_inside_a_closed_one_is_not():
+    """The inside test needs a closed surface: inside an open bowl nothing is inside, so only the body
+    sphere's contact with the surface rules a candidate out; inside the closed sphere it is dropped."""
+    centre = Box(min=(-0.1, -0.1, -0.1), max=(0.1, 0.1, 0.1))  # one voxel, at the origin
+    for mesh, expected in ((_bowl(), 1), (trimesh.creation.icosphere(subdivisions=3, radius=1.0), 0)):
+        scene = scene_of({"Target1": (mesh.vertices, mesh.faces)})
+        assert len(candidate_positions(scene, CollisionWorld.from_scene(scene), centre, 0.2, 0.05)) == expected
