@@ -13,6 +13,8 @@ $(BIN)/python:
 $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test,bench]'
+	@# compile the numba kernels once (~12 s), into their cache, rather than in the first run's processes
+	$(BIN)/vantage features scenarios/cube_two_cameras.yaml --out /dev/null --no-cache > /dev/null
 	touch $(STAMP)
 
 run: $(STAMP)
