@@ -31,7 +31,7 @@ class TraceRecorder:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         with self._lock:
-            envelope = self.decoder.decode(sample.payload.to_bytes())
+            envelope = self.decoder.decode(sample.payload.to_bytes(), str(sample.key_expr))
             if envelope is None:
                 return
             if envelope.sender in self.senders:

@@ -72,7 +72,7 @@ class MessageBus:
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         with self._lock:
-            envelope = self.decoder.decode(sample.payload.to_bytes())
+            envelope = self.decoder.decode(sample.payload.to_bytes(), str(sample.key_expr))
         if envelope is not None and envelope.sender != self.agent_id:
             if envelope.type == "PING" and self.on_ping is not None:
                 self.on_ping(envelope)

@@ -11,9 +11,10 @@ from dataclasses import dataclass, field
 
 from pydantic import ValidationError
 
+from protocol import keys
 from protocol.messages import MAX_MESSAGE_BYTES, MESSAGE_TYPES, Envelope
 
-DROP_REASONS = ("malformed", "unknown_type", "foreign_session", "oversize", "duplicate")
+DROP_REASONS = ("malformed", "unknown_type", "foreign_session", "oversize", "duplicate", "impersonation")
 MAX_PENDING_IDS = 1 << 16
 """Ids a sender may be ahead of its oldest missing one; beyond that its messages are dropped as a flood."""
 
@@ -86,11 +87,17 @@ class Decoder:
     accepted: int = 0
     _seen: dict[str, _SeenIds] = field(default_factory=dict)
 
-    def decode(self, payload: bytes | bytearray | memoryview) -> Envelope | None:
+    def decode(self, payload: bytes | bytearray | memoryview, key: str | None = None) -> Envelope | None:
+        """The envelope in ``payload``, or None (dropped and counted). ``key``, the key expression it
+        arrived on, names its sender (protocol.keys.message): an envelope claiming another sender is an
+        impersonation, dropped before its msg_id is taken as seen (else the real sender's message of that
+        id would be dropped as a duplicate)."""
         try:
             if len(payload) > MAX_MESSAGE_BYTES:
                 return self._drop("oversize")
             data = _fields(bytes(payload))
+            if key is not None and data.get("sender") != keys.sender_of(key):
+                return self._drop("impersonation")
             known = self._seen.get(data.get("sender")) if isinstance(data.get("sender"), str) else None
             if known is not None and known.seen(data.get("msg_id")) and data.get("session") == self.session:
                 return self._drop("duplicate")  # a retransmission: no need to validate it again

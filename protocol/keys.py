@@ -10,6 +10,12 @@ def message(session: str, receiver: str, sender: str) -> str:
     return f"{ROOT}/{session}/msg/{ALL if receiver == '*' else receiver}/{sender}"
 
 
+def sender_of(key: str) -> str | None:
+    """The sender segment of a message key (the last one of ``message``'s), None for another key."""
+    parts = str(key).split("/")
+    return parts[4] if len(parts) == 5 and parts[0] == ROOT and parts[2] == "msg" else None
+
+
 def inbox(session: str, agent_id: str) -> str:
     """Messages addressed to one agent."""
     return f"{ROOT}/{session}/msg/{agent_id}/*"

@@ -1,5 +1,5 @@
-"""Hostile input on the bus: a flood of random, malformed, oversize, foreign-session and unknown-sender
-messages during a run changes nothing but the dropped-message counters."""
+"""Hostile input on the bus: a flood of random, malformed, oversize, foreign-session, unknown-sender and
+impersonating messages during a run changes nothing but the dropped-message counters."""
 from __future__ import annotations
 
 import json
@@ -19,19 +19,25 @@ SCENARIO = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
 
 
 def hostile_payloads(session_id: str, rng: np.random.Generator):
+    """(the sender part of the key to publish on, payload)."""
     fvl = FVL(position=(0.1, 0.2, 1.0), target="Target1", visible=[1, 2, 3], inspected=[4, 5], utility=99.0)
     for k in range(3000):
-        yield bytes(rng.integers(0, 256, size=int(rng.integers(1, 400)), dtype=np.uint8))
+        yield "flooder", bytes(rng.integers(0, 256, size=int(rng.integers(1, 400)), dtype=np.uint8))
     for k in range(3000):
         wire = to_wire(Envelope(msg_id=k, sender="cam-1", receiver="*", session=session_id, round=0, content=fvl))
         wire[["msg_id", "type", "content", "round", "receiver"][k % 5]] = ["x", None, 7, -1, {"a": 1}][k % 5]
-        yield json.dumps(wire).encode()
+        yield "cam-1", json.dumps(wire).encode()
     for k in range(5):
-        yield b"{" + b" " * (1 << 20) + b"}"
+        yield "flooder", b"{" + b" " * (1 << 20) + b"}"
     for k in range(2000):
-        yield encode(Envelope(msg_id=k, sender="cam-2", receiver="*", session="someone-else", round=0, content=fvl))
+        yield "cam-2", encode(Envelope(msg_id=k, sender="cam-2", receiver="*", session="someone-else", round=0,
+                                       content=fvl))
     for k in range(2000):
-        yield encode(Envelope(msg_id=k, sender="intruder", receiver="*", session=session_id, round=k % 5, content=fvl))
+        yield "intruder", encode(Envelope(msg_id=k, sender="intruder", receiver="*", session=session_id,
+                                          round=k % 5, content=fvl))
+    for k in range(2000):  # well-formed, of this session, claiming to be cam-1 on another sender's key
+        yield "flooder", encode(Envelope(msg_id=k, sender="cam-1", receiver="*", session=session_id, round=k % 5,
+                                         content=fvl))
 
 
 def flood(endpoint: str, started: threading.Event, stop: threading.Event, ready: threading.Event,
@@ -54,11 +60,11 @@ def flood(endpoint: str, started: threading.Event, stop: threading.Event, ready:
         started.set()
         sent = 0
         while not stop.is_set():  # until the run is over: the negotiation itself takes about a second
-            for payload in hostile_payloads(session_id, rng):
+            for sender, payload in hostile_payloads(session_id, rng):
                 if stop.is_set():
                     break
                 target = "all" if sent % 2 else "cam-1"
-                session.put(f"vantage/{session_id}/msg/{target}/flooder", payload)
+                session.put(f"vantage/{session_id}/msg/{target}/{sender}", payload)
                 sent += 1
         counts.append(sent)
 
@@ -89,7 +95,7 @@ def test_flood_changes_nothing_but_the_counters(router, tmp_path):
     dropped = result["messages"]["dropped"]
     assert sum(dropped.values()) >= 10_000
     assert dropped["malformed"] > 0 and dropped["foreign_session"] > 0 and dropped["oversize"] > 0
-    assert dropped["unknown_sender"] > 0
+    assert dropped["unknown_sender"] > 0 and dropped["impersonation"] > 0
 
 
 def test_two_sessions_on_one_router_stay_apart(router, tmp_path):

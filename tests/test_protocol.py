@@ -6,6 +6,7 @@ import json
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from protocol import keys
 from protocol.codec import Decoder, encode, parse, to_wire
 from protocol.messages import ACK, ALU, FP, FVL, NAK, PING, RND, RNR, TERM, Envelope
 
@@ -93,8 +94,19 @@ def test_drop_reasons_are_counted():
     assert decoder.decode(b"\xff\xfe") is None
     assert decoder.decode(encode(envelope_with(1, sender="cam-2"))) is not None  # order is per sender
     assert decoder.counters() == {"malformed": 1, "unknown_type": 1, "foreign_session": 1, "oversize": 1,
-                                  "duplicate": 2}
+                                  "duplicate": 2, "impersonation": 0}
     assert decoder.accepted == 3
+
+
+def test_an_envelope_claiming_another_sender_than_its_key_is_dropped():
+    decoder = Decoder("s1")
+    forged = encode(envelope_with(9, sender="cam-1"))
+    assert decoder.decode(forged, keys.message("s1", "*", "cam-2")) is None  # cam-2 speaking for cam-1
+    assert decoder.decode(forged, "vantage/s1/scene/info") is None  # not a message key at all
+    assert decoder.counters()["impersonation"] == 2
+    # the forgery took nothing from cam-1: its own message of that id still arrives
+    assert decoder.decode(forged, keys.message("s1", "*", "cam-1")) is not None
+    assert decoder.decode(encode(envelope_with(3, sender="cam-2")), keys.message("s1", "cam-1", "cam-2")) is not None
 
 
 def test_unknown_content_keys_are_rejected():
