@@ -252,6 +252,37 @@ def cmd_objects(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_casebase(args: argparse.Namespace) -> int:
+    import datetime
+
+    from casebase.store import CaseBase
+    from scene.errors import InputError
+
+    folder = Path(args.folder)
+    files = [folder] if folder.is_file() else sorted(folder.glob("*.sqlite")) if folder.is_dir() else None
+    if files is None:
+        raise InputError(folder, "(folder)", "no such case base folder or file")
+
+    def when(stamp):
+        return "-" if stamp is None else datetime.datetime.fromtimestamp(stamp).strftime("%Y-%m-%d %H:%M")
+
+    print(f"{'case base':<14} {'case':>4} {'stored':<16} {'targets':<28} {'objects':>7} {'coverage':>8} "
+          f"{'messages':>8} {'last recalled':<16} {'saved':>5}")
+    for path in files:
+        base = CaseBase(path)
+        try:
+            for case in base.cases():
+                signature = case.signature
+                targets = ",".join(signature.targets) or "(not recorded)"
+                coverage = "-" if case.coverage is None else f"{case.coverage:.1%}"
+                print(f"{path.stem:<14} {case.case_id:>4} {when(case.created):<16} {targets[:28]:<28} "
+                      f"{len(signature.names):>7} {coverage:>8} {'-' if case.messages is None else case.messages:>8} "
+                      f"{when(case.recalled):<16} {'-' if case.saved is None else case.saved:>5}")
+        finally:
+            base.close()
+    return EXIT_OK
+
+
 def cmd_trace(args: argparse.Namespace) -> int:
     from launch.recorder import read_trace
     from protocol.trace import table
@@ -361,6 +392,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
     _cache_flag(run)
     run.set_defaults(handler=cmd_run)
+
+    casebase = commands.add_parser("casebase", help="what a case base holds: scenes, when, coverage, messages saved")
+    casebase.add_argument("folder", help="a case base folder (a run's OUT/casebase, or --casebase) or one .sqlite")
+    casebase.set_defaults(handler=cmd_casebase)
 
     objects = commands.add_parser("objects", help="what a scene file holds: names, sizes, bounds, closed or not")
     objects.add_argument("file", help="a scene file: .obj .stl .ply .glb .gltf .off .dxf .step .stp")

@@ -39,7 +39,7 @@ from agents.base import EXIT_ROUTER_LOST, AgentBase
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
-from agents.settle import settle, snap
+from agents.settle import arrangement_value, selfish, settle, snap
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, Envelope
 from scene.conflict import conflict
@@ -84,6 +84,9 @@ class CameraAgent(AgentBase):
         self.seniority = float(self.rng.random())
         self.mechanism = mechanism or SimulatedMechanism()
         self.case_base, self.signature = case_base, signature
+        self.cases: dict[str, int | None] = {"recalled": None, "stored": None}
+        """Ids in this agent's case base of the case it started from and the one it stored, for the
+        launcher to record what the run cost and saved."""
         self.initial_action: int | None = None
         self.history = ActionHistory()
         self.action: int | None = None
@@ -140,12 +143,22 @@ class CameraAgent(AgentBase):
         snapped = {name: snap(self.tables[name], position, target) for name, (position, target) in stored.items()
                    if name in self.tables}
         if self.agent_id in snapped and None not in snapped.values() and len(snapped) == len(stored):
-            action = settle(snapped, self.tables, self.spec, self.radius_of)[self.agent_id]
+            settled = settle(snapped, self.tables, self.spec, self.radius_of)
+            # checked before it is used: among new occluders a case may be worth less than no case at all
+            weights = {camera.id: camera.weight for camera in self.scenario.cameras}
+            recalled = arrangement_value(settled, self.tables, self.spec, weights)
+            unaided = arrangement_value(selfish(self.tables, self.spec, self.radius_of), self.tables, self.spec, weights)
+            if recalled < unaided:
+                print(f"RECALL {self.agent_id} case rejected: worth {recalled:.4f} here, no case {unaided:.4f}",
+                      flush=True)
+                return None
+            action = settled[self.agent_id]
         else:
             action = snap(self.kb, found.position, found.case.target)
             if action is None:
                 return None
         print(f"RECALL {self.agent_id} case at {list(found.case.position)} -> {self._format(action)}", flush=True)
+        self.cases["recalled"] = found.case.case_id
         return action
 
     def _tables(self, client: SceneClient) -> dict[str, KnowledgeBase]:
@@ -513,14 +526,15 @@ class CameraAgent(AgentBase):
                 arrangement = [(self.agent_id, self._position(), self.kb.target_name(self.action))]
                 arrangement += [(name, tuple(map(float, i.position)), i.target)
                                 for name, i in self.model.intentions().items() if name not in self.lost]
-                self.case_base.add(Case(self.signature, self._position(), self.kb.target_name(self.action),
-                                        float(evaluation.utility[self.action]), tuple(sorted(arrangement))))
+                self.cases["stored"] = self.case_base.add(Case(
+                    self.signature, self._position(), self.kb.target_name(self.action),
+                    float(evaluation.utility[self.action]), tuple(sorted(arrangement))))
             print("FINAL " + json.dumps({
                 "id": self.agent_id, "status": "final" if code == 0 else "stopped", "round": self.round,
                 "position": list(self._position()), "target": self.kb.target_name(self.action),
                 "look_at": self.kb.look_at(self.action).tolist(), "action": int(self.action),
                 "expected_utility": float(evaluation.utility[self.action]), "sent": self.bus.sent,
-                "dropped": self.dropped(), "view": self._view(),
+                "dropped": self.dropped(), "view": self._view(), "cases": self.cases,
             }), flush=True)
         self.stop(code)
 

@@ -16,6 +16,7 @@ from agents.decision import best_pair_move, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
 from scene.scenario import UtilitySpec
+from scene.utility import adjusted_utility, shared_counts
 
 MAX_MOVES = 100
 """Every move gains more than phi, so play ends; this only bounds a pathological case."""
@@ -75,3 +76,32 @@ def snap(table: KnowledgeBase, position: np.ndarray, target: str) -> int | None:
         return None
     same_target = np.flatnonzero(table.target == table.targets.names.index(target))
     return int(same_target[np.argmin(np.linalg.norm(table.positions[same_target] - position, axis=1))])
+
+
+def selfish(tables: dict[str, KnowledgeBase], spec: UtilitySpec, radius_of: dict[str, float]) -> dict[str, int]:
+    """Round 0 without a case: each camera's best action with nobody else placed yet."""
+    radius = max(radius_of.values(), default=0.0)
+    arrangement = {}
+    for name in sorted(tables):
+        kb = tables[name]
+        best = evaluate_actions(kb, MentalModel(kb.targets.n_vertices, kb.targets.n_faces), ActionHistory(), spec,
+                                radius_of.get(name, 0.0), radius, len(tables)).best()
+        if best is not None:
+            arrangement[name] = best
+    return arrangement
+
+
+def arrangement_value(actions: dict[str, int], tables: dict[str, KnowledgeBase], spec: UtilitySpec,
+                      weights: dict[str, float]) -> float:
+    """What an arrangement is worth to the team: in coverage mode the share of target area inspected,
+    in thesis mode the global utility of eq 4.4 (overlap-adjusted, no conflict term)."""
+    names = sorted(actions)
+    if not names:
+        return 0.0
+    targets = tables[names[0]].targets
+    if spec.mode == "coverage":
+        inspected = np.any([tables[n].inspected.row(actions[n]) for n in names], axis=0)
+        return float(targets.face_areas[inspected].sum() / targets.face_areas.sum())
+    shared = shared_counts(np.array([tables[n].visible.row(actions[n]) for n in names]))
+    return float(sum(weights.get(n, 1.0) * adjusted_utility(tables[n].mu[actions[n]], int(k), targets, spec.gamma, 0.0)
+                     for n, k in zip(names, shared)))

@@ -1,5 +1,6 @@
 """Case-based learning (thesis 5.4): messages per agent and final coverage on the learning scene with no
-learning, an exact repeat, the scene translated by (0.8, 0.6, 0) and rotated 30 deg about z.
+learning, an exact repeat, the scene translated by (0.8, 0.6, 0) and rotated 30 deg about z, and the
+same targets among changed occluders (learning_changed: the crate moved 1.3 m, a bin and a wall added).
 
     .venv/bin/python bench/learning.py [--mode thesis|coverage]
 

@@ -16,8 +16,14 @@ import numpy as np
 
 from scene.signature import Signature
 
-SCHEMA_VERSION = 2
-"""1: one camera's solution; 2: also the whole final arrangement (files of 1 are upgraded in place)."""
+SCHEMA_VERSION = 3
+"""1: one camera's solution; 2: also the whole final arrangement; 3: also the run's coverage and
+negotiation messages, and the messages saved when the case was last recalled (older files are
+upgraded in place)."""
+UPGRADES = {"1": "ALTER TABLE cases ADD COLUMN arrangement TEXT NOT NULL DEFAULT '[]'",
+            "2": "ALTER TABLE cases ADD COLUMN coverage REAL; ALTER TABLE cases ADD COLUMN messages INTEGER;"
+                 " ALTER TABLE cases ADD COLUMN recalled REAL; ALTER TABLE cases ADD COLUMN saved INTEGER"}
+"""The statements that take a file of schema version k to k + 1."""
 KIND = "vantage-casebase"
 
 
@@ -30,6 +36,16 @@ class Case:
     utility: float
     arrangement: tuple[tuple[str, tuple[float, float, float], str], ...] = ()
     """Every camera's (id, final position, target) in that run, this one's included."""
+    case_id: int | None = None
+    created: float | None = None
+    coverage: float | None = None
+    """The run's coverage of all targets (share of area), recorded by the launcher after the run."""
+    messages: int | None = None
+    """The run's negotiation messages (liveness traffic aside)."""
+    recalled: float | None = None
+    """When a run last recalled this case (Unix seconds)."""
+    saved: int | None = None
+    """Negotiation messages that run needed fewer than this case's own run."""
 
     def prior_solution(self) -> dict:
         """The thesis's prior-solution features: per centroid its position, the angle at the origin between
@@ -41,6 +57,9 @@ class Case:
             rows[name] = {"centroid": centroid.tolist(), "angle_deg": float(np.degrees(np.arccos(np.clip(cosine, -1, 1)))),
                           "distance": float(np.linalg.norm(camera - centroid))}
         return rows
+
+
+_COLUMNS = "signature, position, target, utility, arrangement, case_id, created, coverage, messages, recalled, saved"
 
 
 class CaseBase:
@@ -65,7 +84,8 @@ class CaseBase:
                     "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"
                     "CREATE TABLE cases (case_id INTEGER PRIMARY KEY, signature TEXT NOT NULL, position TEXT NOT NULL,"
                     " target TEXT NOT NULL, utility REAL NOT NULL, solution TEXT NOT NULL, created REAL NOT NULL,"
-                    " arrangement TEXT NOT NULL DEFAULT '[]');")
+                    " arrangement TEXT NOT NULL DEFAULT '[]', coverage REAL, messages INTEGER, recalled REAL,"
+                    " saved INTEGER);")
                 db.executemany("INSERT INTO meta VALUES (?, ?)", [("kind", KIND), ("schema_version", str(SCHEMA_VERSION))])
                 db.commit()
                 return db
@@ -74,35 +94,74 @@ class CaseBase:
                 raise ValueError("not a Vantage case base")
             if int(meta.get("schema_version", "0")) > SCHEMA_VERSION:
                 raise ValueError(f"schema version {meta['schema_version']} is newer than {SCHEMA_VERSION}")
-            if meta.get("schema_version") == "1":
-                db.execute("ALTER TABLE cases ADD COLUMN arrangement TEXT NOT NULL DEFAULT '[]'")
-                db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(SCHEMA_VERSION),))
+            version = meta.get("schema_version", "0")
+            if version in UPGRADES:
+                while version in UPGRADES:
+                    db.executescript(UPGRADES[version])
+                    version = str(int(version) + 1)
+                db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (version,))
                 db.commit()
-            list(db.execute("SELECT signature, position, target, utility, arrangement FROM cases LIMIT 1"))
+            list(db.execute(f"SELECT {_COLUMNS} FROM cases LIMIT 1"))
             return db
         except BaseException:
             db.close()
             raise
 
-    def add(self, case: Case) -> None:
-        self._db.execute("INSERT INTO cases (signature, position, target, utility, solution, created, arrangement)"
-                         " VALUES (?, ?, ?, ?, ?, ?, ?)",
-                         (json.dumps(case.signature.to_json()), json.dumps(list(case.position)), case.target,
-                          case.utility, json.dumps(case.prior_solution()), time.time(),
-                          json.dumps([[name, list(position), target] for name, position, target in case.arrangement])))
+    def add(self, case: Case) -> int:
+        """Store ``case``; its case_id."""
+        cursor = self._db.execute(
+            "INSERT INTO cases (signature, position, target, utility, solution, created, arrangement)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?)",
+            (json.dumps(case.signature.to_json()), json.dumps(list(case.position)), case.target,
+             case.utility, json.dumps(case.prior_solution()), time.time(),
+             json.dumps([[name, list(position), target] for name, position, target in case.arrangement])))
+        self._db.commit()
+        return int(cursor.lastrowid)
+
+    def record_run(self, case_id: int, coverage: float, messages: int) -> None:
+        """The coverage and negotiation messages of the run that stored ``case_id``."""
+        self._db.execute("UPDATE cases SET coverage = ?, messages = ? WHERE case_id = ?", (coverage, messages, case_id))
+        self._db.commit()
+
+    def record_recall(self, case_id: int, messages: int) -> None:
+        """A run recalled ``case_id`` and negotiated with ``messages`` messages: what it saved."""
+        self._db.execute("UPDATE cases SET recalled = ?, saved = messages - ? WHERE case_id = ?",
+                         (time.time(), messages, case_id))
         self._db.commit()
 
     def cases(self) -> list[Case]:
         cases = []
-        for signature, position, target, utility, arrangement in self._db.execute(
-                "SELECT signature, position, target, utility, arrangement FROM cases ORDER BY case_id"):
+        for row in self._db.execute(f"SELECT {_COLUMNS} FROM cases ORDER BY case_id"):
+            signature, position, target, utility, arrangement, case_id, created, coverage, messages, recalled, saved = row
             try:
                 members = tuple((str(name), tuple(map(float, where)), str(aim)) for name, where, aim in json.loads(arrangement))
                 cases.append(Case(Signature.from_json(json.loads(signature)), tuple(json.loads(position)), target, utility,
-                                  members))
+                                  members, case_id, created, coverage, messages, recalled, saved))
             except (ValueError, KeyError, TypeError):
                 print(f"warning: case base {self.path}: skipping an unreadable case", file=sys.stderr, flush=True)
         return cases
 
     def close(self) -> None:
         self._db.close()
+
+
+def record_run(folder: str | Path, finals: dict[str, dict | None], coverage: float, messages: int) -> None:
+    """After a run, in each agent's case base (``folder/<id>.sqlite``): the case it stored gets the run's
+    coverage and negotiation messages, the case it started from what the run saved. A case base that
+    cannot be written is a warning: the run's result stands."""
+    for agent_id, final in sorted(finals.items()):
+        cases = (final or {}).get("cases") or {}
+        path = Path(folder) / f"{agent_id}.sqlite"
+        if not path.is_file() or all(cases.get(kind) is None for kind in ("stored", "recalled")):
+            continue
+        try:
+            base = CaseBase(path)
+            try:
+                if cases.get("stored") is not None:
+                    base.record_run(int(cases["stored"]), coverage, messages)
+                if cases.get("recalled") is not None:
+                    base.record_recall(int(cases["recalled"]), messages)
+            finally:
+                base.close()
+        except (sqlite3.Error, OSError, ValueError, TypeError) as problem:
+            print(f"warning: case base {path}: not updated: {problem}", file=sys.stderr, flush=True)

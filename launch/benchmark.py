@@ -99,7 +99,9 @@ def thesis_markdown(rows: list[dict]) -> str:
 
 
 LEARNING_VARIANTS = {"exact repeat": "learning", "translated (0.8, 0.6, 0)": "learning_translated",
-                     "rotated 30 deg about z": "learning_rotated"}
+                     "rotated 30 deg about z": "learning_rotated",
+                     "same targets, changed occluders": "learning_changed"}
+"""Goals (issue 18): >= 60% fewer negotiation messages for the repeat, >= 50% moved, >= 40% changed."""
 
 
 def _negotiate(name: str, out: Path, casebase: Path, mode: str) -> dict:

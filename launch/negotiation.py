@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from casebase.store import record_run
 from launch.recorder import write_trace
 from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
 from protocol.trace import counts, liveness_messages
@@ -76,6 +77,8 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     result["run"] = options.run_record(scenario_path)
     write_trace(out / "trace.jsonl", messages)
     write_json(out / "result.json", result)
+    record_run(launch.casebase, finals, result["coverage"]["all"],
+               result["messages"]["total"] - result["messages"]["liveness"])
     if launch.router_lost:
         return EXIT_INFRA
     if options.rerun == "save":

@@ -152,6 +152,18 @@ def learning_scene() -> dict[str, trimesh.Trimesh]:
     }
 
 
+def learning_changed_scene() -> dict[str, trimesh.Trimesh]:
+    """The learning scene's targets as they were, among changed occluders: the crate moved 1.3 m, and a
+    bin and a wall that were not there (issue 18: a similar scene, not an identical one)."""
+    scene = learning_scene()
+    scene["Crate"] = box((0.5, 0.5, 0.9), (-1.3, 0.1, 0.45), 1.0)
+    scene["Bin"] = box((0.4, 0.4, 0.6), (1.4, 1.3, 0.3), 1.0)
+    wall = box((1.2, 0.08, 0.8), (0.0, 0.0, 0.0), 1.0)
+    wall.apply_transform(trimesh.transformations.rotation_matrix(0.5, [0, 0, 1]))
+    scene["Wall"] = wall.apply_translation([1.5, -1.4, 0.4])
+    return scene
+
+
 def cell_scene() -> dict[str, trimesh.Trimesh]:
     """An inspection cell: four parts on a table among fixtures, for 16 cameras (scaling, issue 5)."""
     return {
@@ -240,6 +252,8 @@ def main(out: Path = HERE) -> None:
                    scene={"transform": {"translate": [0.8, 0.6, 0.0], "rotate_deg": [0, 0, 0]}})
     write_scenario(out, "learning_rotated", "learning.obj", [camera(3, room["low"], room["high"], 0.4)],
                    scene={"transform": {"translate": [0.0, 0.0, 0.0], "rotate_deg": [0, 0, 30]}})
+    write_obj(scenes / "learning_changed.obj", learning_changed_scene())
+    write_scenario(out, "learning_changed", "learning_changed.obj", [camera(3, room["low"], room["high"], 0.4)])
     write_obj(scenes / "cell.obj", cell_scene())
     write_scenario(out, "cell_16cams", "cell.obj", [camera(16, (-2.4, -2.4, 1.0), (2.4, 2.4, 3.0), 0.2)])
     objects, quads = dxf_scene()

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import trimesh
 
+import launcher
 from launch.run import run
 from casebase.matching import kabsch, recall
-from scene.signature import signature_of
+from scene.signature import Signature, signature_of
 from casebase.store import SCHEMA_VERSION, Case, CaseBase
 from conftest import ROOT
 from scene.model import load_scene
@@ -49,6 +50,65 @@ def test_translated_and_rotated_scenes_match_and_map_the_camera():
 def test_a_different_scene_does_not_match():
     assert not signature("multi_target_2cams").same_scene(signature("learning"))
     assert recall([Case(signature("learning"), (0, 0, 1), "Target1", 1.0)], signature("multi_target_2cams")) is None
+
+
+def test_the_same_targets_among_changed_occluders_are_recalled():
+    stored, changed = signature("learning"), signature("learning_changed")
+    assert not changed.same_scene(stored)  # the thesis's exact match would not recall it
+    found = recall([Case(stored, (1.0, -2.0, 1.5), "Target2", 40.0)], changed)
+    assert found is not None and found.agreement == 0.0  # the crate moved; the bin and wall are new
+    np.testing.assert_allclose(found.position, [1.0, -2.0, 1.5], atol=1e-9)  # the targets did not move
+
+
+def _scene(rng: np.random.Generator, k: int) -> Signature:
+    """Scene k: two or three targets and two occluders of their own names and shapes, placed at random."""
+    n_targets = 2 + k % 2
+    names = [f"Part{k}-{t}" for t in range(n_targets)] + [f"Fixture{k}-{o}" for o in range(2)]
+    order = np.argsort(names)
+    counts = rng.integers(8, 2000, size=(len(names), 2))
+    return Signature(tuple(np.array(names)[order]), counts[order], rng.uniform(0.1, 2.0, len(names))[order],
+                     rng.uniform(-2, 2, size=(len(names), 3))[order], tuple(sorted(names[:n_targets])))
+
+
+def _moved(signature_: Signature, angle: float, shift) -> Signature:
+    rotation = trimesh.transformations.rotation_matrix(angle, [0, 0, 1])[:3, :3]
+    return Signature(signature_.names, signature_.counts, signature_.areas,
+                     signature_.centroids @ rotation.T + shift, signature_.targets)
+
+
+def _changed(signature_: Signature, rng: np.random.Generator) -> Signature:
+    """One occluder moved 1.3 m, one more (a box that was not there) added."""
+    centroids = signature_.centroids.copy()
+    occluder = next(i for i, name in enumerate(signature_.names) if name not in signature_.targets)
+    centroids[occluder] += [1.3, 0.0, 0.0]
+    names = signature_.names + ("ZBin",)
+    return Signature(names, np.vstack([signature_.counts, [[8, 12]]]), np.append(signature_.areas, 0.96),
+                     np.vstack([centroids, rng.uniform(-2, 2, size=(1, 3))]), signature_.targets)
+
+
+def test_a_case_base_of_many_scenes_recalls_each_for_its_own_scene_only():
+    rng = np.random.default_rng(18)
+    scenes = [_scene(rng, k) for k in range(24)]
+    cases = [Case(scene, (float(k), 0.5, 1.0), scene.targets[0], 10.0) for k, scene in enumerate(scenes)]
+    for k, scene in enumerate(scenes):
+        angle, shift = rng.uniform(-np.pi, np.pi), rng.uniform(-1, 1, size=3) * [1, 1, 0]
+        carried = trimesh.transformations.rotation_matrix(angle, [0, 0, 1])[:3, :3] @ [k, 0.5, 1.0] + shift
+        for variant, expected in ((scene, [k, 0.5, 1.0]), (_moved(scene, angle, shift), carried),
+                                  (_changed(scene, rng), [k, 0.5, 1.0])):
+            found = recall(cases, variant)
+            assert found is not None and found.case is cases[k], k
+            np.testing.assert_allclose(found.position, expected, atol=1e-6)
+    assert recall(cases, _scene(np.random.default_rng(99), 100)) is None  # an unrelated scene
+
+
+def test_the_case_whose_occluders_agree_wins():
+    rng = np.random.default_rng(3)
+    scene = _scene(rng, 1)
+    elsewhere = Case(_changed(scene, rng), (0.0, 0.0, 1.0), scene.targets[0], 1.0)  # stored among other occluders
+    same = Case(scene, (1.0, 1.0, 1.0), scene.targets[0], 1.0)
+    for cases in ([elsewhere, same], [same, elsewhere]):
+        found = recall(cases, scene)
+        assert found.case is same and found.agreement == 1.0
 
 
 def test_case_base_round_trip(tmp_path):
@@ -128,3 +188,34 @@ def test_learning_shortens_a_repeat_and_a_new_camera_joins(tmp_path, shared_bus)
     _, four = messages(tmp_path / "four")
     assert [a["status"] for a in four["agents"]] == ["final"] * 4
     assert (casebase / "cam-4.sqlite").exists()
+
+
+def _negotiation(out) -> tuple[int, dict]:
+    """A run's negotiation messages (liveness traffic aside: it follows the machine's load) and result."""
+    result = json.loads((out / "result.json").read_text())
+    return result["messages"]["total"] - result["messages"]["liveness"], result
+
+
+def test_a_similar_scene_is_learned_from_and_the_case_base_says_what_it_saved(tmp_path, shared_bus, capsys):
+    """The learning scene's targets among changed occluders (the crate moved 1.3 m, a bin and a rotated
+    wall added): the case of the learning scene is recalled, checked, and shortens the negotiation."""
+    changed = ROOT / "scenarios" / "learning_changed.yaml"
+    casebase = tmp_path / "cases"
+    assert run(str(LEARNING), out=str(tmp_path / "first"), casebase=str(casebase), connect=shared_bus) == 0
+    first, _ = _negotiation(tmp_path / "first")
+    assert run(str(changed), out=str(tmp_path / "fresh"), casebase=str(tmp_path / "none"), connect=shared_bus) == 0
+    fresh, fresh_result = _negotiation(tmp_path / "fresh")
+    assert run(str(changed), out=str(tmp_path / "learned"), casebase=str(casebase), connect=shared_bus) == 0
+    learned, learned_result = _negotiation(tmp_path / "learned")
+    assert learned < fresh
+    assert learned_result["coverage"]["all"] >= fresh_result["coverage"]["all"] - 0.01
+    base = CaseBase(casebase / "cam-1.sqlite")
+    stored, recalled = base.cases()
+    base.close()
+    assert stored.messages == first and stored.saved == first - learned and stored.recalled is not None
+    assert recalled.messages == learned and recalled.saved is None
+    assert recalled.coverage == learned_result["coverage"]["all"]
+    capsys.readouterr()
+    assert launcher.main(["casebase", str(casebase)]) == 0
+    listing = capsys.readouterr().out.splitlines()
+    assert len(listing) == 1 + 3 * 2 and all("Target1,Target2,Target3" in line for line in listing[1:])
