@@ -39,7 +39,7 @@ from agents.base import EXIT_ROUTER_LOST, AgentBase
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
-from agents.settle import arrangement_value, selfish, settle, snap
+from agents.settle import settle, snap, worth_recalling
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, Envelope
 from scene.conflict import conflict
@@ -144,11 +144,9 @@ class CameraAgent(AgentBase):
                    if name in self.tables}
         if self.agent_id in snapped and None not in snapped.values() and len(snapped) == len(stored):
             settled = settle(snapped, self.tables, self.spec, self.radius_of)
-            # checked before it is used: among new occluders a case may be worth less than no case at all
             weights = {camera.id: camera.weight for camera in self.scenario.cameras}
-            recalled = arrangement_value(settled, self.tables, self.spec, weights)
-            unaided = arrangement_value(selfish(self.tables, self.spec, self.radius_of), self.tables, self.spec, weights)
-            if recalled < unaided:
+            worth, recalled, unaided = worth_recalling(settled, self.tables, self.spec, self.radius_of, weights)
+            if not worth:
                 print(f"RECALL {self.agent_id} case rejected: worth {recalled:.4f} here, no case {unaided:.4f}",
                       flush=True)
                 return None

@@ -91,6 +91,15 @@ def selfish(tables: dict[str, KnowledgeBase], spec: UtilitySpec, radius_of: dict
     return arrangement
 
 
+def worth_recalling(settled: dict[str, int], tables: dict[str, KnowledgeBase], spec: UtilitySpec,
+                    radius_of: dict[str, float], weights: dict[str, float]) -> tuple[bool, float, float]:
+    """Whether a recalled, settled arrangement is worth starting from: (at least as good as the selfish
+    round 0, its value, round 0's value). Among new occluders a case may be worth less than none."""
+    recalled = arrangement_value(settled, tables, spec, weights)
+    unaided = arrangement_value(selfish(tables, spec, radius_of), tables, spec, weights)
+    return recalled >= unaided, recalled, unaided
+
+
 def arrangement_value(actions: dict[str, int], tables: dict[str, KnowledgeBase], spec: UtilitySpec,
                       weights: dict[str, float]) -> float:
     """What an arrangement is worth to the team: in coverage mode the share of target area inspected,

@@ -8,7 +8,7 @@ import pytest
 from agents.action_history import ActionHistory
 from agents.decision import best_pair_move, evaluate_actions
 from agents.knowledge import KnowledgeBase
-from agents.settle import _model_without, settle, snap
+from agents.settle import _model_without, arrangement_value, selfish, settle, snap, worth_recalling
 from conftest import ROOT
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -44,3 +44,20 @@ def test_snap_takes_the_nearest_action_on_the_target():
     action = snap(kb, kb.positions[10] + 0.01, kb.target_name(10))
     assert action == 10
     assert snap(kb, kb.positions[10], "Nothing") is None
+
+
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+def test_a_recalled_arrangement_worth_less_than_round_0_is_not_used(mode):
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode))
+    spec = problem.scenario.utility
+    kb = KnowledgeBase.from_table(problem.scene.targets, problem.features(0), spec.beta)
+    names = [camera.id for camera in problem.scenario.cameras]
+    tables, weights = {name: kb for name in names}, {name: 1.0 for name in names}
+    radius_of = {camera.id: camera.body_radius for camera in problem.scenario.cameras}
+    round_0 = selfish(tables, spec, radius_of)
+    assert len(set(round_0.values())) == 1  # alike cameras: each alone picks the same best action
+    blind = int(np.argmin(kb.mu))  # an action that inspects nothing, for every camera: a case gone stale
+    worth, value, unaided = worth_recalling({name: blind for name in names}, tables, spec, radius_of, weights)
+    assert not worth and value < unaided == arrangement_value(round_0, tables, spec, weights)
+    good = settle({name: int(a) for name, a in zip(names, np.argsort(-kb.mu)[::7][:3])}, tables, spec, radius_of)
+    assert worth_recalling(good, tables, spec, radius_of, weights)[0]  # a settled spread beats three at one spot
