@@ -14,14 +14,19 @@ from scene.problem import build_problem
 from scene.scenario import load_scenario
 
 
-@pytest.mark.parametrize("mode", ["thesis", "coverage"])
-def test_settled_arrangement_is_a_fixed_point(mode):
+def three_alike(mode: str):
+    """multi_target_3cams' three cameras of one entry: (spec, their table, ids, tables by id, radii)."""
     problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode))
     spec = problem.scenario.utility
     kb = KnowledgeBase.from_table(problem.scene.targets, problem.features(0), spec.beta)
     names = [camera.id for camera in problem.scenario.cameras]
-    tables = {name: kb for name in names}
     radius_of = {camera.id: camera.body_radius for camera in problem.scenario.cameras}
+    return spec, kb, names, {name: kb for name in names}, radius_of
+
+
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+def test_settled_arrangement_is_a_fixed_point(mode):
+    spec, kb, names, tables, radius_of = three_alike(mode)
     rng = np.random.default_rng(4)
     start = {name: int(a) for name, a in zip(names, rng.choice(kb.n_actions, len(names), replace=False))}
     settled = settle(start, tables, spec, radius_of)
@@ -48,12 +53,8 @@ def test_snap_takes_the_nearest_action_on_the_target():
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
 def test_a_recalled_arrangement_worth_less_than_round_0_is_not_used(mode):
-    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode))
-    spec = problem.scenario.utility
-    kb = KnowledgeBase.from_table(problem.scene.targets, problem.features(0), spec.beta)
-    names = [camera.id for camera in problem.scenario.cameras]
-    tables, weights = {name: kb for name in names}, {name: 1.0 for name in names}
-    radius_of = {camera.id: camera.body_radius for camera in problem.scenario.cameras}
+    spec, kb, names, tables, radius_of = three_alike(mode)
+    weights = {name: 1.0 for name in names}
     round_0 = selfish(tables, spec, radius_of)
     assert len(set(round_0.values())) == 1  # alike cameras: each alone picks the same best action
     blind = int(np.argmin(kb.mu))  # an action that inspects nothing, for every camera: a case gone stale
