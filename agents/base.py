@@ -82,8 +82,12 @@ class AgentBase:
         """(round, when it or the last resend began, wait before the next resend)."""
         self._round_began = 0.0
         self._round_times: deque[float] = deque(maxlen=ROUND_WINDOW)
-        """How long the last rounds that needed no copies took, seconds: a round is late only by that measure."""
-        self._round_repaired = False
+        """How long the last rounds with every peer reachable took, seconds: a round is late only by that measure."""
+        self._round_disturbed = False
+        self._latest_round: dict[str, int] = {}
+        """The latest round each peer has been heard in (replies carry the round they answer: never later)."""
+        self._pulled: set[str] = set()
+        """Peers PINGed in this round for what they sent and I lost."""
 
     # ---- hooks ---------------------------------------------------------------------------
     def on_start(self) -> None: ...
@@ -262,30 +266,41 @@ class AgentBase:
         behind because of it): send the recent ones again to each peer I wait for, once the round has
         taken twice as long as rounds usually do here (at least retransmit_s, at most LATE_CAP_TIMEOUTS
         liveness timeouts), then after twice as long each time. Copies go only to those peers, and only
-        when the round is late by this team's own pace: 64 agents on 2 cores take seconds a round, and
-        copies every half second were most of the traffic. The pace is learned from rounds that needed
-        no copies: one that waited out a lost message or a paused peer says nothing of the pace, and
-        with 10% of messages lost every round then waited 8 s, teaching a pace of 8 s.
-        What a peer sent and I lost comes back with its answer to a PING, sent with the copies once the
-        round has lasted a liveness timeout (16 agents waited 60 s at round 3 for an FVL lost while one of
-        them was paused: with the pace the pause had taught, phi would have PINGed after a minute)."""
+        when the round is late by this team's own pace: 64 agents on 2 cores take 5 s a round, and copies
+        every half second were most of the traffic. The pace is the lower median of the last rounds in
+        which no peer was unreachable: one that waited out a paused or cut-off peer says nothing of it
+        (after a 19 s pause, each round waited 8-38 s for the repair of one lost message).
+        What a peer sent and I lost I pull (a PING, answered with its recent messages) once there is
+        evidence that it exists: the peer has spoken in a later round than mine, so it has finished mine
+        (_pull_from_ahead). PINGing every awaited peer of a long round instead stormed:
+        40,202 of 44,294 messages at 64 agents, whose rounds are merely slow."""
         round_, since, wait = self._progress
+        self._round_disturbed |= bool(self.unreachable)
         if round_ != self.round:
-            if self._round_began and not self._round_repaired:
+            if self._round_began and not self._round_disturbed:
                 self._round_times.append(now - self._round_began)
-            self._round_began, self._round_repaired = now, False
-            # the lower median: of two rounds, the quicker
-            usual = sorted(self._round_times)[(len(self._round_times) - 1) // 2] if self._round_times else 0.0
-            late_after = min(max(self.retransmit_s, 2 * usual), LATE_CAP_TIMEOUTS * self.liveness.timeout_s)
-            self._progress = (self.round, now, late_after)
+            self._round_began, self._round_disturbed = now, bool(self.unreachable)
+            self._pulled.clear()
+            self._progress = (self.round, now, min(max(self.retransmit_s, 2 * self._usual_round()),
+                                                   LATE_CAP_TIMEOUTS * self.liveness.timeout_s))
         elif now - since > wait:
-            late = now - self._round_began >= self.liveness.timeout_s
             for peer in sorted(awaited & self.peers):
                 self.bus.resend_recent(to=peer)
-                self._round_repaired = True
-                if late:  # its answer carries what it sent me: a peer of slow pace is PINGed by phi too late
-                    self.send(peer, PING())
             self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
+        self._pull_from_ahead(awaited)
+
+    def _pull_from_ahead(self, awaited: set[str]) -> None:
+        """PING, once a round, each awaited peer already heard in a later round: what it sent me of this
+        round was lost (a paused receiver, a dropped message), and its answer carries it again."""
+        for peer in sorted(awaited & self.peers & {p for p, r in self._latest_round.items() if r > self.round}):
+            if peer not in self._pulled:
+                self._pulled.add(peer)
+                self.send(peer, PING())
+
+    def _usual_round(self) -> float:
+        """Seconds: the lower median of the recent undisturbed rounds (of two, the quicker; 0 for none)."""
+        times = sorted(self._round_times)
+        return times[(len(times) - 1) // 2] if times else 0.0
 
     def _receive(self, envelope: Envelope, now: float) -> None:
         if envelope.receiver not in (BROADCAST, self.agent_id):
@@ -295,6 +310,7 @@ class AgentBase:
             return
         if envelope.sender in self.peers:
             self.liveness.heard(envelope.sender, now)
+            self._latest_round[envelope.sender] = max(self._latest_round.get(envelope.sender, 0), envelope.round)
         self.on_message(envelope)
 
     def _answer_pings(self) -> None:

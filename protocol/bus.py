@@ -58,7 +58,7 @@ class MessageBus:
         self.resent = 0
         self._faults = FaultyLink(self._put, faults, rng or np.random.default_rng()) if faults and faults.any else None
         self._recent: list[tuple[int, str, bytes]] = []
-        """(sender's round when sent, receiver, payload) of the last KEEP_ROUNDS rounds."""
+        """(the round it is kept as of, receiver, payload) of the last KEEP_ROUNDS rounds."""
         self.on_ping = on_ping
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
@@ -79,11 +79,14 @@ class MessageBus:
             self.inbox.put(envelope)
 
     def send(self, envelope: Envelope, epoch: int = 0) -> None:
-        """Publish ``envelope``; ``epoch`` is the sender's round now (replies may carry an older one)."""
+        """Publish ``envelope``; ``epoch`` is the sender's round now (replies may carry an older one, or
+        a newer one: an RND sent in round 1 answers an RNR of round 2, and is kept as of round 2, since
+        its asker waits for it as long as that round lasts; kept as of round 1, it was gone from the
+        copies when lost, and its asker waited for ever)."""
         payload = encode(envelope)
         with self._send_lock:
             self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
-            self._recent.append((epoch, envelope.receiver, payload))
+            self._recent.append((max(epoch, envelope.round), envelope.receiver, payload))
             self._publish(keys.message(self.session_id, envelope.receiver, self.agent_id), payload)
             self.sent += 1
 

@@ -95,3 +95,40 @@ def test_a_router_gone_while_the_agent_runs_is_noticed_after_the_timeout():
     session.gone = True
     lost_at = _checks(watch, 0.6, 5.0)
     assert lost_at is not None and 0.8 <= lost_at - 0.6 <= 1.5
+
+
+class _Bus:
+    """Records what an agent sends (a stand-in for its MessageBus, which needs a router)."""
+
+    def __init__(self):
+        self.sent: list = []
+
+    def send(self, envelope, epoch: int = 0) -> None:
+        self.sent.append(envelope)
+
+    def resend_recent(self, to: str = "*") -> None:
+        self.sent.append(("copies", to))
+
+
+def _envelope(sender: str, round_: int):
+    from protocol.messages import ALU, Envelope
+
+    return Envelope(msg_id=round_, sender=sender, receiver="*", session="s", round=round_,
+                    content=ALU(position=(0.0, 0.0, 1.0), adjusted_utility=1.0, contribution=1.0, gain=0.0))
+
+
+def test_what_a_peer_ahead_sent_is_pulled_once_a_round_and_a_merely_slow_peer_is_not_pinged():
+    from agents.base import AgentBase
+
+    agent = AgentBase("cam-1", "s", "tcp/127.0.0.1:1")
+    agent.bus, agent.peers, agent.round = _Bus(), {"cam-2", "cam-3"}, 3
+    agent.on_message = lambda envelope: None
+    agent._receive(_envelope("cam-2", 4), 10.0)  # cam-2 is in round 4: it has my round 3 done
+    agent._receive(_envelope("cam-3", 3), 10.0)  # cam-3 is in my round, just slow
+    for now in (10.1, 10.2, 11.0):
+        agent._retransmit_if_stalled(now, {"cam-2", "cam-3"})
+    pings = [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"]
+    assert [ping.receiver for ping in pings] == ["cam-2"]
+    agent.round = 4  # a new round: cam-2 is no longer ahead, nobody is pulled
+    agent._retransmit_if_stalled(11.1, {"cam-2", "cam-3"})
+    assert [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"] == pings
