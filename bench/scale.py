@@ -3,7 +3,8 @@ time for 2..64 agents.
 
     .venv/bin/python bench/scale.py [--agents 2 4 8 16 32 64] [--mode coverage] [SCENARIO]
 
-Each run is a real ``vantage run`` (router, scene server, one process per camera). Messages are the
+Each run is a real ``vantage run`` (router, scene server, one process per camera) of a copy of the
+scenario with a 600 s negotiation timeout. Messages are the
 negotiation's (PINGs and the ACKs answering them are counted apart, as ``liveness``: their number
 follows the load of the machine; ``share`` is their part of all messages); the ratio column compares
 negotiation messages per agent / N with the smallest run of the same invocation (1.0: linear
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import psutil
+import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -84,7 +86,28 @@ class AgentMemory:
         return max(self.peak.values(), default=0) / 2**20
 
 
+TIMEOUT_S = 600.0
+"""The negotiation timeout the bench gives every run: 64 agents on 2 cores negotiate for ~5 minutes,
+past the bundled scenarios' 60 s (the goal is 10 minutes)."""
+
+
+def with_long_timeout(scenario: Path, folder: Path) -> Path:
+    """A copy of ``scenario`` in ``folder`` with ``negotiation.timeout_s`` at least TIMEOUT_S."""
+    data = yaml.safe_load(scenario.read_text())
+    data["scene"]["file"] = str((scenario.parent / data["scene"]["file"]).resolve())
+    negotiation = data.setdefault("negotiation", {})
+    negotiation["timeout_s"] = max(float(negotiation.get("timeout_s", 60.0)), TIMEOUT_S)
+    copy = folder / scenario.name
+    copy.write_text(yaml.safe_dump(data))
+    return copy
+
+
 def main(scenario: Path, counts: list[int], mode: str) -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        _main(with_long_timeout(scenario, Path(folder)), counts, mode)
+
+
+def _main(scenario: Path, counts: list[int], mode: str) -> None:
     imports = agent_imports()
     (cpu, rss), (bare_cpu, bare_rss) = imports["agent"], imports["bare"]
     print(f"agent imports: {cpu:.3f} s CPU, {rss:.0f} MiB peak RSS (goal <= 0.3 s, <= 100 MiB); "
