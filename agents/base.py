@@ -46,6 +46,10 @@ LATE_CAP_TIMEOUTS = 4
 
 
 class AgentBase:
+    pull_when_late = False
+    """Pull what awaited peers sent once a round has lasted a liveness timeout, instead of on evidence
+    (a peer heard in a later round): for agents whose rounds are not the team's lockstep rounds."""
+
     def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
                  lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
                  faults: LinkFaults | None = None, fault_rng: np.random.Generator | None = None,
@@ -85,7 +89,7 @@ class AgentBase:
         """How long the last rounds with every peer reachable took, seconds: a round is late only by that measure."""
         self._round_disturbed = False
         self._latest_round: dict[str, int] = {}
-        """The latest round each peer has been heard in (replies carry the round they answer: never later)."""
+        """The latest round each peer has broadcast in: its broadcasts arrive in the order it sent them."""
         self._pulled: set[str] = set()
         """Peers PINGed in this round for what they sent and I lost."""
 
@@ -271,7 +275,7 @@ class AgentBase:
         which no peer was unreachable: one that waited out a paused or cut-off peer says nothing of it
         (after a 19 s pause, each round waited 8-38 s for the repair of one lost message).
         What a peer sent and I lost I pull (a PING, answered with its recent messages) once there is
-        evidence that it exists: the peer has spoken in a later round than mine, so it has finished mine
+        evidence that it exists: the peer has broadcast in a later round than mine, so it has finished mine
         (_pull_from_ahead). PINGing every awaited peer of a long round instead stormed:
         40,202 of 44,294 messages at 64 agents, whose rounds are merely slow."""
         round_, since, wait = self._progress
@@ -284,10 +288,14 @@ class AgentBase:
             self._progress = (self.round, now, min(max(self.retransmit_s, 2 * self._usual_round()),
                                                    LATE_CAP_TIMEOUTS * self.liveness.timeout_s))
         elif now - since > wait:
+            late = self.pull_when_late and now - self._round_began >= self.liveness.timeout_s
             for peer in sorted(awaited & self.peers):
                 self.bus.resend_recent(to=peer)
+                if late:
+                    self.send(peer, PING())
             self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
-        self._pull_from_ahead(awaited)
+        if not self.pull_when_late:
+            self._pull_from_ahead(awaited)
 
     def _pull_from_ahead(self, awaited: set[str]) -> None:
         """PING, once a round, each awaited peer already heard in a later round: what it sent me of this
@@ -310,7 +318,8 @@ class AgentBase:
             return
         if envelope.sender in self.peers:
             self.liveness.heard(envelope.sender, now)
-            self._latest_round[envelope.sender] = max(self._latest_round.get(envelope.sender, 0), envelope.round)
+            if envelope.receiver == BROADCAST:  # a unicast may overtake a broadcast sent before it (two subscribers)
+                self._latest_round[envelope.sender] = max(self._latest_round.get(envelope.sender, 0), envelope.round)
         self.on_message(envelope)
 
     def _answer_pings(self) -> None:

@@ -30,6 +30,7 @@ from search.team import starts_of
 
 
 class SearchAgent(AgentBase):
+    pull_when_late = True  # a searcher's round is its own look count: a peer's says nothing of mine
     def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
                  config_file: str | None = None):
         ids = [c.id for c in scenario.cameras]

@@ -91,8 +91,10 @@ def test_lost_repeated_and_late_messages_change_nothing_in_a_search(tmp_path):
         path.write_text(yaml.safe_dump({**data, "faults": faults}))
         assert run(str(path), out=str(tmp_path / name)) == 0
         result = json.loads((tmp_path / name / "result.json").read_text())
-        outcomes[name] = (result["found_by"], result["time_s"], result["looks"], result["moves"],
-                          result["messages"]["by_type"], result["detection_curve"])
+        # PINGs and their ACKs pull what was lost: a lossy run has more of them, and the rest is the same
+        searched = {kind: n for kind, n in result["messages"]["by_type"].items() if kind not in ("PING", "ACK")}
+        outcomes[name] = (result["found_by"], result["time_s"], result["looks"], result["moves"], searched,
+                          result["detection_curve"])
     assert outcomes["faulty"] == outcomes["clean"]
     assert outcomes["clean"][2] > 20
 
