@@ -92,6 +92,8 @@ class AgentBase:
         """The latest round each peer has broadcast in: its broadcasts arrive in the order it sent them."""
         self._pulled: set[str] = set()
         """Peers PINGed in this round for what they sent and I lost."""
+        self._ahead_since: dict[str, float] = {}
+        """When each awaited peer was first seen ahead of this round."""
 
     # ---- hooks ---------------------------------------------------------------------------
     def on_start(self) -> None: ...
@@ -285,6 +287,7 @@ class AgentBase:
                 self._round_times.append(now - self._round_began)
             self._round_began, self._round_disturbed = now, bool(self.unreachable)
             self._pulled.clear()
+            self._ahead_since.clear()
             self._progress = (self.round, now, min(max(self.retransmit_s, 2 * self._usual_round()),
                                                    LATE_CAP_TIMEOUTS * self.liveness.timeout_s))
         elif now - since > wait:
@@ -295,13 +298,19 @@ class AgentBase:
                     self.send(peer, PING())
             self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
         if not self.pull_when_late:
-            self._pull_from_ahead(awaited)
+            self._pull_from_ahead(awaited, now)
 
-    def _pull_from_ahead(self, awaited: set[str]) -> None:
-        """PING, once a round, each awaited peer already heard in a later round: what it sent me of this
-        round was lost (a paused receiver, a dropped message), and its answer carries it again."""
-        for peer in sorted(awaited & self.peers & {p for p, r in self._latest_round.items() if r > self.round}):
-            if peer not in self._pulled:
+    def _pull_from_ahead(self, awaited: set[str], now: float) -> None:
+        """PING, once a round, each peer still awaited half a liveness timeout after it was heard in a
+        later round: what it sent me of this round was lost (a paused receiver, a dropped message), and
+        its answer carries it again. The wait lets a reply of its (an RND, on the other subscriber) that
+        its next broadcast overtook arrive first: a fault-free run must not PING."""
+        for peer in sorted(awaited & self.peers):
+            if self._latest_round.get(peer, -1) <= self.round or peer in self._pulled:
+                self._ahead_since.pop(peer, None)
+                continue
+            since = self._ahead_since.setdefault(peer, now)
+            if now - since >= self.liveness.timeout_s / 2:
                 self._pulled.add(peer)
                 self.send(peer, PING())
 

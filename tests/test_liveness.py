@@ -125,10 +125,13 @@ def test_what_a_peer_ahead_sent_is_pulled_once_a_round_and_a_merely_slow_peer_is
     agent.on_message = lambda envelope: None
     agent._receive(_envelope("cam-2", 4), 10.0)  # cam-2 is in round 4: it has my round 3 done
     agent._receive(_envelope("cam-3", 3), 10.0)  # cam-3 is in my round, just slow
-    for now in (10.1, 10.2, 11.0):
+    for now in (10.1, 10.2):  # not at once: a reply it sent before may still be on its way
+        agent._retransmit_if_stalled(now, {"cam-2", "cam-3"})
+    assert not [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"]
+    for now in (11.2, 11.3, 12.0):
         agent._retransmit_if_stalled(now, {"cam-2", "cam-3"})
     pings = [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"]
     assert [ping.receiver for ping in pings] == ["cam-2"]
     agent.round = 4  # a new round: cam-2 is no longer ahead, nobody is pulled
-    agent._retransmit_if_stalled(11.1, {"cam-2", "cam-3"})
+    agent._retransmit_if_stalled(12.1, {"cam-2", "cam-3"})
     assert [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"] == pings
