@@ -1,4 +1,4 @@
-"""Compiled per-edge and per-facet loops of the feature table (numba, parallel over candidates): edge
+"""Compiled per-edge and per-facet loops of the feature table (numba): edge
 image lengths (eq 3.13), facet orientation (SPEC 3.5) and the inspected facets, one pass each instead
 of numpy temporaries of (candidates, targets, edges, 3). The arithmetic is scene/features.py's numpy,
 term for term: lengths as numpy's norm sums them, (x0^2 + x1^2) + x2^2, and dot products in the order
@@ -10,7 +10,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-KERNEL = dict(nogil=True, cache=True, boundscheck=False, parallel=True)
+KERNEL = dict(nogil=True, cache=True, boundscheck=False)
+"""Not parallel, for now: in fresh-clone CI a scene server outlived its SIGKILLed launcher (and once a bus);
+numba's thread pool in the server is the suspect, not confirmed."""
 
 
 @numba.njit(**KERNEL)
