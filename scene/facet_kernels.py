@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-KERNEL = dict(nogil=True, cache=True, boundscheck=False)
+KERNEL = dict(nogil=True, cache=True, boundscheck=False, error_model="numpy")
 """Not parallel, for now: in fresh-clone CI a scene server outlived its SIGKILLed launcher (and once a bus);
 numba's thread pool in the server is the suspect, not confirmed."""
 
