@@ -162,16 +162,15 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 def cmd_bus(args: argparse.Namespace) -> int:
     from protocol.bus import main as bus_main
 
-    return bus_main(args.listen, args.lease_s, args.zenoh_config)
+    return bus_main(_endpoint(args, "--listen"), args.lease_s, _zenoh_config(args, "router"))
 
 
 def cmd_registry(args: argparse.Namespace) -> int:
-    import zenoh
-
-    from protocol.transport import client_config
+    from protocol.transport import client_config, open_session
     from registry.registry import list_agents
 
-    with zenoh.open(client_config(args.connect, config_file=args.zenoh_config)) as session:
+    connect = _endpoint(args, "--connect")
+    with open_session(client_config(connect, config_file=_zenoh_config(args, "launcher")), connect) as session:
         records = list_agents(session, args.session, timeout_s=args.timeout)
     if args.json:
         print(json.dumps([record.model_dump() for record in records], indent=2))
@@ -197,29 +196,31 @@ def cmd_scene_server(args: argparse.Namespace) -> int:
     if _task(args) == "search":
         from search.service import main as search_server_main
 
-        return search_server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
+        return search_server_main(args.scenario, _endpoint(args, "--connect"), args.session, args.agents, args.seed,
+                                  _zenoh_config(args, "scene-server"))
     from scene.server import main as server_main
 
-    return server_main(args.scenario, args.connect, args.session, args.agents, args.seed, args.mode,
-                       args.zenoh_config)
+    return server_main(args.scenario, _endpoint(args, "--connect"), args.session, args.agents, args.seed, args.mode,
+                       _zenoh_config(args, "scene-server"))
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
     if _task(args) == "search":
         from agents.search_agent import main as search_main
 
-        return search_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.zenoh_config)
+        return search_main(args.scenario, args.id, _endpoint(args, "--connect"), args.session, args.agents, args.seed,
+                           _zenoh_config(args, args.id))
     from agents.camera_agent import main as agent_main
 
-    return agent_main(args.scenario, args.id, args.connect, args.session, args.agents, args.seed, args.mode,
-                      args.zenoh_config, args.casebase, args.join)
+    return agent_main(args.scenario, args.id, _endpoint(args, "--connect"), args.session, args.agents, args.seed,
+                      args.mode, _zenoh_config(args, args.id), args.casebase, args.join)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     from launch.run import run
 
-    code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=args.connect,
-               config_file=args.zenoh_config, mode=args.mode, casebase=args.casebase, rerun=args.rerun,
+    code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=_endpoint(args, "--connect"),
+               config_file=args.zenoh_config, secure=args.secure, mode=args.mode, casebase=args.casebase, rerun=args.rerun,
                session_id=args.session)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
@@ -234,6 +235,18 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}{bound}, "
               f"global utility {summary['global_utility']:.2f}; wrote {result} and {result.with_name('trace.jsonl')}")
     return code
+
+
+def cmd_certs(args: argparse.Namespace) -> int:
+    from launch.secure import write_session_dir
+    from scene.scenario import load_scenario
+
+    scenario = load_scenario(args.scenario, agents=args.agents)
+    hosts = [host.strip() for host in (args.hosts or "").split(",") if host.strip()]
+    names = write_session_dir(args.dir, [camera.id for camera in scenario.cameras], hosts, args.scenario)
+    print(f"wrote a CA and {len(names)} certificates with their Zenoh configurations to {args.dir}: {', '.join(names)}")
+    print(f"run it on this machine with: vantage run {args.scenario} --secure {args.dir}")
+    return EXIT_OK
 
 
 def cmd_objects(args: argparse.Namespace) -> int:
@@ -321,11 +334,43 @@ def _cache_flag(parser: argparse.ArgumentParser) -> None:
                         help="compute feature tables afresh, without the table cache (scene/table_cache.py)")
 
 
+def _transport(parser: argparse.ArgumentParser) -> None:
+    """How a process reaches the bus: a Zenoh config of the user's, or a secure session's directory."""
+    how = parser.add_mutually_exclusive_group()
+    how.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    how.add_argument("--secure", metavar="DIR", help="mTLS with this process's certificate and the access list "
+                                                     "from DIR (made by vantage certs); endpoints are tls/")
+
+
 def _bus_client(parser: argparse.ArgumentParser, session: bool = True) -> None:
-    parser.add_argument("--connect", default=DEFAULT_ENDPOINT, help=f"router endpoint (default {DEFAULT_ENDPOINT})")
+    parser.add_argument("--connect", help=f"router endpoint (default {DEFAULT_ENDPOINT}, tls/ with --secure)")
     if session:
         parser.add_argument("--session", default="default", help="session id to join")
-    parser.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    _transport(parser)
+
+
+def _zenoh_config(args: argparse.Namespace, identity: str) -> str | None:
+    """The Zenoh config file a command starts from: ``--zenoh-config``, or its identity's in ``--secure``."""
+    if getattr(args, "secure", None) is None:
+        return args.zenoh_config
+    from launch.secure import config_path
+
+    return config_path(args.secure, identity)
+
+
+def _endpoint(args: argparse.Namespace, flag: str) -> str | None:
+    """``--connect``/``--listen`` as given, else the default one (tls/ for a secure session); a plain
+    endpoint with ``--secure`` is refused (exit 2): the router would refuse it anyway, with less to say."""
+    endpoint = getattr(args, flag.lstrip("-"))
+    secure = getattr(args, "secure", None) is not None
+    if endpoint is None:
+        return None if flag == "--connect" and args.command == "run" else (
+            DEFAULT_ENDPOINT.replace("tcp/", "tls/") if secure else DEFAULT_ENDPOINT)
+    if secure and not endpoint.startswith("tls/"):
+        from scene.errors import InputError
+
+        raise InputError(endpoint, flag, "a secure session is reached over tls/ only (e.g. tls/HOST:7447)")
+    return endpoint
 
 
 def cmd_optimum(args: argparse.Namespace) -> int:
@@ -386,7 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
     run.add_argument("--casebase", help="folder of the agents' case bases (default OUT/casebase)")
     run.add_argument("--connect", help="join this existing router instead of starting one")
-    run.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    _transport(run)
     run.add_argument("--session", help="session id (default: a fresh one); cameras join it with vantage agent --join")
     run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
@@ -470,10 +515,18 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(bench)
     bench.set_defaults(handler=cmd_bench)
 
+    certs = commands.add_parser("certs", help="a CA, certificates and access lists for a secure session (--secure)")
+    certs.add_argument("dir", help="folder to write them to (a CA already there is reused)")
+    certs.add_argument("--scenario", required=True, help="the scenario whose cameras get certificates")
+    certs.add_argument("--agents", type=int, help="override the count of the first camera entry")
+    certs.add_argument("--hosts", help="names or addresses the router is reached by, beside 127.0.0.1 and localhost "
+                                       "(comma list)")
+    certs.set_defaults(handler=cmd_certs)
+
     bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
-    bus.add_argument("--listen", default=DEFAULT_ENDPOINT, help=f"endpoint to listen on (default {DEFAULT_ENDPOINT})")
+    bus.add_argument("--listen", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT}, tls/ with --secure)")
     bus.add_argument("--lease-s", type=float, default=2.0, help="Zenoh link lease, seconds")
-    bus.add_argument("--zenoh-config", help="JSON5 Zenoh config to start from (TLS, access control)")
+    _transport(bus)
     bus.set_defaults(handler=cmd_bus)
 
     registry = commands.add_parser("registry", help="list the live agents known to a router")
@@ -506,7 +559,7 @@ def main(argv: list[str] | None = None) -> int:
 
     die_with_launcher()
     args = build_parser().parse_args(argv)
-    from protocol.transport import exit_on_sigterm
+    from protocol.transport import ServiceError, exit_on_sigterm
     from scene.errors import InputError
 
     if getattr(args, "no_cache", False):
@@ -518,6 +571,9 @@ def main(argv: list[str] | None = None) -> int:
     except InputError as error:
         print(f"vantage: error: {error.line()}", file=sys.stderr)
         return EXIT_INPUT
+    except ServiceError as error:
+        print(f"vantage: error: {error}", file=sys.stderr)
+        return EXIT_INFRA
     except KeyboardInterrupt:
         print("vantage: interrupted", file=sys.stderr)
         return 130

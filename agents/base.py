@@ -21,13 +21,12 @@ import time
 from collections import deque
 
 import numpy as np
-import zenoh
 
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
-from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for
+from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for, open_session
 from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
 
 TICK_S = 0.1
@@ -125,7 +124,7 @@ class AgentBase:
     def start(self) -> int:
         exit_on_sigterm()
         config = client_config(self.connect, self.lease_s, self.config_file)
-        with zenoh.open(config) as session:
+        with open_session(config, self.connect) as session:
             self.session = session
             self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_rng,
                                   on_ping=self._pings.put)

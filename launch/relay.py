@@ -19,18 +19,20 @@ CHUNK = 65536
 
 
 class Relay:
-    """Forwards every connection made to :attr:`endpoint` to ``upstream`` (``tcp/HOST:PORT``)."""
+    """Forwards every connection made to :attr:`endpoint` to ``upstream`` (``tcp/HOST:PORT``, or ``tls/``:
+    the bytes pass through unread, and the endpoint keeps the upstream's scheme)."""
 
     def __init__(self, upstream: str):
-        host, port = upstream.removeprefix("tcp/").rsplit(":", 1)
+        scheme, address = upstream.split("/", 1)
+        host, port = address.rsplit(":", 1)
         self.upstream = (host, int(port))
-        self.endpoint = free_endpoint()
+        self.endpoint = free_endpoint(scheme=scheme)
         self._up = threading.Event()
         self._up.set()
         self._closed = False
         self._sockets: list[socket.socket] = []
         self._lock = threading.Lock()
-        local_host, local_port = self.endpoint.removeprefix("tcp/").rsplit(":", 1)
+        local_host, local_port = self.endpoint.split("/", 1)[1].rsplit(":", 1)
         self._listener = socket.create_server((local_host, int(local_port)))
         threading.Thread(target=self._accept, name="relay-accept", daemon=True).start()
 

@@ -16,6 +16,10 @@ def run(scenario_path: str, **options) -> int:
     scenario_path = os.path.abspath(scenario_path)  # relative to the caller; the children get it absolute
     check_outputs(options)
     scenario = load_scenario(scenario_path, agents=options.agents, seed=options.seed, mode=options.mode)
+    if options.secure is not None:
+        from launch.secure import check_session_dir
+
+        check_session_dir(options.secure, [camera.id for camera in scenario.cameras], options.connect is None)
     if scenario.spec.task == "search":
         return run_search(scenario_path, scenario, options)
     return run_negotiation(scenario_path, scenario, options)

@@ -19,7 +19,7 @@ from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
 from launch.relay import Relay
 from protocol import keys
-from protocol.transport import ROUTER_GONE, RouterWatch, client_config, free_endpoint, lease_for
+from protocol.transport import ROUTER_GONE, RouterWatch, client_config, free_endpoint, lease_for, open_session
 from scene.errors import InputError
 
 EXIT_OK, EXIT_UNCONVERGED, EXIT_INFRA = 0, 3, 4
@@ -45,6 +45,7 @@ class RunOptions:
     out: str = "out"
     connect: str | None = None
     config_file: str | None = None
+    secure: str | None = None
     casebase: str | None = None
     rerun: str = "off"
     session_id: str | None = None
@@ -53,9 +54,24 @@ class RunOptions:
 
     def __post_init__(self) -> None:
         # a path is the caller's, relative to where the caller is; children are given it absolute
-        for name in ("out", "config_file", "casebase"):
+        for name in ("out", "config_file", "secure", "casebase"):
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, os.path.abspath(getattr(self, name)))
+
+    def transport(self) -> list[str]:
+        """How every child reaches the bus: the user's Zenoh config, or the secure session's directory (each
+        child takes its own certificate from it)."""
+        if self.secure is not None:
+            return ["--secure", self.secure]
+        return [] if self.config_file is None else ["--zenoh-config", self.config_file]
+
+    def launcher_config(self) -> str | None:
+        """The launcher's own Zenoh config file (its certificate's, in a secure session)."""
+        if self.secure is None:
+            return self.config_file
+        from launch.secure import config_path
+
+        return config_path(self.secure, "launcher")
 
     def overrides(self) -> list[str]:
         """The override flags of every child process."""
@@ -100,6 +116,7 @@ class Session:
         self.scenario_path, self.scenario, self.options = scenario_path, scenario, options
         self.session_id = options.session_id or f"{scenario.name}-{uuid.uuid4().hex[:8]}"
         self.extra = options.overrides()
+        self.transport = options.transport()
         self.casebase = options.casebase if options.casebase is not None else str(Path(options.out) / "casebase")
         self.logs = output_logs(options.out)
         self.negotiation = scenario.spec.negotiation
@@ -122,15 +139,15 @@ class Session:
         return process
 
     def start_bus(self) -> str:
-        endpoint = free_endpoint()
+        endpoint = free_endpoint(scheme="tls" if self.options.secure else "tcp")
         bus = self._start(vantage_command("bus", "--listen", endpoint, "--lease-s",
-                                          str(lease_for(self.negotiation.liveness_timeout_s))), "bus")
+                                          str(lease_for(self.negotiation.liveness_timeout_s)), *self.transport), "bus")
         _ready(bus, 30)
         return endpoint
 
     def _server_command(self, connect: str) -> list[str]:
         return vantage_command("scene-server", self.scenario_path, "--connect", connect, "--session", self.session_id,
-                               *self.extra)
+                               *self.extra, *self.transport)
 
     def start_scene_server(self, connect: str) -> None:
         self.connect = connect
@@ -155,7 +172,7 @@ class Session:
             time.sleep(start_delays.get(camera.id, 0.0))
             command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
                                       self._agent_endpoint(camera.id), "--session", self.session_id,
-                                      "--casebase", self.casebase, *self.extra)
+                                      "--casebase", self.casebase, *self.extra, *self.transport)
             self.agents[camera.id] = self._start(command, camera.id)
         for process in self.agents.values():
             _ready(process, STARTUP_S)
@@ -215,8 +232,8 @@ class Session:
         """The bus (unless the options name one), the scene server and the agents, watched to the end:
         (each agent's final report, every message, the joiners); raises InfrastructureError."""
         connect = self.options.connect or self.start_bus()
-        config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.config_file)
-        with zenoh.open(config) as session:
+        config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.launcher_config())
+        with open_session(config, connect) as session:
             recorder = TraceRecorder(session, self.session_id, {camera.id for camera in self.scenario.cameras})
             joiners = Joiners(session, self.session_id, self.scenario, recorder)
             self.start_scene_server(connect)

@@ -19,7 +19,7 @@ from protocol import keys
 from protocol.codec import Decoder, encode
 from protocol.faults import FaultyLink, LinkFaults
 from protocol.messages import BROADCAST, Envelope
-from protocol.transport import exit_on_sigterm, zenoh_config
+from protocol.transport import Unreachable, exit_on_sigterm, zenoh_config
 
 READY = "READY"
 
@@ -27,8 +27,13 @@ READY = "READY"
 def main(listen: str, lease_s: float = 2.0, config_file: str | None = None) -> int:
     """Run a Zenoh router on ``listen`` until SIGTERM or SIGINT."""
     exit_on_sigterm()
+    config = zenoh_config("router", listen=[listen], lease_s=lease_s, config_file=config_file)
     try:
-        with zenoh.open(zenoh_config("router", listen=[listen], lease_s=lease_s, config_file=config_file)):
+        router = zenoh.open(config)
+    except zenoh.ZError as error:  # a port in use, an unreadable certificate: Zenoh's first line says which
+        raise Unreachable(f"cannot listen on {listen}: {str(error).split(' at ')[0].strip()}") from None
+    try:
+        with router:
             print(f"{READY} bus {listen}", flush=True)
             while True:
                 time.sleep(3600)

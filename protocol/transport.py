@@ -31,12 +31,12 @@ def lease_for(liveness_timeout_s: float) -> float:
     return LEASE_FACTOR * liveness_timeout_s
 
 
-def free_endpoint(host: str = "127.0.0.1") -> str:
-    """A TCP endpoint on a port the OS says is free now."""
+def free_endpoint(host: str = "127.0.0.1", scheme: str = "tcp") -> str:
+    """An endpoint (``tcp`` or ``tls``, both over TCP) on a port the OS says is free now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
         probe.bind((host, 0))
         port = probe.getsockname()[1]
-    return f"tcp/{host}:{port}"
+    return f"{scheme}/{host}:{port}"
 
 
 def zenoh_config(
@@ -51,7 +51,7 @@ def zenoh_config(
     The lease decides how soon a hung peer's liveliness token vanishes (about
     0.75 of it); runs take :func:`lease_for` the scenario's ``liveness_timeout_s``.
     """
-    config = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    config = _from_file(Path(config_file)) if config_file else zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
@@ -62,6 +62,22 @@ def zenoh_config(
     # No shared memory: every process mapped the 16 MB pool of each other one (64 agents: 1 GB of RSS
     # apiece) and left its segment in /dev/shm when killed; messages here are small and TCP on loopback is ample.
     config.insert_json5("transport/shared_memory/enabled", "false")
+    return config
+
+
+TLS_FILES = ("root_ca_certificate", "listen_private_key", "listen_certificate", "connect_private_key",
+             "connect_certificate")
+
+
+def _from_file(path: Path) -> zenoh.Config:
+    """A JSON5 Zenoh config whose relative TLS file names are relative to the file itself (Zenoh would
+    take them relative to wherever the process runs), so that a directory of certificates made by
+    ``vantage certs`` works wherever it is copied."""
+    config = zenoh.Config.from_file(str(path))
+    for name in TLS_FILES:
+        value = json.loads(config.get_json(f"transport/link/tls/{name}"))
+        if isinstance(value, str) and not Path(value).is_absolute():
+            config.insert_json5(f"transport/link/tls/{name}", json.dumps(str(path.parent.resolve() / value)))
     return config
 
 
@@ -106,3 +122,28 @@ class RouterWatch:
             if self.connected() or self._last_seen is None or paused:
                 self._last_seen = now
         return now - self._last_seen > self.timeout_s
+
+
+class ServiceError(Exception):
+    """What a process needs from the bus or a service of the session is not there: it ends with exit 4
+    and this one line."""
+
+
+class Unreachable(ServiceError):
+    """No session could be opened: the router is not there, or refused this process."""
+
+
+def open_session(config: zenoh.Config, endpoint: str) -> zenoh.Session:
+    """``zenoh.open``, with a refusal turned into :class:`Unreachable` naming the likely causes: Zenoh only
+    says it could not connect, and the reason (a TLS alert) is in the router's log alone."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError:
+        if endpoint.startswith("tls/"):
+            causes = ("the router is not running there; this process's certificate is from another CA, expired "
+                      "or missing (a client needs enable_mtls); the router's certificate does not name that "
+                      "address (vantage certs --hosts); or the router is not a secure one")
+        else:
+            causes = "the router is not running there, or it is a secure one (tls/ only: give --secure DIR)"
+        raise Unreachable(f"cannot join the router at {endpoint}: refused or unreachable. Likely: {causes}; "
+                          "the router's log names the reason") from None

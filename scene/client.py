@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import zenoh
 
 from protocol import keys
+from protocol.transport import ServiceError
 from scene.feature_table import ARRAY_NAMES, FeatureTable
 from scene.target_set import TargetSet
 from scene.npz import npz_arrays
@@ -15,7 +17,7 @@ from scene.signature import Signature
 BATCH = 512
 
 
-class SceneError(Exception):
+class SceneError(ServiceError):
     """The scene server answered with an error, or not at all."""
 
     def __init__(self, kind: str, message: str):
@@ -29,6 +31,7 @@ class SceneClient:
 
     def ask(self, name: str, request: dict | None = None) -> bytes:
         payload = json.dumps(request or {}).encode()
+        asked = time.monotonic()
         for reply in self.session.get(keys.scene(self.session_id, name), payload=payload, timeout=self.timeout_s):
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
@@ -37,6 +40,11 @@ class SceneClient:
                 raise SceneError(str(error["error"]), str(error["message"]))
             except (ValueError, KeyError, TypeError):
                 raise SceneError("unreadable", repr(reply.err.payload.to_bytes()[:200])) from None
+        if time.monotonic() - asked < self.timeout_s / 2:  # the router knew at once that nobody would answer
+            raise SceneError("no answer", f"nobody answers {name!r} in session {self.session_id}: no scene server "
+                             "runs in it, or the router's access list does not let this process ask (a secure "
+                             "session's certificates made without this camera: run vantage certs again and "
+                             "restart the router)")
         raise SceneError("timeout", f"no reply to {name!r} within {self.timeout_s:.0f} s (is the scene server up?)")
 
     def targets(self) -> TargetSet:

@@ -24,11 +24,10 @@ import time
 from typing import Literal
 
 import numpy as np
-import zenoh
 from pydantic import BaseModel, ConfigDict, Field
 
 from protocol import keys
-from protocol.transport import client_config, exit_on_sigterm, lease_for
+from protocol.transport import client_config, exit_on_sigterm, lease_for, open_session
 from scene.candidates import feasible_mask
 from scene.feature_table import ARRAY_NAMES
 from scene.npz import arrays_to_npz
@@ -139,7 +138,7 @@ def serve_forever(service, scenario, connect: str, session_id: str, config_file:
     """Answer ``service``'s queries under the session's scene keys, with the scene's liveliness token held,
     until SIGTERM; READY once answering (``started``: when the process began, monotonic seconds)."""
     lease = lease_for(scenario.spec.negotiation.liveness_timeout_s)
-    with zenoh.open(client_config(connect, lease, config_file)) as session:
+    with open_session(client_config(connect, lease, config_file), connect) as session:
         serve(session, session_id, service)
         token = session.liveliness().declare_token(keys.scene_alive(session_id))
         print(f"READY scene-server {session_id} ready in {time.monotonic() - started:.2f}s", flush=True)

@@ -1,0 +1,103 @@
+"""A secure session's directory, as ``vantage certs DIR`` writes it and ``--secure DIR`` reads it.
+
+For each process of a session (``router``, ``scene-server``, ``launcher`` and every camera id) the
+directory holds ``NAME.pem`` (its certificate, common name = NAME), ``NAME-key.pem`` (its key, mode 0600)
+and ``NAME.json5`` (its Zenoh configuration: mTLS, and for the router the access-control list of
+protocol/access.py). Beside them ``ca.pem`` and ``ca-key.pem``: kept so that certificates for more
+cameras can be issued later by the same CA; the CA key belongs on the machine that runs ``vantage certs``
+only. File names inside the configurations are relative to the directory, so it can be copied anywhere.
+"""
+from __future__ import annotations
+
+import datetime
+import json
+import re
+from pathlib import Path
+
+from protocol.access import LAUNCHER, ROUTER, SCENE_SERVER, SERVICES, access_control
+from scene.errors import InputError
+
+CA_CERTIFICATE, CA_KEY = "ca.pem", "ca-key.pem"
+_NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
+"""A camera id that can sit in a key expression and a certificate unchanged."""
+ROUTER_HOSTS = ("127.0.0.1", "localhost")
+
+
+def _tls(name: str, side: str) -> dict:
+    return {"root_ca_certificate": CA_CERTIFICATE, "enable_mtls": True,
+            f"{side}_private_key": f"{name}-key.pem", f"{side}_certificate": f"{name}.pem"}
+
+
+def _config(name: str, camera_ids: list[str]) -> dict:
+    if name == ROUTER:
+        return {"transport": {"link": {"tls": _tls(name, "listen")}}, "access_control": access_control(camera_ids)}
+    return {"transport": {"link": {"tls": _tls(name, "connect")}}}
+
+
+def _authority(directory: Path):
+    from protocol import certs
+
+    if (directory / CA_CERTIFICATE).is_file() and (directory / CA_KEY).is_file():
+        return certs.load_authority(directory / CA_KEY, directory / CA_CERTIFICATE)
+    authority = certs.new_authority()
+    certs.write_key(directory / CA_KEY, authority.key)
+    certs.write_certificate(directory / CA_CERTIFICATE, authority.certificate)
+    return authority
+
+
+def write_session_dir(directory: str | Path, camera_ids: list[str], hosts: list[str] = (),
+                      scenario_file: str = "--scenario") -> list[str]:
+    """Keys, certificates and Zenoh configurations for every process of a session (the CA reused when the
+    directory has one); the names of the processes, in the order written."""
+    from protocol import certs
+
+    for camera_id in camera_ids:
+        if camera_id in SERVICES or not _NAME.match(camera_id):
+            raise InputError(scenario_file, "cameras.id", f"{camera_id!r} cannot name a certificate: use letters, "
+                             f"digits, '.', '_' and '-', and none of {', '.join(SERVICES)}")
+    directory = Path(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        authority = _authority(directory)
+        names = [*SERVICES, *camera_ids]
+        for name in names:
+            key, certificate = certs.issue(authority, name, [*ROUTER_HOSTS, *hosts] if name == ROUTER else ())
+            certs.write_key(directory / f"{name}-key.pem", key)
+            certs.write_certificate(directory / f"{name}.pem", certificate)
+            (directory / f"{name}.json5").write_text(json.dumps(_config(name, camera_ids), indent=2) + "\n")
+    except OSError as error:
+        raise InputError(directory, "DIR", f"cannot write the certificates: {error.strerror}") from None
+    return names
+
+
+def config_path(directory: str | Path, name: str) -> str:
+    """The Zenoh configuration of process ``name`` in a secure session's directory, its certificate checked
+    to be there and valid now (a clear line here, where the router would only refuse the connection)."""
+    from protocol import certs
+
+    directory = Path(directory).resolve()
+    config, certificate = directory / f"{name}.json5", directory / f"{name}.pem"
+    for path in (config, certificate, directory / f"{name}-key.pem", directory / CA_CERTIFICATE):
+        if not path.is_file():
+            raise InputError(path, "--secure", f"no such file: make the session's certificates with "
+                             f"vantage certs {directory} --scenario S (with --agents N for more cameras)")
+    try:
+        expires = certs.expiry(certificate)
+    except ValueError as error:
+        raise InputError(certificate, "--secure", f"not a PEM certificate: {error}") from None
+    if expires < datetime.datetime.now(datetime.timezone.utc):
+        raise InputError(certificate, "--secure", f"expired on {expires:%Y-%m-%d %H:%M} UTC: make new ones "
+                         f"with vantage certs {directory} --scenario S")
+    return str(config)
+
+
+def identity_of(command: str, agent_id: str | None = None) -> str:
+    """Whose certificate a command uses: the bus is the router, ``scene-server`` itself, an agent its
+    camera's, everything else (run, registry) the launcher's."""
+    return {"bus": ROUTER, "scene-server": SCENE_SERVER, "agent": agent_id}.get(command) or LAUNCHER
+
+
+def check_session_dir(directory: str | Path, camera_ids: list[str], with_router: bool) -> None:
+    """Every file a secure run will need, checked before any process starts (InputError: exit 2)."""
+    for name in ([ROUTER] if with_router else []) + [SCENE_SERVER, LAUNCHER, *camera_ids]:
+        config_path(directory, name)

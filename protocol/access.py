@@ -1,0 +1,63 @@
+"""The router's access-control list of a secure session (Zenoh's ``access_control``, default deny).
+
+A client is known by its certificate's common name (mTLS). Every client may receive anything under
+``vantage/**`` that its own subscriptions and queries ask for, and may ask for presence and query
+the scene and the registry; what it may *send* is its role's alone:
+
+- a camera puts only under message keys whose sender part is its id, subscribes only to its inbox and
+  the broadcasts, and declares only its own liveliness token and registry queryable;
+- the scene server declares and answers only the scene queryables and holds its own token;
+- the launcher subscribes to every message (its recorder) and holds the launcher/launched tokens.
+
+Zenoh matches a rule only when the rule's key expression includes the message's whole key
+expression, so the wildcards below sit where a session id or a peer id goes (``vantage/*/...``).
+"""
+from __future__ import annotations
+
+ROUTER, SCENE_SERVER, LAUNCHER = "router", "scene-server", "launcher"
+SERVICES = (ROUTER, SCENE_SERVER, LAUNCHER)
+
+_EGRESS = ["put", "reply", "query", "declare_subscriber", "declare_queryable", "liveliness_token",
+           "declare_liveliness_subscriber", "liveliness_query"]
+"""What the router passes on to any client: declarations included, since a client that hears of no
+matching subscriber may drop its own puts before they leave."""
+_READ = ["declare_liveliness_subscriber", "liveliness_query", "query"]
+
+
+def _rule(rule_id: str, messages: list[str], flow: str, key_exprs: list[str]) -> dict:
+    return {"id": rule_id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": key_exprs}
+
+
+def camera_rules(camera_id: str) -> list[dict]:
+    return [
+        _rule(f"{camera_id}/send", ["put"], "ingress", [f"vantage/*/msg/*/{camera_id}"]),
+        _rule(f"{camera_id}/listen", ["declare_subscriber"], "ingress",
+              [f"vantage/*/msg/{camera_id}/*", "vantage/*/msg/all/*"]),
+        _rule(f"{camera_id}/token", ["liveliness_token"], "ingress", [f"vantage/*/alive/{camera_id}"]),
+        _rule(f"{camera_id}/record", ["declare_queryable", "reply"], "ingress", [f"vantage/*/registry/{camera_id}"]),
+    ]
+
+
+def service_rules(name: str) -> list[dict]:
+    if name == SCENE_SERVER:
+        return [_rule(f"{name}/answer", ["declare_queryable", "reply"], "ingress", ["vantage/*/scene/*"]),
+                _rule(f"{name}/token", ["liveliness_token"], "ingress", ["vantage/*/scene-server"])]
+    if name == LAUNCHER:
+        return [_rule(f"{name}/record", ["declare_subscriber"], "ingress", ["vantage/*/msg/**"]),
+                _rule(f"{name}/token", ["liveliness_token"], "ingress", ["vantage/*/launched/*", "vantage/*/launcher"])]
+    raise ValueError(f"no access rules for {name!r}")
+
+
+def access_control(camera_ids: list[str]) -> dict:
+    """The ``access_control`` section of the router's configuration for these cameras."""
+    clients = [SCENE_SERVER, LAUNCHER, *camera_ids]
+    own = {name: service_rules(name) for name in (SCENE_SERVER, LAUNCHER)} | {c: camera_rules(c) for c in camera_ids}
+    shared = [_rule("receive", _EGRESS, "egress", ["vantage/**"]), _rule("read", _READ, "ingress", ["vantage/**"])]
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": shared + [rule for rules in own.values() for rule in rules],
+        "subjects": [{"id": name, "cert_common_names": [name]} for name in clients],
+        "policies": [{"rules": ["receive", "read"], "subjects": clients}]
+        + [{"rules": [rule["id"] for rule in rules], "subjects": [name]} for name, rules in own.items()],
+    }
