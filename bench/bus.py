@@ -1,12 +1,16 @@
 """Bus benchmark: FVL round trips and throughput between two processes through the router, and the
-scene server's batched feature throughput, each beside an in-process baseline from the same run.
+scene server's batched feature throughput, each beside an in-process baseline from the same run; then
+the same round trips and a whole negotiation in a secure session (mTLS and the access list of
+``vantage certs``) against a plain one, as ratios measured in the same run (goal: secure within 1.2x).
 
-    .venv/bin/python bench/bus.py [--messages 2000]
+    .venv/bin/python bench/bus.py [--messages 2000] [--runs 5]
 """
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -19,6 +23,9 @@ sys.path.insert(0, str(ROOT))
 import zenoh  # noqa: E402
 
 from launch.process import ChildProcess, vantage_command  # noqa: E402
+from launch.run import run  # noqa: E402
+from launch.secure import config_path, write_session_dir  # noqa: E402
+from protocol import keys  # noqa: E402
 from protocol.codec import Decoder, encode  # noqa: E402
 from protocol.messages import FVL, Envelope  # noqa: E402
 from protocol.transport import client_config, exit_on_sigterm, free_endpoint  # noqa: E402
@@ -27,7 +34,8 @@ from scene.feature_table import FeatureTable  # noqa: E402
 from scene.problem import build_problem  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
 
-PING_KEY, PONG_KEY = "bench/ping", "bench/pong"
+PING_KEY, PONG_KEY = keys.message("bench", "cam-2", "cam-1"), keys.message("bench", "cam-1", "cam-2")
+"""cam-1 to cam-2 and back, on the keys a secure session's access list lets each of them use."""
 
 
 def fvl(msg_id: int) -> bytes:
@@ -36,10 +44,10 @@ def fvl(msg_id: int) -> bytes:
     return encode(Envelope(msg_id=msg_id, sender="cam-1", receiver="*", session="bench", round=0, content=content))
 
 
-def echo(endpoint: str) -> None:
-    """The second process: decode every message and send it back."""
+def echo(endpoint: str, config_file: str | None) -> None:
+    """The second process (cam-2): decode every message and send it back."""
     exit_on_sigterm()
-    with zenoh.open(client_config(endpoint)) as session:
+    with zenoh.open(client_config(endpoint, config_file=config_file)) as session:
         decoder = Decoder("bench")
         def bounce(sample):
             decoder.decode(sample.payload.to_bytes())
@@ -55,7 +63,7 @@ def percentiles(seconds: list[float]) -> tuple[float, float]:
     return float(np.percentile(values, 50)), float(np.percentile(values, 99))
 
 
-def bench_messages(endpoint: str, count: int) -> None:
+def bench_messages(endpoint: str, count: int, config_file: str | None = None) -> dict:
     payloads = [fvl(k) for k in range(count)]
     decoder = Decoder("bench")
     started = time.perf_counter()
@@ -65,7 +73,7 @@ def bench_messages(endpoint: str, count: int) -> None:
         decoder.decode(payload)
         local.append(time.perf_counter() - t)
     local_rate = count / (time.perf_counter() - started)
-    with zenoh.open(client_config(endpoint)) as session:
+    with zenoh.open(client_config(endpoint, config_file=config_file)) as session:
         arrived = threading.Event()
         received = []
         def on_pong(sample):
@@ -90,11 +98,19 @@ def bench_messages(endpoint: str, count: int) -> None:
         rate = len(received) / (time.perf_counter() - t)
     p50, p99 = percentiles(rtts)
     l50, l99 = percentiles(local)
-    print(f"FVL message: {len(payloads[0])} bytes")
-    print(f"round trip through the router: p50 {p50:.0f} us, p99 {p99:.0f} us   "
-          f"(in-process decode: p50 {l50:.0f} us, p99 {l99:.0f} us)")
-    print(f"throughput through the router and back: {rate:,.0f} msg/s   (in-process decode: {local_rate:,.0f} msg/s, "
-          f"ratio {rate / local_rate:.2f})")
+    return {"bytes": len(payloads[0]), "p50": p50, "p99": p99, "rate": rate, "local_p50": l50, "local_p99": l99,
+            "local_rate": local_rate}
+
+
+def print_messages(plain: dict, secure: dict) -> None:
+    print(f"FVL message: {plain['bytes']} bytes")
+    print(f"round trip through the router: p50 {plain['p50']:.0f} us, p99 {plain['p99']:.0f} us   "
+          f"(in-process decode: p50 {plain['local_p50']:.0f} us, p99 {plain['local_p99']:.0f} us)")
+    print(f"throughput through the router and back: {plain['rate']:,.0f} msg/s   (in-process decode: "
+          f"{plain['local_rate']:,.0f} msg/s, ratio {plain['rate'] / plain['local_rate']:.2f})")
+    print(f"secure (mTLS + access list) round trip: p50 {secure['p50']:.0f} us, p99 {secure['p99']:.0f} us   "
+          f"(ratio to plain: p50 {secure['p50'] / plain['p50']:.2f}, p99 {secure['p99'] / plain['p99']:.2f}); "
+          f"throughput {secure['rate']:,.0f} msg/s (ratio {secure['rate'] / plain['rate']:.2f})")
 
 
 def bench_scene(endpoint: str, scenario: Path) -> None:
@@ -120,20 +136,54 @@ def bench_scene(endpoint: str, scenario: Path) -> None:
           f"(in-process subset+serialise: {local:,.0f} actions/s, ratio {remote / local:.2f})")
 
 
-def main(count: int, scenario: Path) -> None:
-    endpoint = free_endpoint()
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint), "bus")
+def round_trips(count: int, secure: Path | None) -> tuple[dict, str]:
+    """Round trips cam-1 -> cam-2 -> cam-1 through a router of its own (a secure one with ``secure``);
+    (the figures, the router's endpoint) -- the router is stopped again."""
+    endpoint = free_endpoint(scheme="tls" if secure else "tcp")
+    transport = ["--secure", str(secure)] if secure else []
+    bus = ChildProcess(vantage_command("bus", "--listen", endpoint, *transport), "bus")
     partner = None
     try:
         bus.wait_ready(30)
-        partner = ChildProcess([sys.executable, __file__, "--echo", endpoint], "echo")
+        partner = ChildProcess([sys.executable, __file__, "--echo", endpoint, *transport], "echo")
         partner.wait_ready(30)
-        bench_messages(endpoint, count)
-        bench_scene(endpoint, scenario)
+        return bench_messages(endpoint, count, config_path(secure, "cam-1") if secure else None), endpoint
     finally:
         if partner is not None:
             partner.stop()
         bus.stop()
+
+
+def negotiation_s(scenario: Path, out: Path, secure: Path | None) -> float:
+    """A whole ``vantage run`` of the scenario: its negotiation time (all agents ready to the end)."""
+    assert run(str(scenario), out=str(out), secure=str(secure) if secure else None) == 0
+    return json.loads((out / "result.json").read_text())["negotiation_time_s"]
+
+
+def bench_negotiation(scenario: Path, folder: Path, secure: Path, runs: int) -> None:
+    times: dict[str, list[float]] = {"plain": [], "secure": []}
+    for k in range(runs):  # interleaved: a slow spell of a shared machine falls on both
+        times["plain"].append(negotiation_s(scenario, folder / f"plain-{k}", None))
+        times["secure"].append(negotiation_s(scenario, folder / f"secure-{k}", secure))
+    plain, secured = (float(np.median(times[name])) for name in ("plain", "secure"))
+    print(f"negotiation of {scenario.name}, median of {runs}: plain {plain:.3f} s, secure {secured:.3f} s, "
+          f"ratio {secured / plain:.2f} (goal <= 1.2)")
+
+
+def main(count: int, scenario: Path, runs: int) -> None:
+    with tempfile.TemporaryDirectory(prefix="vantage-bench-bus-") as folder:
+        secure = Path(folder) / "tls"
+        write_session_dir(secure, [camera.id for camera in load_scenario(scenario).cameras])
+        plain, endpoint = round_trips(count, None)
+        secured, _ = round_trips(count, secure)
+        print_messages(plain, secured)
+        bus = ChildProcess(vantage_command("bus", "--listen", endpoint), "bus")
+        try:
+            bus.wait_ready(30)
+            bench_scene(endpoint, scenario)
+        finally:
+            bus.stop()
+        bench_negotiation(scenario, Path(folder), secure, runs)
 
 
 if __name__ == "__main__":
@@ -141,9 +191,11 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--messages", type=int, default=2000)
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "multi_target_3cams.yaml")
+    parser.add_argument("--runs", type=int, default=5, help="negotiations of each kind, plain and secure")
     parser.add_argument("--echo", help=argparse.SUPPRESS)
+    parser.add_argument("--secure", help=argparse.SUPPRESS)
     arguments = parser.parse_args()
     if arguments.echo:
-        echo(arguments.echo)
+        echo(arguments.echo, config_path(arguments.secure, "cam-2") if arguments.secure else None)
     else:
-        main(arguments.messages, arguments.scenario)
+        main(arguments.messages, arguments.scenario, arguments.runs)
