@@ -17,8 +17,11 @@ import numpy as np
 
 from scene.types import BoolArray, FloatArray, IntArray, PackedBits
 
-CHUNK_ROWS = 4096
-"""Rows unpacked at a time while indexing: the dense form of a whole table is never held."""
+CHUNK_ROWS = 256
+"""Rows unpacked at a time while indexing: the dense form of a whole table is never held (4,096 rows of
+2,176 facets took 40 MB of temporaries, 256 take 2 MB and 20% more time)."""
+ENTRIES_PER_PASS = 1 << 16
+"""Set bits a sum takes at a time (~3 MB of temporaries)."""
 
 
 @dataclass(frozen=True)
@@ -39,7 +42,8 @@ class BitRows:
 
     @cached_property
     def column_rows(self) -> IntArray:
-        """(nnz,) int32, for each bit the rows having it, increasing."""
+        """(nnz,) uint16 (int32 beyond 65,536 rows), for each bit the rows having it, increasing: the
+        largest thing an agent holds (3 M entries at a yard-sized table)."""
         return self._column_index[1]
 
     @cached_property
@@ -50,7 +54,7 @@ class BitRows:
         for dense in _chunks(self.packed, self.width):
             counts += dense.sum(axis=0)
         offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        rows = np.empty(int(offsets[-1]), dtype=np.int32)
+        rows = np.empty(int(offsets[-1]), dtype=np.uint16 if len(self.packed) <= 1 << 16 else np.int32)
         filled = offsets[:-1].copy()
         for start, dense in zip(range(0, len(self.packed), CHUNK_ROWS), _chunks(self.packed, self.width)):
             columns, chunk_rows = np.nonzero(dense.T)  # by column, then row: rows stay increasing
@@ -84,15 +88,24 @@ class BitRows:
         weights = np.asarray(weights, dtype=np.float64)
         if weights.ndim == 2:
             return np.stack([self.dot(column) for column in weights.T], axis=1).reshape(len(self), -1)
-        bits = np.flatnonzero(weights)
+        sums = np.zeros(len(self), dtype=np.float64)
+        for bits in self._passes(np.flatnonzero(weights)):
+            lengths = self.column_offsets[bits + 1] - self.column_offsets[bits]
+            # the column segments of those bits, one after the other, in increasing bit order
+            starts = np.repeat(self.column_offsets[bits] - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
+            entries = starts + np.arange(int(lengths.sum()))
+            # add.at adds in array order, and pass after pass in increasing bit order: each row's sum runs
+            # over its bits in increasing order from 0.0
+            np.add.at(sums, self.column_rows[entries], np.repeat(weights[bits], lengths))
+        return sums
+
+    def _passes(self, bits: IntArray) -> list[IntArray]:
+        """``bits`` (increasing) cut into runs of about ENTRIES_PER_PASS set entries: the temporaries of a
+        sum over every bit took 40 bytes an entry, 120 MB at a yard-sized table (22,772 actions x 2,176
+        facets), three times the agent's own tables."""
         lengths = self.column_offsets[bits + 1] - self.column_offsets[bits]
-        # the column segments of those bits, one after the other, in increasing bit order
-        starts = np.repeat(self.column_offsets[bits] - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
-        entries = starts + np.arange(int(lengths.sum()))
-        # bincount adds in array order from 0.0, so each row's sum runs over its bits in increasing order;
-        # with no bits at all it counts integers (no free area left: an int array took no -inf)
-        sums = np.bincount(self.column_rows[entries], weights=np.repeat(weights[bits], lengths), minlength=len(self))
-        return sums.astype(np.float64, copy=False)
+        cuts = np.searchsorted(np.cumsum(lengths), np.arange(ENTRIES_PER_PASS, int(lengths.sum()), ENTRIES_PER_PASS))
+        return [run for run in np.split(bits, np.unique(cuts)) if len(run)]
 
 
 def _chunks(packed: PackedBits, width: int):

@@ -10,7 +10,7 @@ import numpy as np
 from agents.action_history import ActionHistory
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
-from scene.conflict import conflict_limit
+from scene.conflict import conflict_limit, distances
 from scene.scenario import UtilitySpec
 from scene.types import BoolArray, FloatArray
 from scene.utility import adjusted_utility, conflict_probability
@@ -39,7 +39,7 @@ def conflict_mask(positions: FloatArray, others: FloatArray, spec: UtilitySpec, 
     """(A,) bool: the position of each action conflicts with some other intended position."""
     if len(others) == 0:
         return np.zeros(len(positions), dtype=bool)
-    distance = np.linalg.norm(positions[:, None, :] - others[None, :, :], axis=2)
+    distance = distances(positions, others)
     return np.any(distance < conflict_limit(spec.min_separation, radius, other_radii[None, :]), axis=1)
 
 
@@ -134,7 +134,7 @@ class _PartnerTables:
         key = (id(kb), radius)
         if key not in self._cache:
             added = kb.inspected.dot(self.free_area.T)  # (A, P)
-            distance = np.linalg.norm(kb.positions[:, None, :] - self.positions[None, :, :], axis=2)
+            distance = distances(kb.positions, self.positions)
             blocked = distance < conflict_limit(self.spec.min_separation, radius, self.radii[None, :])
             self._cache[key] = (added, blocked)
         return self._cache[key]

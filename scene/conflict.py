@@ -7,6 +7,18 @@ from scene.types import FloatArray
 
 SAME_POINT = 1e-9
 """Two cameras never share a point, even with no separation and no body radius."""
+ROWS_PER_PASS = 2048
+
+
+def distances(positions: FloatArray, others: FloatArray) -> FloatArray:
+    """positions (A, 3), others (P, 3), metres -> (A, P) float, metres. A block of rows at a time: the
+    (A, P, 3) differences at once took 8 MB at 22,772 actions and 15 peers (34 MB with 63), several
+    times over in temporaries, in every agent every round."""
+    out = np.empty((len(positions), len(others)), dtype=np.float64)
+    for start in range(0, len(positions), ROWS_PER_PASS):
+        block = positions[start:start + ROWS_PER_PASS]
+        out[start:start + len(block)] = np.linalg.norm(block[:, None, :] - others[None, :, :], axis=2)
+    return out
 
 
 def conflict_limit(min_separation: float, radius_a, radius_b):

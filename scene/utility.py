@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from scene.conflict import distances
 from scene.target_set import TargetSet
 from scene.types import BoolArray, FloatArray
 
@@ -27,7 +28,7 @@ def conflict_probability(positions: FloatArray, others: FloatArray, n_conflicts:
     N_c / (s (N_total - 1)) if s >= 1 else 1 - s, clipped to [0, 1]; s = mean distance / ``scale``."""
     if len(others) == 0:
         return np.zeros(len(positions))
-    s = np.linalg.norm(positions[:, None, :] - others[None, :, :], axis=2).mean(axis=1) / scale
+    s = distances(positions, others).mean(axis=1) / scale
     with np.errstate(divide="ignore", invalid="ignore"):
         far = n_conflicts / (s * max(n_live - 1, 1))
     return np.clip(np.where(s >= 1.0, far, 1.0 - s), 0.0, 1.0)
