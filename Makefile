@@ -27,6 +27,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/visibility.py
 	$(BIN)/python bench/bus.py
+	$(BIN)/python bench/optimum.py
 	$(BIN)/python bench/scale.py
 	$(BIN)/python bench/learning.py
 	$(BIN)/python bench/chaos.py

@@ -373,6 +373,20 @@ def _endpoint(args: argparse.Namespace, flag: str) -> str | None:
     return endpoint
 
 
+def _start_actions(problem, path: str) -> list[list[int]]:
+    """The arrangement of a result file (of vantage run, greedy or optimum) as per-entry action ids."""
+    from planning.instance import actions_of
+    from scene.errors import InputError
+
+    try:
+        agents = json.loads(Path(path).read_text())["agents"]
+        return actions_of(problem, agents)
+    except OSError as error:
+        raise InputError(path, "--start", f"cannot read: {error.strerror}") from None
+    except (ValueError, KeyError, TypeError) as error:
+        raise InputError(path, "--start", f"not an arrangement of this scenario: {error}") from None
+
+
 def cmd_optimum(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
     from planning.exhaustive import solve_thesis
@@ -380,6 +394,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
     from planning.optimum import solve_coverage
 
     problem = _problem(args.scenario, args.agents)
+    starts = [_start_actions(problem, path) for path in args.start or ()]  # bad input before the long work
     for entry in problem.models:
         problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
     if args.objective == "thesis":
@@ -388,9 +403,10 @@ def cmd_optimum(args: argparse.Namespace) -> int:
                                                   "solve_time_s": round(solution.seconds, 3),
                                                   "evaluated": solution.evaluated, "enumeration": solution.enumeration}
     else:
-        solution = solve_coverage(instance_of(problem), time_limit_s=args.time_limit)
+        solution = solve_coverage(instance_of(problem), time_limit_s=args.time_limit, starts=starts, gap=args.gap)
         placements = placements_of(problem, solution.actions)
-        extra = {"objective": "coverage", "optimal": solution.optimal, "gap": solution.gap,
+        extra = {"objective": "coverage", "optimal": solution.optimal, "gap": solution.gap, "bound": solution.bound,
+                 "facet_groups": solution.groups, "actions_kept": solution.actions_kept,
                  "solve_time_s": round(solution.seconds, 3)}
     report = evaluate(problem, placements)
     print(json.dumps({"agents": report["agents"], "coverage": report["coverage"],
@@ -504,7 +520,11 @@ def build_parser() -> argparse.ArgumentParser:
     optimum.add_argument("scenario")
     optimum.add_argument("--agents", type=int, help="override the count of the first camera entry")
     optimum.add_argument("--objective", choices=("coverage", "thesis"), default="coverage")
-    optimum.add_argument("--time-limit", type=float, default=120.0, help="HiGHS time limit, seconds")
+    optimum.add_argument("--time-limit", type=float, default=60.0, help="time limit of the whole solve, seconds")
+    optimum.add_argument("--gap", type=float, default=0.0,
+                         help="stop once the arrangement is proven within this share of the optimum (default 0: prove it)")
+    optimum.add_argument("--start", action="append", metavar="RESULT",
+                         help="also start from this result's arrangement (e.g. a run's result.json); repeatable")
     _cache_flag(optimum)
     optimum.set_defaults(handler=cmd_optimum)
 

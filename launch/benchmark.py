@@ -198,7 +198,14 @@ Other figures (this machine, 2 cores), from the benchmarks in `bench/`:
 
 - `bench/visibility.py`: segment tests per second against trimesh's per-camera `intersects_any` and a
   plain embreex call; feature-table time of the largest bundled scenario.
-- `bench/bus.py`: FVL round trips and throughput through the router; scene-server batch throughput.
+- `bench/bus.py`: FVL round trips and throughput through the router; scene-server batch throughput;
+  a secure session (mTLS, access list) against a plain one: round trip 1.07x, negotiation 1.00x.
+- `bench/optimum.py`: the exact optimum on a fine open mesh (a noisy sphere open at the bottom,
+  17,384 facets, 496 candidates, 4 cameras): 15,055 facet groups; greedy 0.6051, `vantage optimum`
+  0.6061 (its swap descent), certified bound 0.6185 (the LP relaxation by interior point, checked
+  by its Lagrangian), gap 2.02%, in 13.2 s with `--gap 0.03`; without, branch and bound spends the
+  rest of the 60 s and proves no more. Before: no proof after 120 s, gap 51% (the root LP by dual
+  simplex alone takes 87 s).
 - `bench/scale.py`: rounds, messages per agent and negotiation time for 2 to 32 agents.
 - `bench/search.py`: the object search (`task: search`), greedy against non-planning and random and
   teams of 1, 2 and 4 searchers, 100 seeded trials a setting; tables in `docs/search.md`:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from launch.run import run
 from planning.bound import certify
-from planning.instance import greedy_actions, instance_of, placements_of
+from planning.instance import actions_of, greedy_actions, instance_of, placements_of
 from planning.optimum import solve_coverage
 from scene.errors import InputError
 from scene.evaluation import evaluate
@@ -79,12 +79,14 @@ def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_li
         if method == "greedy":
             placements = placements_of(problem, greedy_actions(instance))
         else:
+            agents = folder / f"agents-{n}" / "result.json"  # the agents' arrangement, when they ran first
             try:
-                solution = solve_coverage(instance, time_limit_s)
+                starts = [actions_of(problem, json.loads(agents.read_text())["agents"])] if agents.exists() else []
+                solution = solve_coverage(instance, time_limit_s, starts=starts)
             except RuntimeError as error:  # no arrangement of N cameras at all (too many for the room)
                 return row | {"coverage": None, "note": str(error), "time_s": round(time.monotonic() - started, 3)}
             placements = placements_of(problem, solution.actions)
-            row |= {"optimal": solution.optimal, "mip_gap": solution.gap}
+            row |= {"optimal": solution.optimal, "mip_gap": solution.gap, "optimum_bound": solution.bound}
         result = evaluate(problem, placements) | {"method": method}
         result |= certify(problem, placements, result["coverage"]["all"], instance)
         result_path.parent.mkdir(parents=True, exist_ok=True)

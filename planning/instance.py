@@ -113,3 +113,25 @@ def placements_of(problem: Problem, actions: list[list[int]]) -> list[Placement]
             c, t = divmod(action, T)
             placements.append(Placement(camera.id, tuple(map(float, candidates[c])), targets.names[t]))
     return placements
+
+
+def actions_of(problem: Problem, agents: list[dict]) -> list[list[int]]:
+    """The inverse of :func:`placements_of`: per entry, the action ids of cameras given as result.json's
+    ``agents`` (id, position, target); raises ValueError naming a camera that is not at a candidate of
+    its entry or looks at no target of the scene (a run of another scenario)."""
+    targets = problem.scene.targets
+    entries = sorted(problem.models)
+    entry_of = {camera.id: entries.index(camera.entry) for camera in problem.scenario.cameras}
+    actions: list[list[int]] = [[] for _ in entries]
+    for agent in agents:
+        if agent.get("position") is None or agent["id"] not in entry_of:
+            continue  # a camera that failed, or one this scenario does not have
+        e = entry_of[agent["id"]]
+        candidates = problem.models[entries[e]].candidates
+        distance = np.linalg.norm(candidates - np.asarray(agent["position"], dtype=np.float64), axis=1)
+        c = int(np.argmin(distance))
+        if distance[c] > 1e-6 or agent.get("target") not in targets.names:
+            raise ValueError(f"camera {agent['id']} at {agent['position']} looking at {agent.get('target')} is no "
+                             "action of this scenario")
+        actions[e].append(c * len(targets.names) + targets.names.index(agent["target"]))
+    return [sorted(ids) for ids in actions]

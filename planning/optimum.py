@@ -1,30 +1,27 @@
-"""The exact optimum of the coverage objective as a mixed-integer program, solved by HiGHS (highspy).
+"""The exact optimum of the coverage objective (the MILP of planning/model.py), with a proven bound.
 
-Variables: x_{e,c,t} = 1 if a camera of entry e stands at candidate c looking at target t (cameras of
-one entry are interchangeable, so one binary per action of the entry, not per camera), and y_g in
-[0, 1] for each group g of facets inspected by exactly the same actions (merged: same constraints).
-
-    maximise   sum_g area_g y_g
-    subject to y_g <= sum of x over the actions inspecting g
-               sum_{c,t} x_{e,c,t} = number of cameras of entry e
-               sum_t x_{e,c,t} <= 1                         (one camera of an entry per candidate)
-               z_n + z_m <= 1 for conflicting candidates n, m (SPEC 3.6), z_n = sum_t x_n,t
-
-HiGHS starts from the sequential-greedy placement, so a time-limited solve never reports less than
-greedy, and the reported gap bounds how far the incumbent can be from the optimum.
+The incumbent is the best of greedy and any given arrangements (the agents'), improved by single swaps
+(planning/local_search.py); the bound is the linear relaxation's, solved by the interior-point method
+and certified (planning/relaxation.py). Only if they are further apart than asked does HiGHS's branch
+and bound run, from the incumbent, with the time left: a time-limited solve never reports less than
+greedy, and the reported gap bounds how far the arrangement can be from the optimum.
 """
 from __future__ import annotations
 
-import os
-import sys
 import time
 from dataclasses import dataclass
 
 import numpy as np
 import highspy
-from scipy.sparse import coo_matrix, csr_matrix, hstack, vstack
 
 from planning.instance import Instance, conflicting_pairs, greedy_actions
+from planning.local_search import swap_descent
+from planning.model import Model, build_model
+from planning.relaxation import lagrangian_bound, solve_relaxation
+
+
+PROVEN = 1e-6
+"""Relative gap under which an arrangement counts as optimal (HiGHS's own default is 1e-4)."""
 
 
 @dataclass(frozen=True)
@@ -34,118 +31,95 @@ class Solution:
     covered_area: float
     share: float
     gap: float
+    """1 - share / bound: how far the arrangement can be from the optimum, at most."""
     seconds: float
     optimal: bool
+    bound: float
+    """A proven upper bound on the coverage share of any arrangement of these cameras."""
+    groups: int
+    """Facet groups of the model (facets inspected by the same actions are one)."""
+    actions_kept: int
+    """Actions left after those another action of the same candidate dominates."""
 
 
-def _model(instance: Instance):
-    """Cost (n,), bounds, the constraint matrix (csr) with row bounds, and the facet groups."""
-    T = instance.n_targets
-    inspected = np.concatenate(instance.inspected)  # (n_actions, F)
-    n_actions = len(inspected)
-    # facets inspected by the same actions are one group; never-inspected groups are dropped
-    groups, inverse = np.unique(inspected.T, axis=0, return_inverse=True)
-    weights = np.bincount(inverse.reshape(-1), weights=instance.areas, minlength=len(groups))
-    useful = groups.any(axis=1)
-    groups, weights = groups[useful], weights[useful]
-    n_groups = len(groups)
-    offsets = np.cumsum([0] + [len(p) * T for p in instance.positions])
-    n_entries = len(instance.count)
-    entry_rows = coo_matrix((np.ones(n_actions), (np.repeat(np.arange(n_entries), np.diff(offsets)),
-                                                   np.arange(n_actions))), shape=(n_entries, n_actions))
-    node = coo_matrix((np.ones(n_actions), (np.arange(n_actions) // T, np.arange(n_actions))),
-                      shape=(n_actions // T, n_actions)).tocsr()
-    pairs = conflicting_pairs(instance)
-    pair_rows = (node[pairs[:, 0]] + node[pairs[:, 1]]) if len(pairs) else csr_matrix((0, n_actions))
-    usage = vstack([node, pair_rows])
-    matrix = vstack([
-        hstack([-csr_matrix(groups.astype(np.float64)), _identity(n_groups)]),  # y_g - sum x <= 0
-        hstack([entry_rows, csr_matrix((n_entries, n_groups))]),                 # cameras per entry
-        hstack([usage, csr_matrix((usage.shape[0], n_groups))]),                 # one per node, conflicts
-    ]).tocsr()
-    counts = np.asarray(instance.count, dtype=np.float64)
-    lower = np.concatenate([np.full(n_groups, -highspy.kHighsInf), counts, np.full(usage.shape[0], -highspy.kHighsInf)])
-    upper = np.concatenate([np.zeros(n_groups), counts, np.ones(usage.shape[0])])
-    cost = np.concatenate([np.zeros(n_actions), -weights])
-    return cost, matrix, lower, upper, groups, offsets, inspected
-
-
-def solve_coverage(instance: Instance, time_limit_s: float = 120.0) -> Solution:
+def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[list[list[int]]] = (),
+                   gap: float = 0.0) -> Solution:
+    """The best arrangement found within ``time_limit_s`` and a proven bound on every arrangement;
+    ``starts`` are arrangements to start from (per entry, action ids); branch and bound runs only while
+    the gap is above ``gap``."""
     started = time.perf_counter()
-    cost, matrix, lower, upper, groups, offsets, inspected = _model(instance)
-    n_actions, n = len(inspected), len(cost)
-    highs = _quiet_highs()
-    highs.setOptionValue("time_limit", float(time_limit_s))
+    deadline = time.monotonic() + time_limit_s
+    model = build_model(instance)
+    incumbent = _incumbent(instance, model, starts, deadline)
+    total = float(instance.areas.sum())
+    duals = solve_relaxation(model.highs(), len(model.weights), deadline - time.monotonic())
+    bound = total if duals is None else lagrangian_bound(model.groups, model.weights, duals, model.offsets,
+                                                        instance.count, instance.n_targets)
+    area, proven = model.area(incumbent), False
+    if area < bound * (1 - max(gap, PROVEN)) and time.monotonic() < deadline:
+        area, incumbent, bound, proven = _branch_and_bound(model, incumbent, area, bound, deadline)
+    offsets = model.offsets
+    actions = [[int(a - offsets[e]) for a in incumbent if offsets[e] <= a < offsets[e + 1]]
+               for e in range(len(instance.count))]
+    area = float(instance.areas[model.inspected[incumbent].any(axis=0)].sum())
+    bound = min(max(bound, area), total)
+    optimal = proven or area >= bound * (1 - PROVEN)
+    return Solution(actions, area, area / total, 0.0 if optimal else 1.0 - area / bound,
+                    time.perf_counter() - started, optimal, bound / total, len(model.weights), int(model.kept.sum()))
+
+
+def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> list[int]:
+    """The best of greedy and ``starts`` that places every camera, improved by single swaps (global ids)."""
+    offsets = model.offsets
+    complete = [sorted(int(model.dominator[offsets[e] + a]) for e, ids in enumerate(c) for a in ids)
+                for c in [greedy_actions(instance), *starts] if [len(ids) for ids in c] == list(instance.count)]
+    if not complete:
+        raise RuntimeError("no placement of every camera is free of conflicts: the MILP has no solution")
+    best = max(complete, key=model.area)
+    entry_of = np.repeat(np.arange(len(instance.count)), np.diff(offsets))
+    node_of = np.arange(offsets[-1]) // instance.n_targets
+    conflicts = {(int(a), int(b)) for a, b in conflicting_pairs(instance)}
+    return swap_descent(model.groups.T.tocsr(), model.weights, np.where(model.kept, entry_of, -1), node_of,
+                        conflicts, best, deadline)
+
+
+def _branch_and_bound(model: Model, incumbent: list[int], area: float, bound: float,
+                      deadline: float) -> tuple[float, list[int], float, bool]:
+    """HiGHS's MILP from ``incumbent`` until ``deadline``: (area, arrangement, bound, proven optimal), each
+    the better of what it had and what HiGHS found or proved."""
+    n, n_actions = len(model.cost), model.n_actions
+    highs = model.highs()
+    highs.setOptionValue("time_limit", float(max(deadline - time.monotonic(), 0.01)))
     highs.setOptionValue("mip_rel_gap", 1e-9)
-    highs.setOptionValue("threads", 1)  # reproducible search, and the machine has 2 cores
-    highs.addCols(n, cost, np.zeros(n), np.ones(n), 0, np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))
-    highs.addRows(len(lower), lower, upper, matrix.nnz, matrix.indptr[:-1].astype(np.int32),
-                  matrix.indices.astype(np.int32), matrix.data)
     highs.changeColsIntegrality(n_actions, np.arange(n_actions, dtype=np.int32),
                                 np.full(n_actions, highspy.HighsVarType.kInteger))
-    start = _start(instance, groups, offsets, n)
-    if start is not None:
-        highs.setSolution(n, np.arange(n, dtype=np.int32), start)
+    start = np.zeros(n)
+    start[incumbent] = 1.0
+    start[n_actions:] = np.asarray(model.groups[:, incumbent].sum(axis=1)).reshape(-1) > 0
+    highs.setSolution(n, np.arange(n, dtype=np.int32), start)
     highs.run()
+    info = highs.getInfo()
     values = np.asarray(highs.getSolution().col_value)
-    if len(values) != n or not highs.getInfo().primal_solution_status:
-        raise RuntimeError(f"HiGHS found no feasible placement: {highs.modelStatusToString(highs.getModelStatus())}")
-    chosen = np.flatnonzero(values[:n_actions] > 0.5)
-    covered = inspected[chosen].any(axis=0)
-    area = float(instance.areas[covered].sum())
-    actions = [[int(a - offsets[e]) for a in chosen if offsets[e] <= a < offsets[e + 1]] for e in range(len(instance.count))]
-    optimal = highs.getModelStatus() == highspy.HighsModelStatus.kOptimal
-    gap = 0.0 if optimal else float(highs.getInfo().mip_gap)
-    return Solution(actions, area, area / float(instance.areas.sum()), gap, time.perf_counter() - started, optimal)
+    if info.primal_solution_status and len(values) == n:
+        chosen = [int(a) for a in np.flatnonzero(values[:n_actions] > 0.5)]
+        if model.area(chosen) > area:
+            area, incumbent = model.area(chosen), chosen
+    proven = highs.getModelStatus() == highspy.HighsModelStatus.kOptimal
+    if proven:
+        bound = min(bound, area)
+    elif np.isfinite(info.mip_dual_bound):
+        # HiGHS minimises -area: its dual bound is a lower bound on that, proven to its tolerance
+        bound = min(bound, -float(info.mip_dual_bound) * (1 + 1e-7) + 1e-7 * float(model.weights.sum()))
+    return area, incumbent, bound, proven
 
 
 def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | None:
-    """The optimum of the MILP's linear relaxation (x and y in [0, 1]) as a share of the target area: an
-    upper bound on every arrangement's coverage, usually far tighter than the submodular one
-    (planning/bound.py); None if HiGHS does not prove the LP optimum within ``time_limit_s``."""
-    cost, matrix, lower, upper, *_ = _model(instance)
-    highs = _quiet_highs()
-    highs.setOptionValue("time_limit", float(time_limit_s))
-    highs.setOptionValue("threads", 1)
-    n = len(cost)
-    highs.addCols(n, cost, np.zeros(n), np.ones(n), 0, np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0))
-    highs.addRows(len(lower), lower, upper, matrix.nnz, matrix.indptr[:-1].astype(np.int32),
-                  matrix.indices.astype(np.int32), matrix.data)
-    highs.run()
-    if highs.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+    """The linear relaxation's optimum as a share of the target area, certified (planning/relaxation.py):
+    an upper bound on every arrangement's coverage, usually far tighter than the submodular one
+    (planning/bound.py); None if the interior-point solve does not finish within ``time_limit_s``."""
+    model = build_model(instance)
+    duals = solve_relaxation(model.highs(), len(model.weights), time_limit_s)
+    if duals is None:
         return None
-    total = float(instance.areas.sum())
-    # the LP's optimum is proven to its feasibility tolerance (1e-7): a margin keeps the bound a bound
-    return min((-float(highs.getInfo().objective_function_value) + 1e-6 * total) / total, 1.0)
-
-
-def _start(instance: Instance, groups: np.ndarray, offsets: np.ndarray, n: int) -> np.ndarray | None:
-    """The greedy placement as a full MILP solution, or None if greedy could not place every camera."""
-    actions = greedy_actions(instance)
-    if [len(a) for a in actions] != list(instance.count):
-        return None
-    x = np.zeros(offsets[-1])
-    for e, ids in enumerate(actions):
-        x[offsets[e] + np.asarray(ids, dtype=np.int64)] = 1.0
-    y = (groups[:, x > 0.5].any(axis=1)).astype(np.float64)
-    return np.concatenate([x, y])
-
-
-def _quiet_highs() -> highspy.Highs:
-    """A HiGHS instance without its banner, which it writes to file descriptor 1 when constructed
-    (it would corrupt the JSON that ``vantage optimum`` prints)."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
-            highs = highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-    highs.setOptionValue("output_flag", False)
-    return highs
-
-
-def _identity(n: int) -> csr_matrix:
-    return coo_matrix((np.ones(n), (np.arange(n), np.arange(n))), shape=(n, n)).tocsr()
+    bound = lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count, instance.n_targets)
+    return min(bound / float(instance.areas.sum()), 1.0)

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 from conftest import ROOT
@@ -15,7 +15,9 @@ from planning.baselines import random_placement, selfish_placement
 from planning.instance import Instance, conflicting_pairs, covered_share, greedy_actions, instance_of, placements_of
 from scene.evaluation import evaluate
 from planning.exhaustive import enumerate_pairs, solve_thesis
+from planning.model import build_model
 from planning.optimum import solve_coverage
+from planning.relaxation import lagrangian_bound
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 
@@ -125,3 +127,64 @@ def test_bench_table(tmp_path, capsys):
     for row in rows:
         assert float(row["coverage"]) <= float(rows[0]["coverage"]) + 1e-9
     assert (tmp_path / "bench.md").read_text().startswith("| scenario |")
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances(), st.integers(0, 2**32 - 1))
+def test_any_multipliers_bound_every_arrangement(instance, seed):
+    """The Lagrangian certificate (planning/relaxation.py) is a bound whatever the multipliers: random
+    ones, negative or past the groups' areas (clipped), never fall below brute force."""
+    expected = brute_force(instance)
+    assume(expected is not None)
+    model = build_model(instance)
+    rng = np.random.default_rng(seed)
+    for multipliers in (rng.uniform(-0.5, 1.5, len(model.weights)) * model.weights, np.zeros(len(model.weights)),
+                        model.weights):
+        bound = lagrangian_bound(model.groups, model.weights, multipliers, model.offsets, instance.count,
+                                 instance.n_targets)
+        assert bound >= expected * instance.areas.sum() - 1e-12
+
+
+def test_an_action_another_at_its_candidate_covers_is_left_out():
+    # candidate 0: target 1 sees a subset of target 0's facets; candidate 1: two equal sets
+    inspected = np.array([[1, 1, 0], [1, 0, 0], [0, 1, 1], [0, 1, 1]], dtype=bool)
+    instance = Instance([np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])], [inspected], [0.0], [1],
+                        np.array([1.0, 2.0, 3.0]), 2, 0.0)
+    assert build_model(instance).dominator.tolist() == [0, 0, 2, 2]
+    solution = solve_coverage(instance)
+    assert solution.actions_kept == 2 and solution.optimal and solution.actions == [[2]]
+
+
+def test_a_start_is_kept_when_there_is_no_time(multi_target):
+    """With no time to search, the best given arrangement (here the optimum) is what comes back, with a
+    bound that still holds."""
+    instance = instance_of(multi_target)
+    optimum = solve_coverage(instance)
+    rushed = solve_coverage(instance, time_limit_s=0.0, starts=[optimum.actions])
+    assert rushed.share == pytest.approx(optimum.share, abs=1e-12)
+    assert rushed.bound >= optimum.share - 1e-12
+    assert rushed.share >= covered_share(instance, greedy_actions(instance))
+
+
+def test_optimum_cli_starts_from_a_result_and_reports_its_bound(tmp_path):
+    import json
+    import subprocess
+
+    from launch.process import vantage_command
+
+    scenario = str(ROOT / "scenarios" / "multi_target_2cams.yaml")
+    greedy = tmp_path / "greedy.json"
+    assert subprocess.run(vantage_command("greedy", scenario, "--out", str(greedy)), capture_output=True,
+                          timeout=120).returncode == 0
+    done = subprocess.run(vantage_command("optimum", scenario, "--start", str(greedy)), capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    assert report["coverage"]["all"] >= json.loads(greedy.read_text())["coverage"]["all"] - 1e-12
+    assert report["bound"] >= report["coverage"]["all"] - 1e-9 and report["facet_groups"] > 0
+    foreign = tmp_path / "foreign.json"
+    foreign.write_text(json.dumps({"agents": [{"id": "cam-1", "position": [9.0, 9.0, 9.0], "target": "Target1"}]}))
+    done = subprocess.run(vantage_command("optimum", scenario, "--start", str(foreign)), capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 2
+    assert done.stderr.strip().startswith(f"vantage: error: {foreign}: --start: not an arrangement of this scenario")

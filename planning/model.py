@@ -1,0 +1,144 @@
+"""The exact optimum's mixed-integer program, in HiGHS's terms (solved in planning/optimum.py).
+
+Variables: x_{e,c,t} = 1 if a camera of entry e stands at candidate c looking at target t (cameras of
+one entry are interchangeable, so one binary per action of the entry, not per camera), and y_g in
+[0, 1] for each group g of facets inspected by exactly the same actions (merged: same constraints).
+
+    maximise   sum_g area_g y_g
+    subject to y_g <= sum of x over the actions inspecting g
+               sum_{c,t} x_{e,c,t} = number of cameras of entry e
+               sum_t x_{e,c,t} <= 1                         (one camera of an entry per candidate)
+               z_n + z_m <= 1 for conflicting candidates n, m (SPEC 3.6), z_n = sum_t x_n,t
+
+An action inspecting a subset of what another action of the same candidate inspects is fixed at 0.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+import highspy
+from scipy.sparse import coo_matrix, csr_matrix, hstack, vstack
+
+from planning.instance import Instance, conflicting_pairs
+
+
+@dataclass(frozen=True)
+class Model:
+    """The MILP as HiGHS takes it: columns x (actions), then y (facet groups); cost -area.
+
+    groups : (G, A) bool sparse, the actions inspecting each group; weights : (G,) its area, m^2;
+    offsets : (E + 1,) first action of each entry; inspected : (A, F) bool; dominator : (A,) the action
+    standing for each one (itself, or one at the same candidate inspecting all it does)."""
+
+    cost: np.ndarray
+    col_upper: np.ndarray
+    matrix: csr_matrix
+    lower: np.ndarray
+    upper: np.ndarray
+    groups: csr_matrix
+    weights: np.ndarray
+    offsets: np.ndarray
+    inspected: np.ndarray
+    dominator: np.ndarray
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.inspected)
+
+    @property
+    def kept(self) -> np.ndarray:
+        """(A,) bool: the actions not fixed at 0."""
+        return self.dominator == np.arange(self.n_actions)
+
+    def area(self, chosen: list[int]) -> float:
+        """The area the actions ``chosen`` (global ids) inspect together, m^2."""
+        return float(self.weights[np.asarray(self.groups[:, chosen].sum(axis=1)).reshape(-1) > 0].sum())
+
+    def highs(self) -> highspy.Highs:
+        """A quiet, single-threaded HiGHS (a reproducible search; the machine has 2 cores) holding the model."""
+        highs = quiet_highs()
+        highs.setOptionValue("threads", 1)
+        n, matrix = len(self.cost), self.matrix
+        highs.addCols(n, self.cost, np.zeros(n), self.col_upper, 0, np.zeros(0, np.int32), np.zeros(0, np.int32),
+                      np.zeros(0))
+        highs.addRows(len(self.lower), self.lower, self.upper, matrix.nnz, matrix.indptr[:-1].astype(np.int32),
+                      matrix.indices.astype(np.int32), matrix.data)
+        return highs
+
+
+def build_model(instance: Instance) -> Model:
+    T = instance.n_targets
+    inspected = np.concatenate(instance.inspected)  # (n_actions, F)
+    n_actions = len(inspected)
+    # facets inspected by the same actions are one group; never-inspected groups are dropped
+    dense, inverse = np.unique(inspected.T, axis=0, return_inverse=True)
+    weights = np.bincount(inverse.reshape(-1), weights=instance.areas, minlength=len(dense))
+    useful = dense.any(axis=1)
+    groups, weights = csr_matrix(dense[useful]), weights[useful]
+    n_groups = groups.shape[0]
+    offsets = np.cumsum([0] + [len(p) * T for p in instance.positions])
+    n_entries = len(instance.count)
+    entry_rows = coo_matrix((np.ones(n_actions), (np.repeat(np.arange(n_entries), np.diff(offsets)),
+                                                   np.arange(n_actions))), shape=(n_entries, n_actions))
+    node = coo_matrix((np.ones(n_actions), (np.arange(n_actions) // T, np.arange(n_actions))),
+                      shape=(n_actions // T, n_actions)).tocsr()
+    pairs = conflicting_pairs(instance)
+    pair_rows = (node[pairs[:, 0]] + node[pairs[:, 1]]) if len(pairs) else csr_matrix((0, n_actions))
+    usage = vstack([node, pair_rows])
+    matrix = vstack([
+        hstack([-groups.astype(np.float64), _identity(n_groups)]),               # y_g - sum x <= 0
+        hstack([entry_rows, csr_matrix((n_entries, n_groups))]),                 # cameras per entry
+        hstack([usage, csr_matrix((usage.shape[0], n_groups))]),                 # one per node, conflicts
+    ]).tocsr()
+    counts = np.asarray(instance.count, dtype=np.float64)
+    lower = np.concatenate([np.full(n_groups, -highspy.kHighsInf), counts, np.full(usage.shape[0], -highspy.kHighsInf)])
+    upper = np.concatenate([np.zeros(n_groups), counts, np.ones(usage.shape[0])])
+    cost = np.concatenate([np.zeros(n_actions), -weights])
+    dominator = dominators(inspected, T)
+    col_upper = np.concatenate([(dominator == np.arange(n_actions)).astype(np.float64), np.ones(n_groups)])
+    return Model(cost, col_upper, matrix, lower, upper, groups, weights, offsets, inspected, dominator)
+
+
+def dominators(inspected: np.ndarray, n_targets: int) -> np.ndarray:
+    """(A,) for each action, the action of the same candidate inspecting a superset of its facets that
+    stands for it, itself if none: a camera there may as well look at that target, and no conflict
+    changes. Of equal sets the lowest id stands."""
+    n_actions = len(inspected)
+    dominator = np.arange(n_actions)
+    if n_targets == 1:
+        return dominator
+    sizes = inspected.sum(axis=1)
+    for node in range(n_actions // n_targets):
+        ids = np.arange(node * n_targets, (node + 1) * n_targets)
+        rows = inspected[ids].astype(np.int64)
+        shared = rows @ rows.T  # |a & b|
+        for i, a in enumerate(ids):
+            covers = (shared[i] == sizes[a]) & ((sizes[ids] > sizes[a]) | ((sizes[ids] == sizes[a]) & (ids < a)))
+            if covers.any():
+                dominator[a] = ids[int(np.argmax(np.where(covers, sizes[ids], -1)))]
+    while not np.array_equal(dominator[dominator], dominator):  # a chain stands for its top
+        dominator = dominator[dominator]
+    return dominator
+
+
+def quiet_highs() -> highspy.Highs:
+    """A HiGHS instance without its banner, which it writes to file descriptor 1 when constructed
+    (it would corrupt the JSON that ``vantage optimum`` prints)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            highs = highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+    highs.setOptionValue("output_flag", False)
+    return highs
+
+
+def _identity(n: int) -> csr_matrix:
+    return coo_matrix((np.ones(n), (np.arange(n), np.arange(n))), shape=(n, n)).tocsr()
