@@ -353,9 +353,11 @@ def _zenoh_config(args: argparse.Namespace, identity: str) -> str | None:
     """The Zenoh config file a command starts from: ``--zenoh-config``, or its identity's in ``--secure``."""
     if getattr(args, "secure", None) is None:
         return args.zenoh_config
+    from launch.process import LAUNCHER_PID
     from launch.secure import config_path
 
-    return config_path(args.secure, identity)
+    # a child of vantage run: its launcher checked every certificate before it started anything
+    return config_path(args.secure, identity, check_expiry=LAUNCHER_PID not in os.environ)
 
 
 def _endpoint(args: argparse.Namespace, flag: str) -> str | None:

@@ -70,17 +70,21 @@ def write_session_dir(directory: str | Path, camera_ids: list[str], hosts: list[
     return names
 
 
-def config_path(directory: str | Path, name: str) -> str:
+def config_path(directory: str | Path, name: str, check_expiry: bool = True) -> str:
     """The Zenoh configuration of process ``name`` in a secure session's directory, its certificate checked
-    to be there and valid now (a clear line here, where the router would only refuse the connection)."""
-    from protocol import certs
-
+    to be there and valid now (a clear line here, where the router would only refuse the connection).
+    ``check_expiry`` False: the launcher checked it before starting this process (reading a certificate
+    costs an agent 60 ms of CPU, 64 agents 4 s)."""
     directory = Path(directory).resolve()
     config, certificate = directory / f"{name}.json5", directory / f"{name}.pem"
     for path in (config, certificate, directory / f"{name}-key.pem", directory / CA_CERTIFICATE):
         if not path.is_file():
             raise InputError(path, "--secure", f"no such file: make the session's certificates with "
                              f"vantage certs {directory} --scenario S (with --agents N for more cameras)")
+    if not check_expiry:
+        return str(config)
+    from protocol import certs
+
     try:
         expires = certs.expiry(certificate)
     except ValueError as error:

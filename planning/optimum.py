@@ -55,9 +55,11 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     duals = solve_relaxation(model.highs(), len(model.weights), deadline - time.monotonic())
     bound = total if duals is None else lagrangian_bound(model.groups, model.weights, duals, model.offsets,
                                                         instance.count, instance.n_targets)
-    area, proven = model.area(incumbent), False
-    if area < bound * (1 - max(gap, PROVEN)) and time.monotonic() < deadline:
+    area, proven = (-1.0 if incumbent is None else model.area(incumbent)), False
+    if incumbent is None or (area < bound * (1 - max(gap, PROVEN)) and time.monotonic() < deadline):
         area, incumbent, bound, proven = _branch_and_bound(model, incumbent, area, bound, deadline)
+    if incumbent is None:
+        raise RuntimeError("no placement of every camera is free of conflicts: the MILP has no solution")
     offsets = model.offsets
     actions = [[int(a - offsets[e]) for a in incumbent if offsets[e] <= a < offsets[e + 1]]
                for e in range(len(instance.count))]
@@ -68,13 +70,14 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
                     time.perf_counter() - started, optimal, bound / total, len(model.weights), int(model.kept.sum()))
 
 
-def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> list[int]:
-    """The best of greedy and ``starts`` that places every camera, improved by single swaps (global ids)."""
+def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> list[int] | None:
+    """The best of greedy and ``starts`` that places every camera, improved by single swaps (global ids);
+    None if none does (greedy can block its own last camera: branch and bound may still find one)."""
     offsets = model.offsets
     complete = [sorted(int(model.dominator[offsets[e] + a]) for e, ids in enumerate(c) for a in ids)
                 for c in [greedy_actions(instance), *starts] if [len(ids) for ids in c] == list(instance.count)]
     if not complete:
-        raise RuntimeError("no placement of every camera is free of conflicts: the MILP has no solution")
+        return None
     best = max(complete, key=model.area)
     entry_of = np.repeat(np.arange(len(instance.count)), np.diff(offsets))
     node_of = np.arange(offsets[-1]) // instance.n_targets
@@ -83,34 +86,56 @@ def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> lis
                         conflicts, best, deadline)
 
 
-def _branch_and_bound(model: Model, incumbent: list[int], area: float, bound: float,
-                      deadline: float) -> tuple[float, list[int], float, bool]:
+def _branch_and_bound(model: Model, incumbent: list[int] | None, area: float, bound: float,
+                      deadline: float) -> tuple[float, list[int] | None, float, bool]:
     """HiGHS's MILP from ``incumbent`` until ``deadline``: (area, arrangement, bound, proven optimal), each
-    the better of what it had and what HiGHS found or proved."""
+    the better of what it had and what HiGHS found or proved. HiGHS's word is taken only when the
+    objective it reports is the area of the arrangement it returns: given a start, HiGHS 1.16 has
+    returned "optimal" with an objective above its own solution's (a hypothesis-found instance; without
+    the start it solved it), so then it runs once more without one."""
+    for start in ([incumbent] if incumbent is not None else []) + [None]:
+        if time.monotonic() >= deadline:
+            break
+        found = _run_milp(model, start, deadline)
+        if found is None:
+            continue
+        chosen, objective, dual, proven = found
+        if model.area(chosen) > area:
+            area, incumbent = model.area(chosen), chosen
+        if proven:
+            return area, incumbent, min(bound, area), True
+        if np.isfinite(dual):
+            # HiGHS minimises -area: its dual bound is a lower bound on that, proven to its tolerance
+            bound = min(bound, -dual * (1 + 1e-7) + 1e-7 * float(model.weights.sum()))
+        return area, incumbent, bound, False
+    return area, incumbent, bound, False
+
+
+def _run_milp(model: Model, start: list[int] | None, deadline: float) -> tuple[list[int], float, float, bool] | None:
+    """One HiGHS solve: (its arrangement, objective, dual bound, proven optimal), or None if it found no
+    arrangement or reported an objective its arrangement does not have."""
     n, n_actions = len(model.cost), model.n_actions
     highs = model.highs()
     highs.setOptionValue("time_limit", float(max(deadline - time.monotonic(), 0.01)))
     highs.setOptionValue("mip_rel_gap", 1e-9)
     highs.changeColsIntegrality(n_actions, np.arange(n_actions, dtype=np.int32),
                                 np.full(n_actions, highspy.HighsVarType.kInteger))
-    start = np.zeros(n)
-    start[incumbent] = 1.0
-    start[n_actions:] = np.asarray(model.groups[:, incumbent].sum(axis=1)).reshape(-1) > 0
-    highs.setSolution(n, np.arange(n, dtype=np.int32), start)
+    if start is not None:
+        values = np.zeros(n)
+        values[start] = 1.0
+        values[n_actions:] = np.asarray(model.groups[:, start].sum(axis=1)).reshape(-1) > 0
+        highs.setSolution(n, np.arange(n, dtype=np.int32), values)
     highs.run()
     info = highs.getInfo()
     values = np.asarray(highs.getSolution().col_value)
-    if info.primal_solution_status and len(values) == n:
-        chosen = [int(a) for a in np.flatnonzero(values[:n_actions] > 0.5)]
-        if model.area(chosen) > area:
-            area, incumbent = model.area(chosen), chosen
+    if not info.primal_solution_status or len(values) != n:
+        return None
+    chosen = [int(a) for a in np.flatnonzero(values[:n_actions] > 0.5)]
+    objective = -float(info.objective_function_value)
+    if abs(objective - model.area(chosen)) > 1e-7 * float(model.weights.sum()):
+        return None
     proven = highs.getModelStatus() == highspy.HighsModelStatus.kOptimal
-    if proven:
-        bound = min(bound, area)
-    elif np.isfinite(info.mip_dual_bound):
-        # HiGHS minimises -area: its dual bound is a lower bound on that, proven to its tolerance
-        bound = min(bound, -float(info.mip_dual_bound) * (1 + 1e-7) + 1e-7 * float(model.weights.sum()))
-    return area, incumbent, bound, proven
+    return chosen, objective, float(info.mip_dual_bound), proven
 
 
 def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | None:

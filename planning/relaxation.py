@@ -12,6 +12,8 @@ to the solver's tolerance, and it is a bound whatever that tolerance was.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import highspy
 
@@ -37,13 +39,22 @@ def lagrangian_bound(groups, weights: np.ndarray, multipliers: np.ndarray, offse
 
 def solve_relaxation(highs: highspy.Highs, n_groups: int, time_limit_s: float) -> np.ndarray | None:
     """Solve the model loaded in ``highs`` (its first ``n_groups`` rows are the group rows) as an LP by
-    the interior-point method; the duals of those rows, or None if it did not finish in time. IPM takes
-    13 s on a 16k-facet open scan where dual simplex had not finished after 120 s."""
-    highs.setOptionValue("solver", "ipm")
-    highs.setOptionValue("run_crossover", "off")  # the certificate needs duals, not a vertex
-    highs.setOptionValue("time_limit", float(max(time_limit_s, 0.01)))
-    highs.run()
-    if highs.getModelStatus() != highspy.HighsModelStatus.kOptimal:
-        return None
-    duals = np.asarray(highs.getSolution().row_dual)
-    return duals[:n_groups] if len(duals) >= n_groups else None
+    the interior-point method (13 s on a 16k-facet open scan where dual simplex had not finished after
+    120 s), by simplex where that does not end optimal (a few small instances); the duals of those rows,
+    or None if neither gave any in time. Duals short of optimal still certify a bound, a looser one."""
+    deadline = time.monotonic() + time_limit_s
+    duals = None
+    for options in ({"solver": "ipm", "run_crossover": "off"}, {"solver": "simplex"}):
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            break
+        for name, value in options.items():
+            highs.setOptionValue(name, value)
+        highs.setOptionValue("time_limit", float(remaining))
+        highs.run()
+        solution = highs.getSolution()
+        if solution.dual_valid and len(solution.row_dual) >= n_groups:
+            duals = np.asarray(solution.row_dual)[:n_groups]
+            if highs.getModelStatus() == highspy.HighsModelStatus.kOptimal:
+                return duals
+    return duals

@@ -64,9 +64,21 @@ GREEDY_HALF = Instance([np.array([[0.2, 0.2, 0.0], [0.4, 0.4, 0.0], [0.6, 0.6, 0
                        [0.0], [2], np.array([1.29169161, 0.86054875, 1.29621017]), 2, 0.0)
 
 
+# found by hypothesis: given greedy's [0, 7] as its start, HiGHS 1.16 said "optimal" with an objective
+# (the whole area) its own solution (0.902) does not have; the optimum is 0.930
+HIGHS_START = Instance(
+    [np.array([[0.0, 0.6, 0.0], [0.2, 0.2, 0.4], [0.2, 0.0, 0.0]]),
+     np.array([[0.2, 0.2, 0.4], [0.0, 0.6, 0.4], [0.6, 0.0, 0.4], [0.0, 0.4, 0.6], [0.0, 0.6, 0.4]])],
+    [np.array([[0, 0, 1, 1], [1, 0, 0, 0], [1, 0, 0, 0], [0, 0, 0, 0], [0, 0, 0, 0], [0, 0, 1, 0]], dtype=bool),
+     np.array([[0, 1, 1, 0], [1, 0, 1, 0], [0, 0, 1, 1], [0, 0, 1, 1], [0, 1, 0, 1], [0, 0, 0, 1], [1, 0, 1, 1],
+               [1, 0, 1, 1], [0, 0, 0, 0], [0, 0, 1, 0]], dtype=bool)],
+    [0.0, 0.0], [1, 1], np.array([1.61214577, 0.35827206, 0.25460475, 1.43627841]), 2, 0.0)
+
+
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(instances())
 @example(GREEDY_HALF)
+@example(HIGHS_START)
 def test_milp_equals_brute_force_and_bounds_greedy(instance):
     expected = brute_force(instance)
     if expected is None:
