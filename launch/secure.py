@@ -95,12 +95,6 @@ def config_path(directory: str | Path, name: str, check_expiry: bool = True) -> 
     return str(config)
 
 
-def identity_of(command: str, agent_id: str | None = None) -> str:
-    """Whose certificate a command uses: the bus is the router, ``scene-server`` itself, an agent its
-    camera's, everything else (run, registry) the launcher's."""
-    return {"bus": ROUTER, "scene-server": SCENE_SERVER, "agent": agent_id}.get(command) or LAUNCHER
-
-
 def check_session_dir(directory: str | Path, camera_ids: list[str], with_router: bool) -> None:
     """Every file a secure run will need, checked before any process starts (InputError: exit 2)."""
     for name in ([ROUTER] if with_router else []) + [SCENE_SERVER, LAUNCHER, *camera_ids]:
