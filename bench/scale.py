@@ -10,7 +10,8 @@ follows the load of the machine; ``share`` is their part of all messages); the r
 negotiation messages per agent / N with the smallest run of the same invocation (1.0: linear
 growth). ``agent MB`` is the largest peak RSS of an agent process, sampled twice a second; ``start s``
 the time from the launch to every agent ready. First, the imports of one agent process are measured
-on their own (CPU seconds and peak RSS, in a fresh interpreter).
+on their own (CPU seconds and peak RSS, in a fresh interpreter); last, the peak RSS of an agent holding
+a yard-sized table (cell_16cams).
 """
 from __future__ import annotations
 
@@ -102,9 +103,24 @@ def with_long_timeout(scenario: Path, folder: Path) -> Path:
     return copy
 
 
+YARD = ROOT / "scenarios" / "cell_16cams.yaml"
+"""The yard-sized table of the lean-agent goal: 5,693 candidates x 4 targets, 16 cameras."""
+
+
 def main(scenario: Path, counts: list[int], mode: str) -> None:
     with tempfile.TemporaryDirectory() as folder:
         _main(with_long_timeout(scenario, Path(folder)), counts, mode)
+    yard_memory(mode)
+
+
+def yard_memory(mode: str) -> None:
+    """Peak RSS of an agent holding a yard-sized table (goal <= 100 MiB)."""
+    with tempfile.TemporaryDirectory() as out:
+        memory = AgentMemory()
+        code = run(str(YARD), out=out, mode=mode)
+        agent_mb = memory.stop()
+    print(f"agent peak RSS at a yard-sized table ({YARD.name}, 5,693 candidates x 4 targets, 16 agents, exit {code}): "
+          f"{agent_mb:.0f} MiB (goal <= 100 MiB)")
 
 
 def _main(scenario: Path, counts: list[int], mode: str) -> None:
