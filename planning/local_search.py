@@ -18,6 +18,10 @@ def swap_descent(by_action: csr_matrix, weights: np.ndarray, entry_of: np.ndarra
     by_action : (A, G) bool sparse, the facet groups each action inspects; weights : (G,) areas;
     entry_of, node_of : (A,) int; conflicts : pairs (n, m), n < m, of nodes that may not both be used."""
     chosen = list(chosen)
+    neighbours: dict[int, list[int]] = {}
+    for n, m in conflicts:
+        neighbours.setdefault(n, []).append(m)
+        neighbours.setdefault(m, []).append(n)
     by_action = by_action.astype(np.int64)  # counts of cameras per group, not bits
     by_group = by_action.T.tocsr()
     counts = np.asarray(by_action[chosen].sum(axis=0)).reshape(-1)
@@ -28,7 +32,7 @@ def swap_descent(by_action: csr_matrix, weights: np.ndarray, entry_of: np.ndarra
             without = counts - by_action[action].toarray().reshape(-1)
             free = np.where(without == 0, weights, 0.0)
             gains = by_group.T @ free
-            delta = np.where(_allowed(chosen, i, entry_of, node_of, conflicts), gains - gains[action], -np.inf)
+            delta = np.where(_allowed(chosen, i, entry_of, node_of, neighbours), gains - gains[action], -np.inf)
             j = int(np.argmax(delta))
             if delta[j] > best[0]:
                 best = (float(delta[j]), i, j)
@@ -41,11 +45,11 @@ def swap_descent(by_action: csr_matrix, weights: np.ndarray, entry_of: np.ndarra
 
 
 def _allowed(chosen: list[int], i: int, entry_of: np.ndarray, node_of: np.ndarray,
-             conflicts: set[tuple[int, int]]) -> np.ndarray:
+             neighbours: dict[int, list[int]]) -> np.ndarray:
     """(A,) bool: the actions camera ``i`` may move to, the others staying."""
     allowed = entry_of == entry_of[chosen[i]]
     others = {int(node_of[a]) for k, a in enumerate(chosen) if k != i}
-    blocked = others | {n if m in others else m for n, m in conflicts if n in others or m in others}
+    blocked = others.union(*(neighbours.get(n, ()) for n in others))
     if blocked:
         allowed &= ~np.isin(node_of, np.fromiter(blocked, dtype=np.int64))
     return allowed

@@ -43,6 +43,8 @@ class Model:
     offsets: np.ndarray
     inspected: np.ndarray
     dominator: np.ndarray
+    n_pair_rows: int
+    """The conflict rows, last in ``matrix``."""
 
     @property
     def n_actions(self) -> int:
@@ -57,14 +59,17 @@ class Model:
         """The area the actions ``chosen`` (global ids) inspect together, m^2."""
         return float(self.weights[np.asarray(self.groups[:, chosen].sum(axis=1)).reshape(-1) > 0].sum())
 
-    def highs(self) -> highspy.Highs:
-        """A quiet, single-threaded HiGHS (a reproducible search; the machine has 2 cores) holding the model."""
+    def highs(self, conflicts: bool = True) -> highspy.Highs:
+        """A quiet, single-threaded HiGHS (a reproducible search; the machine has 2 cores) holding the model;
+        without the conflict rows if ``conflicts`` is False (a relaxation: cell_16cams has 45,800 of them,
+        and its LP with them did not finish in 60 s by interior point)."""
         highs = quiet_highs()
         highs.setOptionValue("threads", 1)
-        n, matrix = len(self.cost), self.matrix
+        kept = len(self.lower) - (0 if conflicts else self.n_pair_rows)
+        n, matrix, lower, upper = len(self.cost), self.matrix[:kept], self.lower[:kept], self.upper[:kept]
         highs.addCols(n, self.cost, np.zeros(n), self.col_upper, 0, np.zeros(0, np.int32), np.zeros(0, np.int32),
                       np.zeros(0))
-        highs.addRows(len(self.lower), self.lower, self.upper, matrix.nnz, matrix.indptr[:-1].astype(np.int32),
+        highs.addRows(len(lower), lower, upper, matrix.nnz, matrix.indptr[:-1].astype(np.int32),
                       matrix.indices.astype(np.int32), matrix.data)
         return highs
 
@@ -99,7 +104,7 @@ def build_model(instance: Instance) -> Model:
     cost = np.concatenate([np.zeros(n_actions), -weights])
     dominator = dominators(inspected, T)
     col_upper = np.concatenate([(dominator == np.arange(n_actions)).astype(np.float64), np.ones(n_groups)])
-    return Model(cost, col_upper, matrix, lower, upper, groups, weights, offsets, inspected, dominator)
+    return Model(cost, col_upper, matrix, lower, upper, groups, weights, offsets, inspected, dominator, len(pairs))
 
 
 def dominators(inspected: np.ndarray, n_targets: int) -> np.ndarray:

@@ -52,7 +52,9 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     model = build_model(instance)
     incumbent = _incumbent(instance, model, starts, deadline)
     total = float(instance.areas.sum())
-    duals = solve_relaxation(model.highs(), len(model.weights), deadline - time.monotonic())
+    # the certificate drops the conflicts anyway; at most half the time, the rest is branch and bound's
+    duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights),
+                             (deadline - time.monotonic()) / 2)
     bound = total if duals is None else lagrangian_bound(model.groups, model.weights, duals, model.offsets,
                                                         instance.count, instance.n_targets)
     area, proven = (-1.0 if incumbent is None else model.area(incumbent)), False
@@ -143,7 +145,7 @@ def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | 
     an upper bound on every arrangement's coverage, usually far tighter than the submodular one
     (planning/bound.py); None if the interior-point solve does not finish within ``time_limit_s``."""
     model = build_model(instance)
-    duals = solve_relaxation(model.highs(), len(model.weights), time_limit_s)
+    duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights), time_limit_s)
     if duals is None:
         return None
     bound = lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count, instance.n_targets)

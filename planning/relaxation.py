@@ -1,5 +1,5 @@
-"""The linear relaxation of the coverage MILP (planning/optimum.py), solved by HiGHS's interior-point
-method, and a certificate of its bound that does not trust the solver's tolerances.
+"""The linear relaxation of the coverage MILP (planning/model.py) without its conflict rows, solved by
+HiGHS, and a certificate of its bound that does not trust the solver's tolerances.
 
 Any multipliers 0 <= lambda_g <= w_g on the rows y_g <= sum of x over the actions inspecting group g
 bound every arrangement's covered area (Lagrangian relaxation, with y_g <= 1):
@@ -13,6 +13,7 @@ to the solver's tolerance, and it is a bound whatever that tolerance was.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
 import highspy
@@ -37,20 +38,22 @@ def lagrangian_bound(groups, weights: np.ndarray, multipliers: np.ndarray, offse
     return bound * (1 + ROUNDING) + ROUNDING * float(weights.sum())
 
 
-def solve_relaxation(highs: highspy.Highs, n_groups: int, time_limit_s: float) -> np.ndarray | None:
-    """Solve the model loaded in ``highs`` (its first ``n_groups`` rows are the group rows) as an LP by
-    the interior-point method (13 s on a 16k-facet open scan where dual simplex had not finished after
-    120 s), by simplex where that does not end optimal (a few small instances); the duals of those rows,
-    or None if neither gave any in time. Duals short of optimal still certify a bound, a looser one."""
+def solve_relaxation(loaded: Callable[[], highspy.Highs], n_groups: int, time_limit_s: float) -> np.ndarray | None:
+    """Solve the model ``loaded()`` gives (its first ``n_groups`` rows are the group rows) as an LP; the
+    duals of those rows, or None if no solve gave any in time. Dual simplex first, with a third of the
+    time (2 s on cell_16cams, where interior point takes 31 s), then interior point with the rest (13 s
+    on a 17k-facet open scan, where dual simplex had not finished after 87 s). Duals short of optimal
+    still certify a bound, a looser one."""
     deadline = time.monotonic() + time_limit_s
     duals = None
-    for options in ({"solver": "ipm", "run_crossover": "off"}, {"solver": "simplex"}):
+    for options, share in (({"solver": "simplex"}, 1 / 3), ({"solver": "ipm", "run_crossover": "off"}, 1.0)):
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             break
+        highs = loaded()  # a fresh one: HiGHS counts its time limit from the object's first run
         for name, value in options.items():
             highs.setOptionValue(name, value)
-        highs.setOptionValue("time_limit", float(remaining))
+        highs.setOptionValue("time_limit", float(remaining * share))
         highs.run()
         solution = highs.getSolution()
         if solution.dual_valid and len(solution.row_dual) >= n_groups:
