@@ -202,10 +202,11 @@ Other figures (this machine, 2 cores), from the benchmarks in `bench/`:
   a secure session (mTLS, access list) against a plain one: round trip 1.07x, negotiation 1.00x.
 - `bench/optimum.py`: the exact optimum on a fine open mesh (a noisy sphere open at the bottom,
   17,384 facets, 496 candidates, 4 cameras): 15,055 facet groups; greedy 0.6051, `vantage optimum`
-  0.6061 (its swap descent), certified bound 0.6185 (the LP relaxation by interior point, checked
-  by its Lagrangian), gap 2.02%, in 13.2 s with `--gap 0.03`; without, branch and bound spends the
-  rest of the 60 s and proves no more. Before: no proof after 120 s, gap 51% (the root LP by dual
-  simplex alone takes 87 s).
+  0.6061 (its swap descent), certified bound 0.6185 (the LP relaxation without conflict rows, dual
+  simplex for 10 s, then interior point; checked by its Lagrangian), gap 2.02%, in 22.9 s with
+  `--gap 0.03`; without, branch and bound spends the rest of the 60 s and proves no more. Before: no
+  proof after 120 s, gap 51% (the root LP by dual simplex alone takes 87 s). cell_16cams: proven
+  optimal in 13.7 s (25.3 s before), by the relaxation's bound.
 - `bench/scale.py`: rounds, messages per agent and negotiation time for 2 to 32 agents.
 - `bench/search.py`: the object search (`task: search`), greedy against non-planning and random and
   teams of 1, 2 and 4 searchers, 100 seeded trials a setting; tables in `docs/search.md`:
