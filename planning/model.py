@@ -43,8 +43,8 @@ class Model:
     offsets: np.ndarray
     inspected: np.ndarray
     dominator: np.ndarray
-    n_pair_rows: int
-    """The conflict rows, last in ``matrix``."""
+    pairs: np.ndarray
+    """(k, 2) int: the conflicting candidate nodes, one row each, last in ``matrix``."""
 
     @property
     def n_actions(self) -> int:
@@ -65,7 +65,7 @@ class Model:
         and its LP with them did not finish in 60 s by interior point)."""
         highs = quiet_highs()
         highs.setOptionValue("threads", 1)
-        kept = len(self.lower) - (0 if conflicts else self.n_pair_rows)
+        kept = len(self.lower) - (0 if conflicts else len(self.pairs))
         n, matrix, lower, upper = len(self.cost), self.matrix[:kept], self.lower[:kept], self.upper[:kept]
         highs.addCols(n, self.cost, np.zeros(n), self.col_upper, 0, np.zeros(0, np.int32), np.zeros(0, np.int32),
                       np.zeros(0))
@@ -104,7 +104,7 @@ def build_model(instance: Instance) -> Model:
     cost = np.concatenate([np.zeros(n_actions), -weights])
     dominator = dominators(inspected, T)
     col_upper = np.concatenate([(dominator == np.arange(n_actions)).astype(np.float64), np.ones(n_groups)])
-    return Model(cost, col_upper, matrix, lower, upper, groups, weights, offsets, inspected, dominator, len(pairs))
+    return Model(cost, col_upper, matrix, lower, upper, groups, weights, offsets, inspected, dominator, pairs)
 
 
 def dominators(inspected: np.ndarray, n_targets: int) -> np.ndarray:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import highspy
 
-from planning.instance import Instance, conflicting_pairs, greedy_actions
+from planning.instance import Instance, greedy_actions
 from planning.local_search import swap_descent
 from planning.model import Model, build_model
 from planning.relaxation import lagrangian_bound, solve_relaxation
@@ -83,7 +83,7 @@ def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> lis
     best = max(complete, key=model.area)
     entry_of = np.repeat(np.arange(len(instance.count)), np.diff(offsets))
     node_of = np.arange(offsets[-1]) // instance.n_targets
-    conflicts = {(int(a), int(b)) for a, b in conflicting_pairs(instance)}
+    conflicts = {(int(a), int(b)) for a, b in model.pairs}
     return swap_descent(model.groups.T.tocsr(), model.weights, np.where(model.kept, entry_of, -1), node_of,
                         conflicts, best, deadline)
 
