@@ -9,21 +9,21 @@ import numpy as np
 from scipy.sparse import csr_matrix
 
 
-def swap_descent(by_action: csr_matrix, weights: np.ndarray, entry_of: np.ndarray, node_of: np.ndarray,
-                 conflicts: set[tuple[int, int]], chosen: list[int], deadline: float) -> list[int]:
+def swap_descent(groups: csr_matrix, weights: np.ndarray, entry_of: np.ndarray, node_of: np.ndarray,
+                 pairs: np.ndarray, chosen: list[int], deadline: float) -> list[int]:
     """The arrangement ``chosen`` (global action ids) after best-improvement swaps, each keeping every
     camera of its entry, one camera per node and no conflicting nodes, until none helps or ``deadline``
     (monotonic seconds) passes.
 
-    by_action : (A, G) bool sparse, the facet groups each action inspects; weights : (G,) areas;
-    entry_of, node_of : (A,) int; conflicts : pairs (n, m), n < m, of nodes that may not both be used."""
+    groups : (G, A) bool sparse, the actions inspecting each facet group; weights : (G,) areas;
+    entry_of, node_of : (A,) int; pairs : (k, 2) int, nodes that may not both be used."""
     chosen = list(chosen)
     neighbours: dict[int, list[int]] = {}
-    for n, m in conflicts:
+    for n, m in pairs.tolist():
         neighbours.setdefault(n, []).append(m)
         neighbours.setdefault(m, []).append(n)
-    by_action = by_action.astype(np.int64)  # counts of cameras per group, not bits
-    by_group = by_action.T.tocsr()
+    by_group = groups.astype(np.int64)  # counts of cameras per group, not bits
+    by_action = by_group.T.tocsr()
     counts = np.asarray(by_action[chosen].sum(axis=0)).reshape(-1)
     tolerance = 1e-12 * float(weights.sum())
     while time.monotonic() < deadline:

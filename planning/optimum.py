@@ -52,11 +52,9 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     model = build_model(instance)
     incumbent = _incumbent(instance, model, starts, deadline)
     total = float(instance.areas.sum())
-    # the certificate drops the conflicts anyway; at most half the time, the rest is branch and bound's
-    duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights),
-                             (deadline - time.monotonic()) / 2)
-    bound = total if duals is None else lagrangian_bound(model.groups, model.weights, duals, model.offsets,
-                                                        instance.count, instance.n_targets)
+    # at most half the time: the rest is branch and bound's
+    bound = _relaxed_area(instance, model, (deadline - time.monotonic()) / 2)
+    bound = total if bound is None else bound
     area, proven = (-1.0 if incumbent is None else model.area(incumbent)), False
     if incumbent is None or (area < bound * (1 - max(gap, PROVEN)) and time.monotonic() < deadline):
         area, incumbent, bound, proven = _branch_and_bound(model, incumbent, area, bound, deadline)
@@ -83,9 +81,8 @@ def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> lis
     best = max(complete, key=model.area)
     entry_of = np.repeat(np.arange(len(instance.count)), np.diff(offsets))
     node_of = np.arange(offsets[-1]) // instance.n_targets
-    conflicts = {(int(a), int(b)) for a, b in model.pairs}
-    return swap_descent(model.groups.T.tocsr(), model.weights, np.where(model.kept, entry_of, -1), node_of,
-                        conflicts, best, deadline)
+    return swap_descent(model.groups, model.weights, np.where(model.kept, entry_of, -1), node_of, model.pairs,
+                        best, deadline)
 
 
 def _branch_and_bound(model: Model, incumbent: list[int] | None, area: float, bound: float,
@@ -144,9 +141,14 @@ def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | 
     """The linear relaxation's optimum as a share of the target area, certified (planning/relaxation.py):
     an upper bound on every arrangement's coverage, usually far tighter than the submodular one
     (planning/bound.py); None if the interior-point solve does not finish within ``time_limit_s``."""
-    model = build_model(instance)
+    bound = _relaxed_area(instance, build_model(instance), time_limit_s)
+    return None if bound is None else min(bound / float(instance.areas.sum()), 1.0)
+
+
+def _relaxed_area(instance: Instance, model: Model, time_limit_s: float) -> float | None:
+    """The certified bound of the relaxation, m^2 (None: no duals in time). Without the conflict rows:
+    the certificate drops them anyway."""
     duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights), time_limit_s)
     if duals is None:
         return None
-    bound = lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count, instance.n_targets)
-    return min(bound / float(instance.areas.sum()), 1.0)
+    return lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count, instance.n_targets)
