@@ -14,24 +14,23 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, model_validator
 
-_Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+from scene.fields import NonNegative, Positive, StrictModel
+
 DATASHEET_KEYS = frozenset({"sensor", "lens", "blur_pixels"})
 
 
-class Sensor(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class Sensor(StrictModel):
     width_px: Annotated[int, Field(gt=0)]
     height_px: Annotated[int, Field(gt=0)]
-    pixel_size: _Positive
+    pixel_size: Positive
 
 
-class Lens(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-    focal_length: _Positive
-    f_number: _Positive
-    focus_distance: _Positive
+class Lens(StrictModel):
+    focal_length: Positive
+    f_number: Positive
+    focus_distance: Positive
 
     @model_validator(mode="after")
     def _focus_beyond_focal_length(self) -> "Lens":
@@ -41,12 +40,11 @@ class Lens(BaseModel):
         return self
 
 
-class DatasheetOptics(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+class DatasheetOptics(StrictModel):
     sensor: Sensor
     lens: Lens
-    blur_pixels: _Positive = 2.0
-    min_edge_pixels: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 2.0
+    blur_pixels: Positive = 2.0
+    min_edge_pixels: NonNegative = 2.0
 
     def thesis_form(self) -> dict:
         """The thesis-form optics fields (metres), and the image size in pixels."""

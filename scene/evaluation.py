@@ -11,7 +11,8 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from scene.candidates import feasible_mask
 from scene.errors import InputError
 from scene.problem import Problem
-from scene.scenario import Point3, Scenario, first_problem
+from scene.fields import Point3
+from scene.scenario import Scenario, first_problem
 from scene.types import BoolArray
 from scene.utility import adjusted_utility, coverage, local_utility, shared_counts
 

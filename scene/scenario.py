@@ -12,40 +12,25 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import yaml
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    field_validator,
-    model_validator,
-)
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from scene.datasheet import thesis_form_of
 from scene.errors import InputError
+from scene.fields import Finite, NonNegative, Point3, Positive, StrictModel
 from scene.resources import check_candidates
 from scene.search_spec import SearchSpec
 
 SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf", ".step", ".stp")
 DEFAULT_TARGET_PATTERN = re.compile(r"^Target\d*$")
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-Point3 = tuple[Finite, Finite, Finite]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class Transform(_Strict):
+class Transform(StrictModel):
     """Rigid transform of the whole scene: rotate about x, y, z, then translate."""
 
     translate: Point3 = (0.0, 0.0, 0.0)
     rotate_deg: Point3 = (0.0, 0.0, 0.0)
 
 
-class SceneSpec(_Strict):
+class SceneSpec(StrictModel):
     file: str
     targets: list[str] | None = None
     """Object names or glob patterns (``["*"]``: every object); default: every object named Target<N>."""
@@ -68,7 +53,7 @@ class SceneSpec(_Strict):
         return value
 
 
-class Box(_Strict):
+class Box(StrictModel):
     min: Point3
     max: Point3
 
@@ -80,7 +65,7 @@ class Box(_Strict):
         return self
 
 
-class Optics(_Strict):
+class Optics(StrictModel):
     """Camera optics, metres (thesis 4.5.1), given in these terms or a datasheet's (scene/datasheet.py);
     ``width_px``/``height_px``, the image size, only shape the exported camera (square if not given)."""
 
@@ -90,7 +75,7 @@ class Optics(_Strict):
     image_min_dim: Positive
     blur_circle: Positive
     pixel_size: Positive
-    min_edge_pixels: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 2
+    min_edge_pixels: NonNegative = 2
     width_px: Annotated[int, Field(gt=0)] | None = None
     height_px: Annotated[int, Field(gt=0)] | None = None
 
@@ -109,7 +94,7 @@ class Optics(_Strict):
         return self
 
 
-class CameraSpec(_Strict):
+class CameraSpec(StrictModel):
     """A camera entry; a search scenario's entries need only ``id`` and ``count`` (its cameras are
     described by the ``search`` block)."""
 
@@ -117,21 +102,21 @@ class CameraSpec(_Strict):
     count: Annotated[int, Field(ge=1)] | None = None
     range_of_motion: Box | None = None
     voxel_size: Positive | None = None
-    body_radius: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.05
-    weight: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
+    body_radius: NonNegative = 0.05
+    weight: NonNegative = 1.0
     optics: Optics | None = None
 
 INSPECTION_FIELDS = ("range_of_motion", "voxel_size", "optics")
 
 
-class UtilitySpec(_Strict):
+class UtilitySpec(StrictModel):
     mode: Literal["thesis", "coverage"] = "thesis"
     beta: tuple[Finite, Finite, Finite, Finite, Finite] = (0.4, 0.15, 0.15, 0.15, 0.15)
-    gamma: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 1.0
-    phi: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.5
+    gamma: NonNegative = 1.0
+    phi: NonNegative = 0.5
     epsilon: Annotated[float, Field(gt=0, lt=1)] = 0.1
     orientation_threshold_deg: Annotated[float, Field(ge=0, lt=90)] = 75.0
-    min_separation: Annotated[float, Field(ge=0, allow_inf_nan=False)] = 0.3
+    min_separation: NonNegative = 0.3
     conflict_scale: Positive = 1.0
 
     @field_validator("beta")
@@ -144,7 +129,7 @@ class UtilitySpec(_Strict):
         return beta
 
 
-class NegotiationSpec(_Strict):
+class NegotiationSpec(StrictModel):
     max_rounds: Annotated[int, Field(ge=1)] = 200
     timeout_s: Positive = 60.0
     liveness_timeout_s: Positive = 2.0
@@ -152,7 +137,7 @@ class NegotiationSpec(_Strict):
     """How long round 0 waits for a camera that no launcher reports as starting (one started by hand)."""
 
 
-class _AgentFault(_Strict):
+class _AgentFault(StrictModel):
     """A fault the launcher does to one agent's process, at a round or after some seconds."""
 
     agent: str
@@ -185,22 +170,22 @@ class PartitionFault(_AgentFault):
     seconds: Positive
 
 
-class DelayFault(_Strict):
+class DelayFault(StrictModel):
     kind: Literal["delay"]
     ms: tuple[Annotated[float, Field(ge=0)], Annotated[float, Field(ge=0)]]
 
 
-class DropFault(_Strict):
+class DropFault(StrictModel):
     kind: Literal["drop"]
     p: Annotated[float, Field(ge=0, le=1)]
 
 
-class DuplicateFault(_Strict):
+class DuplicateFault(StrictModel):
     kind: Literal["duplicate"]
     p: Annotated[float, Field(ge=0, le=1)]
 
 
-class RestartSceneServerFault(_Strict):
+class RestartSceneServerFault(StrictModel):
     kind: Literal["restart-scene-server"]
     round: Annotated[int, Field(ge=0)]
 
@@ -211,7 +196,7 @@ Fault = Annotated[
 ]
 
 
-class ScenarioSpec(_Strict):
+class ScenarioSpec(StrictModel):
     """The scenario file as written (before ``count`` expansion)."""
 
     name: Annotated[str, Field(min_length=1)]
@@ -225,7 +210,7 @@ class ScenarioSpec(_Strict):
     search: SearchSpec | None = None
 
 
-class Camera(_Strict):
+class Camera(StrictModel):
     """One expanded camera: an entry of ``cameras`` with its final id."""
 
     id: str
@@ -237,7 +222,7 @@ class Camera(_Strict):
     optics: Optics | None
 
 
-class Scenario(_Strict):
+class Scenario(StrictModel):
     """A validated scenario with cameras expanded and the scene path resolved."""
 
     spec: ScenarioSpec

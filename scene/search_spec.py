@@ -6,22 +6,15 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Point3 = tuple[Finite, Finite, Finite]
+from scene.fields import Finite, NonNegative, Point3, Positive, StrictModel
 
 MAX_CUBES = 2_000_000
 """More cubes than this would take gigabytes of detection values per action set: refuse the file."""
 
 
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class Region(_Strict):
+class Region(StrictModel):
     min: Point3
     max: Point3
 
@@ -36,11 +29,11 @@ class Region(_Strict):
         return all(lo <= v <= hi for lo, v, hi in zip(self.min, point, self.max))
 
 
-class UniformPrior(_Strict):
+class UniformPrior(StrictModel):
     kind: Literal["uniform"]
 
 
-class GaussianPrior(_Strict):
+class GaussianPrior(StrictModel):
     """A normal density truncated to the region (the paper's eq 34)."""
 
     kind: Literal["gaussian"]
@@ -52,7 +45,7 @@ class WeightedBox(Region):
     weight: Positive = 1.0
 
 
-class RegionsPrior(_Strict):
+class RegionsPrior(StrictModel):
     """Weight density ``weight`` inside each box (boxes add up where they overlap), ``background`` elsewhere."""
 
     kind: Literal["regions"]
@@ -63,7 +56,7 @@ class RegionsPrior(_Strict):
 Prior = Annotated[Union[UniformPrior, GaussianPrior, RegionsPrior], Field(discriminator="kind")]
 
 
-class Detection(_Strict):
+class Detection(StrictModel):
     """The reference angle size <w0, h0>, its effective range [near0, far0] and the best detection probability."""
 
     w0_deg: Annotated[float, Field(gt=0, lt=180)]
@@ -81,19 +74,19 @@ class Detection(_Strict):
         return self
 
 
-class Costs(_Strict):
+class Costs(StrictModel):
     look_s: Positive = 2.0
     pan_tilt_s_per_rad: NonNegative = 1.0
     move_s_per_m: NonNegative = 5.0
 
 
-class Platform(_Strict):
+class Platform(StrictModel):
     floor_grid: Positive = 0.5
     height: Positive = 1.5
     body_radius: NonNegative = 0.3
 
 
-class SearchSpec(_Strict):
+class SearchSpec(StrictModel):
     region: Region
     cube: Positive
     prior: Prior

@@ -33,7 +33,8 @@ from scene.feature_table import ARRAY_NAMES
 from scene.npz import arrays_to_npz
 from scene.problem import Problem, build_problem
 from scene.queries import RequestError, serve
-from scene.scenario import Point3, load_scenario
+from scene.fields import Point3
+from scene.scenario import load_scenario
 from scene.signature import signature_of
 
 MAX_BATCH = 4096

@@ -19,7 +19,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from protocol.transport import exit_on_sigterm
 from scene.queries import RequestError
-from scene.scenario import Point3, Scenario, load_scenario
+from scene.fields import Point3
+from scene.scenario import Scenario, load_scenario
 from scene.server import serve_forever
 from search.detection import angle_sizes_at, detection_values
 from search.knowledge import SensedSphere
