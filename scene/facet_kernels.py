@@ -11,8 +11,8 @@ import numba
 import numpy as np
 
 KERNEL = dict(nogil=True, cache=True, boundscheck=False, error_model="numpy")
-"""Not parallel, for now: in fresh-clone CI a scene server outlived its SIGKILLed launcher (and once a bus);
-numba's thread pool in the server is the suspect, not confirmed."""
+"""Serial kernels: scene/features.py runs them on parts of a chunk of candidates in scene/threads.py's
+workers."""
 
 
 @numba.njit(**KERNEL)

@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from scene import facet_kernels
+from scene import facet_kernels, threads
 from scene.target_set import TargetSet
 from scene.optics import OpticsModel
 from scene.feature_table import PACKED_NAMES, FeatureTable
@@ -111,7 +111,10 @@ def compute_features(
     """
     parts = [_empty_chunk(targets)]
     for start in range(0, len(positions), chunk_size):
-        parts.append(_chunk_features(targets, optics, occluder, positions[start:start + chunk_size], theta_deg))
+        block = positions[start:start + chunk_size]
+        # a chunk bounds memory; its candidates are split among the cores, each part in one thread
+        parts.extend(threads.map_ranges(
+            lambda first, stop: _chunk_features(targets, optics, occluder, block[first:stop], theta_deg), len(block)))
         if progress is not None:
             progress(min(start + chunk_size, len(positions)), len(positions))
     joined = {name: np.concatenate([part[name] for part in parts]) for name in (*PACKED_NAMES, "counts")}

@@ -20,14 +20,10 @@ change any answer.
 """
 from __future__ import annotations
 
-import functools
-import os
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 from embreex import mesh_construction, rtcore_scene
 
-from scene import segment_kernels
+from scene import segment_kernels, threads
 from scene.model import SceneModel
 from scene.self_occlusion import SelfOcclusion
 from scene.types import BoolArray, FloatArray, IntArray
@@ -38,15 +34,6 @@ BLOCKED, GRAZING = 1, 2
 """What segment_kernels.incident_hits says of a ray's closest hit."""
 PARALLEL_MIN = 100_000
 """Segments below which one thread does the whole batch (splitting costs more than it saves)."""
-
-
-@functools.cache
-def _pool() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=_workers(), thread_name_prefix="visibility")
-
-
-def _workers() -> int:
-    return max(len(os.sched_getaffinity(0)), 1)
 
 
 class RayScene:
@@ -102,14 +89,10 @@ class SegmentOccluder:
         camera_index : (n,) int, into ``cameras``
         vertex_ids : (n,) int, target-set vertex ids
         """
-        workers = _workers()
-        if len(vertex_ids) < PARALLEL_MIN or workers == 1:
-            return self._occluded(cameras, camera_index, vertex_ids)
-        # Embree and the large numpy steps release the GIL: threads share the scene, no copies
-        bounds = np.linspace(0, len(vertex_ids), workers + 1).astype(np.int64)
-        parts = _pool().map(lambda k: self._occluded(cameras, camera_index[bounds[k]:bounds[k + 1]],
-                                                     vertex_ids[bounds[k]:bounds[k + 1]]), range(workers))
-        return np.concatenate(list(parts))
+        parts = threads.map_ranges(lambda start, stop: self._occluded(cameras, camera_index[start:stop],
+                                                                      vertex_ids[start:stop]),
+                                   len(vertex_ids), PARALLEL_MIN)
+        return np.concatenate(parts)
 
     def _occluded(self, cameras: FloatArray, camera_index: IntArray, vertex_ids: IntArray) -> BoolArray:
         blocked = self._self_occlusion.behind(cameras, camera_index, vertex_ids)

@@ -304,3 +304,31 @@ def test_a_camera_inside_an_open_shell_is_a_candidate_and_inside_a_closed_one_is
     for mesh, expected in ((_bowl(), 1), (trimesh.creation.icosphere(subdivisions=3, radius=1.0), 0)):
         scene = scene_of({"Target1": (mesh.vertices, mesh.faces)})
         assert len(candidate_positions(scene, CollisionWorld.from_scene(scene), centre, 0.2, 0.05)) == expected
+
+
+def test_a_table_split_among_threads_is_the_table_computed_one_candidate_at_a_time():
+    """compute_features splits each chunk of candidates among the worker threads; the parts, joined in
+    order, are the rows a serial computation gives (chunks of one candidate are never split)."""
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    scene = scene_of({"Target1": (mesh.vertices, mesh.faces)})
+    rng = np.random.default_rng(7)
+    directions = rng.normal(size=(37, 3))
+    positions = directions / np.linalg.norm(directions, axis=1, keepdims=True) * rng.uniform(3.0, 6.0, size=(37, 1))
+    occluder = SegmentOccluder(scene)
+    split = compute_features(scene.targets, THESIS_OPTICS, occluder, positions, 75.0)
+    serial = compute_features(scene.targets, THESIS_OPTICS, occluder, positions, 75.0, chunk_size=1)
+    for name in ("in_view", "visible", "in_focus", "resolved", "oriented", "inspected", "counts"):
+        assert np.array_equal(getattr(split, name), getattr(serial, name)), name
+    assert split.counts[:, 0, 0].std() > 0  # the candidates see different amounts: a shuffle would show
+
+
+def test_map_ranges_covers_the_range_in_order_and_runs_nested_calls_on_one_thread():
+    from scene import threads
+
+    parts = threads.map_ranges(lambda start, stop: list(range(start, stop)), 11)
+    assert [k for part in parts for k in part] == list(range(11))
+    assert len(parts) == min(threads.workers(), 11)
+    nested = threads.map_ranges(
+        lambda start, stop: (start, stop, threads.map_ranges(lambda a, b: (a, b), stop - start)), 4)
+    assert all(inner == [(0, stop - start)] for start, stop, inner in nested)
+    assert threads.map_ranges(lambda start, stop: (start, stop), 5, minimum=6) == [(0, 5)]
