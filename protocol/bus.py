@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import queue
 import threading
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -19,7 +18,7 @@ from protocol import keys
 from protocol.codec import Decoder, encode
 from protocol.faults import FaultyLink, LinkFaults
 from protocol.messages import BROADCAST, Envelope
-from protocol.transport import Unreachable, exit_on_sigterm, zenoh_config
+from protocol.transport import Unreachable, exit_on_sigterm, wait_for_signal, zenoh_config
 
 READY = "READY"
 
@@ -35,8 +34,7 @@ def main(listen: str, lease_s: float = 2.0, config_file: str | None = None) -> i
     try:
         with router:
             print(f"{READY} bus {listen}", flush=True)
-            while True:
-                time.sleep(3600)
+            wait_for_signal()
     except KeyboardInterrupt:
         return 0
 

@@ -6,6 +6,8 @@ router is the only process that listens. Zenoh config values are JSON5 text.
 from __future__ import annotations
 
 import json
+import os
+import select
 import signal
 import socket
 import sys
@@ -92,6 +94,28 @@ def exit_on_sigterm(code: int = 0) -> None:
     declared hangs (zenoh's callback threads are not daemons).
     """
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(code))
+
+
+def wait_for_signal() -> None:
+    """Block the main thread until a signal's handler ends the wait (SIGTERM through
+    :func:`exit_on_sigterm`, SIGINT as KeyboardInterrupt).
+
+    Not ``time.sleep``: the kernel hands a signal sent to the process to any of its threads (Zenoh's, the
+    worker pool's); when another thread takes it, a main thread asleep in ``time.sleep`` is not woken and
+    its Python handler waits for the sleep to end (a scene server outlived its SIGKILLed launcher so, in
+    1 of ~90 chaos runs). The signal's wakeup fd wakes the main thread whichever thread took it.
+    """
+    read, write = os.pipe()
+    os.set_blocking(write, False)
+    previous = signal.set_wakeup_fd(write)
+    try:
+        while True:
+            select.select([read], [], [])
+            os.read(read, 512)  # the handler runs on the way back to Python
+    finally:
+        signal.set_wakeup_fd(previous)
+        os.close(read)
+        os.close(write)
 
 
 class RouterWatch:

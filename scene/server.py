@@ -27,7 +27,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from protocol import keys
-from protocol.transport import client_config, exit_on_sigterm, lease_for, open_session
+from protocol.transport import client_config, exit_on_sigterm, lease_for, open_session, wait_for_signal
 from scene.candidates import feasible_mask
 from scene.feature_table import ARRAY_NAMES
 from scene.npz import arrays_to_npz
@@ -144,8 +144,7 @@ def serve_forever(service, scenario, connect: str, session_id: str, config_file:
         token = session.liveliness().declare_token(keys.scene_alive(session_id))
         print(f"READY scene-server {session_id} ready in {time.monotonic() - started:.2f}s", flush=True)
         try:
-            while True:
-                time.sleep(3600)
+            wait_for_signal()
         except KeyboardInterrupt:
             pass
         finally:

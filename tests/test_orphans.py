@@ -58,3 +58,32 @@ def test_a_sigkilled_launcher_leaves_no_process_behind(tmp_path):
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)
             launcher.wait(10)
+
+
+WAITER = """
+import signal, threading
+from protocol.transport import exit_on_sigterm, wait_for_signal
+exit_on_sigterm(7)
+def other():
+    wchan = f"/proc/self/task/{threading.main_thread().native_id}/wchan"
+    while open(wchan).read() in ("0", "") or "futex" in open(wchan).read():  # until main blocks, not on the GIL
+        pass
+    print("READY", flush=True)
+    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)  # taken by this thread, not the main one
+threading.Thread(target=other).start()
+wait_for_signal()
+"""
+
+
+def test_a_server_waiting_for_its_end_wakes_when_another_thread_takes_the_sigterm():
+    """The kernel may hand a process's SIGTERM to any thread; a main thread in ``time.sleep`` then slept on
+    and a scene server outlived its killed launcher. Here the signal is aimed at a second thread."""
+    waiter = subprocess.Popen([sys.executable, "-c", WAITER], cwd=ROOT, stdout=subprocess.PIPE, text=True,
+                              start_new_session=True)
+    try:
+        assert waiter.stdout.readline().strip() == "READY"
+        assert waiter.wait(10) == 7
+    finally:
+        if waiter.poll() is None:
+            os.killpg(waiter.pid, signal.SIGKILL)
+            waiter.wait(10)
