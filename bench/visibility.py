@@ -146,8 +146,12 @@ def bench_large(name: str, scenario: Path) -> None:
     setup, _ = timed(lambda: SelfOcclusion(problem.scene), repeat=1)
     camera_index = np.repeat(np.arange(len(candidates)), targets.n_vertices)
     vertex_ids = np.tile(np.arange(targets.n_vertices), len(candidates))
-    engine, _ = timed(lambda: SegmentOccluder(problem.scene).occluded(candidates, camera_index, vertex_ids), repeat=1)
-    table_s, table = timed(lambda: problem.features_at(problem.models[0], candidates), repeat=1)
+    # once untimed on two candidates: numba loads its compiled kernels at a process's first call (~0.15 s
+    # once, not throughput); both timings then use the problem's occluder, built with the scene
+    problem.features_at(problem.models[0], candidates[:2])
+    repeat = 3 if targets.n_faces < 500_000 else 1  # best of 3 on a shared machine, where it is cheap
+    engine, _ = timed(lambda: problem.occluder.occluded(candidates, camera_index, vertex_ids), repeat)
+    table_s, table = timed(lambda: problem.features_at(problem.models[0], candidates), repeat)
     pairs = len(candidates) * targets.n_faces
     with tempfile.TemporaryDirectory() as folder:
         npz = Path(folder) / "features.npz"
