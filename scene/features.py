@@ -21,6 +21,12 @@ from scene.visibility import SegmentOccluder
 
 Progress = Callable[[int, int], None]
 
+MAX_CHUNK = 64
+CHUNK_PAIRS = 4_000_000
+"""Candidate x target-vertex pairs per chunk at the most: a chunk's temporaries (depths, bit arrays, the
+segments' rays: ~80 bytes a pair) stay near 300 MB however fine the mesh (64 candidates of a 1.3M-facet
+part took 5 GB), and a chunk ends within a second or so, so that progress moves and a SIGTERM is taken."""
+
 
 def _pack(bits: BoolArray) -> PackedBits:
     return np.packbits(bits, axis=-1)
@@ -95,20 +101,30 @@ def _empty_chunk(targets: TargetSet) -> dict[str, np.ndarray]:
     return chunk | {"counts": np.zeros((0, t, 5), dtype=np.int32)}
 
 
+def chunk_size_for(targets: TargetSet) -> int:
+    """Candidates a chunk holds: at most CHUNK_PAIRS pairs and MAX_CHUNK candidates, a multiple of the
+    worker count when it is more than that (the chunk is split among them)."""
+    size = min(MAX_CHUNK, max(CHUNK_PAIRS // max(targets.n_vertices * len(targets.names), 1), 1))
+    workers = threads.workers()
+    return size - size % workers if size > workers else size
+
+
 def compute_features(
     targets: TargetSet,
     optics: OpticsModel,
     occluder: SegmentOccluder,
     positions: FloatArray,
     theta_deg: float,
-    chunk_size: int = 64,
+    chunk_size: int | None = None,
     progress: Progress | None = None,
 ) -> FeatureTable:
     """The feature table of every (candidate, target) action.
 
     positions : (C, 3) float, metres, feasible candidate viewpoints
     theta_deg : orientation threshold, degrees
+    chunk_size : candidates computed at once (default: :func:`chunk_size_for`); it changes no value
     """
+    chunk_size = chunk_size or chunk_size_for(targets)
     parts = [_empty_chunk(targets)]
     for start in range(0, len(positions), chunk_size):
         block = positions[start:start + chunk_size]

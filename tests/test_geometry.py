@@ -332,3 +332,18 @@ def test_map_ranges_covers_the_range_in_order_and_runs_nested_calls_on_one_threa
         lambda start, stop: (start, stop, threads.map_ranges(lambda a, b: (a, b), stop - start)), 4)
     assert all(inner == [(0, stop - start)] for start, stop, inner in nested)
     assert threads.map_ranges(lambda start, stop: (start, stop), 5, minimum=6) == [(0, 5)]
+
+
+def test_chunks_of_a_fine_mesh_hold_few_candidates_and_of_a_coarse_one_at_most_64():
+    from types import SimpleNamespace
+
+    from scene import threads
+    from scene.features import CHUNK_PAIRS, MAX_CHUNK, chunk_size_for
+
+    def size(vertices, targets):
+        return chunk_size_for(SimpleNamespace(n_vertices=vertices, names=["T"] * targets))
+
+    assert size(600, 4) == MAX_CHUNK
+    fine = size(655_362, 1)  # the 1.3M-facet part of bench/visibility.py
+    assert 1 <= fine <= CHUNK_PAIRS // 655_362 and (fine <= threads.workers() or fine % threads.workers() == 0)
+    assert size(10_000_000, 2) == 1
