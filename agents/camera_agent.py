@@ -260,8 +260,10 @@ class CameraAgent(AgentBase):
                 self._round_zero()
         elif self.phase == "negotiating":
             negotiation = self.scenario.spec.negotiation
-            if now - self.started > negotiation.timeout_s or self.round >= negotiation.max_rounds:
-                self._finish(3)
+            if now - self.started > negotiation.timeout_s:
+                self._finish(3, f"negotiation.timeout_s ({negotiation.timeout_s:g} s)")
+            elif self.round >= negotiation.max_rounds:
+                self._finish(3, f"negotiation.max_rounds ({negotiation.max_rounds})")
             elif self._round_complete():
                 self.begin_round(self.round + 1)
                 self._play_round()
@@ -288,7 +290,7 @@ class CameraAgent(AgentBase):
         return awaited
 
     def on_router_lost(self) -> None:
-        self._finish(EXIT_ROUTER_LOST)  # the best arrangement so far, for the launcher to write
+        self._finish(EXIT_ROUTER_LOST, "the router was lost")  # the best arrangement so far, for the launcher
 
     def on_stop(self) -> None:
         if self.action is not None:
@@ -386,7 +388,7 @@ class CameraAgent(AgentBase):
         evaluation = self._evaluate()
         start = self.initial_action if self.initial_action is not None else evaluation.best()
         if start is None:
-            self._finish(3)
+            self._finish(3, "no candidate action of any utility")
             return
         self._move(start, float(evaluation.utility[start]))
 
@@ -516,7 +518,7 @@ class CameraAgent(AgentBase):
         if status.kind == "FP":
             self.fp_positions[envelope.msg_id] = self._position_key()
 
-    def _finish(self, code: int) -> None:
+    def _finish(self, code: int, stopped_by: str = "") -> None:
         self.phase = "done"
         if self.action is not None:
             evaluation = self._evaluate()
@@ -528,7 +530,8 @@ class CameraAgent(AgentBase):
                     self.signature, self._position(), self.kb.target_name(self.action),
                     float(evaluation.utility[self.action]), tuple(sorted(arrangement))))
             print("FINAL " + json.dumps({
-                "id": self.agent_id, "status": "final" if code == 0 else "stopped", "round": self.round,
+                "id": self.agent_id, "status": "final" if code == 0 else "stopped", "stopped_by": stopped_by,
+                "round": self.round,
                 "position": list(self._position()), "target": self.kb.target_name(self.action),
                 "look_at": self.kb.look_at(self.action).tolist(), "action": int(self.action),
                 "expected_utility": float(evaluation.utility[self.action]), "sent": self.bus.sent,

@@ -69,10 +69,12 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
                      certified=not launch.router_lost)
     if converged and not result["invariants"]["ok"]:  # never a wrong arrangement reported as converged
         result["converged"] = converged = False
-        violations = result["invariants"]["violations"]
-        more = f" (and {len(violations) - 3} more in result.json)" if len(violations) > 3 else ""
         print(f"vantage: error: the agents ended on an arrangement that breaks the invariants: "
-              f"{'; '.join(violations[:3])}{more}", file=sys.stderr)
+              f"{_violations(result)}", file=sys.stderr)
+    elif not converged and not launch.router_lost:
+        print(f"vantage: not converged: {_why_stopped(finals)}"
+              + ("" if result["invariants"]["ok"] else f"; the arrangement breaks the invariants: {_violations(result)}"),
+              file=sys.stderr)
     result["start_time_s"] = round(launch.started - launch.began, 3)  # spawn to every agent ready
     result["run"] = options.run_record(scenario_path)
     write_trace(out / "trace.jsonl", messages)
@@ -87,6 +89,26 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def _violations(result: dict) -> str:
+    violations = result["invariants"]["violations"]
+    more = f" (and {len(violations) - 3} more in result.json)" if len(violations) > 3 else ""
+    return "; ".join(violations[:3]) + more
+
+
+def _why_stopped(finals: dict) -> str:
+    """Which agents stopped short of a final position, and what stopped them (their FINAL reports)."""
+    reasons: dict[str, list[str]] = {}
+    for name, final in finals.items():
+        if final is None:
+            reasons.setdefault("failed (no final report: see its log)", []).append(name)
+        elif final["status"] != "final":
+            reasons.setdefault(f"stopped at {final.get('stopped_by') or 'an unknown cause'}", []).append(name)
+    parts = [f"{len(names)} of {len(finals)} agents {why} ({', '.join(names[:3])}{', ...' if len(names) > 3 else ''})"
+             for why, names in reasons.items()]
+    hint = "; raise that limit in the scenario's negotiation: block" if any("negotiation." in why for why in reasons) else ""
+    return "; ".join(parts) + hint
 
 
 def _result(problem, scenario, pids, finals, messages, converged, elapsed, certified: bool = True) -> dict:

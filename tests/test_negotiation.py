@@ -119,7 +119,7 @@ def test_run_joins_an_existing_router(router, tmp_path):
     assert read(tmp_path)[0]["converged"]
 
 
-def test_max_rounds_stops_with_exit_3_and_a_result(tmp_path):
+def test_max_rounds_stops_with_exit_3_a_result_and_the_reason(tmp_path, capsys):
     import yaml
 
     data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
@@ -131,6 +131,8 @@ def test_max_rounds_stops_with_exit_3_and_a_result(tmp_path):
     result, _ = read(tmp_path / "out")
     assert not result["converged"] and all(a["status"] == "stopped" for a in result["agents"])
     assert result["coverage"]["all"] > 0 and result["rounds"] <= 2
+    reason = [line for line in capsys.readouterr().err.splitlines() if line.startswith("vantage: not converged")]
+    assert len(reason) == 1 and "3 of 3 agents stopped at negotiation.max_rounds (2)" in reason[0], reason
 
 
 def test_sigterm_to_the_launcher_stops_every_child(tmp_path):
