@@ -1,7 +1,7 @@
 """The process's worker threads for the GIL-free stages of the feature table: Embree queries, the numba
 ``nogil`` kernels and large numpy steps. One thread per core this process may run on; threads share the
-scene and the tables, so a split costs no copies. Python threads, not numba's own pool: numba's was the
-suspect when a scene server outlived its SIGKILLed launcher in CI.
+scene and the tables, so a split costs no copies. One pool for Embree and the kernels alike, rather than
+numba's parallel pool beside it.
 """
 from __future__ import annotations
 
