@@ -89,8 +89,7 @@ class BitRows:
         if weights.ndim == 2:
             return np.stack([self.dot(column) for column in weights.T], axis=1).reshape(len(self), -1)
         sums = np.zeros(len(self), dtype=np.float64)
-        for bits in self._passes(np.flatnonzero(weights)):
-            lengths = self.column_offsets[bits + 1] - self.column_offsets[bits]
+        for bits, lengths in self._passes(np.flatnonzero(weights)):
             # the column segments of those bits, one after the other, in increasing bit order
             starts = np.repeat(self.column_offsets[bits] - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
             entries = starts + np.arange(int(lengths.sum()))
@@ -99,13 +98,14 @@ class BitRows:
             np.add.at(sums, self.column_rows[entries], np.repeat(weights[bits], lengths))
         return sums
 
-    def _passes(self, bits: IntArray) -> list[IntArray]:
-        """``bits`` (increasing) cut into runs of about ENTRIES_PER_PASS set entries: the temporaries of a
-        sum over every bit took 40 bytes an entry, 120 MB at a yard-sized table (22,772 actions x 2,176
-        facets), three times the agent's own tables."""
+    def _passes(self, bits: IntArray) -> list[tuple[IntArray, IntArray]]:
+        """``bits`` (increasing) cut into runs of about ENTRIES_PER_PASS set entries, each with its bits'
+        column lengths: the temporaries of a sum over every bit took 40 bytes an entry, 120 MB at a
+        yard-sized table (22,772 actions x 2,176 facets), three times the agent's own tables."""
         lengths = self.column_offsets[bits + 1] - self.column_offsets[bits]
-        cuts = np.searchsorted(np.cumsum(lengths), np.arange(ENTRIES_PER_PASS, int(lengths.sum()), ENTRIES_PER_PASS))
-        return [run for run in np.split(bits, np.unique(cuts)) if len(run)]
+        cuts = np.unique(np.searchsorted(np.cumsum(lengths), np.arange(ENTRIES_PER_PASS, int(lengths.sum()),
+                                                                       ENTRIES_PER_PASS)))
+        return [(run, length) for run, length in zip(np.split(bits, cuts), np.split(lengths, cuts)) if len(run)]
 
 
 def _chunks(packed: PackedBits, width: int):
