@@ -98,9 +98,9 @@ def _branch_and_bound(model: Model, incumbent: list[int] | None, area: float, bo
         found = _run_milp(model, start, deadline)
         if found is None:
             continue
-        chosen, objective, dual, proven = found
-        if model.area(chosen) > area:
-            area, incumbent = model.area(chosen), chosen
+        chosen, found_area, dual, proven = found
+        if found_area > area:
+            area, incumbent = found_area, chosen
         if proven:
             return area, incumbent, min(bound, area), True
         if np.isfinite(dual):
@@ -111,8 +111,8 @@ def _branch_and_bound(model: Model, incumbent: list[int] | None, area: float, bo
 
 
 def _run_milp(model: Model, start: list[int] | None, deadline: float) -> tuple[list[int], float, float, bool] | None:
-    """One HiGHS solve: (its arrangement, objective, dual bound, proven optimal), or None if it found no
-    arrangement or reported an objective its arrangement does not have."""
+    """One HiGHS solve: (its arrangement, that arrangement's area, dual bound, proven optimal), or None if it
+    found no arrangement or reported an objective its arrangement does not have."""
     n, n_actions = len(model.cost), model.n_actions
     highs = model.highs()
     highs.setOptionValue("time_limit", float(max(deadline - time.monotonic(), 0.01)))
@@ -130,11 +130,11 @@ def _run_milp(model: Model, start: list[int] | None, deadline: float) -> tuple[l
     if not info.primal_solution_status or len(values) != n:
         return None
     chosen = [int(a) for a in np.flatnonzero(values[:n_actions] > 0.5)]
-    objective = -float(info.objective_function_value)
-    if abs(objective - model.area(chosen)) > 1e-7 * float(model.weights.sum()):
+    area = model.area(chosen)
+    if abs(-float(info.objective_function_value) - area) > 1e-7 * float(model.weights.sum()):
         return None
     proven = highs.getModelStatus() == highspy.HighsModelStatus.kOptimal
-    return chosen, objective, float(info.mip_dual_bound), proven
+    return chosen, area, float(info.mip_dual_bound), proven
 
 
 def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | None:
