@@ -375,28 +375,14 @@ def _endpoint(args: argparse.Namespace, flag: str) -> str | None:
     return endpoint
 
 
-def _start_actions(problem, path: str) -> list[list[int]]:
-    """The arrangement of a result file (of vantage run, greedy or optimum) as per-entry action ids."""
-    from planning.instance import actions_of
-    from scene.errors import InputError
-
-    try:
-        agents = json.loads(Path(path).read_text())["agents"]
-        return actions_of(problem, agents)
-    except OSError as error:
-        raise InputError(path, "--start", f"cannot read: {error.strerror}") from None
-    except (ValueError, KeyError, TypeError) as error:
-        raise InputError(path, "--start", f"not an arrangement of this scenario: {error}") from None
-
-
 def cmd_optimum(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
     from planning.exhaustive import solve_thesis
-    from planning.instance import instance_of, placements_of
+    from planning.instance import actions_in_file, instance_of, placements_of
     from planning.optimum import solve_coverage
 
     problem = _problem(args.scenario, args.agents)
-    starts = [_start_actions(problem, path) for path in args.start or ()]  # bad input before the long work
+    starts = [actions_in_file(problem, path) for path in args.start or ()]  # bad input before the long work
     for entry in problem.models:
         problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
     if args.objective == "thesis":

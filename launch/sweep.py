@@ -16,7 +16,7 @@ from pathlib import Path
 
 from launch.run import run
 from planning.bound import certify
-from planning.instance import actions_of, greedy_actions, instance_of, placements_of
+from planning.instance import actions_in_file, greedy_actions, instance_of, placements_of
 from planning.optimum import solve_coverage
 from scene.errors import InputError
 from scene.evaluation import evaluate
@@ -81,7 +81,7 @@ def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_li
         else:
             agents = folder / f"agents-{n}" / "result.json"  # the agents' arrangement, when they ran first
             try:
-                starts = [actions_of(problem, json.loads(agents.read_text())["agents"])] if agents.exists() else []
+                starts = [actions_in_file(problem, agents, "agents")] if agents.exists() else []
                 solution = solve_coverage(instance, time_limit_s, starts=starts)
             except RuntimeError as error:  # no arrangement of N cameras at all (too many for the room)
                 return row | {"coverage": None, "note": str(error), "time_s": round(time.monotonic() - started, 3)}

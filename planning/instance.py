@@ -5,12 +5,15 @@ small random instances as well as on bundled scenarios.
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from scene.conflict import conflict_limit
+from scene.errors import InputError
 from scene.evaluation import Placement
 from scene.problem import Problem
 
@@ -135,3 +138,15 @@ def actions_of(problem: Problem, agents: list[dict]) -> list[list[int]]:
                              "action of this scenario")
         actions[e].append(c * len(targets.names) + targets.names.index(agent["target"]))
     return [sorted(ids) for ids in actions]
+
+
+def actions_in_file(problem: Problem, path: str | Path, field: str = "--start") -> list[list[int]]:
+    """The arrangement of a result file (of vantage run, greedy or optimum) as per-entry action ids;
+    raises InputError naming ``field`` for a file that cannot be read or holds no arrangement of this
+    scenario."""
+    try:
+        return actions_of(problem, json.loads(Path(path).read_text())["agents"])
+    except OSError as error:
+        raise InputError(path, field, f"cannot read: {error.strerror}") from None
+    except (ValueError, KeyError, TypeError) as error:
+        raise InputError(path, field, f"not an arrangement of this scenario: {error}") from None
