@@ -216,6 +216,12 @@ def cmd_agent(args: argparse.Namespace) -> int:
                       args.mode, _zenoh_config(args, args.id), args.casebase, args.join)
 
 
+def cmd_agent_template(args: argparse.Namespace) -> int:
+    from launch.template import main as template_main
+
+    return template_main(args.socket_fd, args.preload, main)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from launch.run import run
 
@@ -559,6 +565,11 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_client(agent)
     _overrides(agent)
     agent.set_defaults(handler=cmd_agent)
+
+    template = commands.add_parser("agent-template", help="internal: what vantage run forks its agents from")
+    template.add_argument("--socket-fd", type=int, required=True, help="the launcher's end of the requests")
+    template.add_argument("preload", nargs="+", help="modules to import before the first fork")
+    template.set_defaults(handler=cmd_agent_template)
     return parser
 
 

@@ -2,7 +2,7 @@
 
 ``start()`` opens the Zenoh session, subscribes to its messages, calls
 ``on_start``, registers the agent (record and liveliness token), prints
-``READY agent <id>`` and runs the loop until ``stop()``; ``on_stop`` runs on the way out, whatever the reason.
+``READY agent <id> after <t> s of CPU`` and runs the loop until ``stop()``; ``on_stop`` runs on the way out, whatever the reason.
 Messages that arrive before the loop runs wait in the bus inbox, so none is
 lost to a slow start. PINGs are answered here, on a thread of their own so
 that an agent busy computing a long round still answers. A peer is dropped
@@ -145,7 +145,8 @@ class AgentBase:
                 record = new_record(self.agent_id, self.session_id, os.getpid(), self.sensor)
                 registration = Registration(session, record)
                 self._running = True
-                print(f"READY agent {self.agent_id}", flush=True)
+                # the CPU this process took to be ready (from its fork, for one forked from the agent template)
+                print(f"READY agent {self.agent_id} after {sum(os.times()[:2]):.3f} s of CPU", flush=True)
                 while self._running:
                     self._step(presence)
             finally:

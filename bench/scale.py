@@ -9,14 +9,16 @@ negotiation's (PINGs and the ACKs answering them are counted apart, as ``livenes
 follows the load of the machine; ``share`` is their part of all messages); the ratio column compares
 negotiation messages per agent / N with the smallest run of the same invocation (1.0: linear
 growth). ``agent MB`` is the largest peak RSS of an agent process, sampled twice a second; ``start s``
-the time from the launch to every agent ready. First, the imports of one agent process are measured
-on their own (CPU seconds and peak RSS, in a fresh interpreter); last, the peak RSS of an agent holding
-a yard-sized table (cell_16cams).
+the time from the launch to every agent ready; ``ready CPU`` the most CPU an agent process took from
+its start (a fork of the agent template) to READY, as it reports. First, the imports of an exec'd
+agent (one started by hand) are measured on their own (CPU seconds and peak RSS, in a fresh
+interpreter); last, the peak RSS and ready CPU of the agents holding a yard-sized table (cell_16cams).
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -60,6 +62,20 @@ def agent_imports(repeat: int = 9) -> dict[str, tuple[float, float]]:
         for name, statement in IMPORTS.items():
             samples[name].append(_imports(statement))
     return {name: tuple(float(np.median(column)) for column in zip(*values)) for name, values in samples.items()}
+
+
+READY_CPU = re.compile(r"^READY agent\S* .*after ([0-9.]+) s of CPU$", re.M)
+
+
+def ready_cpu(logs: Path) -> tuple[list[float], float]:
+    """(each agent's CPU seconds from its start to READY, the agent template's) from a run's logs."""
+    def cpu(log: Path) -> float | None:
+        found = READY_CPU.search(log.read_text(errors="replace"))
+        return float(found.group(1)) if found else None
+
+    agents = [cpu(log) for log in sorted(logs.glob("*.log")) if log.stem.startswith("cam-")]
+    template = logs / "agent-template.log"
+    return [t for t in agents if t is not None], (cpu(template) if template.exists() else None) or float("nan")
 
 
 class AgentMemory:
@@ -119,18 +135,22 @@ def yard_memory(mode: str) -> None:
         memory = AgentMemory()
         code = run(str(YARD), out=out, mode=mode)
         agent_mb = memory.stop()
-    print(f"agent peak RSS at a yard-sized table ({YARD.name}, 5,693 candidates x 4 targets, 16 agents, exit {code}): "
-          f"{agent_mb:.0f} MiB (goal <= 100 MiB)")
+        agents_cpu, template_cpu = ready_cpu(Path(out) / "logs")
+    print(f"at a yard-sized table ({YARD.name}, 5,693 candidates x 4 targets, 16 agents, exit {code}): agent peak RSS "
+          f"{agent_mb:.0f} MiB (goal <= 100 MiB); CPU from start to READY per agent: median "
+          f"{np.median(agents_cpu):.3f} s, max {max(agents_cpu):.3f} s (goal <= 0.3 s), forked from a template whose "
+          f"imports took {template_cpu:.3f} s once")
 
 
 def _main(scenario: Path, counts: list[int], mode: str) -> None:
     imports = agent_imports()
     (cpu, rss), (bare_cpu, bare_rss) = imports["agent"], imports["bare"]
-    print(f"agent imports: {cpu:.3f} s CPU, {rss:.0f} MiB peak RSS (goal <= 0.3 s, <= 100 MiB); "
-          f"numpy+zenoh+pydantic alone: {bare_cpu:.3f} s, {bare_rss:.0f} MiB; ratio {cpu / bare_cpu:.2f} (medians of 9)")
+    print(f"an exec'd agent's imports: {cpu:.3f} s CPU, {rss:.0f} MiB peak RSS; numpy+zenoh+pydantic alone: "
+          f"{bare_cpu:.3f} s, {bare_rss:.0f} MiB; ratio {cpu / bare_cpu:.2f} (medians of 9; a run forks its agents "
+          "from a template that has imported, and pays this once)")
     print(f"{'agents':>6} {'exit':>4} {'ok':>3} {'rounds':>6} {'messages':>9} {'per agent':>10} {'ratio':>6} "
           f"{'liveness':>8} {'share':>6} {'agent MB':>8} {'start s':>7} {'negotiation s':>13} {'wall s':>7} "
-          f"{'coverage':>8}")
+          f"{'coverage':>8} {'ready CPU':>9}")
     baseline = None
     for n in counts:
         with tempfile.TemporaryDirectory() as out:
@@ -140,6 +160,7 @@ def _main(scenario: Path, counts: list[int], mode: str) -> None:
             wall = time.monotonic() - started
             agent_mb = memory.stop()
             result = json.loads((Path(out) / "result.json").read_text())
+            agents_cpu, _ = ready_cpu(Path(out) / "logs")
         liveness = result["messages"]["liveness"]
         negotiation = result["messages"]["total"] - liveness
         per_agent = negotiation / n
@@ -148,7 +169,7 @@ def _main(scenario: Path, counts: list[int], mode: str) -> None:
               f"{negotiation:>9} {per_agent:>10.1f} {per_agent / n / baseline:>6.2f} {liveness:>8} "
               f"{liveness / max(result['messages']['total'], 1):>6.1%} {agent_mb:>8.0f} "
               f"{result.get('start_time_s', float('nan')):>7.1f} {result['negotiation_time_s']:>13.2f} {wall:>7.1f} "
-              f"{result['coverage']['all']:>8.1%}", flush=True)
+              f"{result['coverage']['all']:>8.1%} {max(agents_cpu, default=float('nan')):>9.3f}", flush=True)
 
 
 if __name__ == "__main__":

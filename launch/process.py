@@ -61,14 +61,18 @@ def vantage_command(*args: str) -> list[str]:
 
 
 class ChildProcess:
-    """A process in its own session; its stdout lines are queued as they arrive (and kept in ``log``)."""
+    """A process in its own session; its stdout lines are queued as they arrive (and kept in ``log``).
+    Exec'd, or forked from ``template`` (a :class:`launch.template.AgentTemplate`)."""
 
-    def __init__(self, command: list[str], name: str, stderr=None, env: dict | None = None, log: Path | None = None):
+    def __init__(self, command: list[str], name: str, stderr=None, env: dict | None = None, log: Path | None = None,
+                 template=None, pass_fds: tuple[int, ...] = ()):
         self.name, self.log = name, log
-        self.popen = subprocess.Popen(
-            command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL, text=True,
-            start_new_session=True, env={**os.environ, **ONE_THREAD, LAUNCHER_PID: str(os.getpid()), **(env or {})},
-        )
+        env = {**os.environ, **ONE_THREAD, LAUNCHER_PID: str(os.getpid()), **(env or {})}
+        if template is not None:
+            self.popen = template.spawn(command, env, stderr)
+        else:
+            self.popen = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL,
+                                          text=True, start_new_session=True, env=env, pass_fds=pass_fds)
         self.lines: queue.Queue[str | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()

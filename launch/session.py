@@ -18,6 +18,7 @@ from launch.process import ChildProcess, ensure_bytecode, stop_all, vantage_comm
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
 from launch.relay import Relay
+from launch.template import AgentTemplate
 from protocol import keys
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, free_endpoint, lease_for, open_session
 from scene.errors import InputError
@@ -124,6 +125,7 @@ class Session:
         self.agents: dict[str, ChildProcess] = {}
         self.servers: list[ChildProcess] = []
         self.relays: dict[str, Relay] = {}
+        self.template: AgentTemplate | None = None
         self.launched: dict[str, zenoh.LivelinessToken] = {}
         """agent -> the token saying its process lives (held until the process has exited); "" -> the
         launcher's own token, held as long as it holds any."""
@@ -133,10 +135,31 @@ class Session:
         self.started = self.began
         """When the negotiation began: every agent was ready."""
 
-    def _start(self, command: list[str], name: str) -> ChildProcess:
-        process = ChildProcess(command, name, log=self.logs / f"{name}.log")
+    def _start(self, command: list[str], name: str, template: AgentTemplate | None = None) -> ChildProcess:
+        try:
+            process = ChildProcess(command, name, log=self.logs / f"{name}.log", template=template)
+        except RuntimeError as error:  # the template died: this agent and the next are exec'd
+            _warn(f"{error}; starting the agents by exec")
+            self.template = None
+            process = ChildProcess(command, name, log=self.logs / f"{name}.log")
         self.processes.append(process)
         return process
+
+    def start_template(self) -> None:
+        """The agent template, started first: its imports run while the router and the scene server start."""
+        ensure_bytecode()
+        preload = "agents.search_agent" if self.scenario.spec.task == "search" else "agents.camera_agent"
+        self.template = AgentTemplate([preload], log=self.logs / "agent-template.log")
+        self.processes.append(self.template.process)
+
+    def _template_ready(self) -> None:
+        """Wait until the template has imported; if it cannot, warn and start the agents by exec."""
+        if self.template is not None:
+            try:
+                self.template.process.wait_ready(STARTUP_S)
+            except (TimeoutError, RuntimeError) as error:
+                _warn(f"{error}; starting the agents by exec")
+                self.template = None
 
     def start_bus(self) -> str:
         endpoint = free_endpoint(scheme="tls" if self.options.secure else "tcp")
@@ -164,6 +187,7 @@ class Session:
         ``launched`` token for each, so that round 0 waits for them however long a loaded machine takes
         to start them, and a peer that cannot be heard for a while is waited for, not dropped."""
         ensure_bytecode()
+        self._template_ready()
         liveliness = session.liveliness()
         for camera in self.scenario.cameras:
             self.launched[camera.id] = liveliness.declare_token(keys.launched(self.session_id, camera.id))
@@ -173,7 +197,7 @@ class Session:
             command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
                                       self._agent_endpoint(camera.id), "--session", self.session_id,
                                       "--casebase", self.casebase, *self.extra, *self.transport)
-            self.agents[camera.id] = self._start(command, camera.id)
+            self.agents[camera.id] = self._start(command, camera.id, self.template)
         for process in self.agents.values():
             _ready(process, STARTUP_S)
         self.started = time.monotonic()
@@ -231,6 +255,7 @@ class Session:
     def run_session(self, progress, live_view=None) -> tuple[dict, list[dict], Joiners]:
         """The bus (unless the options name one), the scene server and the agents, watched to the end:
         (each agent's final report, every message, the joiners); raises InfrastructureError."""
+        self.start_template()
         connect = self.options.connect or self.start_bus()
         config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.launcher_config())
         with open_session(config, connect) as session:
@@ -270,6 +295,10 @@ class Session:
         stop_all([p for p in reversed(self.processes) if p not in self.agents.values()], timeout_s)
         for relay in self.relays.values():
             relay.close()
+
+
+def _warn(text: str) -> None:
+    print(f"vantage: warning: {text}", file=sys.stderr, flush=True)
 
 
 def output_logs(out: str) -> Path:

@@ -66,7 +66,7 @@ def test_a_killed_agent_is_dropped_and_the_others_renegotiate(tmp_path):
 
 def _agent_pid(launcher: ChildProcess, camera_id: str) -> int:
     for child in psutil.Process(launcher.pid).children(recursive=True):
-        command = child.cmdline()
+        command = " ".join(child.cmdline()).split()  # a forked agent's title is one string
         if "agent" in command and camera_id in command:
             return child.pid
     raise LookupError(camera_id)

@@ -1,0 +1,229 @@
+"""The agent template: one process of a run that imports what an agent imports, once, and forks the
+run's agents from itself.
+
+An exec'd agent spends ~0.35 s of CPU on its imports (numpy, zenoh, pydantic and its ~40 message and
+scenario models) before it does anything: 64 agents, 22 CPU-seconds on a 2-core machine before round
+0. A forked one starts with them done and shares their pages with its siblings until it writes them.
+Each agent is still its own OS process, in its own session, with its own stdout pipe to the launcher
+and its own command line (what ``ps`` and ``pkill -f`` see is what an exec'd agent's would be).
+
+The template is single-threaded and opens no Zenoh session, so a fork copies no thread's state; it is
+stopped after the agents. Requests and reports are datagrams on a Unix socket pair: the launcher sends
+a command, its environment and the child's stdout (and stderr) descriptors; the template answers with
+the child's pid, and reports each child's exit status as it is reaped. Multiprocessing's forkserver
+does the fork but cannot give a child its own stdio, session and command line, nor report its status
+to a process that did not start it through multiprocessing.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import queue
+import select
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import traceback
+from pathlib import Path
+from typing import Callable
+
+from launch.process import LAUNCHER_PID, ChildProcess, die_with_launcher, vantage_command
+
+MAX_REQUEST = 1 << 20
+SPAWN_S = 30.0
+"""How long a fork may take to be answered: the template is idle but for forking."""
+
+
+def main(socket_fd: int, preload: list[str], entry: Callable[[list[str]], int]) -> int:
+    """The template process: import ``preload``, say READY, then fork an agent per request until the
+    launcher closes its end (or SIGTERM). A child runs ``entry`` (the CLI's main) on its arguments."""
+    from protocol.transport import exit_on_sigterm
+
+    die_with_launcher()
+    exit_on_sigterm()
+    for module in preload:
+        importlib.import_module(module)
+    channel = socket.socket(fileno=socket_fd)
+    print(f"READY agent-template {' '.join(preload)} after {sum(os.times()[:2]):.3f} s of CPU", flush=True)
+    children: dict[int, int] = {}
+    """pidfd -> pid of each child not yet reaped."""
+    while True:
+        readable, _, _ = select.select([channel, *children], [], [])
+        for source in readable:
+            if source is channel:
+                data, fds, _, _ = socket.recv_fds(channel, MAX_REQUEST, 2)
+                if not data:
+                    return 0  # the launcher is gone; its agents get SIGTERM as this process ends
+                pid = os.fork()
+                if pid == 0:
+                    _become(json.loads(data), fds, [channel.fileno(), *children], entry)
+                for fd in fds:
+                    os.close(fd)
+                children[os.pidfd_open(pid)] = pid
+                channel.send(json.dumps({"spawned": pid}).encode())
+            else:
+                pid = children.pop(source)
+                os.close(source)
+                _, status = os.waitpid(pid, 0)
+                channel.send(json.dumps({"exited": pid, "code": os.waitstatus_to_exitcode(status)}).encode())
+
+
+def _become(request: dict, fds: list[int], inherited: list[int], entry: Callable[[list[str]], int]):
+    """In a forked child: become the ``vantage`` process the request describes (its ``command`` line
+    and environment ``env``; stdout ``fds[0]``, stderr ``fds[1]`` if given); never returns."""
+    code = 1
+    try:
+        for fd in inherited:
+            os.close(fd)
+        os.setsid()
+        for signum in (signal.SIGTERM, signal.SIGCHLD):
+            signal.signal(signum, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        devnull = os.open(os.devnull, os.O_RDONLY)
+        os.dup2(devnull, 0)
+        for target, fd in zip((1, 2), fds):
+            os.dup2(fd, target)
+        for fd in (devnull, *fds):
+            os.close(fd)
+        command = request["command"]
+        _retitle(command)  # first: it finds the memory it may overwrite through the environment as the process began
+        sys.argv = command[1:]
+        os.environ.clear()
+        os.environ.update(request["env"])
+        os.environ[LAUNCHER_PID] = str(os.getppid())  # the process whose death ends this one
+        code = entry(command[2:])
+    except SystemExit as stop:
+        code = stop.code if isinstance(stop.code, int) else 1
+    except BaseException:
+        traceback.print_exc()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+
+
+def _retitle(command: list[str]) -> None:
+    """Show ``command`` as this process's command line (a warning, not a failure, where it cannot)."""
+    try:
+        from setproctitle import setproctitle
+
+        setproctitle(shlex.join(command))
+    except (ImportError, OSError) as error:
+        print(f"vantage: warning: cannot set the process title: {error}", file=sys.stderr)
+
+
+class AgentTemplate:
+    """The launcher's end of a template process: :meth:`spawn` forks a ``vantage`` command from it."""
+
+    def __init__(self, preload: list[str], log: Path | None = None):
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.process = ChildProcess(vantage_command("agent-template", "--socket-fd", str(theirs.fileno()), *preload),
+                                    "agent-template", log=log, pass_fds=(theirs.fileno(),))
+        theirs.close()
+        self._channel = ours
+        self._spawned: queue.Queue[int | None] = queue.Queue()
+        self._spawning = threading.Lock()
+        self._table = threading.Lock()
+        self._children: dict[int, ForkedChild] = {}
+        self._early: dict[int, int] = {}
+        """pid -> exit code reported before spawn() had registered the child."""
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def spawn(self, command: list[str], env: dict[str, str], stderr=None) -> ForkedChild:
+        """Fork ``command`` (a :func:`vantage_command`) with environment ``env``; ``stderr`` None keeps the
+        launcher's, else a file or ``subprocess.DEVNULL``. Raises RuntimeError if the template is gone."""
+        if command[:2] != vantage_command()[:2]:
+            raise ValueError(f"the agent template runs vantage commands only, not {command[:2]}")
+        read_end, write_end = os.pipe()
+        ours = [write_end]
+        if stderr == subprocess.DEVNULL:
+            ours.append(os.open(os.devnull, os.O_WRONLY))
+        fds = ours if stderr is None or stderr == subprocess.DEVNULL else [write_end, stderr.fileno()]
+        with self._spawning:
+            try:
+                socket.send_fds(self._channel, [json.dumps({"command": command, "env": env}).encode()], fds)
+                pid = self._spawned.get(timeout=SPAWN_S)
+            except (OSError, queue.Empty):
+                pid = None
+            finally:
+                for fd in ours:
+                    os.close(fd)
+        if pid is None:
+            os.close(read_end)
+            raise RuntimeError(f"the agent template (pid {self.process.pid}) did not fork {command[2]}")
+        child = ForkedChild(pid, open(read_end, encoding="utf-8", errors="replace"), command)
+        with self._table:
+            self._children[pid] = child
+            if pid in self._early:
+                child.exited(self._early.pop(pid))
+        return child
+
+    def _read(self) -> None:
+        """Replies and exit reports, until the template is gone; then wait for what it left running."""
+        while True:
+            try:
+                data = self._channel.recv(MAX_REQUEST)
+            except OSError:
+                data = b""
+            if not data:
+                break
+            report = json.loads(data)
+            if "spawned" in report:
+                self._spawned.put(report["spawned"])
+                continue
+            with self._table:
+                child = self._children.get(report["exited"])
+                if child is None:
+                    self._early[report["exited"]] = report["code"]
+                else:
+                    child.exited(report["code"])
+        self._spawned.put(None)
+        with self._table:
+            left = [child for child in self._children.values() if child.returncode is None]
+        _await_orphans(left)
+
+
+def _await_orphans(children: list[ForkedChild]) -> None:
+    """Children of a template that died before reporting them: its death sent them SIGTERM
+    (PR_SET_PDEATHSIG), their exit status went to whoever reaped them. Each is marked exited with
+    -SIGTERM once it has gone."""
+    waiting: dict[int, ForkedChild] = {}
+    for child in children:
+        try:
+            waiting[os.pidfd_open(child.pid)] = child
+        except ProcessLookupError:
+            child.exited(-signal.SIGTERM)
+    while waiting:
+        readable, _, _ = select.select(list(waiting), [], [])
+        for pidfd in readable:
+            os.close(pidfd)
+            waiting.pop(pidfd).exited(-signal.SIGTERM)
+
+
+class ForkedChild:
+    """What the launcher uses of :class:`subprocess.Popen` (pid, stdout, poll, wait, returncode), for a
+    child of the agent template."""
+
+    def __init__(self, pid: int, stdout, command: list[str]):
+        self.pid, self.stdout, self.args = pid, stdout, command
+        self.returncode: int | None = None
+        self._gone = threading.Event()
+
+    def exited(self, code: int) -> None:
+        self.returncode = code
+        self._gone.set()
+
+    def poll(self) -> int | None:
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        if not self._gone.wait(timeout):
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        return self.returncode

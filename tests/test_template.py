@@ -1,0 +1,85 @@
+"""The agent template (launch/template.py): what it forks is a process of its own (session, command
+line, exit status), a run's agents are forked from it, and nothing it forked outlives it."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+
+from conftest import ROOT
+from launch.process import ChildProcess, stop_all, vantage_command
+from launch.template import AgentTemplate
+from protocol.transport import free_endpoint
+
+
+@pytest.fixture
+def template():
+    template = AgentTemplate(["agents.camera_agent"])
+    try:
+        template.process.wait_ready(120)
+        yield template
+    finally:
+        stop_all([template.process])
+
+
+def _bus(template: AgentTemplate) -> tuple[ChildProcess, list[str]]:
+    command = vantage_command("bus", "--listen", free_endpoint())
+    bus = ChildProcess(command, "bus", template=template)
+    bus.wait_ready(60)
+    return bus, command
+
+
+def test_a_forked_process_has_its_own_session_command_line_and_exit_status(template):
+    bus, command = _bus(template)
+    try:
+        process = psutil.Process(bus.pid)
+        assert process.ppid() == template.process.pid
+        assert os.getpgid(bus.pid) == bus.pid and os.getsid(bus.pid) == bus.pid  # stopped by group, as exec'd ones
+        assert " ".join(process.cmdline()).split() == command  # what ps and pkill -f see
+        bus.signal(signal.SIGKILL)
+        assert bus.popen.wait(10) == -signal.SIGKILL
+    finally:
+        stop_all([bus])
+    wrong = ChildProcess(vantage_command("registry", "--no-such-option"), "wrong", template=template,
+                         stderr=subprocess.DEVNULL)
+    assert wrong.popen.wait(60) == 2  # argparse's status, reported by the template
+
+
+def test_nothing_forked_outlives_the_template(template):
+    bus, _ = _bus(template)
+    try:
+        os.kill(template.process.pid, signal.SIGKILL)
+        assert bus.popen.wait(10) == -signal.SIGTERM  # what its death sends them
+        assert not psutil.pid_exists(bus.pid) or psutil.Process(bus.pid).status() == psutil.STATUS_ZOMBIE
+    finally:
+        stop_all([bus])
+
+
+def test_a_run_forks_its_agents_from_the_template(tmp_path):
+    out = tmp_path / "out"
+    launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run",
+                                 str(ROOT / "scenarios" / "multi_target_3cams.yaml"), "--out", str(out)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        agents: dict[str, psutil.Process] = {}
+        deadline = time.monotonic() + 120
+        while len(agents) < 3 and launcher.poll() is None and time.monotonic() < deadline:
+            for child in psutil.Process(launcher.pid).children(recursive=True):
+                words = " ".join(child.cmdline()).split()
+                if "agent" in words:
+                    agents[words[words.index("--id") + 1]] = child
+            time.sleep(0.05)
+        parents = {name: " ".join(agent.parent().cmdline()).split()[2] for name, agent in agents.items()}
+        assert parents == {"cam-1": "agent-template", "cam-2": "agent-template", "cam-3": "agent-template"}
+        _, stderr = launcher.communicate(timeout=300)
+        assert launcher.returncode == 0, stderr
+        assert "by exec" not in stderr
+    finally:
+        if launcher.poll() is None:
+            os.killpg(launcher.pid, signal.SIGKILL)
+            launcher.wait(10)
