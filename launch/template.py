@@ -47,14 +47,20 @@ def main(socket_fd: int, preload: list[str], entry: Callable[[list[str]], int]) 
     exit_on_sigterm()
     for module in preload:
         importlib.import_module(module)
+    threads = len(os.listdir("/proc/self/task"))
+    if threads > 1:  # a fork copies only the forking thread: a lock another one holds would never be released
+        print(f"vantage: error: the agent template runs {threads} threads after importing {', '.join(preload)}; "
+              "it forks only single-threaded", file=sys.stderr)
+        return 1
     channel = socket.socket(fileno=socket_fd)
     print(f"READY agent-template {' '.join(preload)} after {sum(os.times()[:2]):.3f} s of CPU", flush=True)
     children: dict[int, int] = {}
     """pidfd -> pid of each child not yet reaped."""
+    events = select.poll()  # not select(): a run may have more than FD_SETSIZE agents
+    events.register(channel, select.POLLIN)
     while True:
-        readable, _, _ = select.select([channel, *children], [], [])
-        for source in readable:
-            if source is channel:
+        for source, _ in events.poll():
+            if source == channel.fileno():
                 data, fds, _, _ = socket.recv_fds(channel, MAX_REQUEST, 2)
                 if not data:
                     return 0  # the launcher is gone; its agents get SIGTERM as this process ends
@@ -63,11 +69,14 @@ def main(socket_fd: int, preload: list[str], entry: Callable[[list[str]], int]) 
                     _become(json.loads(data), fds, [channel.fileno(), *children], entry)
                 for fd in fds:
                     os.close(fd)
-                children[os.pidfd_open(pid)] = pid
+                pidfd = os.pidfd_open(pid)
+                children[pidfd] = pid
+                events.register(pidfd, select.POLLIN)
                 channel.send(json.dumps({"spawned": pid}).encode())
             else:
-                pid = children.pop(source)
+                events.unregister(source)
                 os.close(source)
+                pid = children.pop(source)
                 _, status = os.waitpid(pid, 0)
                 channel.send(json.dumps({"exited": pid, "code": os.waitstatus_to_exitcode(status)}).encode())
 
@@ -80,9 +89,7 @@ def _become(request: dict, fds: list[int], inherited: list[int], entry: Callable
         for fd in inherited:
             os.close(fd)
         os.setsid()
-        for signum in (signal.SIGTERM, signal.SIGCHLD):
-            signal.signal(signum, signal.SIG_DFL)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the template's: the command installs its own
         devnull = os.open(os.devnull, os.O_RDONLY)
         os.dup2(devnull, 0)
         for target, fd in zip((1, 2), fds):
@@ -97,7 +104,7 @@ def _become(request: dict, fds: list[int], inherited: list[int], entry: Callable
         os.environ[LAUNCHER_PID] = str(os.getppid())  # the process whose death ends this one
         code = entry(command[2:])
     except SystemExit as stop:
-        code = stop.code if isinstance(stop.code, int) else 1
+        code = 0 if stop.code is None else stop.code if isinstance(stop.code, int) else 1
     except BaseException:
         traceback.print_exc()
     finally:
@@ -195,14 +202,18 @@ def _await_orphans(children: list[ForkedChild]) -> None:
     (PR_SET_PDEATHSIG), their exit status went to whoever reaped them. Each is marked exited with
     -SIGTERM once it has gone."""
     waiting: dict[int, ForkedChild] = {}
+    events = select.poll()
     for child in children:
         try:
-            waiting[os.pidfd_open(child.pid)] = child
+            pidfd = os.pidfd_open(child.pid)
         except ProcessLookupError:
             child.exited(-signal.SIGTERM)
+            continue
+        waiting[pidfd] = child
+        events.register(pidfd, select.POLLIN)
     while waiting:
-        readable, _, _ = select.select(list(waiting), [], [])
-        for pidfd in readable:
+        for pidfd, _ in events.poll():
+            events.unregister(pidfd)
             os.close(pidfd)
             waiting.pop(pidfd).exited(-signal.SIGTERM)
 

@@ -1,5 +1,6 @@
 """The agent template (launch/template.py): what it forks is a process of its own (session, command
-line, exit status), a run's agents are forked from it, and nothing it forked outlives it."""
+line, exit status), a run's agents are forked from it, nothing it forked outlives it, and it forks
+only single-threaded (else the run execs its agents)."""
 from __future__ import annotations
 
 import os
@@ -13,8 +14,10 @@ import pytest
 
 from conftest import ROOT
 from launch.process import ChildProcess, stop_all, vantage_command
+from launch.session import RunOptions, Session
 from launch.template import AgentTemplate
 from protocol.transport import free_endpoint
+from scene.scenario import load_scenario
 
 
 @pytest.fixture
@@ -83,3 +86,20 @@ def test_a_run_forks_its_agents_from_the_template(tmp_path):
         if launcher.poll() is None:
             os.killpg(launcher.pid, signal.SIGKILL)
             launcher.wait(10)
+
+
+def test_a_template_that_runs_threads_refuses_and_the_run_execs_its_agents(tmp_path, monkeypatch, capsys):
+    (tmp_path / "starts_a_thread.py").write_text("import threading, time\n"
+                                                 "threading.Thread(target=time.sleep, args=(60,), daemon=True).start()\n")
+    monkeypatch.setenv("PYTHONPATH", str(tmp_path))
+    scenario = ROOT / "scenarios" / "multi_target_2cams.yaml"
+    session = Session(str(scenario), load_scenario(scenario), RunOptions(out=str(tmp_path / "out")))
+    session.template = AgentTemplate(["starts_a_thread"], log=tmp_path / "template.log")
+    session.processes.append(session.template.process)
+    try:
+        session._template_ready()
+        assert session.template is None
+        assert "starting the agents by exec" in capsys.readouterr().err
+        assert session.processes[0].popen.wait(10) == 1
+    finally:
+        stop_all(session.processes)
