@@ -101,7 +101,7 @@ def one_run(name: str, faults: list[dict], beside: dict, clean: dict[int, float]
     ratio = result["coverage"]["all"] / clean[survivors] if clean[survivors] > 0 else 1.0
     return {"code": code, "wall_s": wall, "hang": code not in (0, 3) or wall > TIMEOUT_S + 60,
             "false_success": result["converged"] and not result["invariants"]["ok"],
-            "crashed": len(failed - killed), "conflicts": _conflicts(result, scenario), "left": len(_left_by(os.getpid())),
+            "crashed": len(failed - killed), "conflicts": _conflicts(result, scenario), "left": len(_left_by(os.getpid(), folder)),
             "ratio": ratio, "someone_died": bool(killed)}
 
 
@@ -115,22 +115,25 @@ def _killed_launcher(scenario_path: Path, after_s: float, scenario, folder: Path
         launcher.kill()
         launcher.wait(10)
         deadline = time.monotonic() + 3 * scenario.spec.negotiation.liveness_timeout_s
-        while _left_by(launcher.pid) and time.monotonic() < deadline:
+        while _left_by(launcher.pid, folder) and time.monotonic() < deadline:
             time.sleep(0.1)
-        left = len(_left_by(launcher.pid))
+        left = len(_left_by(launcher.pid, folder))
     finally:
-        for process in _left_by(launcher.pid):  # whatever outlived it is not left for the next run
+        for process in _left_by(launcher.pid, folder):  # whatever outlived it is not left for the next run
             process.kill()
     return {"code": -9, "wall_s": time.monotonic() - started, "hang": False, "false_success": False, "crashed": 0,
             "conflicts": 0, "left": left, "ratio": float("nan"), "someone_died": True}
 
 
-def _left_by(launcher_pid: int) -> list[psutil.Process]:
-    """Processes a launcher started (their ``VANTAGE_LAUNCHER_PID`` says so) that still run."""
+def _left_by(launcher_pid: int, folder: Path) -> list[psutil.Process]:
+    """Processes a launcher started that still run: exec'd ones say so by their ``VANTAGE_LAUNCHER_PID``,
+    agents forked from the agent template by the run's scenario file (in ``folder``) on their command line."""
     found = []
     for process in psutil.process_iter():
         try:
-            if process.environ().get(LAUNCHER_PID) == str(launcher_pid) and process.status() != psutil.STATUS_ZOMBIE:
+            ours = (process.environ().get(LAUNCHER_PID) == str(launcher_pid)
+                    or f"{folder}{os.sep}" in " ".join(process.cmdline()))
+            if ours and process.status() != psutil.STATUS_ZOMBIE:
                 found.append(process)
         except psutil.Error:
             continue

@@ -146,7 +146,8 @@ class Session:
         return process
 
     def start_template(self) -> None:
-        """The agent template, started first: its imports run while the router and the scene server start."""
+        """The agent template, started first: its imports run while the router and the scene server start.
+        Vantage's bytecode is written first, for it and for agents exec'd if it fails."""
         ensure_bytecode()
         preload = "agents.search_agent" if self.scenario.spec.task == "search" else "agents.camera_agent"
         self.template = AgentTemplate([preload], log=self.logs / "agent-template.log")
@@ -186,7 +187,6 @@ class Session:
         """Start one agent process per camera. From spawn until it has exited the launcher holds a
         ``launched`` token for each, so that round 0 waits for them however long a loaded machine takes
         to start them, and a peer that cannot be heard for a while is waited for, not dropped."""
-        ensure_bytecode()
         self._template_ready()
         liveliness = session.liveliness()
         for camera in self.scenario.cameras:
