@@ -191,6 +191,7 @@ class AgentTemplate:
                     self._early[report["exited"]] = report["code"]
                 else:
                     child.exited(report["code"])
+        self._channel.close()  # a run in a long-lived process (vantage sweep) must not keep it
         self._spawned.put(None)
         with self._table:
             left = [child for child in self._children.values() if child.returncode is None]
