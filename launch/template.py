@@ -52,33 +52,48 @@ def main(socket_fd: int, preload: list[str], entry: Callable[[list[str]], int]) 
         print(f"vantage: error: the agent template runs {threads} threads after importing {', '.join(preload)}; "
               "it forks only single-threaded", file=sys.stderr)
         return 1
-    channel = socket.socket(fileno=socket_fd)
     print(f"READY agent-template {' '.join(preload)} after {sum(os.times()[:2]):.3f} s of CPU", flush=True)
+    return _serve(socket.socket(fileno=socket_fd), entry)
+
+
+def _serve(channel: socket.socket, entry: Callable[[list[str]], int]) -> int:
+    """Fork a child per request and report each one's exit status, until the launcher closes its end."""
     children: dict[int, int] = {}
     """pidfd -> pid of each child not yet reaped."""
     events = select.poll()  # not select(): a run may have more than FD_SETSIZE agents
     events.register(channel, select.POLLIN)
     while True:
         for source, _ in events.poll():
-            if source == channel.fileno():
-                data, fds, _, _ = socket.recv_fds(channel, MAX_REQUEST, 2)
-                if not data:
-                    return 0  # the launcher is gone; its agents get SIGTERM as this process ends
-                pid = os.fork()
-                if pid == 0:
-                    _become(json.loads(data), fds, [channel.fileno(), *children], entry)
-                for fd in fds:
-                    os.close(fd)
-                pidfd = os.pidfd_open(pid)
-                children[pidfd] = pid
-                events.register(pidfd, select.POLLIN)
-                channel.send(json.dumps({"spawned": pid}).encode())
-            else:
+            if source != channel.fileno():
                 events.unregister(source)
                 os.close(source)
                 pid = children.pop(source)
                 _, status = os.waitpid(pid, 0)
-                channel.send(json.dumps({"exited": pid, "code": os.waitstatus_to_exitcode(status)}).encode())
+                if not _tell(channel, {"exited": pid, "code": os.waitstatus_to_exitcode(status)}):
+                    return 0
+                continue
+            data, fds, _, _ = socket.recv_fds(channel, MAX_REQUEST, 2)
+            if not data:
+                return 0  # the launcher is gone; its agents get SIGTERM as this process ends
+            pid = os.fork()
+            if pid == 0:
+                _become(json.loads(data), fds, [channel.fileno(), *children], entry)
+            for fd in fds:
+                os.close(fd)
+            pidfd = os.pidfd_open(pid)
+            children[pidfd] = pid
+            events.register(pidfd, select.POLLIN)
+            if not _tell(channel, {"spawned": pid}):
+                return 0
+
+
+def _tell(channel: socket.socket, report: dict) -> bool:
+    """Send ``report`` to the launcher; False if it is gone (its agents then end with this process)."""
+    try:
+        channel.send(json.dumps(report).encode())
+        return True
+    except OSError:
+        return False
 
 
 def _become(request: dict, fds: list[int], inherited: list[int], entry: Callable[[list[str]], int]):
