@@ -435,6 +435,15 @@ def build_parser() -> argparse.ArgumentParser:
                                      description="in the order a user meets them: a run, what to do with its "
                                                  "results, the planners, then the services a run starts")
 
+    _run_command(commands)
+    _result_commands(commands)
+    _planner_commands(commands)
+    _service_commands(commands)
+    return parser
+
+
+def _run_command(commands) -> None:
+    """vantage run: a negotiation end to end."""
     run = commands.add_parser("run", help="negotiate a placement: bus, scene server and one process per camera")
     run.add_argument("scenario")
     _overrides(run)
@@ -448,6 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(run)
     run.set_defaults(handler=cmd_run)
 
+
+def _result_commands(commands) -> None:
+    """What to do with a run's results, and what a scene or case base holds."""
     casebase = commands.add_parser("casebase", help="what a case base holds: scenes, when, coverage, messages saved")
     casebase.add_argument("folder", help="a case base folder (a run's OUT/casebase, or --casebase) or one .sqlite")
     casebase.set_defaults(handler=cmd_casebase)
@@ -493,6 +505,9 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(features)
     features.set_defaults(handler=cmd_features)
 
+
+def _planner_commands(commands) -> None:
+    """The centralised planners and the comparisons of methods."""
     greedy = commands.add_parser("greedy", help="centralised sequential greedy placement (a baseline)")
     greedy.add_argument("scenario")
     greedy.add_argument("--agents", type=int, help="override the count of the first camera entry")
@@ -529,6 +544,9 @@ def build_parser() -> argparse.ArgumentParser:
     _cache_flag(bench)
     bench.set_defaults(handler=cmd_bench)
 
+
+def _service_commands(commands) -> None:
+    """The services a run starts (and certificates for a secure one); each can be started by hand."""
     certs = commands.add_parser("certs", help="a CA, certificates and access lists for a secure session (--secure)")
     certs.add_argument("dir", help="folder to write them to (a CA already there is reused)")
     certs.add_argument("--scenario", required=True, help="the scenario whose cameras get certificates")
@@ -570,7 +588,6 @@ def build_parser() -> argparse.ArgumentParser:
     template.add_argument("--socket-fd", type=int, required=True, help="the launcher's end of the requests")
     template.add_argument("preload", nargs="+", help="modules to import before the first fork")
     template.set_defaults(handler=cmd_agent_template)
-    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
