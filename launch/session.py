@@ -149,6 +149,8 @@ class Session:
         """The agent template, started first: its imports run while the router and the scene server start.
         Vantage's bytecode is written first, for it and for agents exec'd if it fails."""
         ensure_bytecode()
+        if not AgentTemplate.SUPPORTED:
+            return
         preload = "agents.search_agent" if self.scenario.spec.task == "search" else "agents.camera_agent"
         self.template = AgentTemplate([preload], log=self.logs / "agent-template.log")
         self.processes.append(self.template.process)

@@ -52,6 +52,11 @@ def main(socket_fd: int, preload: list[str], entry: Callable[[list[str]], int]) 
         print(f"vantage: error: the agent template runs {threads} threads after importing {', '.join(preload)}; "
               "it forks only single-threaded", file=sys.stderr)
         return 1
+    try:
+        os.close(os.pidfd_open(os.getpid()))
+    except OSError as error:  # Linux before 5.3
+        print(f"vantage: error: the agent template needs pidfd_open: {error.strerror}", file=sys.stderr)
+        return 1
     print(f"READY agent-template {' '.join(preload)} after {sum(os.times()[:2]):.3f} s of CPU", flush=True)
     return _serve(socket.socket(fileno=socket_fd), entry)
 
@@ -143,6 +148,9 @@ def _retitle(command: list[str]) -> None:
 
 class AgentTemplate:
     """The launcher's end of a template process: :meth:`spawn` forks a ``vantage`` command from it."""
+
+    SUPPORTED = sys.platform == "linux" and hasattr(os, "pidfd_open")
+    """Where a run forks its agents (pidfd, SCM_RIGHTS, PR_SET_PDEATHSIG); elsewhere it execs them."""
 
     def __init__(self, preload: list[str], log: Path | None = None):
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
