@@ -17,7 +17,6 @@ to a process that did not start it through multiprocessing.
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import queue
 import select
@@ -29,13 +28,33 @@ import sys
 import threading
 import traceback
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Literal
+
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from launch.process import LAUNCHER_PID, ChildProcess, die_with_launcher, vantage_command
 
 MAX_REQUEST = 1 << 20
 SPAWN_S = 30.0
 """How long a fork may take to be answered: the template is idle but for forking."""
+
+
+class SpawnRequest(BaseModel):
+    """Launcher -> template: fork this ``vantage`` command line with this environment."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    command: list[str]
+    env: dict[str, str]
+
+
+class Report(BaseModel):
+    """Template -> launcher: a child forked (``spawned``), a request it could not read (``refused``,
+    pid 0), or a child reaped (``exited``, with its status as Popen gives it: -N for signal N)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    event: Literal["spawned", "refused", "exited"]
+    pid: int = 0
+    code: int | None = None
 
 
 def main(socket_fd: int, preload: list[str], entry: Callable[[list[str]], int]) -> int:
@@ -74,34 +93,39 @@ def _serve(channel: socket.socket, entry: Callable[[list[str]], int]) -> int:
                 os.close(source)
                 pid = children.pop(source)
                 _, status = os.waitpid(pid, 0)
-                if not _tell(channel, {"exited": pid, "code": os.waitstatus_to_exitcode(status)}):
+                if not _tell(channel, Report(event="exited", pid=pid, code=os.waitstatus_to_exitcode(status))):
                     return 0
                 continue
             data, fds, _, _ = socket.recv_fds(channel, MAX_REQUEST, 2)
             if not data:
                 return 0  # the launcher is gone; its agents get SIGTERM as this process ends
-            pid = os.fork()
+            try:
+                request = SpawnRequest.model_validate_json(data)
+            except ValidationError:
+                request = None
+            pid = os.fork() if request is not None else -1
             if pid == 0:
-                _become(json.loads(data), fds, [channel.fileno(), *children], entry)
+                _become(request, fds, [channel.fileno(), *children], entry)
             for fd in fds:
                 os.close(fd)
-            pidfd = os.pidfd_open(pid)
-            children[pidfd] = pid
-            events.register(pidfd, select.POLLIN)
-            if not _tell(channel, {"spawned": pid}):
+            if pid > 0:
+                pidfd = os.pidfd_open(pid)
+                children[pidfd] = pid
+                events.register(pidfd, select.POLLIN)
+            if not _tell(channel, Report(event="spawned", pid=pid) if pid > 0 else Report(event="refused")):
                 return 0
 
 
-def _tell(channel: socket.socket, report: dict) -> bool:
+def _tell(channel: socket.socket, report: Report) -> bool:
     """Send ``report`` to the launcher; False if it is gone (its agents then end with this process)."""
     try:
-        channel.send(json.dumps(report).encode())
+        channel.send(report.model_dump_json().encode())
         return True
     except OSError:
         return False
 
 
-def _become(request: dict, fds: list[int], inherited: list[int], entry: Callable[[list[str]], int]):
+def _become(request: SpawnRequest, fds: list[int], inherited: list[int], entry: Callable[[list[str]], int]):
     """In a forked child: become the ``vantage`` process the request describes (its ``command`` line
     and environment ``env``; stdout ``fds[0]``, stderr ``fds[1]`` if given); never returns."""
     code = 1
@@ -116,11 +140,11 @@ def _become(request: dict, fds: list[int], inherited: list[int], entry: Callable
             os.dup2(fd, target)
         for fd in (devnull, *fds):
             os.close(fd)
-        command = request["command"]
+        command = request.command
         _retitle(command)  # first: it finds the memory it may overwrite through the environment as the process began
         sys.argv = command[1:]
         os.environ.clear()
-        os.environ.update(request["env"])
+        os.environ.update(request.env)
         os.environ[LAUNCHER_PID] = str(os.getppid())  # the process whose death ends this one
         code = entry(command[2:])
     except SystemExit as stop:
@@ -178,7 +202,8 @@ class AgentTemplate:
         fds = ours if stderr is None or stderr == subprocess.DEVNULL else [write_end, stderr.fileno()]
         with self._spawning:
             try:
-                socket.send_fds(self._channel, [json.dumps({"command": command, "env": env}).encode()], fds)
+                request = SpawnRequest(command=command, env=env).model_dump_json().encode()
+                socket.send_fds(self._channel, [request], fds)
                 pid = self._spawned.get(timeout=SPAWN_S)
             except (OSError, queue.Empty):
                 pid = None
@@ -204,16 +229,16 @@ class AgentTemplate:
                 data = b""
             if not data:
                 break
-            report = json.loads(data)
-            if "spawned" in report:
-                self._spawned.put(report["spawned"])
+            report = Report.model_validate_json(data)
+            if report.event != "exited":
+                self._spawned.put(report.pid or None)
                 continue
             with self._table:
-                child = self._children.get(report["exited"])
+                child = self._children.get(report.pid)
                 if child is None:
-                    self._early[report["exited"]] = report["code"]
+                    self._early[report.pid] = report.code
                 else:
-                    child.exited(report["code"])
+                    child.exited(report.code)
         self._channel.close()  # a run in a long-lived process (vantage sweep) must not keep it
         self._spawned.put(None)
         with self._table:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -133,3 +134,14 @@ def test_a_template_that_runs_threads_refuses_and_the_run_execs_its_agents(tmp_p
         assert session.processes[0].popen.wait(10) == 1
     finally:
         stop_all(session.processes)
+
+
+def test_a_request_it_cannot_read_is_refused_and_it_serves_on(template):
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        socket.send_fds(template._channel, [b'{"command": 3}'], [devnull])
+    finally:
+        os.close(devnull)
+    assert template._spawned.get(timeout=10) is None  # refused, no fork
+    bus, _ = _bus(template)
+    stop_all([bus])
