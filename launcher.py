@@ -13,6 +13,8 @@ import time
 from pathlib import Path
 
 EXIT_OK, EXIT_INPUT, EXIT_UNCONVERGED, EXIT_INFRA = 0, 2, 3, 4
+EXIT_BROKEN_PIPE = 128 + 13
+"""Its stdout's reader went away: what a shell reports for a tool SIGPIPE ends."""
 
 
 def version() -> str:
@@ -613,6 +615,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("vantage: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # whoever read stdout has gone (`vantage trace ... | head`, a launcher killed mid-run): nothing more
+        # can be told, and the interpreter's own flush at exit must not fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -105,3 +105,18 @@ def test_greedy_covers_more_with_more_cameras(factory, tmp_path, capsys):
         assert launcher.main(["greedy", str(cube_scenario), "--agents", str(n), "--out", str(out)]) == 0
         covers.append(json.loads(out.read_text())["coverage"]["all"])
     assert covers[0] < covers[1] <= covers[2]
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
+    from launch.recorder import write_trace
+
+    trace = tmp_path / "trace.jsonl"
+    write_trace(trace, [{"msg_id": i, "sender": "cam-1", "receiver": "*", "type": "TERM", "session": "s",
+                         "round": 0, "content": {"position": [float(i), 0.0, 0.0]}} for i in range(20000)])
+    command = [sys.executable, str(ROOT / "launcher.py"), "trace", str(trace)]
+    reader = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    reader.stdout.readline()  # `| head -1`
+    reader.stdout.close()
+    stderr = reader.stderr.read()
+    assert reader.wait(60) == launcher.EXIT_BROKEN_PIPE
+    assert "Traceback" not in stderr, stderr
