@@ -196,10 +196,12 @@ class AgentTemplate:
         if command[:2] != vantage_command()[:2]:
             raise ValueError(f"the agent template runs vantage commands only, not {command[:2]}")
         read_end, write_end = os.pipe()
-        ours = [write_end]
-        if stderr == subprocess.DEVNULL:
-            ours.append(os.open(os.devnull, os.O_WRONLY))
-        fds = ours if stderr is None or stderr == subprocess.DEVNULL else [write_end, stderr.fileno()]
+        devnull = os.open(os.devnull, os.O_WRONLY) if stderr == subprocess.DEVNULL else None
+        fds = [write_end]
+        if devnull is not None:
+            fds.append(devnull)
+        elif stderr is not None:
+            fds.append(stderr.fileno())
         with self._spawning:
             try:
                 request = SpawnRequest(command=command, env=env).model_dump_json().encode()
@@ -207,9 +209,10 @@ class AgentTemplate:
                 pid = self._spawned.get(timeout=SPAWN_S)
             except (OSError, queue.Empty):
                 pid = None
-            finally:
-                for fd in ours:
-                    os.close(fd)
+            finally:  # the child has its copies
+                os.close(write_end)
+                if devnull is not None:
+                    os.close(devnull)
         if pid is None:
             os.close(read_end)
             raise RuntimeError(f"the agent template (pid {self.process.pid}) did not fork {command[2]}")
