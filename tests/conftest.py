@@ -99,6 +99,39 @@ class ScenarioFactory:
         return path
 
 
+def slow_scenario(tmp_path: Path, **negotiation) -> Path:
+    """multi_target_3cams with every message delayed 300-400 ms: rounds of a third of a second, time to act
+    on a run's processes while it negotiates. ``negotiation`` keys override the file's."""
+    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data["faults"] = [{"kind": "delay", "ms": [300, 400]}]
+    data.setdefault("negotiation", {}).update(negotiation)
+    path = tmp_path / "slow.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def logs_ready(logs: Path, names, deadline: float) -> bool:
+    """Whether every process in ``names`` has logged READY in ``logs`` before ``deadline`` (monotonic)."""
+    while time.monotonic() < deadline:
+        if all((logs / f"{n}.log").exists() and "READY" in (logs / f"{n}.log").read_text() for n in names):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def agent_processes(launcher_pid: int) -> dict:
+    """camera id -> psutil.Process of each agent under a launcher (a forked agent's title is one string)."""
+    import psutil
+
+    agents = {}
+    for child in psutil.Process(launcher_pid).children(recursive=True):
+        words = " ".join(child.cmdline()).split()
+        if "agent" in words and "--id" in words:
+            agents[words[words.index("--id") + 1]] = child
+    return agents
+
+
 @pytest.fixture
 def factory(tmp_path: Path) -> ScenarioFactory:
     return ScenarioFactory(tmp_path)

@@ -7,14 +7,13 @@ import signal
 import threading
 import time
 
-import psutil
 import pytest
 import yaml
 import zenoh
 
 from launch.run import run
 from launch.process import ChildProcess, vantage_command
-from conftest import HEAVY, ROOT
+from conftest import HEAVY, ROOT, agent_processes
 from protocol import keys
 from protocol.transport import client_config, free_endpoint, lease_for
 from planning.instance import instance_of
@@ -64,14 +63,6 @@ def test_a_killed_agent_is_dropped_and_the_others_renegotiate(tmp_path):
     assert result["coverage"]["all"] >= 0.95 * best
 
 
-def _agent_pid(launcher: ChildProcess, camera_id: str) -> int:
-    for child in psutil.Process(launcher.pid).children(recursive=True):
-        command = " ".join(child.cmdline()).split()  # a forked agent's title is one string
-        if "agent" in command and camera_id in command:
-            return child.pid
-    raise LookupError(camera_id)
-
-
 @HEAVY  # timed: never beside a 16-agent run
 def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=LIVENESS_S)
@@ -93,7 +84,7 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
                 senders.add(wire["sender"])
                 if wire["sender"] == "cam-2" and not stopped.is_set():
                     # hold cam-2 right after its first status: round 1 cannot complete before the router goes
-                    os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGSTOP)
+                    os.kill(agent_processes(launcher_process.pid)["cam-2"].pid, signal.SIGSTOP)
                     stopped.set()
 
             subscriber = session.declare_subscriber("vantage/*/msg/**", on_message)
@@ -141,7 +132,7 @@ def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
 
             def on_token(sample):
                 if sample.kind == zenoh.SampleKind.PUT and str(sample.key_expr).endswith("/cam-2") and not first.is_set():
-                    os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGSTOP)
+                    os.kill(agent_processes(launcher_process.pid)["cam-2"].pid, signal.SIGSTOP)
                     first.set()
 
             subscriber = session.liveliness().declare_subscriber(keys.alive(session_id), on_token)
@@ -151,7 +142,7 @@ def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
                                               "--connect", router, "--session", session_id, "--mode", "coverage",
                                               "--join"), "cam-3")
         joiner.wait_ready(120)
-        os.kill(_agent_pid(launcher_process, "cam-2"), signal.SIGCONT)
+        os.kill(agent_processes(launcher_process.pid)["cam-2"].pid, signal.SIGCONT)
         final = json.loads(joiner.wait_for("FINAL ", 60)[len("FINAL "):])
         assert launcher_process.popen.wait(60) == 0, (tmp_path / "stderr").read_text()
     finally:

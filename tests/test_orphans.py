@@ -9,39 +9,20 @@ import sys
 import time
 
 import psutil
-import yaml
 
-from conftest import ROOT
+from conftest import ROOT, logs_ready, slow_scenario
 
 LIVENESS_S = 2.0
 
 
-def _slow_scenario(tmp_path) -> str:
-    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
-    data["faults"] = [{"kind": "delay", "ms": [300, 400]}]  # rounds of a third of a second: time to kill
-    data.setdefault("negotiation", {})["liveness_timeout_s"] = LIVENESS_S
-    path = tmp_path / "slow.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
-
-
-def _all_ready(logs, names, deadline) -> bool:
-    while time.monotonic() < deadline:
-        if all((logs / f"{n}.log").exists() and "READY" in (logs / f"{n}.log").read_text() for n in names):
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def test_a_sigkilled_launcher_leaves_no_process_behind(tmp_path):
     out = tmp_path / "out"
-    launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", _slow_scenario(tmp_path),
+    launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", str(slow_scenario(tmp_path, liveness_timeout_s=LIVENESS_S)),
                                  "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
     children: list[psutil.Process] = []
     try:
-        assert _all_ready(out / "logs", ["scene-server", "cam-1", "cam-2", "cam-3"], time.monotonic() + 120)
+        assert logs_ready(out / "logs", ["scene-server", "cam-1", "cam-2", "cam-3"], time.monotonic() + 120)
         children = psutil.Process(launcher.pid).children(recursive=True)
         assert len(children) >= 5 and launcher.poll() is None  # bus, scene server, 3 agents, mid-run
         os.kill(launcher.pid, signal.SIGKILL)

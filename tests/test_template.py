@@ -12,9 +12,8 @@ import time
 
 import psutil
 import pytest
-import yaml
 
-from conftest import ROOT
+from conftest import ROOT, agent_processes, logs_ready, slow_scenario
 from launch.process import ChildProcess, stop_all, vantage_command
 from launch.session import RunOptions, Session
 from launch.template import AgentTemplate
@@ -24,17 +23,6 @@ from scene.scenario import load_scenario
 
 HEAVY_LIBRARIES = ("numba", "llvmlite", "embreex", "scipy", "python_fcl", "fcl", "PIL", "trimesh")
 """What an agent must not load: its native parts show in its memory maps (trimesh by its modules, below)."""
-
-
-def _await_ready(logs, names, timeout_s: float = 120) -> None:
-    deadline = time.monotonic() + timeout_s
-    while not all("READY" in _text(logs / f"{name}.log") for name in names):
-        assert time.monotonic() < deadline, "agents not ready"
-        time.sleep(0.05)
-
-
-def _text(path) -> str:
-    return path.read_text() if path.exists() else ""
 
 
 def test_an_agent_imports_none_of_the_geometry_libraries():
@@ -88,25 +76,18 @@ def test_nothing_forked_outlives_the_template(template):
 
 def test_a_run_forks_its_agents_from_the_template(tmp_path):
     out = tmp_path / "out"
-    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
-    data["faults"] = [{"kind": "delay", "ms": [300, 400]}]  # rounds of a third of a second: time to look
-    (tmp_path / "slow.yaml").write_text(yaml.safe_dump(data))
-    launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", str(tmp_path / "slow.yaml"),
+    launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", str(slow_scenario(tmp_path)),
                                  "--out", str(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         agents: dict[str, psutil.Process] = {}
         deadline = time.monotonic() + 120
         while len(agents) < 3 and launcher.poll() is None and time.monotonic() < deadline:
-            for child in psutil.Process(launcher.pid).children(recursive=True):
-                words = " ".join(child.cmdline()).split()
-                if "agent" in words:
-                    agents[words[words.index("--id") + 1]] = child
+            agents = agent_processes(launcher.pid)
             time.sleep(0.05)
         parents = {name: " ".join(agent.parent().cmdline()).split()[2] for name, agent in agents.items()}
         assert parents == {"cam-1": "agent-template", "cam-2": "agent-template", "cam-3": "agent-template"}
-        _await_ready(out / "logs", agents)
+        assert logs_ready(out / "logs", agents, time.monotonic() + 120)
         for name, agent in agents.items():  # lean (issue 14 item 5): the geometry is the scene server's
             heavy = {lib for lib in HEAVY_LIBRARIES for mapped in agent.memory_maps() if f"/{lib}" in mapped.path}
             assert not heavy, f"{name} has loaded {heavy}"
