@@ -139,8 +139,7 @@ class Session:
         try:
             process = ChildProcess(command, name, log=self.logs / f"{name}.log", template=template)
         except RuntimeError as error:  # the template died: this agent and the next are exec'd
-            _warn(f"{error}; starting the agents by exec")
-            self.template = None
+            self._without_template(error)
             process = ChildProcess(command, name, log=self.logs / f"{name}.log")
         self.processes.append(process)
         return process
@@ -161,8 +160,11 @@ class Session:
             try:
                 self.template.process.wait_ready(STARTUP_S)
             except (TimeoutError, RuntimeError) as error:
-                _warn(f"{error}; starting the agents by exec")
-                self.template = None
+                self._without_template(error)
+
+    def _without_template(self, error: Exception) -> None:
+        print(f"vantage: warning: {error}; starting the agents by exec", file=sys.stderr, flush=True)
+        self.template = None
 
     def start_bus(self) -> str:
         endpoint = free_endpoint(scheme="tls" if self.options.secure else "tcp")
@@ -297,10 +299,6 @@ class Session:
         stop_all([p for p in reversed(self.processes) if p not in self.agents.values()], timeout_s)
         for relay in self.relays.values():
             relay.close()
-
-
-def _warn(text: str) -> None:
-    print(f"vantage: warning: {text}", file=sys.stderr, flush=True)
 
 
 def output_logs(out: str) -> Path:
