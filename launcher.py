@@ -7,14 +7,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
 from pathlib import Path
 
-EXIT_OK, EXIT_INPUT, EXIT_UNCONVERGED, EXIT_INFRA = 0, 2, 3, 4
-EXIT_BROKEN_PIPE = 128 + 13
-"""Its stdout's reader went away: what a shell reports for a tool SIGPIPE ends."""
+from protocol.exits import (EXIT_BROKEN_PIPE, EXIT_INFRA, EXIT_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED,
+                            EXIT_UNCONVERGED)
 
 
 def version() -> str:
@@ -31,27 +31,6 @@ def version() -> str:
             return tomllib.load(stream)["project"]["version"]
 
 
-class ProgressLine:
-    """One self-overwriting status line on stderr for long work (plain lines when not a tty)."""
-
-    def __init__(self, label: str, stream=None):
-        # sys.stderr as it is now, not as it was at import (a test's captured stream, closed since)
-        self.label, self.stream, self.started = label, stream or sys.stderr, time.monotonic()
-        self._last = 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.monotonic()
-        if done < total and now - self._last < 0.2:
-            return
-        self._last = now
-        text = f"{self.label}: {done}/{total} ({100.0 * done / max(total, 1):.0f}%) {now - self.started:.1f}s"
-        if self.stream.isatty():
-            self.stream.write("\r" + text + ("\n" if done >= total else ""))
-        elif done >= total:
-            self.stream.write(text + "\n")
-        self.stream.flush()
-
-
 def _problem(scenario_path: str, agents: int | None = None):
     from scene.problem import build_problem
     from scene.scenario import load_scenario
@@ -60,7 +39,16 @@ def _problem(scenario_path: str, agents: int | None = None):
     return build_problem(scenario)
 
 
+def _compute_tables(problem) -> None:
+    """Every camera entry's feature table, with progress on a terminal."""
+    from launch.status_line import ProgressLine
+
+    for entry in problem.models:
+        problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+
+
 def cmd_features(args: argparse.Namespace) -> int:
+    from launch.status_line import ProgressLine
     from scene.output import check_output_file, write_feature_table
 
     check_output_file(args.out, "--out")
@@ -116,6 +104,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from launch.status_line import ProgressLine
     from launch.sweep import METHODS, parse_counts, sweep
     from scene.errors import InputError
 
@@ -123,8 +112,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise InputError("--methods", "(value)", f"unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
-    if args.goal is not None and not 0.0 < args.goal <= 1.0:
-        raise InputError("--goal", "(value)", f"{args.goal} is not a share in (0, 1]")
     counts = parse_counts(args.agents)
     result = sweep(args.scenario, counts, methods, args.goal, args.out, args.time_limit, ProgressLine("sweep"))
     for method in methods:
@@ -136,6 +123,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(f"{method}: no count up to {counts[-1]} reaches {args.goal:.0%} (best {best:.1%})")
         else:
             print(f"{method}: {result['fewest'][method]} cameras reach {args.goal:.0%}")
+    failed = [r["agents"] for r in result["rows"] if r["method"] == "agents" and r.get("note", "").startswith("the run failed")]
+    if failed:
+        print(f"agents: {len(failed)} of {len(counts)} runs failed before writing a result (cameras "
+              f"{', '.join(map(str, failed))}); each row's note in sweep.json says why")
     print(f"wrote {Path(args.out) / 'sweep.json'} and {Path(args.out) / 'sweep.png'}")
     return EXIT_OK
 
@@ -148,8 +139,7 @@ def cmd_greedy(args: argparse.Namespace) -> int:
     if args.out:
         check_output_file(args.out, "--out")
     problem = _problem(args.scenario, args.agents)
-    for entry in problem.models:
-        problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+    _compute_tables(problem)
     report = evaluate(problem, greedy_placement(problem)) | {"method": "sequential-greedy"}
     if args.out:
         write_json(args.out, report)
@@ -157,6 +147,8 @@ def cmd_greedy(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+SERVICES = ("bus", "scene-server", "agent", "agent-template")
+"""Commands whose processes a run starts: their log lines carry time, level and module."""
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Zenoh's usual port, for a router a user starts by hand; runs and tests always pick a free port."""
 
@@ -287,20 +279,21 @@ def cmd_casebase(args: argparse.Namespace) -> int:
     def when(stamp):
         return "-" if stamp is None else datetime.datetime.fromtimestamp(stamp).strftime("%Y-%m-%d %H:%M")
 
-    print(f"{'case base':<14} {'case':>4} {'stored':<16} {'targets':<28} {'objects':>7} {'coverage':>8} "
-          f"{'messages':>8} {'last recalled':<16} {'saved':>5}")
+    rows = []  # every file read before anything is printed: a bad one is one line, not half a table
     for path in files:
-        base = CaseBase(path)
+        base = CaseBase(path, writable=False)
         try:
-            for case in base.cases():
-                signature = case.signature
-                targets = ",".join(signature.targets) or "(not recorded)"
-                coverage = "-" if case.coverage is None else f"{case.coverage:.1%}"
-                print(f"{path.stem:<14} {case.case_id:>4} {when(case.created):<16} {targets[:28]:<28} "
-                      f"{len(signature.names):>7} {coverage:>8} {'-' if case.messages is None else case.messages:>8} "
-                      f"{when(case.recalled):<16} {'-' if case.saved is None else case.saved:>5}")
+            rows += [(path.stem, case) for case in base.cases()]
         finally:
             base.close()
+    print(f"{'case base':<14} {'case':>4} {'stored':<16} {'targets':<28} {'objects':>7} {'coverage':>8} "
+          f"{'messages':>8} {'last recalled':<16} {'saved':>5}")
+    for stem, case in rows:
+        targets = ",".join(case.signature.targets) or "(not recorded)"
+        coverage = "-" if case.coverage is None else f"{case.coverage:.1%}"
+        print(f"{stem:<14} {case.case_id:>4} {when(case.created):<16} {targets[:28]:<28} "
+              f"{len(case.signature.names):>7} {coverage:>8} {'-' if case.messages is None else case.messages:>8} "
+              f"{when(case.recalled):<16} {'-' if case.saved is None else case.saved:>5}")
     return EXIT_OK
 
 
@@ -391,8 +384,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
 
     problem = _problem(args.scenario, args.agents)
     starts = [actions_in_file(problem, path) for path in args.start or ()]  # bad input before the long work
-    for entry in problem.models:
-        problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+    _compute_tables(problem)
     if args.objective == "thesis":
         solution = solve_thesis(problem)
         placements, extra = solution.placements, {"objective": "thesis", "global_utility_optimum": solution.value,
@@ -430,8 +422,49 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad arguments are one line and exit 2, as every other bad input (argparse prints its usage first)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_INPUT, f"vantage: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return value
+
+
+def _seconds(text: str) -> float:
+    """A time limit or timeout: a positive, finite number of seconds."""
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of seconds")
+    return value
+
+
+def _gap(text: str) -> float:
+    """A relative gap: a share in [0, 1)."""
+    value = _number(text)
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a share in [0, 1)")
+    return value
+
+
+def _goal(text: str) -> float:
+    """A coverage goal: a share in (0, 1]."""
+    value = _number(text)
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a share in (0, 1]")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="vantage", description="Plan where cameras go to inspect target objects.")
+    parser = _Parser(prog="vantage", description="Plan where cameras go to inspect target objects.")
     parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                      description="in the order a user meets them: a run, what to do with its "
@@ -441,7 +474,17 @@ def build_parser() -> argparse.ArgumentParser:
     _result_commands(commands)
     _planner_commands(commands)
     _service_commands(commands)
+    _log_level(parser, None)
+    for command in commands.choices.values():  # before or after the command's name, as a user types it
+        _log_level(command, argparse.SUPPRESS)
     return parser
+
+
+def _log_level(parser: argparse.ArgumentParser, default) -> None:
+    from protocol.logs import LEVELS, LOG_ENV
+
+    parser.add_argument("--log-level", choices=LEVELS, default=default,
+                        help=f"how much every process of the command logs on stderr (default: ${LOG_ENV}, else info)")
 
 
 def _run_command(commands) -> None:
@@ -521,8 +564,8 @@ def _planner_commands(commands) -> None:
     sweep.add_argument("scenario")
     sweep.add_argument("--agents", default="1..4", help="counts of the first camera entry: A..B or A,B,C (default 1..4)")
     sweep.add_argument("--methods", default="agents,greedy,optimum", help="comma list of agents, greedy, optimum")
-    sweep.add_argument("--goal", type=float, help="coverage share to reach, e.g. 0.9")
-    sweep.add_argument("--time-limit", type=float, default=120.0, help="HiGHS time limit per optimum, seconds")
+    sweep.add_argument("--goal", type=_goal, help="coverage share to reach, e.g. 0.9")
+    sweep.add_argument("--time-limit", type=_seconds, default=120.0, help="HiGHS time limit per optimum, seconds")
     sweep.add_argument("--out", default="out/sweep", help="folder for sweep.json, sweep.png and each row's result")
     _cache_flag(sweep)
     sweep.set_defaults(handler=cmd_sweep)
@@ -531,8 +574,8 @@ def _planner_commands(commands) -> None:
     optimum.add_argument("scenario")
     optimum.add_argument("--agents", type=int, help="override the count of the first camera entry")
     optimum.add_argument("--objective", choices=("coverage", "thesis"), default="coverage")
-    optimum.add_argument("--time-limit", type=float, default=60.0, help="time limit of the whole solve, seconds")
-    optimum.add_argument("--gap", type=float, default=0.0,
+    optimum.add_argument("--time-limit", type=_seconds, default=60.0, help="time limit of the whole solve, seconds")
+    optimum.add_argument("--gap", type=_gap, default=0.0,
                          help="stop once the arrangement is proven within this share of the optimum (default 0: prove it)")
     optimum.add_argument("--start", action="append", metavar="RESULT",
                          help="also start from this result's arrangement (e.g. a run's result.json); repeatable")
@@ -559,14 +602,14 @@ def _service_commands(commands) -> None:
 
     bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
     bus.add_argument("--listen", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT}, tls/ with --secure)")
-    bus.add_argument("--lease-s", type=float, default=2.0, help="Zenoh link lease, seconds")
+    bus.add_argument("--lease-s", type=_seconds, default=2.0, help="Zenoh link lease, seconds")
     _transport(bus)
     bus.set_defaults(handler=cmd_bus)
 
     registry = commands.add_parser("registry", help="list the live agents known to a router")
     _bus_client(registry, session=False)
     registry.add_argument("--session", default="*", help="only this session (default: all)")
-    registry.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers")
+    registry.add_argument("--timeout", type=_seconds, default=2.0, help="seconds to wait for answers")
     registry.add_argument("--json", action="store_true", help="print the records as JSON")
     registry.set_defaults(handler=cmd_registry)
 
@@ -596,30 +639,47 @@ def main(argv: list[str] | None = None) -> int:
     from launch.process import die_with_launcher
 
     die_with_launcher()
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as stop:  # --help, --version, or a refusal already said in one line
+        return stop.code if isinstance(stop.code, int) else EXIT_INPUT
+    from planning.errors import NoArrangement
+    from protocol import logs
     from protocol.transport import ServiceError, exit_on_sigterm
     from scene.errors import InputError
 
+    if args.log_level is not None:
+        os.environ[logs.LOG_ENV] = args.log_level  # the children of a run inherit it
+    logs.setup(args.log_level, service=args.command in SERVICES)
+    if args.command in SERVICES and args.command != "agent-template":  # the template opens no Zenoh session
+        logs.route_zenoh_logs(args.log_level)
     if getattr(args, "no_cache", False):
         os.environ["VANTAGE_NO_CACHE"] = "1"  # the children of a run inherit it
     if args.command in ("run", "bench", "sweep"):
-        exit_on_sigterm(128 + 15)  # SIGTERM unwinds through the finally blocks that stop every child
+        exit_on_sigterm(EXIT_TERMINATED)  # SIGTERM unwinds through the finally blocks that stop every child
     try:
         return args.handler(args)
     except InputError as error:
         print(f"vantage: error: {error.line()}", file=sys.stderr)
         return EXIT_INPUT
+    except NoArrangement as error:
+        print(f"vantage: error: {args.scenario}: cameras: {error}", file=sys.stderr)
+        return EXIT_INPUT
     except ServiceError as error:
         print(f"vantage: error: {error}", file=sys.stderr)
         return EXIT_INFRA
-    except KeyboardInterrupt:
-        print("vantage: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:
         # whoever read stdout has gone (`vantage trace ... | head`, a launcher killed mid-run): nothing more
         # can be told, and the interpreter's own flush at exit must not fail again
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_BROKEN_PIPE
+    except OSError as error:  # a disk that fills, a folder that goes away while the command writes
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"vantage: error: {where}{error.strerror or error}", file=sys.stderr)
+        return EXIT_INFRA
+    except KeyboardInterrupt:
+        print("vantage: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -12,10 +12,10 @@ stays quiet for long, by its own pace, is PINGed (agents/liveness.py).
 """
 from __future__ import annotations
 
+import logging
 import os
 import queue
 import signal
-import sys
 import threading
 import time
 from collections import deque
@@ -24,17 +24,19 @@ import numpy as np
 
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
+from protocol.exits import EXIT_INFRA
 from protocol.faults import LinkFaults
 from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for, open_session
 from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
+
+log = logging.getLogger(__name__)
 
 TICK_S = 0.1
 """The longest wait for a message before the timers are looked at (a message ends the wait at once). At
 0.02 s an idle agent cost 19 ms of CPU a second in wake-ups alone: 64 of them kept both cores busy."""
 LEAVE_GRACE_S = 0.2
 TERM_COPIES = 3
-EXIT_ROUTER_LOST = 4
 ROUTER_PATIENCE = 3
 """Leases without a router before an agent gives up on it (chaos: with one lease, an agent cut off for 10 s
 on a loaded machine gave up before its client had reconnected)."""
@@ -105,7 +107,7 @@ class AgentBase:
     def on_router_lost(self) -> None:
         """The router has been gone for ROUTER_PATIENCE leases, or the launcher says it is: nothing can be
         negotiated any more."""
-        self.stop(EXIT_ROUTER_LOST)
+        self.stop(EXIT_INFRA)
 
     def accepts_sender(self, sender: str) -> bool:
         """Whether a message from ``sender``, not (yet) seen as a live peer, is taken."""
@@ -176,7 +178,8 @@ class AgentBase:
         """Enter ``round_``, before anything of it is sent."""
         self.round = round_
         if round_ == self.kill_round:
-            print(f"vantage: fault: SIGKILL {self.agent_id} (itself, at round {round_})", file=sys.stderr, flush=True)
+            log.info("fault: SIGKILL %s (itself, at round %d)", self.agent_id, round_)
+            logging.shutdown()  # what is logged is written before the kill
             os.kill(os.getpid(), signal.SIGKILL)
 
     def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
@@ -258,7 +261,7 @@ class AgentBase:
                 self.on_peer_joined(event.agent_id)
             elif event.joined and event.agent_id in self.unreachable:
                 self.unreachable.discard(event.agent_id)
-                print(f"REACHABLE {event.agent_id} again", flush=True)
+                log.info("REACHABLE %s again", event.agent_id)
             elif not event.joined and event.agent_id in self.peers:
                 self.unreachable.add(event.agent_id)
         # a peer whose token is gone is dropped only once no launcher reports its process as living: one

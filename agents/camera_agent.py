@@ -23,7 +23,9 @@ round, each waits for all ACKs of its FP and sends TERM.
 from __future__ import annotations
 
 import json
+import logging
 import math
+import sqlite3
 import time
 from pathlib import Path
 from dataclasses import dataclass
@@ -35,11 +37,12 @@ from scene.signature import Signature
 from casebase.store import Case, CaseBase
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.action_history import ActionHistory
-from agents.base import EXIT_ROUTER_LOST, AgentBase
+from agents.base import AgentBase
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
 from agents.settle import settle, snap, worth_recalling
+from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, ALU, FP, FVL, NAK, RND, RNR, Envelope
 from scene.conflict import conflict
@@ -47,6 +50,8 @@ from scene.client import SceneClient
 from scene.errors import InputError
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario, load_scenario
+
+log = logging.getLogger(__name__)
 
 FAULT_STREAM = 1
 MAX_PAIR_MOVES = 2
@@ -147,15 +152,14 @@ class CameraAgent(AgentBase):
             weights = {camera.id: camera.weight for camera in self.scenario.cameras}
             worth, recalled, unaided = worth_recalling(settled, self.tables, self.spec, self.radius_of, weights)
             if not worth:
-                print(f"RECALL {self.agent_id} case rejected: worth {recalled:.4f} here, no case {unaided:.4f}",
-                      flush=True)
+                log.info("RECALL %s case rejected: worth %.4f here, no case %.4f", self.agent_id, recalled, unaided)
                 return None
             action = settled[self.agent_id]
         else:
             action = snap(self.kb, found.position, found.case.target)
             if action is None:
                 return None
-        print(f"RECALL {self.agent_id} case at {list(found.case.position)} -> {self._format(action)}", flush=True)
+        log.info("RECALL %s case at %s -> %s", self.agent_id, list(found.case.position), self._format(action))
         self.cases["recalled"] = found.case.case_id
         return action
 
@@ -187,7 +191,7 @@ class CameraAgent(AgentBase):
         # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
         # welcome), and my final position may change
         self.send(peer, self._intention(float(self._evaluate().utility[self.action])), self.round)
-        print(f"{'READMITTED' if returning else 'JOINED'} {peer} at round {self.round}", flush=True)
+        log.info("%s %s at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
         self._team_changed()
 
     def on_peer_lost(self, peer: str, reason: str) -> None:
@@ -195,7 +199,7 @@ class CameraAgent(AgentBase):
             return  # it left after its TERM: its final position stands, and it answers nothing any more
         self.lost.add(peer)
         self.model.drop(peer)
-        print(f"LOST {peer} {reason}", flush=True)
+        log.info("LOST %s %s", peer, reason)
         self._team_changed()
 
     def _team_changed(self) -> None:
@@ -230,8 +234,7 @@ class CameraAgent(AgentBase):
         """A peer welcomed me back at a round ahead of mine: the others went on without me (they lost my
         token: I was stopped, or cut off, for longer than the lease). I join them as a late joiner does,
         from their intentions at their round, instead of waiting for rounds that are gone."""
-        print(f"REJOINING at round {welcome.round} (was at round {self.round}), welcomed by {welcome.sender}",
-              flush=True)
+        log.info("REJOINING at round %d (was at round %d), welcomed by %s", welcome.round, self.round, welcome.sender)
         self.phase, self.joining, self.waiting_since = "waiting", True, time.monotonic()
         self.join_wait_s = self.lease_s  # every peer that lost my token welcomes me as it comes back
         self.welcomes = {welcome.sender: welcome}
@@ -261,16 +264,16 @@ class CameraAgent(AgentBase):
         elif self.phase == "negotiating":
             negotiation = self.scenario.spec.negotiation
             if now - self.started > negotiation.timeout_s:
-                self._finish(3, f"negotiation.timeout_s ({negotiation.timeout_s:g} s)")
+                self._finish(EXIT_UNCONVERGED, f"negotiation.timeout_s ({negotiation.timeout_s:g} s)")
             elif self.round >= negotiation.max_rounds:
-                self._finish(3, f"negotiation.max_rounds ({negotiation.max_rounds})")
+                self._finish(EXIT_UNCONVERGED, f"negotiation.max_rounds ({negotiation.max_rounds})")
             elif self._round_complete():
                 self.begin_round(self.round + 1)
                 self._play_round()
         elif self.phase == "finishing" and all(self.answers.get((p, self._position_key())) == "ACK"
                                                for p in self._live()):
             self.broadcast_term(self._position())
-            self._finish(0)
+            self._finish(EXIT_OK)
 
     def accepts_sender(self, sender: str) -> bool:
         return sender in self.expected  # a peer whose token has not reached us yet
@@ -290,7 +293,7 @@ class CameraAgent(AgentBase):
         return awaited
 
     def on_router_lost(self) -> None:
-        self._finish(EXIT_ROUTER_LOST, "the router was lost")  # the best arrangement so far, for the launcher
+        self._finish(EXIT_INFRA, "the router was lost")  # the best arrangement so far, for the launcher
 
     def on_stop(self) -> None:
         if self.action is not None:
@@ -388,7 +391,7 @@ class CameraAgent(AgentBase):
         evaluation = self._evaluate()
         start = self.initial_action if self.initial_action is not None else evaluation.best()
         if start is None:
-            self._finish(3, "no candidate action of any utility")
+            self._finish(EXIT_UNCONVERGED, "no candidate action of any utility")
             return
         self._move(start, float(evaluation.utility[start]))
 
@@ -432,8 +435,8 @@ class CameraAgent(AgentBase):
             if self.forced or gain > self.spec.phi:
                 move = best
             elif pair is not None:
-                print(f"PAIR {self.agent_id} -> {self._format(pair.action)}, then {pair.peer} "
-                      f"-> {pair.peer_action}: +{pair.gain:.3f}", flush=True)
+                log.info("PAIR %s -> %s, then %s -> %s: +%.3f", self.agent_id, self._format(pair.action), pair.peer,
+                         pair.peer_action, pair.gain)
                 move = pair.action
                 self.pair_moves += 1
         if pair is not None:
@@ -519,16 +522,11 @@ class CameraAgent(AgentBase):
             self.fp_positions[envelope.msg_id] = self._position_key()
 
     def _finish(self, code: int, stopped_by: str = "") -> None:
+        """Report FINAL, then learn the arrangement: a case base that cannot be written (locked, a full
+        disk) is a warning and a STORED line that never comes, not a lost report."""
         self.phase = "done"
         if self.action is not None:
             evaluation = self._evaluate()
-            if code == 0 and self.case_base is not None and self.signature is not None:
-                arrangement = [(self.agent_id, self._position(), self.kb.target_name(self.action))]
-                arrangement += [(name, tuple(map(float, i.position)), i.target)
-                                for name, i in self.model.intentions().items() if name not in self.lost]
-                self.cases["stored"] = self.case_base.add(Case(
-                    self.signature, self._position(), self.kb.target_name(self.action),
-                    float(evaluation.utility[self.action]), tuple(sorted(arrangement))))
             print("FINAL " + json.dumps({
                 "id": self.agent_id, "status": "final" if code == 0 else "stopped", "stopped_by": stopped_by,
                 "round": self.round,
@@ -537,8 +535,23 @@ class CameraAgent(AgentBase):
                 "expected_utility": float(evaluation.utility[self.action]), "sent": self.bus.sent,
                 "dropped": self.dropped(), "view": self._view(), "cases": self.cases,
             }), flush=True)
+            if code == 0 and self.case_base is not None and self.signature is not None:
+                self._learn(float(evaluation.utility[self.action]))
         self.stop(code)
 
+    def _learn(self, utility: float) -> None:
+        """Store the final arrangement as a case; say its id on a STORED line, for the launcher to record
+        what the run cost."""
+        arrangement = [(self.agent_id, self._position(), self.kb.target_name(self.action))]
+        arrangement += [(name, tuple(map(float, i.position)), i.target)
+                        for name, i in self.model.intentions().items() if name not in self.lost]
+        try:
+            self.cases["stored"] = self.case_base.add(Case(
+                self.signature, self._position(), self.kb.target_name(self.action), utility, tuple(sorted(arrangement))))
+        except (sqlite3.Error, OSError) as error:
+            log.warning("case base %s: the arrangement is not learned: %s", self.case_base.path, error)
+            return
+        print("STORED " + json.dumps({"id": self.agent_id, "case": self.cases["stored"]}), flush=True)
 
     def _view(self) -> dict[str, list[float] | None]:
         """Where this agent last knew each camera it negotiated with (None: dropped), for the launcher to

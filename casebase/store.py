@@ -6,15 +6,18 @@ and the agent starts with an empty case base: never a crash, never a silently wr
 from __future__ import annotations
 
 import json
+import logging
 import sqlite3
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from scene.errors import InputError
 from scene.signature import Signature
+
+log = logging.getLogger(__name__)
 
 SCHEMA_VERSION = 3
 """1: one camera's solution; 2: also the whole final arrangement; 3: also the run's coverage and
@@ -63,23 +66,57 @@ _COLUMNS = "signature, position, target, utility, arrangement, case_id, created,
 
 
 class CaseBase:
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            self._db = self._open()
-        except (sqlite3.DatabaseError, ValueError) as problem:
-            aside = self.path.with_name(f"{self.path.name}.unusable-{int(time.time())}")
-            self.path.replace(aside)
-            print(f"warning: case base {self.path}: {problem}; moved to {aside.name}, starting empty",
-                  file=sys.stderr, flush=True)
-            self._db = self._open()
+    """An agent's case base, opened for writing (``writable``) or, for listing it, read-only: a read never
+    changes the file, an unusable one is an :class:`InputError`; only a writer moves it aside."""
 
-    def _open(self) -> sqlite3.Connection:
-        db = sqlite3.connect(self.path)
+    def __init__(self, path: str | Path, writable: bool = True):
+        self.path = Path(path)
+        self._db = self._open_for_writing() if writable else self._open_read_only()
+
+    def _open_for_writing(self) -> sqlite3.Connection:
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            return self._checked(sqlite3.connect(self.path))
+        except OSError as error:
+            raise InputError(self.path.parent, "--casebase", f"cannot create the folder: {error.strerror}") from None
+        except sqlite3.OperationalError as problem:  # locked, busy, unwritable: the file may be fine
+            raise InputError(self.path, "--casebase", f"cannot open for writing: {problem}") from None
+        except (sqlite3.DatabaseError, ValueError) as problem:
+            return self._move_aside(problem)
+
+    def _move_aside(self, problem: Exception) -> sqlite3.Connection:
+        """An unusable file is kept under another name, and this agent starts with an empty case base."""
+        aside = self.path.with_name(f"{self.path.name}.unusable-{int(time.time())}")
+        try:
+            self.path.replace(aside)
+            db = self._checked(sqlite3.connect(self.path))
+        except (OSError, sqlite3.DatabaseError) as error:
+            raise InputError(self.path, "--casebase", f"{problem}, and cannot be moved aside: {error}") from None
+        log.warning("case base %s: %s; moved to %s, starting empty", self.path, problem, aside.name)
+        return db
+
+    def _open_read_only(self) -> sqlite3.Connection:
+        """The file as it is (``mode=ro``); one of an older schema is upgraded in a copy in memory."""
+        try:
+            original = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True)
+            db = original
+            try:
+                if _schema_version(original) < SCHEMA_VERSION:
+                    db = sqlite3.connect(":memory:")
+                    original.backup(db)
+            finally:
+                if db is not original:
+                    original.close()
+            return self._checked(db, create=False)
+        except (sqlite3.DatabaseError, ValueError) as problem:
+            raise InputError(self.path, "(case base)", f"not a readable Vantage case base: {problem}") from None
+
+    def _checked(self, db: sqlite3.Connection, create: bool = True) -> sqlite3.Connection:
+        """``db`` as a case base of this schema: created if empty (``create``), upgraded if older; closed
+        and raised (sqlite3.DatabaseError, ValueError) if it is none."""
         try:
             tables = {row[0] for row in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
-            if not tables:
+            if not tables and create:
                 db.executescript(
                     "CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);"
                     "CREATE TABLE cases (case_id INTEGER PRIMARY KEY, signature TEXT NOT NULL, position TEXT NOT NULL,"
@@ -92,14 +129,14 @@ class CaseBase:
             meta = dict(db.execute("SELECT key, value FROM meta")) if "meta" in tables else {}
             if meta.get("kind") != KIND or "cases" not in tables:
                 raise ValueError("not a Vantage case base")
-            if int(meta.get("schema_version", "0")) > SCHEMA_VERSION:
-                raise ValueError(f"schema version {meta['schema_version']} is newer than {SCHEMA_VERSION}")
-            version = meta.get("schema_version", "0")
-            if version in UPGRADES:
-                while version in UPGRADES:
-                    db.executescript(UPGRADES[version])
-                    version = str(int(version) + 1)
-                db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (version,))
+            version = _schema_version(db)
+            if version > SCHEMA_VERSION:
+                raise ValueError(f"schema version {version} is newer than {SCHEMA_VERSION}")
+            if version < SCHEMA_VERSION:
+                while str(version) in UPGRADES:
+                    db.executescript(UPGRADES[str(version)])
+                    version += 1
+                db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'", (str(version),))
                 db.commit()
             list(db.execute(f"SELECT {_COLUMNS} FROM cases LIMIT 1"))
             return db
@@ -138,11 +175,23 @@ class CaseBase:
                 cases.append(Case(Signature.from_json(json.loads(signature)), tuple(json.loads(position)), target, utility,
                                   members, case_id, created, coverage, messages, recalled, saved))
             except (ValueError, KeyError, TypeError):
-                print(f"warning: case base {self.path}: skipping an unreadable case", file=sys.stderr, flush=True)
+                log.warning("case base %s: skipping an unreadable case", self.path)
         return cases
 
     def close(self) -> None:
         self._db.close()
+
+
+def _schema_version(db: sqlite3.Connection) -> int:
+    """The file's schema version (0 where it says none; raises sqlite3.DatabaseError for no meta table)."""
+    try:
+        row = db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+    except sqlite3.OperationalError:
+        return 0  # no meta table: _checked says what is wrong
+    try:
+        return int(row[0]) if row else 0
+    except ValueError:
+        raise ValueError(f"schema version {row[0]!r} is not a number") from None
 
 
 def record_run(folder: str | Path, finals: dict[str, dict | None], coverage: float, messages: int) -> None:
@@ -163,5 +212,5 @@ def record_run(folder: str | Path, finals: dict[str, dict | None], coverage: flo
                     base.record_recall(int(cases["recalled"]), messages)
             finally:
                 base.close()
-        except (sqlite3.Error, OSError, ValueError, TypeError) as problem:
-            print(f"warning: case base {path}: not updated: {problem}", file=sys.stderr, flush=True)
+        except (sqlite3.Error, OSError, ValueError, TypeError, InputError) as problem:
+            log.warning("case base %s: not updated: %s", path, problem)

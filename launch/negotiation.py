@@ -4,6 +4,7 @@
 Bad input is found before anything starts (exit 2)."""
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from pathlib import Path
@@ -12,7 +13,9 @@ import numpy as np
 
 from casebase.store import record_run
 from launch.recorder import write_trace
-from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
+from launch.session import InfrastructureError, RunOptions, Session
+from launch.status_line import StatusLine
+from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol.trace import counts, liveness_messages
 from planning.bound import certify
 from scene.evaluation import Placement, evaluate
@@ -21,6 +24,8 @@ from scene.output import write_json
 from scene.problem import build_problem
 from scene.resources import check_session
 from viewer.recording import LiveView, save_recording, warn
+
+log = logging.getLogger(__name__)
 
 
 class Progress(StatusLine):
@@ -56,7 +61,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         live_view = LiveView(problem, launch.session_id) if options.rerun == "spawn" else None
         finals, messages, joiners = launch.run_session(Progress(problem), live_view)
     except InfrastructureError as error:
-        print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
+        log.error("infrastructure failure: %s", error)
         return EXIT_INFRA
     finally:
         launch.stop()

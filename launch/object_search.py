@@ -2,13 +2,15 @@
 target) and one search agent process per camera; writes ``result.json`` and ``trace.jsonl``."""
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from pathlib import Path
 
 import numpy as np
 
-from launch.session import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED, InfrastructureError, RunOptions, Session, StatusLine
+from launch.session import InfrastructureError, RunOptions, Session
+from launch.status_line import StatusLine
+from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from launch.recorder import write_trace
 from protocol.trace import counts
 from scene.output import write_json
@@ -16,6 +18,8 @@ from scene.resources import check_agents
 from search.belief import CubeGrid
 from search.team import DetectionCurve, LookRecord, SearchOutcome, outcome_of
 from viewer.recording import save_search_recording, spawn_search_recording, warn
+
+log = logging.getLogger(__name__)
 
 
 class SearchProgress(StatusLine):
@@ -81,7 +85,7 @@ def run_search(scenario_path: str, scenario, options: RunOptions) -> int:
     try:
         finals, messages, _ = launch.run_session(SearchProgress(scenario))
     except InfrastructureError as error:
-        print(f"vantage: infrastructure failure: {error}", file=sys.stderr)
+        log.error("infrastructure failure: %s", error)
         return EXIT_INFRA
     finally:
         launch.stop()

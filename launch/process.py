@@ -61,18 +61,27 @@ def vantage_command(*args: str) -> list[str]:
 
 
 class ChildProcess:
-    """A process in its own session; its stdout lines are queued as they arrive (and kept in ``log``).
+    """A process in its own session; its stdout lines are queued as they arrive. With ``log``, that file
+    gets both its stdout lines and (unless ``stderr`` says otherwise) its stderr, where its log goes.
     Exec'd, or forked from ``template`` (a :class:`launch.template.AgentTemplate`)."""
 
     def __init__(self, command: list[str], name: str, stderr=None, env: dict | None = None, log: Path | None = None,
                  template=None, pass_fds: tuple[int, ...] = ()):
         self.name, self.log = name, log
+        self._sink = _open_log(log)
+        if stderr is None:
+            stderr = self._sink
         env = {**os.environ, **ONE_THREAD, LAUNCHER_PID: str(os.getpid()), **(env or {})}
-        if template is not None:
-            self.popen = template.spawn(command, env, stderr)
-        else:
-            self.popen = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL,
-                                          text=True, start_new_session=True, env=env, pass_fds=pass_fds)
+        try:
+            if template is not None:
+                self.popen = template.spawn(command, env, stderr)
+            else:
+                self.popen = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL,
+                                              text=True, start_new_session=True, env=env, pass_fds=pass_fds)
+        except BaseException:
+            if self._sink is not None:
+                self._sink.close()
+            raise
         self.lines: queue.Queue[str | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -82,17 +91,21 @@ class ChildProcess:
         return self.popen.pid
 
     def _read(self) -> None:
-        try:
-            sink = open(self.log, "w", encoding="utf-8", buffering=1) if self.log is not None else None
-        except OSError:
-            sink = None  # a log that cannot be written must not stop the run
         for line in self.popen.stdout:
             self.lines.put(line.rstrip("\n"))
-            if sink is not None:
-                sink.write(line)
-        if sink is not None:
-            sink.close()
+            if self._sink is not None:
+                self._sink.write(line)
+        if self._sink is not None:
+            self._sink.close()
         self.lines.put(None)
+
+    def last_log_line(self) -> str:
+        """The last line of this process's log ("" if none), to say why it failed."""
+        try:
+            lines = self.log.read_text(errors="replace").strip().splitlines() if self.log else []
+        except OSError:
+            return ""
+        return lines[-1] if lines else ""
 
     def wait_for(self, prefix: str, timeout_s: float) -> str:
         """The first stdout line starting with ``prefix``; raises TimeoutError or RuntimeError."""
@@ -106,7 +119,9 @@ class ChildProcess:
             except queue.Empty:
                 continue
             if line is None:
-                raise RuntimeError(f"{self.name} exited (code {self.popen.wait()}) before printing {prefix!r}")
+                code = self.popen.wait()
+                said = f"; its log ({self.log}) ends: {self.last_log_line()}" if self.last_log_line() else ""
+                raise RuntimeError(f"{self.name} exited (code {code}) before printing {prefix!r}{said}")
             if line.startswith(prefix):
                 return line
 
@@ -122,6 +137,19 @@ class ChildProcess:
     def stop(self, timeout_s: float = 5.0) -> int | None:
         """SIGTERM the process group, then SIGKILL what is left after ``timeout_s``."""
         return stop_all([self], timeout_s)[0]
+
+
+def _open_log(path: Path | None):
+    """``path`` emptied and opened for appending, line by line (the child's stderr writes to it too, at
+    its end, so neither overwrites the other); None if there is no path or it cannot be written: a log
+    must not stop the run."""
+    if path is None:
+        return None
+    try:
+        path.write_text("")
+        return open(path, "a", encoding="utf-8", buffering=1)
+    except OSError:
+        return None
 
 
 def stop_all(processes: list[ChildProcess], timeout_s: float = 5.0) -> list[int | None]:

@@ -4,13 +4,15 @@ after some seconds, and a restart of the scene server at a round. Message faults
 are the agents' own (:mod:`protocol.faults`, agents/camera_agent.py)."""
 from __future__ import annotations
 
+import logging
 import signal
-import sys
 import time
 from collections.abc import Callable
 
 from launch.process import ChildProcess
 from launch.relay import Relay
+
+log = logging.getLogger(__name__)
 
 
 class ProcessFaults:
@@ -42,18 +44,18 @@ class ProcessFaults:
             elif fault.kind == "pause":
                 self._pause(fault.agent, fault.seconds)
             elif fault.kind == "partition":
-                print(f"vantage: fault: link of {fault.agent} cut for {fault.seconds:g} s", file=sys.stderr, flush=True)
+                log.info("fault: link of %s cut for %g s", fault.agent, fault.seconds)
                 self.relays[fault.agent].cut()
                 self.cut[fault.agent] = time.monotonic() + fault.seconds
             else:
-                print("vantage: fault: restarting the scene server", file=sys.stderr, flush=True)
+                log.info("fault: restarting the scene server")
                 self.restart_server()
 
     def _kill(self, agent_id: str) -> None:
         process = self.agents.get(agent_id)
         if process is None or process.popen.poll() is not None:
             return
-        print(f"vantage: fault: SIGKILL {agent_id} (pid {process.pid})", file=sys.stderr, flush=True)
+        log.info("fault: SIGKILL %s (pid %d)", agent_id, process.pid)
         process.signal(signal.SIGKILL)
         self.killed.append(agent_id)
 
@@ -62,7 +64,7 @@ class ProcessFaults:
         process = self.agents.get(agent_id)
         if process is None or process.popen.poll() is not None:
             return
-        print(f"vantage: fault: SIGSTOP {agent_id} (pid {process.pid}) for {seconds:g} s", file=sys.stderr, flush=True)
+        log.info("fault: SIGSTOP %s (pid %d) for %g s", agent_id, process.pid, seconds)
         process.signal(signal.SIGSTOP)
         self.paused[agent_id] = time.monotonic() + seconds
 
@@ -70,13 +72,13 @@ class ProcessFaults:
         for agent_id, until in list(self.cut.items()):
             if everyone or now >= until:
                 del self.cut[agent_id]
-                print(f"vantage: fault: link of {agent_id} back", file=sys.stderr, flush=True)
+                log.info("fault: link of %s back", agent_id)
                 self.relays[agent_id].restore()
         for agent_id, until in list(self.paused.items()):
             if everyone or now >= until:
                 del self.paused[agent_id]
                 if self.agents[agent_id].popen.poll() is None:
-                    print(f"vantage: fault: SIGCONT {agent_id}", file=sys.stderr, flush=True)
+                    log.info("fault: SIGCONT %s", agent_id)
                     self.agents[agent_id].signal(signal.SIGCONT)
 
     def close(self) -> None:

@@ -3,9 +3,9 @@ stopped here whatever happens (exit 4 if one of them fails to come up), and what
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
-import sys
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -23,7 +23,8 @@ from protocol import keys
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, free_endpoint, lease_for, open_session
 from scene.errors import InputError
 
-EXIT_OK, EXIT_UNCONVERGED, EXIT_INFRA = 0, 3, 4
+log = logging.getLogger(__name__)
+
 STARTUP_S = 300.0
 
 
@@ -88,28 +89,6 @@ class RunOptions:
         return {"scenario_file": str(Path(scenario_path).resolve()), "agents_override": self.agents}
 
 
-class StatusLine:
-    """One line rewritten in place on a terminal (only the final one elsewhere), at most every ``every_s``."""
-
-    def __init__(self, stream=None, every_s: float = 0.25):
-        # sys.stderr as it is now, not as it was at import (a test's captured stream, closed since)
-        self.stream, self.every_s, self._last = stream or sys.stderr, every_s, 0.0
-
-    def due(self, final: bool) -> bool:
-        now = time.monotonic()
-        if not final and now - self._last < self.every_s:
-            return False
-        self._last = now
-        return True
-
-    def show(self, text: str, final: bool) -> None:
-        if self.stream.isatty():
-            self.stream.write("\r" + text + ("\n" if final else ""))
-        elif final:
-            self.stream.write(text + "\n")
-        self.stream.flush()
-
-
 class Session:
     """The processes of one run (all stopped at the end, whatever happens) and what the run learned."""
 
@@ -163,7 +142,7 @@ class Session:
                 self._without_template(error)
 
     def _without_template(self, error: Exception) -> None:
-        print(f"vantage: warning: {error}; starting the agents by exec", file=sys.stderr, flush=True)
+        log.warning("%s; starting the agents by exec", error)
         self.template = None
 
     def start_bus(self) -> str:
@@ -247,8 +226,7 @@ class Session:
             faults.fire(max((m["round"] for m in messages), default=0), time.monotonic() - self.started)
             if not self.router_lost and router.lost(time.monotonic()):
                 self.router_lost = True
-                print(f"vantage: error: lost the router at {self.connect}; writing the best arrangement so far",
-                      file=sys.stderr, flush=True)
+                log.error("lost the router at %s; writing the best arrangement so far", self.connect)
                 for process in live:  # they would wait out a lease first: a link may only be down a while
                     process.signal(ROUTER_GONE)
                 # the agents noticed too, as long ago (the same timeout, checked as often), and report what
@@ -319,10 +297,18 @@ def _ready(process: ChildProcess, timeout_s: float) -> None:
 
 
 def _final_line(process: ChildProcess, timeout_s: float) -> dict | None:
+    """The agent's FINAL report, with the id of the case it then stored (its STORED line, which it
+    prints after FINAL if its case base could be written)."""
     try:
-        return json.loads(process.wait_for("FINAL ", timeout_s)[len("FINAL "):])
+        final = json.loads(process.wait_for("FINAL ", timeout_s)[len("FINAL "):])
     except (TimeoutError, RuntimeError, ValueError):
         return None
+    if isinstance(final, dict) and isinstance(final.get("cases"), dict):
+        try:
+            final["cases"]["stored"] = json.loads(process.wait_for("STORED ", timeout_s)[len("STORED "):])["case"]
+        except (TimeoutError, RuntimeError, ValueError, KeyError, TypeError):
+            pass  # nothing stored: the run's result stands without it
+    return final
 
 
 def _await_trace(recorder: TraceRecorder, finals: dict, timeout_s: float = 3.0) -> None:

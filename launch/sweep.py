@@ -16,7 +16,9 @@ from pathlib import Path
 
 from launch.run import run
 from planning.bound import certify
-from planning.instance import actions_in_file, greedy_actions, instance_of, placements_of
+from protocol.exits import EXIT_OK, EXIT_UNCONVERGED
+from planning.errors import NoArrangement
+from planning.instance import actions_in_file, complete, greedy_actions, instance_of, placements_of
 from planning.optimum import solve_coverage
 from scene.errors import InputError
 from scene.evaluation import evaluate
@@ -25,6 +27,8 @@ from scene.problem import build_problem
 from scene.scenario import load_scenario
 
 METHODS = ("agents", "greedy", "optimum")
+MAX_COUNTS = 256
+"""Camera counts one sweep takes: each is a whole run, an optimum and a greedy placement."""
 
 
 def parse_counts(text: str) -> list[int]:
@@ -32,6 +36,8 @@ def parse_counts(text: str) -> list[int]:
     try:
         if ".." in text:
             low, high = (int(part) for part in text.split("..", 1))
+            if high - low >= MAX_COUNTS:  # before the list is made: 1..1000000000 would fill the memory
+                raise InputError("--agents", "(value)", f"{text!r}: at most {MAX_COUNTS} counts a sweep")
             counts = list(range(low, high + 1))
         else:
             counts = sorted({int(part) for part in text.split(",")})
@@ -39,6 +45,8 @@ def parse_counts(text: str) -> list[int]:
         raise InputError("--agents", "(value)", f"{text!r} is not a range A..B or a list A,B,C of counts") from None
     if not counts or counts[0] < 1:
         raise InputError("--agents", "(value)", f"{text!r}: counts must be at least 1")
+    if len(counts) > MAX_COUNTS:
+        raise InputError("--agents", "(value)", f"{text!r}: at most {MAX_COUNTS} counts a sweep")
     return counts
 
 
@@ -46,7 +54,8 @@ def sweep(scenario_path: str, counts: list[int], methods: tuple[str, ...], goal:
           time_limit_s: float = 120.0, progress: Callable[[int, int], None] | None = None) -> dict:
     """Run every method at every count; returns (and writes) the content of ``sweep.json``."""
     folder = check_output_folder(out, "--out")
-    problem = build_problem(load_scenario(scenario_path, mode="coverage"))
+    # the largest count first: one that the room cannot hold is bad input, before any run
+    problem = build_problem(load_scenario(scenario_path, agents=counts[-1], mode="coverage"))
     for entry in problem.models:  # once for the whole sweep: the runs' scene servers read the cache
         problem.features(entry)
     rows, done, total = [], 0, len(counts) * len(methods)
@@ -72,21 +81,25 @@ def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_li
         # each count's agents start from an empty case base of their own: a sweep is one scenario, not a course
         code = run(scenario_path, agents=n, mode="coverage", out=str(result_path.parent),
                    casebase=str(result_path.parent / "casebase"))
+        row["exit"] = code
+        if code not in (EXIT_OK, EXIT_UNCONVERGED) or not result_path.is_file():  # it wrote no result to read
+            return row | {"coverage": None, "converged": False, "time_s": round(time.monotonic() - started, 3),
+                          "note": f"the run failed (exit {code}); its logs are in {result_path.parent / 'logs'}"}
         result = json.loads(result_path.read_text())
-        row |= {"converged": result["converged"], "exit": code, "bound": result.get("bound")}
+        row |= {"converged": result["converged"], "bound": result.get("bound")}
     else:
         instance = instance_of(problem)  # once for the method and its certificate
-        if method == "greedy":
-            placements = placements_of(problem, greedy_actions(instance))
-        else:
-            agents = folder / f"agents-{n}" / "result.json"  # the agents' arrangement, when they ran first
-            try:
+        try:
+            if method == "greedy":
+                placements = placements_of(problem, complete(instance, greedy_actions(instance), "greedy"))
+            else:
+                agents = folder / f"agents-{n}" / "result.json"  # the agents' arrangement, when they ran first
                 starts = [actions_in_file(problem, agents, "agents")] if agents.exists() else []
                 solution = solve_coverage(instance, time_limit_s, starts=starts)
-            except RuntimeError as error:  # no arrangement of N cameras at all (too many for the room)
-                return row | {"coverage": None, "note": str(error), "time_s": round(time.monotonic() - started, 3)}
-            placements = placements_of(problem, solution.actions)
-            row |= {"optimal": solution.optimal, "mip_gap": solution.gap, "optimum_bound": solution.bound}
+                placements = placements_of(problem, solution.actions)
+                row |= {"optimal": solution.optimal, "mip_gap": solution.gap, "optimum_bound": solution.bound}
+        except NoArrangement as error:  # too many cameras for the room: a row without coverage, not an error
+            return row | {"coverage": None, "note": str(error), "time_s": round(time.monotonic() - started, 3)}
         result = evaluate(problem, placements) | {"method": method}
         result |= certify(problem, placements, result["coverage"]["all"], instance)
         result_path.parent.mkdir(parents=True, exist_ok=True)

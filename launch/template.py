@@ -17,6 +17,7 @@ to a process that did not start it through multiprocessing.
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 import queue
 import select
@@ -33,6 +34,8 @@ from typing import Callable, Literal
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from launch.process import LAUNCHER_PID, ChildProcess, die_with_launcher, vantage_command
+
+log = logging.getLogger(__name__)
 
 MAX_REQUEST = 1 << 20
 SPAWN_S = 30.0
@@ -68,13 +71,13 @@ def main(socket_fd: int, preload: list[str], entry: Callable[[list[str]], int]) 
         importlib.import_module(module)
     threads = len(os.listdir("/proc/self/task"))
     if threads > 1:  # a fork copies only the forking thread: a lock another one holds would never be released
-        print(f"vantage: error: the agent template runs {threads} threads after importing {', '.join(preload)}; "
-              "it forks only single-threaded", file=sys.stderr)
+        log.error("the agent template runs %d threads after importing %s; it forks only single-threaded",
+                  threads, ", ".join(preload))
         return 1
     try:
         os.close(os.pidfd_open(os.getpid()))
     except OSError as error:  # Linux before 5.3
-        print(f"vantage: error: the agent template needs pidfd_open: {error.strerror}", file=sys.stderr)
+        log.error("the agent template needs pidfd_open: %s", error.strerror)
         return 1
     print(f"READY agent-template {' '.join(preload)} after {sum(os.times()[:2]):.3f} s of CPU", flush=True)
     return _serve(socket.socket(fileno=socket_fd), entry)
@@ -167,7 +170,7 @@ def _retitle(command: list[str]) -> None:
 
         setproctitle(shlex.join(command))
     except (ImportError, OSError) as error:
-        print(f"vantage: warning: cannot set the process title: {error}", file=sys.stderr)
+        log.warning("cannot set the process title: %s", error)
 
 
 class AgentTemplate:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from scene.conflict import conflict_limit
-from planning.instance import greedy_actions, instance_of, placements_of
+from planning.instance import complete, greedy_actions, instance_of, placements_of
 from scene.evaluation import Placement
 from scene.problem import Problem
 
@@ -43,7 +43,9 @@ class _Chooser:
 
 
 def greedy_placement(problem: Problem) -> list[Placement]:
-    return placements_of(problem, greedy_actions(instance_of(problem)))
+    """Sequential greedy; NoArrangement if it cannot place every camera."""
+    instance = instance_of(problem)
+    return placements_of(problem, complete(instance, greedy_actions(instance), "greedy"))
 
 
 def random_placement(problem: Problem, seed: int) -> list[Placement]:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from planning.errors import NoArrangement
 from scene.conflict import conflict_limit
 from scene.errors import InputError
 from scene.evaluation import Placement
@@ -88,6 +89,15 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
             mine.append(best)
         chosen.append(sorted(mine))
     return chosen
+
+
+def complete(instance: Instance, actions: list[list[int]], method: str) -> list[list[int]]:
+    """``actions`` if they place every camera of every entry, else NoArrangement saying how many fit."""
+    placed, wanted = sum(map(len, actions)), sum(instance.count)
+    if placed < wanted:
+        raise NoArrangement(f"{method} placed {placed} of {wanted} cameras: every candidate left for the others "
+                            "conflicts with a camera placed (fewer cameras, or a smaller min_separation)")
+    return actions
 
 
 def covered_by(instance: Instance, actions: list[list[int]]) -> np.ndarray:

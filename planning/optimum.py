@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import highspy
 
+from planning.errors import NoArrangement
 from planning.instance import Instance, greedy_actions
 from planning.local_search import swap_descent
 from planning.model import Model, build_model
@@ -59,7 +60,8 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     if incumbent is None or (area < bound * (1 - max(gap, PROVEN)) and time.monotonic() < deadline):
         area, incumbent, bound, proven = _branch_and_bound(model, incumbent, area, bound, deadline)
     if incumbent is None:
-        raise RuntimeError("no placement of every camera is free of conflicts: the MILP has no solution")
+        raise NoArrangement(f"no arrangement of {sum(instance.count)} cameras is free of conflicts (proven: the MILP "
+                            "has no solution); fewer cameras, or a smaller min_separation")
     offsets = model.offsets
     actions = [[int(a - offsets[e]) for a in incumbent if offsets[e] <= a < offsets[e + 1]]
                for e in range(len(instance.count))]

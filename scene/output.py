@@ -34,10 +34,16 @@ def _special(path: Path) -> int | None:
 
 
 def _existing_parent(path: Path, option: str, kind: str) -> None:
+    """The nearest existing folder above ``path`` must be a folder this process can write in (tried with
+    a temporary file: permission bits say nothing to root, nor of a read-only or virtual file system)."""
     for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():
                 raise InputError(path, option, f"cannot hold a {kind}: {parent} is not a directory")
+            try:
+                tempfile.TemporaryFile(dir=parent).close()
+            except OSError as error:
+                raise InputError(path, option, f"cannot write in {parent}: {error.strerror}") from None
             return
 
 

@@ -14,7 +14,7 @@ from scene.feature_table import FeatureTable
 from scene.features import Progress, compute_features
 from scene.model import SceneModel, load_scene
 from scene.optics import OpticsModel
-from scene.resources import check_tables
+from scene.resources import check_room, check_tables
 from scene.scenario import Camera, Scenario
 from scene.table_cache import TableCache, table_key
 from scene.types import FloatArray
@@ -93,6 +93,8 @@ def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | Non
                 f"cameras[{camera.entry}].range_of_motion",
                 "no feasible candidate viewpoint: the box holds no voxel centre clear of the scene",
             )
+        check_room(scenario.path, camera.entry, sum(1 for c in scenario.cameras if c.entry == camera.entry),
+                   len(candidates), "feasible candidate viewpoints")
         models[camera.entry] = CameraModel(
             camera.entry, OpticsModel.from_spec(camera.optics), camera.body_radius, camera.weight, candidates
         )

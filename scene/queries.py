@@ -6,11 +6,15 @@ payload (bytes) and returning the reply (bytes); :func:`serve` declares them.
 from __future__ import annotations
 
 import json
+import logging
+import os
 
 import zenoh
 from pydantic import ValidationError
 
 from protocol import keys
+
+log = logging.getLogger(__name__)
 
 
 class RequestError(Exception):
@@ -28,8 +32,19 @@ def answer(service, name: str, payload: bytes) -> tuple[bool, bytes]:
     except ValidationError as error:
         kind, message = "bad_request", error.errors(include_url=False)[0]["msg"]
     except Exception as error:  # a geometry failure must reach the asker, not kill the server
-        kind, message = "internal", f"{type(error).__name__}: {error}"
+        log.exception("query %s failed", name)
+        kind, message = "internal", f"{type(error).__name__}: {error} (the traceback is in the server's log, {where_i_log()})"
     return False, json.dumps({"error": kind, "message": message}).encode()
+
+
+def where_i_log() -> str:
+    """This process's log, as its asker can find it: the file its stderr writes to (a run's OUT/logs/...),
+    else its terminal."""
+    try:
+        target = os.readlink("/proc/self/fd/2")
+    except OSError:
+        return "its stderr"
+    return target if target.startswith("/") and not target.startswith(("/dev/", "/proc/")) else "its stderr"
 
 
 def serve(session: zenoh.Session, session_id: str, service) -> list:

@@ -61,14 +61,24 @@ def _refuse(path, field: str, need: float, what: str) -> None:
                                       f"({source}; set {LIMIT_VARIABLE} to override)")
 
 
-def check_candidates(path, entries) -> None:
-    """Before anything is built: each camera entry's voxel grid must fit (``entries``: CameraSpec)."""
+def check_candidates(path, entries, agents: int | None = None) -> None:
+    """Before anything is built: each camera entry's voxel grid must fit (``entries``: CameraSpec), and
+    hold a viewpoint for each of its cameras (``agents`` overrides the first entry's count)."""
     for index, entry in enumerate(entries):
         if entry.range_of_motion is None or entry.voxel_size is None:
             continue
         count = math.prod(axis_counts(entry.range_of_motion.min, entry.range_of_motion.max, entry.voxel_size))
         _refuse(path, f"cameras[{index}].voxel_size", count * CANDIDATE_BYTES,
                 f"{entry.voxel_size} m gives {count:.3g} candidate viewpoints, which")
+        cameras = agents if index == 0 and agents is not None else (entry.count or 1)
+        check_room(path, index, cameras, count, "voxel centres")
+
+
+def check_room(path, entry: int, cameras: int, positions: int, what: str) -> None:
+    """Two cameras never share a position: an entry needs at least as many ``positions`` as ``cameras``."""
+    if cameras > positions:
+        raise InputError(path, f"cameras[{entry}].count", f"{cameras} cameras, but the range of motion holds only "
+                         f"{positions} {what} (one camera a position): fewer cameras, or a smaller voxel_size")
 
 
 def check_agents(scenario) -> None:

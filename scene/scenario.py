@@ -297,7 +297,7 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
         raise InputError(path, "cameras[0].count", f"--agents must be at least 1, got {agents}")
     _check_task(spec, path)
     if spec.task == "inspect":
-        check_candidates(path, spec.cameras)
+        check_candidates(path, spec.cameras, agents)
     cameras = expand_cameras(spec.cameras, agents)
     seen: set[str] = set()
     for camera in cameras:

@@ -14,6 +14,7 @@ from launch.run import run
 from casebase.matching import kabsch, recall
 from scene.signature import Signature, signature_of
 from casebase.store import SCHEMA_VERSION, Case, CaseBase
+from scene.errors import InputError
 from conftest import ROOT
 from scene.model import load_scene
 from scene.scenario import load_scenario
@@ -156,44 +157,78 @@ def newer(path):
     db.close()
 
 
-@pytest.mark.parametrize("spoil", [lambda p: p.write_bytes(b"\x00garbage" * 100), foreign, newer],
-                         ids=["corrupt", "foreign", "newer-schema"])
-def test_unusable_file_warns_and_starts_fresh(tmp_path, capsys, spoil):
+SPOILED = pytest.mark.parametrize("spoil", [lambda p: p.write_bytes(b"\x00garbage" * 100), foreign, newer],
+                                ids=["corrupt", "foreign", "newer-schema"])
+"""No SQLite file, an SQLite file that is no case base, a case base of a newer schema."""
+
+
+@SPOILED
+def test_unusable_file_warns_and_starts_fresh(tmp_path, caplog, spoil):
     path = tmp_path / "cam-1.sqlite"
     spoil(path)
     base = CaseBase(path)
     assert base.cases() == []
-    assert "warning: case base" in capsys.readouterr().err
+    assert [r.levelname for r in caplog.records if "moved to" in r.getMessage()] == ["WARNING"]
     assert list(tmp_path.glob("cam-1.sqlite.unusable-*"))
     base.close()
 
 
-def messages(out) -> tuple[int, dict]:
-    result = json.loads((out / "result.json").read_text())
-    return result["messages"]["total"], result
+@SPOILED
+def test_listing_an_unusable_file_changes_nothing(tmp_path, capsys, spoil):
+    path = tmp_path / "cam-1.sqlite"
+    spoil(path)
+    before = path.read_bytes()
+    assert launcher.main(["casebase", str(path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.strip().splitlines()) == 1 and str(path) in err
+    assert path.read_bytes() == before and sorted(tmp_path.iterdir()) == [path]
 
 
-def test_learning_shortens_a_repeat_and_a_new_camera_joins(tmp_path, shared_bus):
-    casebase = tmp_path / "cases"
-    assert run(str(LEARNING), out=str(tmp_path / "first"), casebase=str(casebase), connect=shared_bus) == 0
-    first, first_result = messages(tmp_path / "first")
-    assert sorted(p.name for p in casebase.glob("*.sqlite")) == ["cam-1.sqlite", "cam-2.sqlite", "cam-3.sqlite"]
-    assert run(str(LEARNING), out=str(tmp_path / "repeat"), casebase=str(casebase), connect=shared_bus) == 0
-    repeat, repeat_result = messages(tmp_path / "repeat")
-    assert repeat <= 0.4 * first
-    assert repeat_result["coverage"]["all"] >= first_result["coverage"]["all"] - 1e-12
-    # a fourth camera with an empty case base negotiates beside the three experienced ones
-    assert run(str(LEARNING), agents=4, out=str(tmp_path / "four"), casebase=str(casebase),
-               connect=shared_bus) == 0
-    _, four = messages(tmp_path / "four")
-    assert [a["status"] for a in four["agents"]] == ["final"] * 4
-    assert (casebase / "cam-4.sqlite").exists()
+def test_listing_an_old_schema_upgrades_a_copy_only(tmp_path, capsys):
+    path = tmp_path / "cam-1.sqlite"
+    CaseBase(path).close()
+    db = sqlite3.connect(path)
+    db.executescript("UPDATE meta SET value = '2' WHERE key = 'schema_version';"
+                     "ALTER TABLE cases DROP COLUMN saved; ALTER TABLE cases DROP COLUMN recalled;"
+                     "ALTER TABLE cases DROP COLUMN messages; ALTER TABLE cases DROP COLUMN coverage;")
+    db.execute("INSERT INTO cases (signature, position, target, utility, solution, created) VALUES (?, ?, ?, ?, ?, ?)",
+               (json.dumps(signature("learning").to_json()), "[1.0, 2.0, 3.0]", "Target1", 12.5, "{}", 0.0))
+    db.commit()
+    db.close()
+    before = path.read_bytes()
+    assert launcher.main(["casebase", str(path)]) == 0
+    (row,) = capsys.readouterr().out.splitlines()[1:]
+    assert row.split()[:2] == ["cam-1", "1"] and path.read_bytes() == before
+
+
+def test_a_case_base_in_a_folder_that_cannot_be_made_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(InputError, match="--casebase"):
+        CaseBase(blocker / "cases" / "cam-1.sqlite")
 
 
 def _negotiation(out) -> tuple[int, dict]:
     """A run's negotiation messages (liveness traffic aside: it follows the machine's load) and result."""
     result = json.loads((out / "result.json").read_text())
     return result["messages"]["total"] - result["messages"]["liveness"], result
+
+
+def test_learning_shortens_a_repeat_and_a_new_camera_joins(tmp_path, shared_bus):
+    casebase = tmp_path / "cases"
+    assert run(str(LEARNING), out=str(tmp_path / "first"), casebase=str(casebase), connect=shared_bus) == 0
+    first, first_result = _negotiation(tmp_path / "first")
+    assert sorted(p.name for p in casebase.glob("*.sqlite")) == ["cam-1.sqlite", "cam-2.sqlite", "cam-3.sqlite"]
+    assert run(str(LEARNING), out=str(tmp_path / "repeat"), casebase=str(casebase), connect=shared_bus) == 0
+    repeat, repeat_result = _negotiation(tmp_path / "repeat")
+    assert repeat <= 0.4 * first
+    assert repeat_result["coverage"]["all"] >= first_result["coverage"]["all"] - 1e-12
+    # a fourth camera with an empty case base negotiates beside the three experienced ones
+    assert run(str(LEARNING), agents=4, out=str(tmp_path / "four"), casebase=str(casebase),
+               connect=shared_bus) == 0
+    _, four = _negotiation(tmp_path / "four")
+    assert [a["status"] for a in four["agents"]] == ["final"] * 4
+    assert (casebase / "cam-4.sqlite").exists()
 
 
 def test_a_similar_scene_is_learned_from_and_the_case_base_says_what_it_saved(tmp_path, shared_bus, capsys):

@@ -9,6 +9,7 @@ import sys
 import pytest
 
 import launcher
+from protocol.exits import EXIT_BROKEN_PIPE
 from conftest import ROOT, base_scenario, CUBE_FACES, CUBE_VERTICES
 
 
@@ -19,8 +20,7 @@ def test_help_works_both_ways():
 
 
 def test_help_lists_run_first_then_planning_then_services(capsys):
-    with pytest.raises(SystemExit):
-        launcher.main(["--help"])
+    assert launcher.main(["--help"]) == 0
     listed = [line.split()[0] for line in capsys.readouterr().out.splitlines() if line.startswith("    ")
               and not line.startswith("     ")]
     assert listed[0] == "run"
@@ -32,10 +32,9 @@ def test_help_lists_run_first_then_planning_then_services(capsys):
 def test_version_is_the_project_version(capsys):
     import tomllib
 
-    with pytest.raises(SystemExit) as done:
-        launcher.main(["--version"])
+    assert launcher.main(["--version"]) == 0
     expected = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
-    assert done.value.code == 0 and capsys.readouterr().out.strip() == f"vantage {expected}"
+    assert capsys.readouterr().out.strip() == f"vantage {expected}"
 
 
 def test_features_csv_rows(cube_scenario, tmp_path, capsys):
@@ -118,5 +117,5 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path):
     reader.stdout.readline()  # `| head -1`
     reader.stdout.close()
     stderr = reader.stderr.read()
-    assert reader.wait(60) == launcher.EXIT_BROKEN_PIPE
+    assert reader.wait(60) == EXIT_BROKEN_PIPE
     assert "Traceback" not in stderr, stderr

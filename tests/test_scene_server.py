@@ -82,3 +82,33 @@ def test_errors_are_typed_replies(scene_client, name, request_body, kind):
         scene_client.ask(name, request_body)
     assert error.value.kind == kind
     assert time.monotonic() - started < 5.0  # an answer, not a timeout
+
+
+class _Failing:
+    QUERIES = ("features",)
+
+    def features(self, payload: bytes) -> bytes:
+        return np.zeros(2)[payload[0]]  # an IndexError of the server's own, for any payload
+
+
+def test_an_internal_error_is_logged_with_its_stack_and_the_reply_says_where(caplog):
+    from scene.queries import answer
+
+    ok, reply = answer(_Failing(), "features", b"\x07")
+    assert not ok
+    error = json.loads(reply)
+    assert error["error"] == "internal" and error["message"].startswith("IndexError: ")
+    assert "traceback is in the server's log" in error["message"]
+    (record,) = [r for r in caplog.records if r.name == "scene.queries"]
+    assert record.exc_info is not None and "features" in record.getMessage()
+
+
+def test_the_reply_names_the_log_file_the_server_writes(tmp_path):
+    import subprocess
+    import sys
+
+    log = tmp_path / "scene-server.log"
+    with log.open("w") as stderr:
+        done = subprocess.run([sys.executable, "-c", "from scene.queries import where_i_log; print(where_i_log())"],
+                              cwd=ROOT, stdout=subprocess.PIPE, stderr=stderr, text=True, timeout=60)
+    assert done.stdout.strip() == str(log)

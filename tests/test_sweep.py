@@ -48,5 +48,28 @@ def test_bad_sweep_options_are_one_line_and_exit_2(tmp_path, capsys):
     for options in (["--agents", "two"], ["--agents", "0..3"], ["--methods", "agents,oracle"], ["--goal", "1.5"]):
         assert launcher.main(["sweep", SCENARIO, "--out", str(tmp_path / "s"), *options]) == 2
         lines = capsys.readouterr().err.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("vantage: error: --")
+        assert len(lines) == 1 and lines[0].startswith("vantage: error: ") and options[0] in lines[0]
     assert not (tmp_path / "s").exists()
+
+
+def test_a_run_that_fails_before_writing_is_a_failed_row_not_a_crash(tmp_path, capsys, monkeypatch):
+    import launch.sweep
+
+    def failing_run(scenario, agents, **options):  # exit 4 before any result.json, as a lost router gives
+        return 4 if agents == 2 else real_run(scenario, agents=agents, **options)
+
+    real_run = launch.sweep.run
+    monkeypatch.setattr(launch.sweep, "run", failing_run)
+    out = tmp_path / "sweep"
+    assert launcher.main(["sweep", SCENARIO, "--agents", "1,2", "--methods", "agents,greedy", "--out", str(out)]) == 0
+    rows = {(r["method"], r["agents"]): r for r in json.loads((out / "sweep.json").read_text())["rows"]}
+    assert rows[("agents", 2)]["coverage"] is None and rows[("agents", 2)]["exit"] == 4
+    assert rows[("agents", 1)]["coverage"] > 0 and rows[("greedy", 2)]["coverage"] > 0
+    assert "agents: 1 of 2 runs failed before writing a result (cameras 2)" in capsys.readouterr().out
+
+
+def test_more_cameras_than_the_room_holds_is_refused_before_any_run(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    assert launcher.main(["sweep", SCENARIO, "--agents", "1,100000", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cameras[0].count: 100000 cameras" in err[0] and not out.exists()
