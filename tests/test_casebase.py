@@ -254,3 +254,40 @@ def test_a_similar_scene_is_learned_from_and_the_case_base_says_what_it_saved(tm
     assert launcher.main(["casebase", str(casebase)]) == 0
     listing = capsys.readouterr().out.splitlines()
     assert len(listing) == 1 + 3 * 2 and all("Target1,Target2,Target3" in line for line in listing[1:])
+
+
+def test_a_case_base_locked_at_the_end_costs_the_lesson_not_the_report(tmp_path, shared_bus):
+    """Every agent's case base is locked (another writer holds it) once the agents are READY: their
+    negotiation ends as it would, each reports FINAL, and what is lost is only the case they learn."""
+    import threading
+    import time
+
+    from conftest import logs_ready, slow_scenario
+
+    scenario, out, casebase = slow_scenario(tmp_path), tmp_path / "out", tmp_path / "cases"
+    agents = ["cam-1", "cam-2", "cam-3"]
+    holders: list[sqlite3.Connection] = []
+
+    def lock_when_ready():
+        if logs_ready(out / "logs", agents, time.monotonic() + 120):
+            for name in agents:
+                holder = sqlite3.connect(casebase / f"{name}.sqlite", isolation_level=None, check_same_thread=False)
+                holder.execute("BEGIN EXCLUSIVE")
+                holders.append(holder)
+
+    locker = threading.Thread(target=lock_when_ready)
+    locker.start()
+    try:
+        code = run(str(scenario), out=str(out), casebase=str(casebase), connect=shared_bus)
+    finally:
+        locker.join()
+        for holder in holders:
+            holder.close()
+    result = json.loads((out / "result.json").read_text())
+    assert len(holders) == 3 and code == 0
+    assert [a["status"] for a in result["agents"]] == ["final"] * 3
+    for name in agents:
+        assert "the arrangement is not learned" in (out / "logs" / f"{name}.log").read_text()
+        base = CaseBase(casebase / f"{name}.sqlite")
+        assert base.cases() == []
+        base.close()
