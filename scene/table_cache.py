@@ -98,22 +98,28 @@ class TableCache:
                 raise ValueError("digest mismatch")
             table = FeatureTable.from_bytes(payload)
         except (ValueError, KeyError, OSError):
-            path.unlink(missing_ok=True)  # corrupt or foreign: recomputed by the caller
+            _unlink(path)  # corrupt or foreign: recomputed by the caller
             return None
-        os.utime(path)  # recently used: kept longest
+        try:
+            os.utime(path)  # recently used: kept longest
+        except OSError:
+            pass  # another process trimmed it since: the table read is as good
         return table
 
     def put(self, key: str, table: FeatureTable) -> None:
         payload = table.to_bytes()
+        partial = None
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             handle, partial = tempfile.mkstemp(dir=self.folder, prefix=".", suffix=".partial")
             with os.fdopen(handle, "wb") as stream:
                 stream.write(hashlib.sha256(payload).digest() + payload)
             os.replace(partial, self._path(key))
+            partial = None
             self._trim()
         except OSError:
-            return
+            if partial is not None:  # a full disk: what was written of it goes
+                _unlink(Path(partial))
 
     def _trim(self) -> None:
         entries = []
@@ -127,8 +133,17 @@ class TableCache:
         for _, size, path in sorted(entries, key=lambda entry: entry[0]):
             if total <= self.limit_bytes:
                 break
-            path.unlink(missing_ok=True)
+            _unlink(path)
             total -= size
+
+
+def _unlink(path: Path) -> None:
+    """Remove ``path`` if it can be: one that another process removed first, or in a folder that no longer
+    takes changes, is left to it."""
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:
+        pass
 
 
 def _limit_from_env() -> int:

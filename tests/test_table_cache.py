@@ -84,3 +84,24 @@ def test_an_unwritable_cache_only_costs_time(tmp_path, monkeypatch):
     monkeypatch.setenv("VANTAGE_CACHE", str(blocker / "cache"))
     table = build_problem(load_scenario(SCENARIO)).features(0)
     assert table.n_candidates > 0
+
+
+def test_a_table_trimmed_by_another_process_while_read_is_still_a_hit(own_cache, monkeypatch):
+    """Between the read and the mark of recent use another process's trim removes the file."""
+    fresh = build_problem(load_scenario(SCENARIO)).features(0)
+    (path,) = own_cache.glob("*.table")
+
+    def trimmed(target, *args, **kwargs):
+        path.unlink()
+        raise FileNotFoundError(2, "No such file or directory", str(target))
+
+    monkeypatch.setattr("scene.table_cache.os.utime", trimmed)
+    cache = TableCache(own_cache)
+    assert tables_equal(cache.get(path.stem), fresh)
+
+
+def test_a_failed_write_leaves_no_partial_file(own_cache, monkeypatch):
+    table = build_problem(load_scenario(SCENARIO)).features(0)
+    monkeypatch.setattr("scene.table_cache.os.replace", lambda *a: (_ for _ in ()).throw(OSError(28, "No space left")))
+    TableCache(own_cache).put("k" * 64, table)
+    assert [p.name for p in own_cache.iterdir() if p.suffix == ".partial"] == []
