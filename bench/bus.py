@@ -22,13 +22,14 @@ sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
 
-from launch.process import ChildProcess, vantage_command  # noqa: E402
+from launch.process import ChildProcess, start_bus, vantage_command  # noqa: E402
 from launch.run import run  # noqa: E402
 from launch.secure import config_path, write_session_dir  # noqa: E402
 from protocol import keys  # noqa: E402
 from protocol.codec import Decoder, encode  # noqa: E402
 from protocol.messages import FVL, Envelope  # noqa: E402
-from protocol.transport import client_config, exit_on_sigterm, free_endpoint  # noqa: E402
+from protocol.exits import EXIT_TERMINATED  # noqa: E402
+from protocol.transport import client_config, exit_on_sigterm  # noqa: E402
 from scene.client import SceneClient  # noqa: E402
 from scene.feature_table import FeatureTable  # noqa: E402
 from scene.problem import build_problem  # noqa: E402
@@ -136,18 +137,16 @@ def bench_scene(endpoint: str, scenario: Path) -> None:
           f"(in-process subset+serialise: {local:,.0f} actions/s, ratio {remote / local:.2f})")
 
 
-def round_trips(count: int, secure: Path | None) -> tuple[dict, str]:
-    """Round trips cam-1 -> cam-2 -> cam-1 through a router of its own (a secure one with ``secure``);
-    (the figures, the router's endpoint) -- the router is stopped again."""
-    endpoint = free_endpoint(scheme="tls" if secure else "tcp")
+def round_trips(count: int, secure: Path | None) -> dict:
+    """Round trips cam-1 -> cam-2 -> cam-1 through a router of its own (a secure one with ``secure``); the
+    router is stopped again."""
     transport = ["--secure", str(secure)] if secure else []
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint, *transport), "bus")
+    bus, endpoint = start_bus(*transport, scheme="tls" if secure else "tcp")
     partner = None
     try:
-        bus.wait_ready(30)
         partner = ChildProcess([sys.executable, __file__, "--echo", endpoint, *transport], "echo")
         partner.wait_ready(30)
-        return bench_messages(endpoint, count, config_path(secure, "cam-1") if secure else None), endpoint
+        return bench_messages(endpoint, count, config_path(secure, "cam-1") if secure else None)
     finally:
         if partner is not None:
             partner.stop()
@@ -174,12 +173,11 @@ def main(count: int, scenario: Path, runs: int) -> None:
     with tempfile.TemporaryDirectory(prefix="vantage-bench-bus-") as folder:
         secure = Path(folder) / "tls"
         write_session_dir(secure, [camera.id for camera in load_scenario(scenario).cameras])
-        plain, endpoint = round_trips(count, None)
-        secured, _ = round_trips(count, secure)
+        plain = round_trips(count, None)
+        secured = round_trips(count, secure)
         print_messages(plain, secured)
-        bus = ChildProcess(vantage_command("bus", "--listen", endpoint), "bus")
+        bus, endpoint = start_bus()
         try:
-            bus.wait_ready(30)
             bench_scene(endpoint, scenario)
         finally:
             bus.stop()
@@ -187,7 +185,7 @@ def main(count: int, scenario: Path, runs: int) -> None:
 
 
 if __name__ == "__main__":
-    exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
+    exit_on_sigterm(EXIT_TERMINATED)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--messages", type=int, default=2000)
     parser.add_argument("--scenario", type=Path, default=ROOT / "scenarios" / "multi_target_3cams.yaml")

@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 
 from launch.process import LAUNCHER_PID, vantage_command  # noqa: E402
 from launch.run import run  # noqa: E402
+from protocol.exits import EXIT_TERMINATED  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 from scene.conflict import conflict  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
@@ -212,7 +213,7 @@ def _failed(row: dict) -> bool:
 
 
 if __name__ == "__main__":
-    exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
+    exit_on_sigterm(EXIT_TERMINATED)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenarios", nargs="*", default=DEFAULT_SCENARIOS)
     parser.add_argument("--runs", type=int, default=50)

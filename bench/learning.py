@@ -16,10 +16,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from launch.benchmark import learning_markdown, learning_rows  # noqa: E402
+from protocol.exits import EXIT_TERMINATED  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 
 if __name__ == "__main__":
-    exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
+    exit_on_sigterm(EXIT_TERMINATED)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mode", choices=("thesis", "coverage"), default="thesis")
     mode = parser.parse_args().mode

@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 from launch.process import ensure_bytecode  # noqa: E402
 from launch.run import run  # noqa: E402
+from protocol.exits import EXIT_TERMINATED  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 
 
@@ -173,7 +174,7 @@ def _main(scenario: Path, counts: list[int], mode: str) -> None:
 
 
 if __name__ == "__main__":
-    exit_on_sigterm(128 + 15)  # a SIGTERM unwinds through the finally blocks that stop every child
+    exit_on_sigterm(EXIT_TERMINATED)  # a SIGTERM unwinds through the finally blocks that stop every child
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("scenario", nargs="?", type=Path, default=ROOT / "scenarios" / "multi_target_3cams.yaml")
     parser.add_argument("--agents", type=int, nargs="+", default=[2, 4, 8, 16, 32, 64])

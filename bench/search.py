@@ -23,6 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from protocol.exits import EXIT_TERMINATED  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 from scene.scenario import load_scenario  # noqa: E402
 from search.belief import Belief, CubeGrid  # noqa: E402
@@ -177,7 +178,7 @@ def main(trials: int, docs: bool) -> None:
 
 
 if __name__ == "__main__":
-    exit_on_sigterm(128 + 15)
+    exit_on_sigterm(EXIT_TERMINATED)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--docs", action="store_true", help="write docs/search.md and docs/search_curves.png")

@@ -169,13 +169,10 @@ def bench_large(name: str, scenario: Path) -> None:
 
 def scene_server_ready_s(scenario: Path) -> float:
     """Seconds from spawning ``vantage scene-server --no-cache`` on a fresh router to its READY line."""
-    from launch.process import ChildProcess, vantage_command
-    from protocol.transport import free_endpoint
+    from launch.process import ChildProcess, start_bus, vantage_command
 
-    endpoint = free_endpoint()
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint), "bus")
+    bus, endpoint = start_bus()
     try:
-        bus.wait_ready(30)
         started = time.perf_counter()
         server = ChildProcess(vantage_command("scene-server", str(scenario), "--connect", endpoint, "--session",
                                               "bench", "--no-cache"), "scene-server")

@@ -152,6 +152,20 @@ def _open_log(path: Path | None):
         return None
 
 
+def start_bus(*args: str, name: str = "bus", scheme: str = "tcp", host: str = "127.0.0.1", timeout_s: float = 30.0,
+              **options) -> tuple[ChildProcess, str]:
+    """``vantage bus`` on a port the OS gives (``args``: its other options, ``options``: ChildProcess's);
+    (the process, the endpoint its READY line names). Stopped again if it never gets ready."""
+    from protocol.transport import any_port
+
+    bus = ChildProcess(vantage_command("bus", "--listen", any_port(host, scheme), *args), name, **options)
+    try:
+        return bus, bus.wait_ready(timeout_s).split()[2]
+    except BaseException:
+        bus.stop()
+        raise
+
+
 def stop_all(processes: list[ChildProcess], timeout_s: float = 5.0) -> list[int | None]:
     """SIGTERM every process group at once, then SIGKILL what is left after ``timeout_s`` in all: a run
     of 64 agents stops in one timeout, not 64."""

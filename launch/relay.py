@@ -13,8 +13,6 @@ from __future__ import annotations
 import socket
 import threading
 
-from protocol.transport import free_endpoint
-
 CHUNK = 65536
 
 
@@ -26,14 +24,13 @@ class Relay:
         scheme, address = upstream.split("/", 1)
         host, port = address.rsplit(":", 1)
         self.upstream = (host, int(port))
-        self.endpoint = free_endpoint(scheme=scheme)
+        self._listener = socket.create_server(("127.0.0.1", 0))  # its own socket: the port is the one bound
+        self.endpoint = f"{scheme}/127.0.0.1:{self._listener.getsockname()[1]}"
         self._up = threading.Event()
         self._up.set()
         self._closed = False
         self._sockets: list[socket.socket] = []
         self._lock = threading.Lock()
-        local_host, local_port = self.endpoint.split("/", 1)[1].rsplit(":", 1)
-        self._listener = socket.create_server((local_host, int(local_port)))
         threading.Thread(target=self._accept, name="relay-accept", daemon=True).start()
 
     def cut(self) -> None:

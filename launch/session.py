@@ -20,7 +20,7 @@ from launch.recorder import TraceRecorder
 from launch.relay import Relay
 from launch.template import AgentTemplate
 from protocol import keys
-from protocol.transport import ROUTER_GONE, RouterWatch, client_config, free_endpoint, lease_for, open_session
+from protocol.transport import ROUTER_GONE, RouterWatch, any_port, client_config, lease_for, open_session
 from scene.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -146,11 +146,11 @@ class Session:
         self.template = None
 
     def start_bus(self) -> str:
-        endpoint = free_endpoint(scheme="tls" if self.options.secure else "tcp")
-        bus = self._start(vantage_command("bus", "--listen", endpoint, "--lease-s",
+        """The run's router, on a port the OS gives; its endpoint."""
+        listen = any_port(scheme="tls" if self.options.secure else "tcp")
+        bus = self._start(vantage_command("bus", "--listen", listen, "--lease-s",
                                           str(lease_for(self.negotiation.liveness_timeout_s)), *self.transport), "bus")
-        _ready(bus, 30)
-        return endpoint
+        return _ready(bus, 30).split()[2]
 
     def _server_command(self, connect: str) -> list[str]:
         return vantage_command("scene-server", self.scenario_path, "--connect", connect, "--session", self.session_id,
@@ -289,9 +289,10 @@ def output_logs(out: str) -> Path:
     return logs
 
 
-def _ready(process: ChildProcess, timeout_s: float) -> None:
+def _ready(process: ChildProcess, timeout_s: float) -> str:
+    """Its READY line; InfrastructureError if it exits first or takes longer than ``timeout_s``."""
     try:
-        process.wait_ready(timeout_s)
+        return process.wait_ready(timeout_s)
     except (TimeoutError, RuntimeError) as error:
         raise InfrastructureError(str(error)) from None
 

@@ -27,6 +27,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 import traceback
 from pathlib import Path
 from typing import Callable, Literal
@@ -46,6 +47,9 @@ class SpawnRequest(BaseModel):
     """Launcher -> template: fork this ``vantage`` command line with this environment."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+    request_id: int
+    """Answered in the report of this request: a reply that comes after its spawn gave up is not taken
+    for the next one's."""
     command: list[str]
     env: dict[str, str]
 
@@ -56,6 +60,8 @@ class Report(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     event: Literal["spawned", "refused", "exited"]
+    request_id: int | None = None
+    """The request a ``spawned`` or ``refused`` report answers (None: unreadable, or ``exited``)."""
     pid: int = 0
     code: int | None = None
 
@@ -107,6 +113,7 @@ def _serve(channel: socket.socket, entry: Callable[[list[str]], int]) -> int:
             except ValidationError:
                 request = None
             pid = os.fork() if request is not None else -1
+            asked = request.request_id if request is not None else None
             if pid == 0:
                 _become(request, fds, [channel.fileno(), *children], entry)
             for fd in fds:
@@ -115,7 +122,9 @@ def _serve(channel: socket.socket, entry: Callable[[list[str]], int]) -> int:
                 pidfd = os.pidfd_open(pid)
                 children[pidfd] = pid
                 events.register(pidfd, select.POLLIN)
-            if not _tell(channel, Report(event="spawned", pid=pid) if pid > 0 else Report(event="refused")):
+            answer = Report(event="spawned", request_id=asked, pid=pid) if pid > 0 else Report(event="refused",
+                                                                                              request_id=asked)
+            if not _tell(channel, answer):
                 return 0
 
 
@@ -185,8 +194,9 @@ class AgentTemplate:
                                     "agent-template", log=log, pass_fds=(theirs.fileno(),))
         theirs.close()
         self._channel = ours
-        self._spawned: queue.Queue[int | None] = queue.Queue()
+        self._spawned: queue.Queue[Report | None] = queue.Queue()
         self._spawning = threading.Lock()
+        self._next_request = 0
         self._table = threading.Lock()
         self._children: dict[int, ForkedChild] = {}
         self._early: dict[int, int] = {}
@@ -206,11 +216,12 @@ class AgentTemplate:
         elif stderr is not None:
             fds.append(stderr.fileno())
         with self._spawning:
+            self._next_request += 1
             try:
-                request = SpawnRequest(command=command, env=env).model_dump_json().encode()
-                socket.send_fds(self._channel, [request], fds)
-                pid = self._spawned.get(timeout=SPAWN_S)
-            except (OSError, queue.Empty):
+                request = SpawnRequest(request_id=self._next_request, command=command, env=env)
+                socket.send_fds(self._channel, [request.model_dump_json().encode()], fds)
+                pid = self._answer(request.request_id, time.monotonic() + SPAWN_S)
+            except OSError:
                 pid = None
             finally:  # the child has its copies
                 os.close(write_end)
@@ -226,6 +237,24 @@ class AgentTemplate:
                 child.exited(self._early.pop(pid))
         return child
 
+    def _answer(self, request_id: int, deadline: float) -> int | None:
+        """The pid forked for ``request_id`` (None: refused, the template gone, or no answer by ``deadline``).
+        A fork answered after its request gave up has nobody to read it: it is stopped."""
+        while (remaining := deadline - time.monotonic()) > 0:
+            try:
+                report = self._spawned.get(timeout=remaining)
+            except queue.Empty:
+                break
+            if report is None:
+                self._spawned.put(None)  # gone for every later request too
+                return None
+            if report.request_id == request_id:
+                return report.pid or None
+            if report.pid:
+                log.warning("the agent template forked pid %d after its request gave up; stopping it", report.pid)
+                _kill_group(report.pid)
+        return None
+
     def _read(self) -> None:
         """Replies and exit reports, until the template is gone; then wait for what it left running."""
         while True:
@@ -237,7 +266,7 @@ class AgentTemplate:
                 break
             report = Report.model_validate_json(data)
             if report.event != "exited":
-                self._spawned.put(report.pid or None)
+                self._spawned.put(report)
                 continue
             with self._table:
                 child = self._children.get(report.pid)
@@ -250,6 +279,13 @@ class AgentTemplate:
         with self._table:
             left = [child for child in self._children.values() if child.returncode is None]
         _await_orphans(left)
+
+
+def _kill_group(pid: int) -> None:
+    try:
+        os.killpg(pid, signal.SIGKILL)  # its own session: the group is its pid
+    except (ProcessLookupError, PermissionError):
+        pass
 
 
 def _await_orphans(children: list[ForkedChild]) -> None:

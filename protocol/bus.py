@@ -12,6 +12,7 @@ import threading
 from collections.abc import Callable
 
 import numpy as np
+import psutil
 import zenoh
 
 from protocol import keys
@@ -24,7 +25,8 @@ READY = "READY"
 
 
 def main(listen: str, lease_s: float = 2.0, config_file: str | None = None) -> int:
-    """Run a Zenoh router on ``listen`` until SIGTERM or SIGINT."""
+    """Run a Zenoh router on ``listen`` until SIGTERM or SIGINT; READY names the endpoint it listens on
+    (with port 0, the port the OS gave it: a port probed free and bound later may be taken between)."""
     exit_on_sigterm()
     config = zenoh_config("router", listen=[listen], lease_s=lease_s, config_file=config_file)
     try:
@@ -33,10 +35,22 @@ def main(listen: str, lease_s: float = 2.0, config_file: str | None = None) -> i
         raise Unreachable(f"cannot listen on {listen}: {str(error).split(' at ')[0].strip()}") from None
     try:
         with router:
-            print(f"{READY} bus {listen}", flush=True)
+            print(f"{READY} bus {bound_endpoint(listen)}", flush=True)
             wait_for_signal()
     except KeyboardInterrupt:
         return 0
+
+
+def bound_endpoint(listen: str) -> str:
+    """``listen`` (``SCHEME/HOST:PORT``) with the port this process listens on in place of port 0."""
+    scheme, address = listen.split("/", 1)
+    host, port = address.rsplit(":", 1)
+    if port != "0":
+        return listen
+    ports = sorted({s.laddr.port for s in psutil.Process().net_connections("tcp") if s.status == psutil.CONN_LISTEN})
+    if len(ports) != 1:
+        raise Unreachable(f"cannot tell the port the router bound for {listen}: it listens on {ports or 'none'}")
+    return f"{scheme}/{host}:{ports[0]}"
 
 
 class MessageBus:

@@ -9,7 +9,6 @@ import json
 import os
 import select
 import signal
-import socket
 import sys
 from pathlib import Path
 
@@ -33,12 +32,10 @@ def lease_for(liveness_timeout_s: float) -> float:
     return LEASE_FACTOR * liveness_timeout_s
 
 
-def free_endpoint(host: str = "127.0.0.1", scheme: str = "tcp") -> str:
-    """An endpoint (``tcp`` or ``tls``, both over TCP) on a port the OS says is free now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
-        probe.bind((host, 0))
-        port = probe.getsockname()[1]
-    return f"{scheme}/{host}:{port}"
+def any_port(host: str = "127.0.0.1", scheme: str = "tcp") -> str:
+    """An endpoint (``tcp`` or ``tls``, both over TCP) to listen on, on whatever port the OS gives: the
+    router's READY line says which (see :func:`protocol.bus.bound_endpoint`)."""
+    return f"{scheme}/{host}:0"
 
 
 def zenoh_config(

@@ -167,13 +167,11 @@ def shared_bus():
     """One router for the runs of the whole session whose tests are not about the bus (a run on it is
     a session of its own, apart from the others by its session id): a router started for every run
     cost a process start each. Yields its endpoint."""
-    from launch.process import ChildProcess, vantage_command
-    from protocol.transport import free_endpoint, lease_for
+    from launch.process import start_bus
+    from protocol.transport import lease_for
 
-    endpoint = free_endpoint()
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint, "--lease-s", str(lease_for(2.0))), "shared-bus")
+    bus, endpoint = start_bus("--lease-s", str(lease_for(2.0)), name="shared-bus")
     try:
-        bus.wait_ready(30)
         yield endpoint
     finally:
         bus.stop()
@@ -182,13 +180,10 @@ def shared_bus():
 @pytest.fixture
 def router():
     """A real Zenoh router (``vantage bus``) on a free loopback port; yields its endpoint."""
-    from launch.process import ChildProcess, vantage_command
-    from protocol.transport import free_endpoint
+    from launch.process import start_bus
 
-    endpoint = free_endpoint()
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint), "bus")
+    bus, endpoint = start_bus()
     try:
-        bus.wait_ready(30)
         yield endpoint
     finally:
         bus.stop()

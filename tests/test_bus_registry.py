@@ -113,3 +113,20 @@ def test_sessions_do_not_see_each_other(router, agents):
     while not first.lines.empty():
         lines.append(first.lines.get())
     assert not any("cam-2" in (line or "") for line in lines)
+
+
+def test_routers_started_together_each_listen_where_their_ready_line_says():
+    """Port 0: the OS gives each router its own port, and READY names it (a port probed free and bound
+    later could be taken by a router started beside it)."""
+    from launch.process import stop_all
+    from protocol.transport import any_port, open_session
+
+    buses = [ChildProcess(vantage_command("bus", "--listen", any_port()), f"bus-{k}") for k in range(3)]
+    try:
+        endpoints = [bus.wait_ready(30).split()[2] for bus in buses]
+        assert len(set(endpoints)) == 3 and all(not e.endswith(":0") for e in endpoints)
+        for endpoint in endpoints:
+            with open_session(client_config(endpoint), endpoint) as session:
+                assert session.info.routers_zid()
+    finally:
+        stop_all(buses)

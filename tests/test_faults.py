@@ -12,10 +12,10 @@ import yaml
 import zenoh
 
 from launch.run import run
-from launch.process import ChildProcess, vantage_command
+from launch.process import ChildProcess, start_bus, vantage_command
 from conftest import HEAVY, ROOT, agent_processes
 from protocol import keys
-from protocol.transport import client_config, free_endpoint, lease_for
+from protocol.transport import client_config, lease_for
 from planning.instance import instance_of
 from planning.optimum import solve_coverage
 from scene.problem import build_problem
@@ -66,12 +66,10 @@ def test_a_killed_agent_is_dropped_and_the_others_renegotiate(tmp_path):
 @HEAVY  # timed: never beside a 16-agent run
 def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=LIVENESS_S)
-    endpoint = free_endpoint()
     # the lease a run's own router gets: cam-2, held below, keeps its token until the router is gone
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint, "--lease-s", str(lease_for(LIVENESS_S))), "bus")
+    bus, endpoint = start_bus("--lease-s", str(lease_for(LIVENESS_S)))
     launcher_process = None
     try:
-        bus.wait_ready(30)
         command = vantage_command("run", scenario, "--connect", endpoint, "--out", str(tmp_path / "out"))
         launcher_process = ChildProcess(command, "run", stderr=(tmp_path / "stderr").open("w"))
         with zenoh.open(client_config(endpoint)) as session:

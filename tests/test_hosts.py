@@ -11,7 +11,6 @@ import pytest
 from launch.run import run
 from launch.process import ChildProcess, vantage_command
 from conftest import ROOT
-from protocol.transport import free_endpoint
 
 SCENARIO = ROOT / "scenarios" / "multi_target_2cams.yaml"
 
@@ -60,14 +59,13 @@ class Hosts:
 def test_agents_on_two_hosts_reach_the_single_host_placement(tmp_path):
     assert run(str(SCENARIO), out=str(tmp_path / "single"), casebase=str(tmp_path / "cb")) == 0
     single = {a["id"]: a["position"] for a in json.loads((tmp_path / "single" / "result.json").read_text())["agents"]}
-    port = free_endpoint().rsplit(":", 1)[1]  # a fresh namespace listens on nothing: any port is free there
     session = "two-hosts"
     processes: list[ChildProcess] = []
     with Hosts(f"vt{os.getpid() % 10000}") as hosts:
         try:
-            bus = hosts.process(hosts.router, "bus", "bus", "--listen", f"tcp/0.0.0.0:{port}")
+            bus = hosts.process(hosts.router, "bus", "bus", "--listen", "tcp/0.0.0.0:0")
             processes.append(bus)
-            bus.wait_ready(30)
+            port = bus.wait_ready(30).rsplit(":", 1)[1]
             endpoint = {side: f"tcp/{hosts.router_address(side)}:{port}" for side in hosts.hosts}
             server = hosts.process(hosts.hosts["a"], "scene-server", "scene-server", str(SCENARIO),
                                    "--connect", endpoint["a"], "--session", session)

@@ -13,13 +13,13 @@ import pytest
 import zenoh
 
 from conftest import ROOT
-from launch.process import ChildProcess, vantage_command
+from launch.process import ChildProcess, start_bus, vantage_command
 from launch.run import run
 from launch.secure import config_path, write_session_dir
 from protocol import certs, keys
 from protocol.codec import encode
 from protocol.messages import FVL, Envelope
-from protocol.transport import Unreachable, client_config, free_endpoint, open_session
+from protocol.transport import Unreachable, client_config, open_session
 
 SCENARIO = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
 CAMERAS = ["cam-1", "cam-2", "cam-3"]
@@ -35,10 +35,8 @@ def session_dir(tmp_path_factory) -> Path:
 @pytest.fixture
 def secure_router(session_dir):
     """``vantage bus --secure`` on a free port; yields its tls/ endpoint."""
-    endpoint = free_endpoint(scheme="tls")
-    bus = ChildProcess(vantage_command("bus", "--listen", endpoint, "--secure", str(session_dir)), "secure-bus")
+    bus, endpoint = start_bus("--secure", str(session_dir), name="secure-bus", scheme="tls")
     try:
-        bus.wait_ready(30)
         yield endpoint
     finally:
         bus.stop()

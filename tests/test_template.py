@@ -16,8 +16,8 @@ import pytest
 from conftest import ROOT, agent_processes, logs_ready, slow_scenario
 from launch.process import ChildProcess, stop_all, vantage_command
 from launch.session import RunOptions, Session
-from launch.template import AgentTemplate
-from protocol.transport import free_endpoint
+from launch.template import AgentTemplate, SpawnRequest
+from protocol.transport import any_port
 from scene.scenario import load_scenario
 
 
@@ -42,7 +42,7 @@ def template():
 
 
 def _bus(template: AgentTemplate) -> tuple[ChildProcess, list[str]]:
-    command = vantage_command("bus", "--listen", free_endpoint())
+    command = vantage_command("bus", "--listen", any_port())
     bus = ChildProcess(command, "bus", template=template)
     bus.wait_ready(60)
     return bus, command
@@ -100,7 +100,7 @@ def test_a_run_forks_its_agents_from_the_template(tmp_path):
             launcher.wait(10)
 
 
-def test_a_template_that_runs_threads_refuses_and_the_run_execs_its_agents(tmp_path, monkeypatch, capsys):
+def test_a_template_that_runs_threads_refuses_and_the_run_execs_its_agents(tmp_path, monkeypatch, caplog):
     (tmp_path / "starts_a_thread.py").write_text("import threading, time\n"
                                                  "threading.Thread(target=time.sleep, args=(60,), daemon=True).start()\n")
     monkeypatch.setenv("PYTHONPATH", str(tmp_path))
@@ -111,7 +111,8 @@ def test_a_template_that_runs_threads_refuses_and_the_run_execs_its_agents(tmp_p
     try:
         session._template_ready()
         assert session.template is None
-        assert "starting the agents by exec" in capsys.readouterr().err
+        assert [r.levelname for r in caplog.records if "starting the agents by exec" in r.getMessage()] == ["WARNING"]
+        assert "forks only single-threaded" in (tmp_path / "template.log").read_text()
         assert session.processes[0].popen.wait(10) == 1
     finally:
         stop_all(session.processes)
@@ -123,6 +124,28 @@ def test_a_request_it_cannot_read_is_refused_and_it_serves_on(template):
         socket.send_fds(template._channel, [b'{"command": 3}'], [devnull])
     finally:
         os.close(devnull)
-    assert template._spawned.get(timeout=10) is None  # refused, no fork
+    report = template._spawned.get(timeout=10)
+    assert report.event == "refused" and report.pid == 0  # no fork
     bus, _ = _bus(template)
     stop_all([bus])
+
+
+def test_a_late_reply_is_not_taken_for_the_next_spawn(template):
+    """A request whose spawn gave up (its reply came after SPAWN_S) is answered before the next one: the
+    next spawn takes its own child, and the late one, which nobody reads, is stopped."""
+    read_end, write_end = os.pipe()
+    late = vantage_command("bus", "--listen", any_port(), "--lease-s", "7")  # told apart from _bus's by its lease
+    request = SpawnRequest(request_id=10_000, command=late, env=dict(os.environ))
+    try:
+        socket.send_fds(template._channel, [request.model_dump_json().encode()], [write_end])
+        bus, command = _bus(template)
+    finally:
+        os.close(write_end)
+        os.close(read_end)
+    try:
+        assert " ".join(psutil.Process(bus.pid).cmdline()).split() == command
+        orphans = [c for c in psutil.Process(template.process.pid).children() if c.pid != bus.pid]
+        psutil.wait_procs(orphans, timeout=10)
+        assert all(not c.is_running() or c.status() == psutil.STATUS_ZOMBIE for c in orphans)
+    finally:
+        stop_all([bus])
