@@ -149,6 +149,9 @@ def cmd_greedy(args: argparse.Namespace) -> int:
 
 SERVICES = ("bus", "scene-server", "agent", "agent-template")
 """Commands whose processes a run starts: their log lines carry time, level and module."""
+BUS_LEASE_S = 6.0
+"""A hand-started router's lease: what a run's own router gets for the default
+negotiation.liveness_timeout_s (protocol.transport.lease_for(2.0); tests/test_secure.py checks they agree)."""
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 """Zenoh's usual port, for a router a user starts by hand; runs and tests always pick a free port."""
 
@@ -238,8 +241,20 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_certs(args: argparse.Namespace) -> int:
-    from launch.secure import write_session_dir
+    from launch.secure import export_bundle, write_session_dir
+    from scene.errors import InputError
     from scene.scenario import load_scenario
+
+    if args.export is not None:
+        if args.to is None:
+            raise InputError("--export", "(options)", "give --to BUNDLE_DIR, the folder to copy them to")
+        names = [name.strip() for name in args.export.split(",") if name.strip()]
+        written = export_bundle(args.dir, names, args.to)
+        print(f"wrote {len(written)} files for {', '.join(names)} to {args.to} (the CA's certificate, not its key); "
+              f"copy that folder to their machine and give it as --secure")
+        return EXIT_OK
+    if args.scenario is None:
+        raise InputError("vantage certs", "--scenario", "required: the scenario whose cameras get certificates")
 
     scenario = load_scenario(args.scenario, agents=args.agents)
     hosts = [host.strip() for host in (args.hosts or "").split(",") if host.strip()]
@@ -594,15 +609,20 @@ def _service_commands(commands) -> None:
     """The services a run starts (and certificates for a secure one); each can be started by hand."""
     certs = commands.add_parser("certs", help="a CA, certificates and access lists for a secure session (--secure)")
     certs.add_argument("dir", help="folder to write them to (a CA already there is reused)")
-    certs.add_argument("--scenario", required=True, help="the scenario whose cameras get certificates")
+    certs.add_argument("--scenario", help="the scenario whose cameras get certificates (not with --export)")
     certs.add_argument("--agents", type=int, help="override the count of the first camera entry")
     certs.add_argument("--hosts", help="names or addresses the router is reached by, beside 127.0.0.1 and localhost "
                                        "(comma list)")
+    certs.add_argument("--export", metavar="NAME[,NAME...]",
+                       help="copy these processes' files from DIR (and the CA's certificate, never its key) to --to")
+    certs.add_argument("--to", metavar="BUNDLE_DIR", help="with --export: the folder to copy them to")
     certs.set_defaults(handler=cmd_certs)
 
     bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
     bus.add_argument("--listen", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT}, tls/ with --secure)")
-    bus.add_argument("--lease-s", type=_seconds, default=2.0, help="Zenoh link lease, seconds")
+    bus.add_argument("--lease-s", type=_seconds, default=BUS_LEASE_S,
+                     help=f"Zenoh link lease, seconds (default {BUS_LEASE_S:g}: 3 x the default liveness timeout, "
+                          "the lease a run gives its own router)")
     _transport(bus)
     bus.set_defaults(handler=cmd_bus)
 

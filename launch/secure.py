@@ -70,6 +70,32 @@ def write_session_dir(directory: str | Path, camera_ids: list[str], hosts: list[
     return names
 
 
+def export_bundle(directory: str | Path, names: list[str], bundle: str | Path) -> list[Path]:
+    """Copy what the processes ``names`` need on another machine into ``bundle``: the CA's certificate
+    (never its key) and each one's certificate, key (mode 0600) and configuration; the files written.
+    A bundle holds no key but its own processes': no camera on that machine can speak for another."""
+    directory, bundle = Path(directory), Path(bundle)
+    if directory.resolve() == bundle.resolve():
+        raise InputError(bundle, "--to", "is the session's directory itself: give a new folder for the bundle")
+    wanted = [CA_CERTIFICATE] + [f"{name}{suffix}" for name in names for suffix in (".pem", "-key.pem", ".json5")]
+    missing = [file for file in wanted if not (directory / file).is_file()]
+    if missing:
+        raise InputError(directory, "--export", f"no {', '.join(missing)} here: names are those vantage certs wrote "
+                         f"({', '.join(sorted(p.stem for p in directory.glob('*.json5')))})")
+    try:
+        bundle.mkdir(parents=True, exist_ok=True)
+        written = []
+        for file in wanted:
+            target = bundle / file
+            target.write_bytes((directory / file).read_bytes())
+            if file.endswith("-key.pem"):
+                target.chmod(0o600)
+            written.append(target)
+    except OSError as error:
+        raise InputError(bundle, "--to", f"cannot write the bundle: {error.strerror}") from None
+    return written
+
+
 def config_path(directory: str | Path, name: str, check_expiry: bool = True) -> str:
     """The Zenoh configuration of process ``name`` in a secure session's directory, its certificate checked
     to be there and valid now (a clear line here, where the router would only refuse the connection).

@@ -253,3 +253,43 @@ def test_a_camera_left_out_of_the_access_list_is_told_so(session_dir, secure_rou
     assert done.returncode == 4
     assert done.stderr.strip().splitlines()[-1].startswith("vantage: error: scene server: no answer: nobody answers")
     assert "access list" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_a_bundle_holds_its_own_keys_only_and_a_camera_runs_from_it(session_dir, secure_router, tmp_path):
+    """vantage certs --export: what one machine needs, nothing more; the camera given only that runs."""
+    bundle = tmp_path / "bundle-B"
+    done = subprocess.run(vantage_command("certs", str(session_dir), "--export", "cam-1", "--to", str(bundle)),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in bundle.iterdir()) == ["ca.pem", "cam-1-key.pem", "cam-1.json5", "cam-1.pem"]
+    assert (bundle / "cam-1-key.pem").stat().st_mode & 0o077 == 0
+    server = ChildProcess(vantage_command("scene-server", SCENARIO, "--agents", "1", "--connect", secure_router,
+                                          "--session", "bundle", "--secure", str(session_dir)), "scene-server")
+    try:
+        server.wait_ready(60)
+        agent = ChildProcess(vantage_command("agent", "--scenario", SCENARIO, "--agents", "1", "--id", "cam-1",
+                                             "--connect", secure_router, "--session", "bundle", "--secure", str(bundle)),
+                             "cam-1", log=tmp_path / "cam-1.log")
+        try:
+            final = json.loads(agent.wait_for("FINAL ", 120)[len("FINAL "):])
+        finally:
+            agent.stop()
+    finally:
+        server.stop()
+    assert final["status"] == "final"
+
+
+def test_an_export_of_a_name_that_is_not_there_is_one_line(session_dir, tmp_path):
+    done = subprocess.run(vantage_command("certs", str(session_dir), "--export", "cam-1,cam-9", "--to",
+                                          str(tmp_path / "b")), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and "cam-9.pem" in done.stderr
+    assert not (tmp_path / "b").exists()
+
+
+def test_a_hand_started_router_has_the_lease_a_run_gives_its_own():
+    import launcher
+    from protocol.transport import lease_for
+    from scene.scenario import NegotiationSpec
+
+    bus = launcher.build_parser().parse_args(["bus"])
+    assert bus.lease_s == lease_for(NegotiationSpec().liveness_timeout_s)
