@@ -20,8 +20,6 @@ import threading
 import time
 from collections import deque
 
-import numpy as np
-
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.exits import EXIT_INFRA
@@ -53,7 +51,7 @@ class AgentBase:
 
     def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
                  lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
-                 faults: LinkFaults | None = None, fault_rng: np.random.Generator | None = None,
+                 faults: LinkFaults | None = None, fault_seed: tuple[int, ...] = (),
                  start_timeout_s: float = 30.0, kill_round: int | None = None):
         self.agent_id, self.session_id, self.connect = agent_id, session_id, connect
         self.kill_round = kill_round
@@ -74,7 +72,7 @@ class AgentBase:
         self._running = False
         self.unknown_senders = 0
         self.bus: MessageBus | None = None
-        self.faults, self.fault_rng = faults, fault_rng
+        self.faults, self.fault_seed = faults, fault_seed
         self._pings: queue.Queue[Envelope | None] = queue.Queue()
         self._router_gone = threading.Event()
         self._send_lock = threading.Lock()
@@ -128,7 +126,7 @@ class AgentBase:
         config = client_config(self.connect, self.lease_s, self.config_file)
         with open_session(config, self.connect) as session:
             self.session = session
-            self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_rng,
+            self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_seed,
                                   on_ping=self._pings.put)
             responder = threading.Thread(target=self._answer_pings, name=f"{self.agent_id}-pings", daemon=True)
             responder.start()
@@ -182,15 +180,16 @@ class AgentBase:
             logging.shutdown()  # what is logged is written before the kill
             os.kill(os.getpid(), signal.SIGKILL)
 
-    def send(self, receiver: str, content, round_: int | None = None) -> Envelope:
+    def send(self, receiver: str, content, round_: int | None = None, timed: bool = False) -> Envelope:
         """Send ``content``; replies pass the round of the message they answer, so that a trace does not
-        depend on when the answer happened to be sent."""
+        depend on when the answer happened to be sent. ``timed``: sent because of timing (PINGs and their
+        ACKs), not the negotiation."""
         with self._send_lock:  # the PING responder sends too
             envelope = Envelope(msg_id=self._next_msg_id, sender=self.agent_id, receiver=receiver,
                                 session=self.session_id, round=self.round if round_ is None else round_,
                                 content=content)
             self._next_msg_id += 1
-            self.bus.send(envelope, epoch=self.round)
+            self.bus.send(envelope, epoch=self.round, timed=timed or isinstance(content, PING))
         return envelope
 
     def broadcast(self, content) -> Envelope:
@@ -339,7 +338,7 @@ class AgentBase:
         send the pinger again what I sent it lately: it waits for something of mine, which may be lost."""
         while (ping := self._pings.get()) is not None:
             if ping.receiver == self.agent_id and (ping.sender in self.peers or self.accepts_sender(ping.sender)):
-                self.send(ping.sender, ACK(in_reply_to=ping.msg_id), ping.round)
+                self.send(ping.sender, ACK(in_reply_to=ping.msg_id), ping.round, timed=True)
                 self.bus.resend_recent(to=ping.sender)
 
     def _lose(self, peer: str, reason: str) -> None:

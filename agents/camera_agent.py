@@ -79,7 +79,7 @@ class CameraAgent(AgentBase):
         # message faults come from their own stream of the seed: injecting them leaves alpha and seniority as they are
         super().__init__(camera.id, session_id, connect, negotiation.liveness_timeout_s, sensor=sensor,
                          config_file=config_file, faults=LinkFaults.from_scenario(scenario.spec.faults),
-                         fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]),
+                         fault_seed=(scenario.seed, ids.index(camera.id), FAULT_STREAM),
                          start_timeout_s=negotiation.start_timeout_s,
                          kill_round=kill_round(scenario.spec.faults, camera.id))
         self.scenario, self.camera, self.spec = scenario, camera, scenario.utility

@@ -37,7 +37,7 @@ class SearchAgent(AgentBase):
         super().__init__(camera.id, session_id, connect, scenario.spec.negotiation.liveness_timeout_s,
                          sensor={"task": "search", "entry": camera.entry}, config_file=config_file,
                          faults=LinkFaults.from_scenario(scenario.spec.faults),
-                         fault_rng=np.random.default_rng([scenario.seed, ids.index(camera.id), FAULT_STREAM]),
+                         fault_seed=(scenario.seed, ids.index(camera.id), FAULT_STREAM),
                          start_timeout_s=scenario.spec.negotiation.start_timeout_s,
                          kill_round=kill_round(scenario.spec.faults, camera.id))
         self.spec = scenario.spec.search

@@ -11,7 +11,6 @@ import queue
 import threading
 from collections.abc import Callable
 
-import numpy as np
 import psutil
 import zenoh
 
@@ -67,13 +66,13 @@ class MessageBus:
     KEEP_ROUNDS = 2
 
     def __init__(self, session: zenoh.Session, session_id: str, agent_id: str, faults: LinkFaults | None = None,
-                 rng: np.random.Generator | None = None, on_ping: Callable[[Envelope], None] | None = None):
+                 fault_seed: tuple[int, ...] = (), on_ping: Callable[[Envelope], None] | None = None):
         self.session, self.session_id, self.agent_id = session, session_id, agent_id
         self.decoder = Decoder(session_id)
         self.inbox: queue.Queue[Envelope] = queue.Queue()
         self.sent = 0
         self.resent = 0
-        self._faults = FaultyLink(self._put, faults, rng or np.random.default_rng()) if faults and faults.any else None
+        self._faults = FaultyLink(self._put, faults, fault_seed) if faults and faults.any else None
         self._recent: list[tuple[int, str, bytes]] = []
         """(the round it is kept as of, receiver, payload) of the last KEEP_ROUNDS rounds."""
         self.on_ping = on_ping
@@ -95,8 +94,9 @@ class MessageBus:
                 self.on_ping(envelope)
             self.inbox.put(envelope)
 
-    def send(self, envelope: Envelope, epoch: int = 0) -> None:
-        """Publish ``envelope``; ``epoch`` is the sender's round now (replies may carry an older one, or
+    def send(self, envelope: Envelope, epoch: int = 0, timed: bool = False) -> None:
+        """Publish ``envelope``; ``timed``: timing made it (a PING, its ACK), not the negotiation, which
+        matters to injected faults (protocol/faults.py). ``epoch`` is the sender's round now (replies may carry an older one, or
         a newer one: an RND sent in round 1 answers an RNR of round 2, and is kept as of round 2, since
         its asker waits for it as long as that round lasts; kept as of round 1, it was gone from the
         copies when lost, and its asker waited for ever)."""
@@ -104,7 +104,8 @@ class MessageBus:
         with self._send_lock:
             self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
             self._recent.append((max(epoch, envelope.round), envelope.receiver, payload))
-            self._publish(keys.message(self.session_id, envelope.receiver, self.agent_id), payload)
+            identity = None if timed else (envelope.receiver, envelope.type, envelope.round)
+            self._publish(keys.message(self.session_id, envelope.receiver, self.agent_id), payload, identity)
             self.sent += 1
 
     def resend_recent(self, to: str = BROADCAST) -> None:
@@ -114,12 +115,12 @@ class MessageBus:
             key = keys.message(self.session_id, to, self.agent_id)
             for _, receiver, payload in self._recent:
                 if receiver in (BROADCAST, to):
-                    self._publish(key, payload)
+                    self._publish(key, payload, None)  # sent again because a round was slow: timing
                     self.resent += 1
 
-    def _publish(self, key: str, payload: bytes) -> None:
+    def _publish(self, key: str, payload: bytes, identity: tuple[str, str, int] | None) -> None:
         if self._faults is not None:
-            self._faults.send(key, payload)
+            self._faults.send(key, payload, identity)
         else:
             self._put(key, payload)
 

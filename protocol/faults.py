@@ -1,19 +1,28 @@
 """Injected message faults (scenario ``faults:``): drop, duplicate and delay, at the sender.
 
-Each agent draws its faults from its own generator seeded by the scenario
-seed and its index, so a run's faults are reproducible. Delayed messages
-leave from one background thread in due order; what is still waiting when
-the link closes is sent at once, so closing never loses a message.
+A run's faults are reproducible whatever the machine's load. A negotiation message's fate is drawn
+from a generator of its own, seeded by the scenario seed, the sender's index and what the message is
+(receiver, type, round, and how many such messages the sender sent before): not from one stream that
+the order of sends would shift. Messages that timing alone causes (PINGs and their ACKs, copies sent
+again because a round was slow) draw from a stream of their own, so however many a loaded machine
+sends, the negotiation messages meet the same faults. Delayed messages leave from one background
+thread in due order; what is still waiting when the link closes is sent at once, so closing never
+loses a message.
 """
 from __future__ import annotations
 
 import heapq
+import logging
 import threading
 import time
+import zlib
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -47,11 +56,19 @@ def kill_round(faults: list, agent_id: str) -> int | None:
     return next((f.round for f in faults if f.kind == "kill" and f.agent == agent_id and f.round is not None), None)
 
 
-class FaultyLink:
-    """Wraps ``publish(key, payload)``: each message is dropped, duplicated and delayed as drawn."""
+TIMED_STREAM = 1 << 20
+"""The last seed word of the timing-driven messages' stream (a message's own seeds hold a round there)."""
 
-    def __init__(self, publish: Callable[[str, bytes], None], faults: LinkFaults, rng: np.random.Generator):
-        self._publish, self.faults, self._rng = publish, faults, rng
+
+class FaultyLink:
+    """Wraps ``publish(key, payload)``: each message is dropped, duplicated and delayed as drawn from
+    ``seed`` (a sequence of ints: the scenario seed, the sender's index, ...)."""
+
+    def __init__(self, publish: Callable[[str, bytes], None], faults: LinkFaults, seed: tuple[int, ...]):
+        self._publish, self.faults, self._seed = publish, faults, tuple(seed)
+        self._timed = np.random.default_rng([*self._seed, TIMED_STREAM])
+        self._timed_lock = threading.Lock()  # the PING responder and the agent's own thread both send
+        self._sent: Counter[tuple] = Counter()
         self._queue: list[tuple[float, int, str, bytes]] = []
         self._order = 0
         self._wake = threading.Condition()
@@ -59,12 +76,26 @@ class FaultyLink:
         self._thread = threading.Thread(target=self._run, name="delayed-sends", daemon=True)
         self._thread.start()
 
-    def send(self, key: str, payload: bytes) -> None:
-        copies = 0 if self._rng.random() < self.faults.drop_p else 1
-        copies += int(copies and self._rng.random() < self.faults.duplicate_p)
+    def send(self, key: str, payload: bytes, identity: tuple[str, str, int] | None = None) -> None:
+        """Send with faults: a negotiation message's drawn from its ``identity`` (receiver, type, round),
+        a timing-driven one's (``identity`` None) from the timed stream."""
+        if identity is None:
+            with self._timed_lock:
+                self._deliver(key, payload, self._timed, None)
+            return
+        receiver, kind, round_ = identity
+        self._sent[identity] += 1
+        words = [zlib.crc32(receiver.encode()), zlib.crc32(kind.encode()), round_, self._sent[identity]]
+        self._deliver(key, payload, np.random.default_rng([*self._seed, *words]), identity)
+
+    def _deliver(self, key: str, payload: bytes, rng: np.random.Generator, identity: tuple | None) -> None:
+        copies = 0 if rng.random() < self.faults.drop_p else 1
+        copies += int(copies and rng.random() < self.faults.duplicate_p)
+        if copies == 0 and identity is not None:
+            log.debug("fault: dropped %s to %s of round %d", identity[1], identity[0], identity[2])
         low, high = self.faults.delay_ms
         for _ in range(copies):
-            due = time.monotonic() + float(self._rng.uniform(low, high)) / 1000.0
+            due = time.monotonic() + float(rng.uniform(low, high)) / 1000.0
             with self._wake:
                 heapq.heappush(self._queue, (due, self._order, key, payload))
                 self._order += 1

@@ -15,9 +15,10 @@ import sys
 LOG_ENV = "VANTAGE_LOG"
 LEVELS = ("debug", "info", "warning", "error")
 DEFAULT_LEVEL = "info"
-ZENOH_LEVELS = {"debug": "debug", "info": "warn", "warning": "warn", "error": "error"}
+ZENOH_LEVELS = {"debug": "info", "info": "warn", "warning": "warn", "error": "error"}
 """Zenoh's level for each of ours: its ``info`` says every session opened and closed, which a run of 64
-agents would repeat 128 times; warnings and errors are what an operator needs from it."""
+agents would repeat 128 times; warnings and errors are what an operator needs from it. Its ``debug``
+is every frame (``RUST_LOG=debug`` asks for it)."""
 
 SERVICE_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 """Processes a launcher starts (their stderr is their log file in OUT/logs): when, how bad, from where."""

@@ -200,3 +200,31 @@ def test_round_0_waits_for_cameras_the_launcher_is_still_starting(tmp_path, shar
     assert {m["sender"] for m in late if m["type"] == "FVL" and m["round"] == 0} == {"cam-1", "cam-2", "cam-3"}
     assert "JOINED" not in "".join(p.read_text() for p in (tmp_path / "late" / "logs").glob("cam-*.log"))
     assert _placement(tmp_path / "late") == _placement(tmp_path / "prompt")
+
+
+def _scripted_drops(out) -> dict[str, list[str]]:
+    """Each agent's negotiation messages its injected faults dropped, as its debug log names them."""
+    return {log.stem: sorted(line.split(": fault: dropped ", 1)[1] for line in log.read_text().splitlines()
+                             if ": fault: dropped " in line)
+            for log in sorted((out / "logs").glob("cam-*.log"))}
+
+
+@HEAVY  # loads the machine on purpose
+def test_a_seed_drops_the_same_messages_on_a_quiet_and_a_loaded_machine(tmp_path, shared_bus, monkeypatch):
+    import subprocess
+    import sys
+
+    from launch.process import stop_all
+
+    scenario = _scenario_with(tmp_path, "multi_target_3cams", [{"kind": "drop", "p": 0.15}])
+    monkeypatch.setenv("VANTAGE_LOG", "debug")
+    assert run(scenario, out=str(tmp_path / "quiet"), casebase=str(tmp_path / "cb1"), connect=shared_bus) == 0
+    burners = [ChildProcess([sys.executable, "-c", "while True: pass"], f"burner-{k}") for k in range(2)]
+    try:
+        assert run(scenario, out=str(tmp_path / "loaded"), casebase=str(tmp_path / "cb2"), connect=shared_bus) == 0
+    finally:
+        stop_all(burners)
+    quiet = _scripted_drops(tmp_path / "quiet")
+    assert sum(map(len, quiet.values())) > 0
+    assert _scripted_drops(tmp_path / "loaded") == quiet
+    assert _placement(tmp_path / "loaded") == _placement(tmp_path / "quiet")

@@ -114,3 +114,32 @@ def test_unknown_content_keys_are_rejected():
     wire["content"]["extra"] = 1
     decoder = Decoder("s1")
     assert decoder.decode(json.dumps(wire).encode()) is None and decoder.counters()["malformed"] == 1
+
+
+def _delivered(order: list[tuple[str, str, int]], timed_between: int) -> set[tuple]:
+    """What a FaultyLink (drop 0.5, no delay) lets through of the negotiation messages ``order``, sent in
+    that order with ``timed_between`` timing-driven messages before each."""
+    from protocol.faults import FaultyLink, LinkFaults
+
+    through: list[tuple] = []
+    link = FaultyLink(lambda key, payload: through.append(tuple(json.loads(payload))), LinkFaults(drop_p=0.5),
+                      (7, 2, 1))
+    try:
+        for identity in order:
+            for _ in range(timed_between):
+                link.send("k", json.dumps(["PING"]).encode())
+            link.send("k", json.dumps(list(identity)).encode(), identity)
+    finally:
+        link.close()
+    return {t for t in through if t != ("PING",)}
+
+
+def test_a_seed_drops_the_same_negotiation_messages_whatever_the_timing():
+    """A loaded machine sends more PINGs and copies, and answers in another order: the negotiation
+    messages that a seed drops stay the same (one stream for everything shifted them)."""
+    messages = [("*", "FVL", 0), ("cam-2", "ACK", 3), ("cam-3", "ACK", 3), ("*", "FP", 3), ("cam-3", "RND", 1)]
+    messages += [("*", "ALU", r) for r in range(1, 20)]
+    quiet = _delivered(messages, 0)
+    assert 0 < len(quiet) < len(messages)  # some dropped, some not: the test can tell
+    assert _delivered(messages, 3) == quiet
+    assert _delivered(list(reversed(messages)), 1) == quiet
