@@ -207,7 +207,9 @@ class AgentBase:
         now = time.monotonic()
         if self._router_gone.is_set() or self.router.lost(now):
             # stdout, like READY and FINAL: the launcher reads it and says it once for everyone
-            print(f"ROUTER-LOST agent {self.agent_id}: no router at {self.connect}", flush=True)
+            why = ("its launcher says it is gone" if self._router_gone.is_set()
+                   else f"none for {self.router.timeout_s:g} s")
+            print(f"ROUTER-LOST agent {self.agent_id}: no router at {self.connect} ({why})", flush=True)
             self.on_router_lost()
             return
         # everything that has arrived is taken at once: a message left queued would look like silence

@@ -58,7 +58,7 @@ def intrinsics(optics: OpticsModel) -> FloatArray:
     return np.array([[focal, 0.0, (width - 1) / 2.0], [0.0, focal, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
 
 
-def vertical_fov(optics: OpticsModel) -> float:
-    """Full vertical field of view of the image, radians (the thesis cone's angle for a square image)."""
-    _, height = image_size_px(optics)
-    return 2.0 * math.atan(0.5 * height * optics.pixel_size / optics.image_distance)
+def vertical_fov(height_px: int, focal_px: float) -> float:
+    """Full vertical field of view, radians, of an image ``height_px`` pixels high with focal length
+    ``focal_px`` pixels (K[1, 1]); for thesis optics, the thesis cone's angle."""
+    return 2.0 * math.atan(0.5 * height_px / focal_px)

@@ -38,7 +38,8 @@ def test_intrinsics_of_the_bundled_optics():
     # 4.8 mm / 10 um = 480 pixels a side; f = d / pixel = 12.07 mm / 10 um = 1207 pixels
     assert image_size_px(OPTICS) == (480, 480)
     assert np.allclose(intrinsics(OPTICS), [[1207, 0, 239.5], [0, 1207, 239.5], [0, 0, 1]])
-    assert math.isclose(vertical_fov(OPTICS), OPTICS.fov_full_angle)  # the thesis cone spans the image
+    height = image_size_px(OPTICS)[1]
+    assert math.isclose(vertical_fov(height, intrinsics(OPTICS)[1, 1]), OPTICS.fov_full_angle)  # the cone spans it
 
 
 def test_the_frustum_reaches_the_image_corners_at_the_look_at_depth():

@@ -43,7 +43,7 @@ def test_features_csv_rows(cube_scenario, tmp_path, capsys):
     rows = list(csv.DictReader(out.open()))
     # range [-3, 3]^2 x [-1, 1] with voxel 1: 6 x 6 x 2 centres, the 4 x 2 next to the cube are too close
     candidates = {row["candidate"] for row in rows}
-    assert len(rows) == len(candidates) * 12
+    assert len(candidates) == 6 * 6 * 2 - 4 * 2 and len(rows) == len(candidates) * 12
     for row in rows:
         assert 0 <= int(row["VIS"]) <= int(row["FOV"]) <= 3 and 0 <= int(row["RES"]) <= 3
         if row["inspected"] == "1":

@@ -3,6 +3,7 @@ against the result file and against the scene's own feature tables, not against 
 from __future__ import annotations
 
 import json
+import math
 import struct
 
 import numpy as np
@@ -12,6 +13,7 @@ import trimesh
 import launcher
 from conftest import ROOT
 from launch.run import run
+from scene.optics import OpticsModel
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 
@@ -58,7 +60,8 @@ def test_the_gltf_has_one_camera_node_per_final_camera_at_its_pose(exported):
         assert np.allclose(-world_from_gltf[:3, 2], towards)  # a glTF camera looks down its -z
         assert world_from_gltf[2, 1] > 0  # the roll rule: the image's up is world up
         camera = tree["cameras"][nodes[agent["id"]]["camera"]]["perspective"]
-        assert camera["aspectRatio"] == 1.0 and 0 < camera["yfov"] < np.pi
+        optics = OpticsModel.from_spec(load_scenario(SCENARIO).cameras[0].optics)
+        assert camera["aspectRatio"] == 1.0 and math.isclose(camera["yfov"], optics.fov_full_angle)  # the thesis cone
 
 
 def test_k_projects_the_look_at_point_to_the_image_centre(exported):

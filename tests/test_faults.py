@@ -107,10 +107,11 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
     statuses = {agent["id"]: agent["status"] for agent in result["agents"]}
     assert statuses["cam-1"] == "stopped" and statuses["cam-2"] == "failed"
     assert "position" in result["agents"][0]  # the best arrangement cam-1 held
-    # noticing takes a liveness timeout, the agents' last reports half of one, then the stops and the result:
-    # measured 4-8.4 s with a 16-agent run beside it on 2 cores. Agents that were not told (SIGUSR1) would
-    # wait out their patience for the router, 3 leases (18 s here)
-    assert waited < 5 * LIVENESS_S, f"the launcher_process ended {waited:.1f} s after the router died"
+    # the launcher noticed (a liveness timeout) and told its agents (SIGUSR1): the live one says so, instead of
+    # waiting out its own patience for the router (3 leases, 18 s here; the whole end took 4-8.4 s
+    # with a 16-agent run beside it on 2 cores)
+    assert "(its launcher says it is gone)" in (tmp_path / "out" / "logs" / "cam-1.log").read_text()
+    assert waited < 3 * lease_for(LIVENESS_S), f"the launcher ended {waited:.1f} s after the router died"
 
 
 @HEAVY

@@ -118,5 +118,7 @@ def test_two_sessions_on_one_router_stay_apart(router, tmp_path):
         result, together = placement(tmp_path / f"{name}-together")
         assert together == alone[name]
         assert all(agent["messages_dropped"]["foreign_session"] == 0 for agent in result["agents"])
-        trace = (tmp_path / f"{name}-together" / "trace.jsonl").read_text().splitlines()
-        assert len({json.loads(line)["session"] for line in trace}) == 1
+        # the trace is the run's own traffic, all of it: as many messages as its agents say they sent, from them
+        trace = [json.loads(line) for line in (tmp_path / f"{name}-together" / "trace.jsonl").read_text().splitlines()]
+        assert len(trace) == sum(agent["messages_sent"] for agent in result["agents"])
+        assert {message["sender"] for message in trace} == {agent["id"] for agent in result["agents"]}

@@ -57,11 +57,11 @@ class Hosts:
 
 
 def test_agents_on_two_hosts_reach_the_single_host_placement(tmp_path):
-    assert run(str(SCENARIO), out=str(tmp_path / "single"), casebase=str(tmp_path / "cb")) == 0
-    single = {a["id"]: a["position"] for a in json.loads((tmp_path / "single" / "result.json").read_text())["agents"]}
     session = "two-hosts"
     processes: list[ChildProcess] = []
-    with Hosts(f"vt{os.getpid() % 10000}") as hosts:
+    with Hosts(f"vt{os.getpid() % 10000}") as hosts:  # first: a machine without namespaces skips at once
+        assert run(str(SCENARIO), out=str(tmp_path / "single"), casebase=str(tmp_path / "cb")) == 0
+        single = {a["id"]: a["position"] for a in json.loads((tmp_path / "single" / "result.json").read_text())["agents"]}
         try:
             bus = hosts.process(hosts.router, "bus", "bus", "--listen", "tcp/0.0.0.0:0")
             processes.append(bus)

@@ -101,9 +101,14 @@ def test_trace_table(tmp_path, capsys):
     assert rows[0].split()[:4] == ["line", "type", "from", "to"]
     kinds = [row.split()[1] for row in rows[1:]]
     assert kinds[0] == "FVL" and kinds.count("TERM") == 2
-    # collapsed: no two rows repeat the same sender, type and data
-    bodies = [" ".join(row.split()[1:]) for row in rows[1:]]
-    assert len(bodies) <= len(read(tmp_path)[1])
+    # collapsed: no row repeats the previous row of its sender and type (an RNR is always shown), and
+    # the repeated statuses of this run (FPs of a camera that stays, TERM's copies) are left out
+    previous: dict[tuple[str, str], list[str]] = {}
+    for row in rows[1:]:
+        _, kind, sender, _, *data = row.split()
+        assert kind == "RNR" or previous.get((sender, kind)) != data, row
+        previous[(sender, kind)] = data
+    assert len(rows) - 1 < len(read(tmp_path)[1])
 
 
 def test_bad_input_starts_nothing(factory, tmp_path, capsys):

@@ -9,6 +9,7 @@ import stat
 import threading
 
 import psutil
+import pytest
 
 import launcher
 
@@ -39,6 +40,7 @@ def test_a_fifo_is_written_through(cube_scenario, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["result.fifo", "scenario.yaml", "scene.obj"]
 
 
+@pytest.mark.skipif(os.geteuid() != 0, reason="making a character device (mknod) needs root")
 def test_a_device_is_written_through_and_stays_a_device(cube_scenario, tmp_path, capsys):
     null = tmp_path / "null"
     os.mknod(null, stat.S_IFCHR | 0o666, os.makedev(1, 3))  # a /dev/null of the test's own (CI runs as root)

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from scene.camera_frame import vertical_fov
 from scene.output import atomic_write
 from viewer import palette
 from viewer.export import Arrangement, ExportedCamera, target_mesh
@@ -61,7 +62,7 @@ def _add_cameras(cameras: tuple[ExportedCamera, ...]):
         roots = tree["scenes"][tree.get("scene", 0)]["nodes"]
         for camera in cameras:
             tree["cameras"].append({"name": camera.camera_id, "type": "perspective", "perspective": {
-                "yfov": 2.0 * float(np.arctan(0.5 * camera.height_px / camera.K[1, 1])),
+                "yfov": vertical_fov(camera.height_px, float(camera.K[1, 1])),
                 "aspectRatio": camera.width_px / camera.height_px, "znear": Z_NEAR}})
             matrix = camera.world_from_camera @ GLTF_FROM_OPENCV
             roots.append(len(tree["nodes"]))
