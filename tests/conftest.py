@@ -99,16 +99,26 @@ class ScenarioFactory:
         return path
 
 
+def bundled(name: str) -> dict:
+    """A bundled scenario's data, its scene file made absolute: to change and write elsewhere."""
+    data = yaml.safe_load((ROOT / "scenarios" / f"{name}.yaml").read_text())
+    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    return data
+
+
+def write_scenario(folder: Path, data: dict, file_name: str = "scenario.yaml") -> Path:
+    path = folder / file_name
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def slow_scenario(tmp_path: Path, **negotiation) -> Path:
     """multi_target_3cams with every message delayed 300-400 ms: rounds of a third of a second, time to act
     on a run's processes while it negotiates. ``negotiation`` keys override the file's."""
-    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data = bundled("multi_target_3cams")
     data["faults"] = [{"kind": "delay", "ms": [300, 400]}]
     data.setdefault("negotiation", {}).update(negotiation)
-    path = tmp_path / "slow.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_scenario(tmp_path, data, "slow.yaml")
 
 
 def logs_ready(logs: Path, names, deadline: float) -> bool:

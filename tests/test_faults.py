@@ -8,12 +8,11 @@ import threading
 import time
 
 import pytest
-import yaml
 import zenoh
 
 from launch.run import run
 from launch.process import ChildProcess, start_bus, vantage_command
-from conftest import HEAVY, ROOT, agent_processes
+from conftest import HEAVY, ROOT, agent_processes, bundled, write_scenario
 from protocol import keys
 from protocol.transport import client_config, lease_for
 from planning.instance import instance_of
@@ -25,13 +24,10 @@ LIVENESS_S = 2.0
 
 
 def _scenario_with(tmp_path, name: str, faults: list[dict], **negotiation) -> str:
-    data = yaml.safe_load((ROOT / "scenarios" / f"{name}.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data = bundled(name)
     data["faults"] = faults
     data.setdefault("negotiation", {}).update(negotiation)
-    path = tmp_path / f"{name}-faults.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
+    return str(write_scenario(tmp_path, data, f"{name}-faults.yaml"))
 
 
 def _placement(out) -> dict:
@@ -212,7 +208,6 @@ def _scripted_drops(out) -> dict[str, list[str]]:
 
 @HEAVY  # loads the machine on purpose
 def test_a_seed_drops_the_same_messages_on_a_quiet_and_a_loaded_machine(tmp_path, shared_bus, monkeypatch):
-    import subprocess
     import sys
 
     from launch.process import stop_all

@@ -10,7 +10,7 @@ import pytest
 
 import launcher
 from launch.run import run
-from conftest import HEAVY, ROOT
+from conftest import HEAVY, ROOT, bundled, write_scenario
 from scene.conflict import conflict
 from scene.evaluation import Placement, evaluate
 from scene.problem import build_problem
@@ -125,13 +125,9 @@ def test_run_joins_an_existing_router(router, tmp_path):
 
 
 def test_max_rounds_stops_with_exit_3_a_result_and_the_reason(tmp_path, capsys):
-    import yaml
-
-    data = yaml.safe_load((ROOT / "scenarios" / "multi_target_3cams.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data = bundled("multi_target_3cams")
     data["negotiation"] = {"max_rounds": 2}
-    path = tmp_path / "short.yaml"
-    path.write_text(yaml.safe_dump(data))
+    path = write_scenario(tmp_path, data, "short.yaml")
     assert run(str(path), out=str(tmp_path / "out")) == 3
     result, _ = read(tmp_path / "out")
     assert not result["converged"] and all(a["status"] == "stopped" for a in result["agents"])

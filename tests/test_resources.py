@@ -6,10 +6,9 @@ import math
 
 import psutil
 import pytest
-import yaml
 
 import launcher
-from conftest import ROOT
+from conftest import ROOT, bundled, write_scenario
 from scene.candidates import voxel_centres
 from scene.problem import build_problem
 from scene.resources import axis_counts, estimate_session
@@ -19,12 +18,9 @@ SCENARIO = ROOT / "scenarios" / "multi_target_3cams.yaml"
 
 
 def _variant(tmp_path, **camera) -> str:
-    data = yaml.safe_load(SCENARIO.read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / data["scene"]["file"])
+    data = bundled(SCENARIO.stem)
     data["cameras"][0].update(camera)
-    path = tmp_path / "variant.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
+    return str(write_scenario(tmp_path, data, "variant.yaml"))
 
 
 def _refused(argv, capsys) -> str:

@@ -10,7 +10,7 @@ import yaml
 
 import launcher
 from launch.run import run
-from conftest import ROOT
+from conftest import ROOT, bundled
 from scene.scenario import load_scenario, scenario_files
 from search.team import simulate
 from search.world import SearchWorld, load_triangles
@@ -45,12 +45,11 @@ def test_bundled_search_runs_as_processes_like_the_simulation(path, tmp_path, sh
 
 def long_search(tmp_path, **extra) -> str:
     """Two searchers that rarely detect anything (low peak): many looks before the budget ends."""
-    data = yaml.safe_load((ROOT / "scenarios" / "search_sim2_sigma5_0.yaml").read_text())
+    data = bundled("search_sim2_sigma5_0")
     data["cameras"][0]["count"] = 2
     data["search"]["detection"]["peak"] = 0.02
     data["search"]["move_threshold"] = 0.0
     data["search"]["budget_s"] = 60.0
-    data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_room.obj")
     path = tmp_path / "two.yaml"
     path.write_text(yaml.safe_dump({**data, **extra}))
     return str(path)
@@ -81,8 +80,7 @@ def test_a_killed_searcher_leaves_the_others_searching(tmp_path):
 
 
 def test_lost_repeated_and_late_messages_change_nothing_in_a_search(tmp_path):
-    data = yaml.safe_load((ROOT / "scenarios" / "search_office.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_office.obj")
+    data = bundled("search_office")
     data["search"]["target_true"] = [0.6, 0.6, 0.3]  # a corner far from both: some 90 looks and 5 moves
     outcomes = {}
     for name, faults in (("clean", []), ("faulty", [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05},
@@ -111,8 +109,7 @@ BAD = [
 
 @pytest.mark.parametrize("name,key,value,field,words", BAD, ids=[b[0] for b in BAD])
 def test_bad_search_blocks(tmp_path, capsys, name, key, value, field, words):
-    data = yaml.safe_load((ROOT / "scenarios" / "search_sim1.yaml").read_text())
-    data["scene"]["file"] = str(ROOT / "scenarios" / "scenes" / "search_room_obstacle.obj")
+    data = bundled("search_sim1")
     node = data
     *parents, last = key.split(".")
     for part in parents:
