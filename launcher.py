@@ -240,6 +240,36 @@ def cmd_run(args: argparse.Namespace) -> int:
     return code
 
 
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from launch.simulation import run_simulation
+    from launch.status_line import ProgressLine
+
+    code = run_simulation(args.scenario, args.out, args.agents, args.seed, args.mode, args.latency_ms, args.drop,
+                          progress=ProgressLine)
+    summary = json.loads((Path(args.out) / "result.json").read_text())
+    print(f"simulated: {'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
+          f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}; "
+          f"{summary['virtual_negotiation_time_s']:.2f} s of virtual time in {summary['wall_time_s']:.2f} s; "
+          f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'trace.jsonl'}")
+    return code
+
+
+def _latency(text: str):
+    from launch.simulation import Latency
+
+    try:
+        return Latency.parse(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
+def _probability(text: str) -> float:
+    value = _number(text)
+    if not 0.0 <= value < 1.0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a probability in [0, 1)")
+    return value
+
+
 def cmd_certs(args: argparse.Namespace) -> int:
     from launch.secure import export_bundle, write_session_dir
     from scene.errors import InputError
@@ -516,6 +546,16 @@ def _run_command(commands) -> None:
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
     _cache_flag(run)
     run.set_defaults(handler=cmd_run)
+
+    simulate = commands.add_parser("simulate", help="every camera's negotiation in one process, on a virtual clock")
+    simulate.add_argument("scenario")
+    _overrides(simulate)
+    simulate.add_argument("--latency-ms", type=_latency, default="1", metavar="MEAN[,JITTER]",
+                          help="delivery latency of each message, milliseconds: MEAN plus up to JITTER (default 1)")
+    simulate.add_argument("--drop", type=_probability, default=0.0, help="probability that a delivery is lost")
+    simulate.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
+    _cache_flag(simulate)
+    simulate.set_defaults(handler=cmd_simulate)
 
 
 def _result_commands(commands) -> None:

@@ -24,7 +24,7 @@ from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.exits import EXIT_INFRA
 from protocol.faults import LinkFaults
-from protocol.messages import ACK, BROADCAST, PING, TERM, Envelope
+from protocol.messages import ACK, BROADCAST, PING, TERM, TERM_COPIES, Envelope
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for, open_session
 from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
 
@@ -34,7 +34,6 @@ TICK_S = 0.1
 """The longest wait for a message before the timers are looked at (a message ends the wait at once). At
 0.02 s an idle agent cost 19 ms of CPU a second in wake-ups alone: 64 of them kept both cores busy."""
 LEAVE_GRACE_S = 0.2
-TERM_COPIES = 3
 ROUTER_PATIENCE = 3
 """Leases without a router before an agent gives up on it (chaos: with one lease, an agent cut off for 10 s
 on a loaded machine gave up before its client had reconnected)."""
@@ -180,24 +179,31 @@ class AgentBase:
             logging.shutdown()  # what is logged is written before the kill
             os.kill(os.getpid(), signal.SIGKILL)
 
+    def new_msg_id(self) -> int:
+        """The next msg_id of this agent (the PING responder takes them too)."""
+        with self._send_lock:
+            self._next_msg_id += 1
+            return self._next_msg_id - 1
+
     def send(self, receiver: str, content, round_: int | None = None, timed: bool = False) -> Envelope:
         """Send ``content``; replies pass the round of the message they answer, so that a trace does not
         depend on when the answer happened to be sent. ``timed``: sent because of timing (PINGs and their
         ACKs), not the negotiation."""
-        with self._send_lock:  # the PING responder sends too
-            envelope = Envelope(msg_id=self._next_msg_id, sender=self.agent_id, receiver=receiver,
-                                session=self.session_id, round=self.round if round_ is None else round_,
-                                content=content)
-            self._next_msg_id += 1
-            self.bus.send(envelope, epoch=self.round, timed=timed or isinstance(content, PING))
+        return self.transmit(receiver, content, self.round if round_ is None else round_, self.new_msg_id(),
+                             self.round, timed or isinstance(content, PING))
+
+    def transmit(self, receiver: str, content, round_: int, msg_id: int, epoch: int, timed: bool = False) -> Envelope:
+        """Send ``content`` as message ``msg_id`` of ``round_``; ``epoch``: this agent's round as it decided to."""
+        envelope = Envelope(msg_id=msg_id, sender=self.agent_id, receiver=receiver, session=self.session_id,
+                            round=round_, content=content)
+        self.bus.send(envelope, epoch=epoch, timed=timed)
         return envelope
 
     def broadcast(self, content) -> Envelope:
         return self.send(BROADCAST, content)
 
     def broadcast_term(self, position) -> None:
-        """The last message: TERM, sent TERM_COPIES times with what went out just before it, since a
-        lost TERM would pass for a crash and nothing is resent after it."""
+        """The last message: TERM, sent TERM_COPIES times with what went out just before it."""
         self.broadcast(TERM(position=tuple(map(float, position))))
         for _ in range(TERM_COPIES - 1):
             self.bus.resend_recent()

@@ -70,16 +70,9 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     # the survivors converged: every agent that did not fail reached its final position
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
-    result = _result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started,
-                     certified=not launch.router_lost)
-    if converged and not result["invariants"]["ok"]:  # never a wrong arrangement reported as converged
-        result["converged"] = converged = False
-        print(f"vantage: error: the agents ended on an arrangement that breaks the invariants: "
-              f"{_violations(result)}", file=sys.stderr)
-    elif not converged and not launch.router_lost:
-        print(f"vantage: not converged: {_why_stopped(finals)}"
-              + ("" if result["invariants"]["ok"] else f"; the arrangement breaks the invariants: {_violations(result)}"),
-              file=sys.stderr)
+    result = build_result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started,
+                          certified=not launch.router_lost)
+    converged = report_outcome(result, finals, converged, quiet=launch.router_lost)
     result["start_time_s"] = round(launch.started - launch.began, 3)  # spawn to every agent ready
     result["run"] = options.run_record(scenario_path)
     write_trace(out / "trace.jsonl", messages)
@@ -94,6 +87,21 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def report_outcome(result: dict, finals: dict, converged: bool, quiet: bool = False) -> bool:
+    """Whether the run converged, checked: never a wrong arrangement reported as converged (the result
+    says so too). What stopped an unconverged run is said on stderr (``quiet``: said already)."""
+    if converged and not result["invariants"]["ok"]:
+        result["converged"] = False
+        print(f"vantage: error: the agents ended on an arrangement that breaks the invariants: "
+              f"{_violations(result)}", file=sys.stderr)
+        return False
+    if not converged and not quiet:
+        print(f"vantage: not converged: {_why_stopped(finals)}"
+              + ("" if result["invariants"]["ok"] else f"; the arrangement breaks the invariants: {_violations(result)}"),
+              file=sys.stderr)
+    return converged
 
 
 def _violations(result: dict) -> str:
@@ -116,7 +124,9 @@ def _why_stopped(finals: dict) -> str:
     return "; ".join(parts) + hint
 
 
-def _result(problem, scenario, pids, finals, messages, converged, elapsed, certified: bool = True) -> dict:
+def build_result(problem, scenario, pids, finals, messages, converged, elapsed, certified: bool = True) -> dict:
+    """result.json of a negotiation: each camera's place and utility, coverage, invariants, messages, and in
+    coverage mode the certificate (a run's, or a simulation's)."""
     # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
     placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}

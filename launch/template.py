@@ -282,10 +282,12 @@ class AgentTemplate:
 
 
 def _kill_group(pid: int) -> None:
-    try:
-        os.killpg(pid, signal.SIGKILL)  # its own session: the group is its pid
-    except (ProcessLookupError, PermissionError):
-        pass
+    """SIGKILL ``pid`` and its group (it may not have made its own session yet)."""
+    for kill in (os.kill, os.killpg):
+        try:
+            kill(pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
 
 
 def _await_orphans(children: list[ForkedChild]) -> None:

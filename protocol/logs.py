@@ -2,8 +2,9 @@
 stderr; stdout is left to the lines a launcher reads (READY, FINAL, POSE, ROUTER-LOST, STORED), whose
 form never changes.
 
-The level is ``--log-level`` or else ``VANTAGE_LOG`` (debug, info, warning, error; default info); a run's
-children inherit it through the environment. Zenoh's own log (Rust's tracing, which writes to the
+The level is ``--log-level`` or else ``VANTAGE_LOG`` (debug, info, warning, error; default info for the
+services a run starts, warning for a command a user runs); a run's children inherit it through the
+environment. Zenoh's own log (Rust's tracing, which writes to the
 process's fd 1) is routed to stderr too, at the matching level, unless ``RUST_LOG`` says otherwise.
 """
 from __future__ import annotations
@@ -35,11 +36,11 @@ class _Formatter(logging.Formatter):
         return super().format(record)
 
 
-def level_name(given: str | None = None) -> str:
-    """The level in force: ``given`` (``--log-level``), else ``VANTAGE_LOG``, else info; an unknown
-    name in the environment is taken as info (a bad --log-level is refused by argparse)."""
-    name = (given or os.environ.get(LOG_ENV) or DEFAULT_LEVEL).lower()
-    return name if name in LEVELS else DEFAULT_LEVEL
+def level_name(given: str | None = None, default: str = DEFAULT_LEVEL) -> str:
+    """The level in force: ``given`` (``--log-level``), else ``VANTAGE_LOG``, else ``default``; an
+    unknown name in the environment is taken as the default (a bad --log-level is refused by argparse)."""
+    name = (given or os.environ.get(LOG_ENV) or default).lower()
+    return name if name in LEVELS else default
 
 
 class _StderrHandler(logging.StreamHandler):
@@ -67,7 +68,8 @@ def setup(level: str | None = None, service: bool = False) -> None:
     handler = _StderrHandler()
     handler.setFormatter(_Formatter(SERVICE_FORMAT if service else USER_FORMAT))
     root.addHandler(handler)
-    root.setLevel(level_name(level).upper())
+    # a command a user runs says only what goes wrong unless asked; a service's log says what it does
+    root.setLevel(level_name(level, DEFAULT_LEVEL if service else "warning").upper())
 
 _routed_in: int | None = None
 """The process whose fd 1 was pointed at stderr."""

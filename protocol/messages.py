@@ -94,6 +94,11 @@ class TERM(_Content):
     position: Position
 
 
+TERM_COPIES = 3
+"""TERM is sent this many times, with what went out just before it: a lost TERM would pass for a crash and
+nothing is resent after it."""
+
+
 Seconds = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Seq = Annotated[int, Field(ge=0, lt=2**31)]
 MAX_INFLUENCE = 200_000

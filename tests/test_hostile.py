@@ -118,7 +118,11 @@ def test_two_sessions_on_one_router_stay_apart(router, tmp_path):
         result, together = placement(tmp_path / f"{name}-together")
         assert together == alone[name]
         assert all(agent["messages_dropped"]["foreign_session"] == 0 for agent in result["agents"])
-        # the trace is the run's own traffic, all of it: as many messages as its agents say they sent, from them
-        trace = [json.loads(line) for line in (tmp_path / f"{name}-together" / "trace.jsonl").read_text().splitlines()]
-        assert len(trace) == sum(agent["messages_sent"] for agent in result["agents"])
+        # the trace is the run's own traffic, all of it: as many messages as its agents count in their
+        # FINAL reports (their own count, not the trace's), from them
+        out = tmp_path / f"{name}-together"
+        trace = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines()]
+        finals = [json.loads(line[len("FINAL "):]) for log in (out / "logs").glob("cam-*.log")
+                  for line in log.read_text().splitlines() if line.startswith("FINAL ")]
+        assert len(finals) == len(result["agents"]) and len(trace) == sum(final["sent"] for final in finals)
         assert {message["sender"] for message in trace} == {agent["id"] for agent in result["agents"]}

@@ -16,7 +16,7 @@ ALLOWED = {
     "casebase": {"scene"},
     "agents": {"protocol", "registry", "scene", "search", "casebase"},
     "viewer": {"protocol", "scene", "search"},
-    "launch": {"protocol", "registry", "scene", "search", "planning", "casebase", "viewer"},
+    "launch": {"protocol", "registry", "scene", "search", "planning", "casebase", "agents", "viewer"},
 }
 """What each package may import (the README's layout table, bottom to top)."""
 

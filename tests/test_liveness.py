@@ -103,7 +103,7 @@ class _Bus:
     def __init__(self):
         self.sent: list = []
 
-    def send(self, envelope, epoch: int = 0) -> None:
+    def send(self, envelope, epoch: int = 0, timed: bool = False) -> None:
         self.sent.append(envelope)
 
     def resend_recent(self, to: str = "*") -> None:

@@ -40,7 +40,8 @@ def test_a_tiny_voxel_is_refused_before_anything_is_built(tmp_path, capsys):
 
 
 def test_too_many_agents_are_refused_before_any_process_starts(tmp_path, capsys):
-    line = _refused(["run", _variant(tmp_path, count=20000), "--out", str(tmp_path / "out")], capsys)
+    # voxels of 0.1 m: room for 20,000 cameras apart, not for 20,000 processes
+    line = _refused(["run", _variant(tmp_path, count=20000, voxel_size=0.1), "--out", str(tmp_path / "out")], capsys)
     assert "20000 agents need about" in line
 
 

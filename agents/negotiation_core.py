@@ -1,0 +1,582 @@
+"""The negotiation of one camera (thesis 4.7) in synchronous rounds, as a core without I/O.
+
+Round 0: every agent takes its selfish best action and broadcasts FVL. Round
+r >= 1 starts once every live peer's status of round r - 1 (FVL, ALU or FP)
+has arrived, so every decision sees the same messages whatever the timing:
+messages of later rounds wait in a buffer until their round comes. In each
+round an agent
+
+- resolves conflicts (SPEC 3.6) by confidence (eqs 4.8-4.10); a conflict that
+  persists is settled by seniority (RNR/RND): the least senior moves, or, if
+  it cannot, NAKs the most senior, who must move next;
+- otherwise moves only if it is the round's designated mover: the agent with
+  the largest reported gain above phi in the previous round (one mover per
+  round keeps the others' information exact);
+- sends FVL when it moves, ALU when it could gain more than phi (or is in
+  conflict), FP when it cannot improve.
+
+FPs are answered ACK by agents that sent FP in the same round and NAK by the
+others; each (asker, position) gets at most one NAK and one ACK, and never a
+NAK after its ACK (a later change of mind shows in the status messages). When every live agent sent FP in one
+round, each waits for all ACKs of its FP and sends TERM.
+
+The core is fed events (:meth:`NegotiationCore.start`, ``message``, ``tick``, ``peer_joined``,
+``peer_lost``, ``router_lost``) with the time they happen at, and answers each with the effects it
+asks for, in order: :class:`Send` (a message, with its msg_id), :class:`NewRound` (before anything of
+that round is sent), :class:`Moved` (a new pose for the action mechanism) and :class:`Final` (the end
+and its report). It never touches Zenoh, a clock, stdout or a file: the camera agent process
+(agents/camera_agent.py) carries its effects over Zenoh; ``vantage simulate`` over a virtual clock.
+"""
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from agents.action_history import ActionHistory
+from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
+from agents.knowledge import KnowledgeBase
+from agents.mental_model import Intention, MentalModel
+from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
+from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, TERM, TERM_COPIES, Envelope
+from scene.conflict import conflict
+from scene.scenario import Camera, Scenario
+
+log = logging.getLogger(__name__)
+
+MAX_PAIR_MOVES = 2
+"""Pair moves one agent may lead: among many agents another may answer a pair move's dip before the
+partner does, so that the pair's gain never comes; with few of them the negotiation still ends."""
+STATUS_TYPES = ("FVL", "ALU", "FP", "TERM")
+
+
+class Phase(Enum):
+    WAITING = "waiting"
+    """For the team (round 0 waits for every expected camera), or a late joiner for its welcomes."""
+    NEGOTIATING = "negotiating"
+    FINISHING = "finishing"
+    """Every live agent sent FP in one round: waiting for the ACKs of my FP, then TERM."""
+    DONE = "done"
+
+
+@dataclass
+class Status:
+    kind: str
+    gain: float = 0.0
+
+
+@dataclass(frozen=True)
+class Send:
+    """Send ``content`` to ``receiver`` (BROADCAST: to all) as message ``msg_id`` of ``round``; ``epoch``
+    is the sender's round when it was sent (a reply carries the round of what it answers). ``copies``:
+    the recent broadcasts are sent again this many times after it (TERM)."""
+
+    receiver: str
+    content: object
+    round: int
+    msg_id: int
+    epoch: int
+    copies: int = 0
+
+
+@dataclass(frozen=True)
+class NewRound:
+    round: int
+
+
+@dataclass(frozen=True)
+class Moved:
+    position: tuple[float, float, float]
+    look_at: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Final:
+    """The end: exit ``code``, what stopped it, and the report (FINAL's fields the core knows)."""
+
+    code: int
+    report: dict
+
+
+@dataclass
+class Effects:
+    """What the core asks for, in order; drained by its carrier after every event."""
+
+    items: list = field(default_factory=list)
+
+    def drain(self) -> list:
+        items, self.items = self.items, []
+        return items
+
+
+def describe(kb: KnowledgeBase, action: int) -> str:
+    """An action as a log line says it: where, looking at which target."""
+    return f"{[round(float(v), 4) for v in kb.positions[action]]} looking at {kb.target_name(action)}"
+
+
+class NegotiationCore:
+    """One camera's negotiation. ``kb``: its own knowledge base; ``tables``: the action tables it knows
+    by camera (its own included); ``new_msg_id``: the carrier's message numbering (PINGs share it);
+    ``assembled(since, now)``: whether round 0 may begin (every expected camera is here, or those
+    missing will not come)."""
+
+    def __init__(self, scenario: Scenario, camera: Camera, kb: KnowledgeBase, tables: dict[str, KnowledgeBase],
+                 new_msg_id: Callable[[], int], assembled: Callable[[float, float], bool],
+                 initial_action: int | None = None, join: bool = False, lease_s: float = 6.0):
+        negotiation = scenario.spec.negotiation
+        ids = [c.id for c in scenario.cameras]
+        self.agent_id = camera.id
+        self.scenario, self.camera, self.spec = scenario, camera, scenario.utility
+        self.kb, self.tables = kb, tables
+        self.new_msg_id, self.assembled, self.lease_s = new_msg_id, assembled, lease_s
+        self.effects = Effects()
+        self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
+        self.rng = np.random.default_rng([scenario.seed, ids.index(camera.id)])
+        self.seniority = float(self.rng.random())
+        self.model = MentalModel(kb.targets.n_vertices, kb.targets.n_faces)
+        self.initial_action = initial_action
+        self.peers: set[str] = set()
+        """The live peers, as presence events said."""
+        self.round = 0
+        self.history = ActionHistory()
+        self.action: int | None = None
+        self.status: dict[int, Status] = {}
+        self.buffer: list[Envelope] = []
+        self.pending_fp: list[Envelope] = []
+        self.answers: dict[tuple[str, tuple], str] = {}
+        """(peer, position of my FP) -> the peer's latest answer."""
+        self.answered: dict[tuple[str, tuple], set[str]] = {}
+        """(asker, position of its FP) -> the answers I sent."""
+        self.rnr_id: int | None = None
+        self.rnd_from: set[str] = set()
+        self.last_conflicts: set[str] = set()
+        self.forced = False
+        self.phase = Phase.WAITING
+        self.joining = join
+        """Started by hand into a running session: waits for the others' intentions, then takes their round."""
+        self.welcomes: dict[str, Envelope] = {}
+        """peer -> the intention it sent this late joiner, stamped with the peer's round."""
+        self.join_wait_s = negotiation.start_timeout_s
+        """How long a joiner waits for every peer's welcome before it starts from those it has."""
+        self.waiting_since = 0.0
+        self.started: float | None = None
+        """When this agent's negotiation began (seconds of the carrier's clock; kept across a rejoin)."""
+        self.pair_moves = 0
+        self.lost: set[str] = set()
+        self.team_round = -1
+        """The round in which a camera last joined or was lost (-1: never)."""
+        self.reported = 0.0
+        """The contribution this agent last told the others (FVL utility or ALU contribution)."""
+        self.fp_positions: dict[int, tuple] = {}
+        """msg_id of each FP this agent sent -> the position it proposed."""
+
+    # ---- events ----------------------------------------------------------------------------
+    def start(self, now: float) -> list:
+        """The agent is ready to negotiate (its tables loaded, its token declared)."""
+        self.waiting_since = now
+        return self.effects.drain()
+
+    def message(self, envelope: Envelope, now: float) -> list:
+        self._on_message(envelope, now)
+        return self.effects.drain()
+
+    def tick(self, now: float) -> list:
+        self._on_tick(now)
+        return self.effects.drain()
+
+    def peer_joined(self, peer: str, now: float) -> list:
+        self.peers.add(peer)
+        self._on_joined(peer)
+        return self.effects.drain()
+
+    def peer_lost(self, peer: str, reason: str, now: float) -> list:
+        self.peers.discard(peer)
+        self._on_lost(peer, reason)
+        return self.effects.drain()
+
+    def router_lost(self, now: float) -> list:
+        """Nothing can be negotiated any more: the best arrangement so far, for the launcher."""
+        self._finish(EXIT_INFRA, "the router was lost")
+        return self.effects.drain()
+
+    # ---- what the carrier sends ------------------------------------------------------------
+    def _send(self, receiver: str, content, round_: int | None = None, copies: int = 0) -> Send:
+        """Send ``content``; replies pass the round of the message they answer, so that a trace does not
+        depend on when the answer happened to be sent."""
+        send = Send(receiver, content, self.round if round_ is None else round_, self.new_msg_id(), self.round, copies)
+        self.effects.items.append(send)
+        return send
+
+    def _broadcast(self, content) -> Send:
+        return self._send(BROADCAST, content)
+
+    def _begin_round(self, round_: int) -> None:
+        self.round = round_
+        self.effects.items.append(NewRound(round_))
+
+    # ---- events of the negotiation -----------------------------------------------------
+    def _on_joined(self, peer: str) -> None:
+        returning = peer in self.lost
+        self.lost.discard(peer)  # a peer whose token comes back is taken back: lost is not forever
+        if returning:
+            self._forget_answers(peer)
+            if self.rnr_id is not None and peer not in self.rnd_from:
+                # it was away when I asked for seniority numbers: its number is known, or it is asked again
+                if self.model.peer(peer).seniority is not None:
+                    self.rnd_from.add(peer)
+                else:
+                    self.rnr_id, self.rnd_from = self._broadcast(RNR()).msg_id, set()
+        if self.phase not in (Phase.NEGOTIATING, Phase.FINISHING) or self.action is None:
+            return
+        # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
+        # welcome), and my final position may change
+        self._send(peer, self._intention(float(self._evaluate().utility[self.action])), self.round)
+        log.info("%s %s at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
+        self._team_changed()
+
+    def _on_lost(self, peer: str, reason: str) -> None:
+        if self.model.peer(peer).terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer):
+            return  # it left after its TERM: its final position stands, and it answers nothing any more
+        self.lost.add(peer)
+        self.model.drop(peer)
+        log.info("LOST %s %s", peer, reason)
+        self._team_changed()
+
+    def _team_changed(self) -> None:
+        """A camera joined or was lost: FPs decided before do not count, and an agreed end is reopened."""
+        self.team_round = self.round
+        if self.phase == Phase.FINISHING:
+            self.phase = Phase.NEGOTIATING
+            self._play_round()
+
+    def _on_message(self, envelope: Envelope, now: float) -> None:
+        if envelope.type == "RNR":  # the answer is fixed: reply at once
+            self._send(envelope.sender, RND(in_reply_to=envelope.msg_id, value=self.seniority), envelope.round)
+        elif envelope.type == "RND":  # seniority numbers never change: no need to wait for the round
+            self.model.peer(envelope.sender).seniority = envelope.content.value
+            if self.rnr_id is not None and envelope.content.in_reply_to == self.rnr_id:
+                self.rnd_from.add(envelope.sender)
+        elif envelope.type in ("ACK", "NAK") and envelope.receiver == self.agent_id:
+            self._on_answer(envelope)
+        elif envelope.type == "FP":  # a status of its round, and a query to answer
+            self.pending_fp.append(envelope)
+            self.buffer.append(envelope)
+        elif envelope.type != "PING":
+            welcome = envelope.type == "FVL" and envelope.receiver == self.agent_id
+            if welcome and self.phase in (Phase.NEGOTIATING, Phase.FINISHING) and envelope.round > self.round:
+                self._rejoin(envelope, now)
+            elif self.joining and self.phase == Phase.WAITING and welcome:
+                self.welcomes[envelope.sender] = envelope  # an intention, not that peer's status of its round
+            else:
+                self.buffer.append(envelope)
+
+    def _rejoin(self, welcome: Envelope, now: float) -> None:
+        """A peer welcomed me back at a round ahead of mine: the others went on without me (they lost my
+        token: I was stopped, or cut off, for longer than the lease). I join them as a late joiner does,
+        from their intentions at their round, instead of waiting for rounds that are gone."""
+        log.info("REJOINING at round %d (was at round %d), welcomed by %s", welcome.round, self.round, welcome.sender)
+        self.phase, self.joining, self.waiting_since = Phase.WAITING, True, now
+        self.join_wait_s = self.lease_s  # every peer that lost my token welcomes me as it comes back
+        self.welcomes = {welcome.sender: welcome}
+        self.initial_action = self.action  # where this camera stands: the others hear it at once
+        self.lost.clear()
+        for peer in list(self.peers):
+            self._forget_answers(peer)
+        self.rnr_id, self.rnd_from = None, set()  # the answers to my RNR went by while I was away
+
+    def _forget_answers(self, peer: str) -> None:
+        """Answers to FPs exchanged with ``peer`` before it was cut off may never have arrived (they were
+        on the way while it was stopped): each side answers the other's FPs afresh."""
+        self.answers = {key: answer for key, answer in self.answers.items() if key[0] != peer}
+        self.answered = {key: sent for key, sent in self.answered.items() if key[0] != peer}
+
+    def _on_tick(self, now: float) -> None:
+        self._answer_fps()
+        if self.phase == Phase.WAITING:
+            if self.joining:
+                if (self.peers and self.peers <= set(self.welcomes)) or now - self.waiting_since > self.join_wait_s:
+                    self.started = self.started if self.started is not None else now
+                    # the earliest round among the others: those ahead take my status as a past one
+                    self._round_zero(min((e.round for e in self.welcomes.values()), default=0))
+            elif self.assembled(self.waiting_since, now):
+                self.started = now
+                self._round_zero()
+        elif self.phase == Phase.NEGOTIATING:
+            negotiation = self.scenario.spec.negotiation
+            if now - self.started > negotiation.timeout_s:
+                self._finish(EXIT_UNCONVERGED, f"negotiation.timeout_s ({negotiation.timeout_s:g} s)")
+            elif self.round >= negotiation.max_rounds:
+                self._finish(EXIT_UNCONVERGED, f"negotiation.max_rounds ({negotiation.max_rounds})")
+            elif self._round_complete():
+                self._begin_round(self.round + 1)
+                self._play_round()
+        elif self.phase == Phase.FINISHING and all(self.answers.get((p, self._position_key())) == "ACK"
+                                               for p in self._live()):
+            self._send(BROADCAST, TERM(position=self._position()), copies=TERM_COPIES - 1)
+            self._finish(EXIT_OK)
+
+    def awaited(self) -> set[str]:
+        """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
+        current round, seniority number, or ACK of my final position, has not arrived."""
+        awaited = set()
+        if self.rnr_id is not None and self.phase in (Phase.NEGOTIATING, Phase.FINISHING):
+            awaited |= self.peers - self.rnd_from
+        if self.phase == Phase.NEGOTIATING:
+            arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
+            awaited |= {p for p in self.peers - arrived if not self.model.peer(p).terminated}
+        elif self.phase == Phase.FINISHING:
+            key = self._position_key()
+            awaited |= {p for p in self.peers if self.answers.get((p, key)) != "ACK"}
+        return awaited
+
+    # ---- bookkeeping ---------------------------------------------------------------------
+    def _live(self) -> list[str]:
+        return sorted(self.peers - self.lost)
+
+    def _active(self) -> list[str]:
+        return [p for p in self._live() if not self.model.peer(p).terminated]
+
+    def _position(self) -> tuple[float, float, float]:
+        return tuple(map(float, self.kb.positions[self.action]))
+
+    def _position_key(self) -> tuple:
+        return tuple(round(v, 9) for v in self._position())
+
+    def _round_complete(self) -> bool:
+        arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
+        arrived |= {p for p in self._live() if self.model.peer(p).terminated}
+        if not set(self._active()) <= arrived:
+            return False
+        return self.rnr_id is None or set(self._live()) <= self.rnd_from
+
+    def _apply_buffer(self, up_to_round: int) -> None:
+        """Apply buffered messages of rounds <= ``up_to_round`` in (round, sender, msg_id) order."""
+        ready = sorted((e for e in self.buffer if e.round <= up_to_round), key=lambda e: (e.round, e.sender, e.msg_id))
+        self.buffer = [e for e in self.buffer if e.round > up_to_round]
+        for envelope in ready:
+            self._apply(envelope)
+
+    def _apply(self, envelope: Envelope) -> None:
+        if envelope.sender in self.lost:
+            return
+        peer, content = self.model.peer(envelope.sender), envelope.content
+        if envelope.type in STATUS_TYPES:
+            peer.status[envelope.round] = envelope.type
+            peer.last_status_id = envelope.msg_id
+        if envelope.type == "FVL":
+            self._set_intention(envelope.sender, content)
+        elif envelope.type == "ALU":
+            peer.contribution, peer.gain = content.contribution, content.gain
+        elif envelope.type == "FP":
+            peer.gain = 0.0
+        elif envelope.type == "TERM":
+            peer.terminated = True
+        elif envelope.type == "NAK" and content.reason == "blocked":
+            self.forced = True
+
+    def _set_intention(self, sender: str, content: FVL) -> None:
+        peer = self.model.peer(sender)
+        visible = np.zeros(self.model.n_vertices, dtype=bool)
+        visible[[v for v in content.visible if v < self.model.n_vertices]] = True
+        inspected = np.zeros(self.model.n_faces, dtype=bool)
+        inspected[[f for f in content.inspected if f < self.model.n_faces]] = True
+        peer.intention = Intention(np.asarray(content.position), content.target, visible, inspected)
+        peer.contribution, peer.gain = content.utility, 0.0
+
+    def _on_answer(self, envelope: Envelope) -> None:
+        if envelope.type == "NAK" and envelope.content.reason == "blocked":
+            self.buffer.append(envelope)  # a forced move, decided at the next round like any state change
+            return
+        key = self.fp_positions.get(envelope.content.in_reply_to)
+        if key is not None:
+            self.answers[(envelope.sender, key)] = envelope.type
+
+    def _answer_fps(self) -> None:
+        """Answer each FP once my status for its round is known (see the module docstring for which)."""
+        still = []
+        for fp in self.pending_fp:
+            if fp.round > self.round or fp.round not in self.status:
+                still.append(fp)
+                continue
+            mine = self.status[fp.round].kind
+            answer = "ACK" if mine == "FP" else "NAK"
+            sent = self.answered.setdefault((fp.sender, tuple(round(v, 9) for v in fp.content.position)), set())
+            if answer not in sent and "ACK" not in sent:
+                sent.add(answer)
+                content = ACK(in_reply_to=fp.msg_id) if answer == "ACK" else NAK(in_reply_to=fp.msg_id, reason=f"{mine.lower()}")
+                self._send(fp.sender, content, fp.round)
+        self.pending_fp = still
+
+    # ---- the coordination algorithm --------------------------------------------------------
+    def _evaluate(self) -> Evaluation:
+        radius = max(self.radius_of.values())
+        return evaluate_actions(self.kb, self.model, self.history, self.spec, self.camera.body_radius, radius,
+                                len(self._live()) + 1)
+
+    def _round_zero(self, at_round: int = 0) -> None:
+        self.phase = Phase.NEGOTIATING
+        self.round = at_round
+        for welcome in self.welcomes.values():  # a late joiner starts from the others' intentions
+            self._set_intention(welcome.sender, welcome.content)
+        evaluation = self._evaluate()
+        start = self.initial_action if self.initial_action is not None else evaluation.best()
+        if start is None:
+            self._finish(EXIT_UNCONVERGED, "no candidate action of any utility")
+            return
+        self._move(start, float(evaluation.utility[start]))
+
+    def _contribution(self, utility: float) -> float:
+        return utility * (self.camera.weight if self.spec.mode == "thesis" else 1.0)
+
+    def _designated_mover(self) -> str | None:
+        """The agent with the largest gain above phi reported in the previous round (ties: lowest id)."""
+        bids = [(self.model.peer(p).gain, p) for p in self._active()
+                if self.model.peer(p).status.get(self.round - 1) == "ALU"]
+        mine = self.status.get(self.round - 1)
+        if mine is not None and mine.kind == "ALU":
+            bids.append((mine.gain, self.agent_id))
+        bids = [(gain, name) for gain, name in bids if gain > self.spec.phi]
+        return min(bids, key=lambda bid: (-bid[0], bid[1]))[1] if bids else None
+
+    def _all_final(self) -> bool:
+        """Every active agent sent FP last round, and the team has not changed since those FPs were decided."""
+        mine = self.status.get(self.round - 1)
+        return (mine is not None and mine.kind == "FP" and self.team_round < self.round - 1
+                and all(self.model.peer(p).status.get(self.round - 1) in ("FP", "TERM") for p in self._active()))
+
+    def _play_round(self) -> None:
+        self._apply_buffer(self.round - 1)
+        if self.rnr_id is not None and set(self._live()) <= self.rnd_from:
+            self.rnr_id = None
+        if self._all_final():
+            self.phase = Phase.FINISHING
+            return
+        evaluation = self._evaluate()
+        current = float(evaluation.utility[self.action])
+        best = evaluation.best()
+        gain = float(evaluation.utility[best]) - current if best is not None else 0.0
+        conflicts = self._conflicts()
+        self.history.note_conflicts(conflicts)
+        move = self._resolve(conflicts, best) if conflicts else None
+        mover = self._designated_mover()
+        # pair moves only where no agent alone can gain: at a (unilateral) equilibrium, or when mine was the bid
+        pair = self._pair_move() if not conflicts and gain <= self.spec.phi and mover in (None, self.agent_id) else None
+        if not conflicts and (self.forced or mover == self.agent_id) and best is not None:
+            if self.forced or gain > self.spec.phi:
+                move = best
+            elif pair is not None:
+                log.info("PAIR %s -> %s, then %s -> %s: +%.3f", self.agent_id, describe(self.kb, pair.action), pair.peer,
+                         pair.peer_action, pair.gain)
+                move = pair.action
+                self.pair_moves += 1
+        if pair is not None:
+            gain = pair.gain
+        self.forced = False
+        self.last_conflicts = conflicts
+        if move is not None and move != self.action:
+            self._move(move, float(evaluation.utility[move]))
+        elif conflicts or gain > self.spec.phi:
+            self._status(ALU(position=self._position(), adjusted_utility=current,
+                             contribution=self._contribution(current), gain=gain), Status("ALU", gain))
+        else:
+            self._status(FP(position=self._position()), Status("FP"))
+
+    def _pair_move(self) -> PairMove | None:
+        """Coverage mode, when no move of mine alone gains: a joint move with one peer that would."""
+        if self.spec.mode != "coverage" or self.pair_moves >= MAX_PAIR_MOVES:
+            return None
+        live = {p: self.tables[p] for p in self._active() if p in self.tables}
+        pair = best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
+                              self.radius_of)
+        return pair if pair is not None and pair.gain > self.spec.phi else None
+
+    def _conflicts(self) -> set[str]:
+        mine = self.kb.positions[self.action]
+        found = set()
+        for name, intention in self.model.intentions().items():
+            if name in self.lost:
+                continue
+            if conflict(intention.position, mine, self.camera.body_radius, self.radius_of.get(name, 0.0),
+                        self.spec.min_separation):
+                found.add(name)
+        return found
+
+    def _resolve(self, conflicts: set[str], best: int | None) -> int | None:
+        """The action to take because of a conflict, or None to stay (eqs 4.8-4.10, seniority)."""
+        alpha = float(self.rng.random())
+        verdict = "undecided"
+        if not conflicts & self.last_conflicts:
+            # like against like: what each agent last reported, not my fresh estimate against their old one
+            verdict = confidence(self.reported, alpha, [self.model.peer(p).contribution for p in sorted(conflicts)],
+                                 self.spec.epsilon)
+        if verdict == "confident":
+            return None
+        if verdict == "lacking":
+            return best if best is not None else self._blocked(conflicts)
+        unknown = [p for p in sorted(conflicts) if self.model.peer(p).seniority is None]
+        if unknown:
+            if self.rnr_id is None:
+                self.rnr_id = self._broadcast(RNR()).msg_id
+                self.rnd_from = set()
+            return None
+        ranking = sorted([(self.seniority, self.agent_id)] + [(self.model.peer(p).seniority, p) for p in conflicts])
+        if ranking[0][1] != self.agent_id:
+            return None
+        return best if best is not None else self._blocked(conflicts, ranking[-1][1])
+
+    def _blocked(self, conflicts: set[str], senior: str | None = None) -> None:
+        senior = senior or max(sorted(conflicts), key=lambda p: self.model.peer(p).contribution)
+        self._send(senior, NAK(in_reply_to=self.model.peer(senior).last_status_id, reason="blocked"))
+        return None
+
+    def _move(self, action: int, utility: float) -> None:
+        self.action = action
+        self.history.record(self.round, action, self.kb.positions[action], utility)
+        self.effects.items.append(Moved(tuple(map(float, self.kb.positions[action])),
+                                        tuple(map(float, self.kb.look_at(action)))))
+        self._status(self._intention(utility), Status("FVL"))
+
+    def _intention(self, utility: float) -> FVL:
+        """My current action as an FVL."""
+        return FVL(position=self._position(), target=self.kb.target_name(self.action),
+                   visible=self.kb.visible.ids(self.action).tolist(),
+                   inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility)
+
+    def _status(self, content, status: Status) -> None:
+        self.status[self.round] = status
+        if isinstance(content, FVL):
+            self.reported = content.utility
+        elif isinstance(content, ALU):
+            self.reported = content.contribution
+        envelope = self._broadcast(content)
+        if status.kind == "FP":
+            self.fp_positions[envelope.msg_id] = self._position_key()
+
+    def _finish(self, code: int, stopped_by: str = "") -> None:
+        self.phase = Phase.DONE
+        report = None
+        if self.action is not None:
+            evaluation = self._evaluate()
+            report = {"id": self.agent_id, "status": "final" if code == EXIT_OK else "stopped",
+                      "stopped_by": stopped_by, "round": self.round, "position": list(self._position()),
+                      "target": self.kb.target_name(self.action), "look_at": self.kb.look_at(self.action).tolist(),
+                      "action": int(self.action), "expected_utility": float(evaluation.utility[self.action]),
+                      "view": self._view()}
+        self.effects.items.append(Final(code, report))
+
+    def arrangement(self) -> list[tuple[str, tuple, str]]:
+        """Every camera's (id, position, target) as this agent ends: its own and the others' it knows."""
+        mine = [(self.agent_id, self._position(), self.kb.target_name(self.action))]
+        return mine + [(name, tuple(map(float, i.position)), i.target)
+                       for name, i in self.model.intentions().items() if name not in self.lost]
+
+    def _view(self) -> dict[str, list[float] | None]:
+        """Where this agent last knew each camera it negotiated with (None: dropped), for the launcher to
+        check against what each of them reports."""
+        intentions = self.model.intentions()
+        return {peer: (None if peer in self.lost or peer not in intentions
+                       else list(map(float, intentions[peer].position)))
+                for peer in sorted(self.peers | self.lost | set(intentions))}

@@ -1,0 +1,354 @@
+"""``vantage simulate``: every camera's negotiation core (agents/negotiation_core.py) in one process, on a
+discrete-event virtual clock, for protocol questions a real run would take minutes to answer.
+
+What it models of a real run, and how:
+
+- the feature tables: the scene server's code in-process, through the same table cache; held once for
+  every camera (a camera's core gets views of its entry's table, not copies);
+- the bus: a message reaches each receiver after a seeded latency (mean + uniform jitter), or not at all
+  with probability ``drop``; receivers drop a copy they already have, as the real decoder does;
+- an agent's loop: after every event it is handed, its core is ticked, and every ``TICK_S`` of virtual
+  time besides, for its timers;
+- repairs of lost messages, as agents/base.py does them: a round that stalls sends the recent messages
+  again to the peers it waits for (doubling the wait up to a liveness timeout), and a peer heard in a
+  later round is PINGed for what it sent (a PING and its ACK, counted as liveness traffic, then its
+  recent messages);
+- the scenario's faults: message faults (drop, duplicate, delay) join the simulator's own; ``kill``
+  removes an agent (its token goes at once); ``pause`` and ``partition`` hold everything to and from the
+  agent until they end (peers wait for it: a slow peer is not a dead one); a scene server restart
+  changes nothing here (the tables are held in-process).
+
+Same scenario and seed, same trace to the byte: every draw comes from one seeded generator, in the
+order of a priority queue keyed by (virtual time, sequence).
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from agents.base import TICK_S
+from agents.knowledge import KnowledgeBase
+from agents.negotiation_core import Final, Moved, NegotiationCore, NewRound, Send
+from protocol.codec import to_wire
+from protocol.faults import LinkFaults, kill_round
+from protocol.messages import ACK, BROADCAST, PING, Envelope
+from protocol.transport import lease_for
+from scene.problem import Problem
+
+log = logging.getLogger(__name__)
+
+SIM_STREAM = 2 << 20
+"""The last seed word of the simulator's generator (apart from the agents' own seeds)."""
+KEEP_ROUNDS = 2
+"""Rounds of sent messages an agent keeps to send again (as protocol/bus.py's MessageBus)."""
+SESSION = "simulated"
+
+
+@dataclass
+class Latency:
+    mean_ms: float = 1.0
+    jitter_ms: float = 0.0
+
+    @classmethod
+    def parse(cls, text: str) -> "Latency":
+        """``MEAN`` or ``MEAN,JITTER`` in milliseconds (ValueError if not)."""
+        parts = [float(p) for p in text.split(",")]
+        if not 1 <= len(parts) <= 2 or any(not np.isfinite(p) or p < 0 for p in parts):
+            raise ValueError(f"{text!r} is not MEAN[,JITTER] in milliseconds, both >= 0")
+        return cls(*parts)
+
+
+@dataclass
+class _Agent:
+    """What the simulator keeps for one camera beside its core: the carrier's part of agents/base.py."""
+
+    core: NegotiationCore
+    ids: itertools.count = field(default_factory=itertools.count)
+    seen: set = field(default_factory=set)
+    """(sender, msg_id) of what it has received: a second copy is a duplicate."""
+    recent: list = field(default_factory=list)
+    """(epoch, receiver, envelope) it sent in the last KEEP_ROUNDS rounds."""
+    sent: int = 0
+    duplicates: int = 0
+    alive: bool = True
+    held_until: float = 0.0
+    """Paused or cut off until then: nothing reaches it or leaves it before."""
+    final: dict | None = None
+    stall: tuple = (0, 0.0, 0.0)
+    """(round, since when, wait before the next resend)."""
+    latest_round: dict = field(default_factory=dict)
+    """The latest round each peer has broadcast in."""
+    pulled: set = field(default_factory=set)
+
+
+class Simulation:
+    """The cores of every camera of ``problem`` on one virtual clock."""
+
+    def __init__(self, problem: Problem, latency: Latency = Latency(), drop_p: float = 0.0, seed: int = 0):
+        self.problem, self.scenario = problem, problem.scenario
+        spec = self.scenario.spec
+        message_faults = LinkFaults.from_scenario(spec.faults)
+        self.drop_p = 1.0 - (1.0 - drop_p) * (1.0 - message_faults.drop_p)
+        self.duplicate_p = message_faults.duplicate_p
+        self.latency, self.extra_delay_ms = latency, message_faults.delay_ms
+        self.rng = np.random.default_rng([self.scenario.seed, seed, SIM_STREAM])
+        self.liveness_s = spec.negotiation.liveness_timeout_s
+        self.queue: list = []
+        self._order = itertools.count()
+        self.now = 0.0
+        self.messages: list[dict] = []
+        self._recorded: set = set()
+        self.agents = self._agents()
+        self._faults = [f for f in spec.faults if f.kind in ("kill", "pause", "partition")]
+        self._fired: set[int] = set()
+        """Indices in _faults of the faults done."""
+
+    def _agents(self) -> dict[str, _Agent]:
+        tables_by_entry = {}
+        for entry in self.problem.models:
+            table = self.problem.features(entry)
+            tables_by_entry[entry] = KnowledgeBase.from_table(self.problem.scene.targets, table,
+                                                              self.scenario.utility.beta)
+        cameras = self.scenario.cameras
+        coverage = self.scenario.utility.mode == "coverage"
+        agents = {}
+        for camera in cameras:
+            # as an agent fetches them: its own entry's table, the others' only in coverage mode (pair moves)
+            tables = {c.id: tables_by_entry[c.entry] for c in cameras if coverage or c.entry == camera.entry}
+            agent = _Agent(core=None)
+            agent.core = NegotiationCore(self.scenario, camera, tables_by_entry[camera.entry], tables,
+                                         lambda a=agent: next(a.ids), self._assembled(agent, camera.id),
+                                         lease_s=lease_for(self.liveness_s))
+            agents[camera.id] = agent
+        return agents
+
+    def _assembled(self, agent: _Agent, name: str):
+        """Round 0 may begin: every camera is here, or those missing have been waited for long enough."""
+        expected = {c.id for c in self.scenario.cameras} - {name}
+        start_timeout = self.scenario.spec.negotiation.start_timeout_s
+        return lambda since, now: expected <= agent.core.peers or now - since > start_timeout
+
+    # ---- the clock ---------------------------------------------------------------------------
+    def _at(self, when: float, kind: str, agent: str, payload=None) -> None:
+        heapq.heappush(self.queue, (when, next(self._order), kind, agent, payload))
+
+    def run(self, progress=None, deadline_s: float | None = None) -> dict[str, dict | None]:
+        """Until every agent has ended; each one's FINAL report (None: it was killed)."""
+        limit = self.scenario.spec.negotiation.timeout_s + 30.0 if deadline_s is None else deadline_s
+        for name, agent in self.agents.items():
+            self._carry(name, agent.core.start(0.0))
+        for name, agent in self.agents.items():
+            for peer in self.agents:
+                if peer != name:
+                    self._carry(name, agent.core.peer_joined(peer, 0.0))
+        for name in self.agents:
+            self._at(0.0, "tick", name)
+        for fault in self._faults:
+            if fault.after_s is not None:
+                self._at(fault.after_s, "fault", fault.agent, fault)
+        events = 0
+        while self.queue and any(a.alive and a.final is None for a in self.agents.values()):
+            when, _, kind, name, payload = heapq.heappop(self.queue)
+            if when > limit:
+                break
+            self.now = when
+            self._handle(kind, name, payload)
+            events += 1
+            if progress is not None and events % 5000 == 0:
+                progress(self)
+        return {name: agent.final for name, agent in self.agents.items()}
+
+    def _handle(self, kind: str, name: str, payload) -> None:
+        agent = self.agents[name]
+        if not agent.alive or agent.final is not None:
+            return
+        if kind == "fault":
+            self._fault(name, payload)
+            return
+        if self.now < agent.held_until:  # paused or cut off: it all waits until then
+            self._at(agent.held_until, kind, name, payload)
+            return
+        if kind == "deliver":
+            self._receive(name, agent, payload)
+        elif kind == "lost":
+            self._carry(name, agent.core.peer_lost(payload, "liveliness token vanished", self.now))
+        elif kind == "pull":
+            self._resend(payload, agent, to=name)
+            return
+        if agent.final is None:
+            self._timers(name, agent)
+            self._carry(name, agent.core.tick(self.now))
+        if kind == "tick" and agent.final is None:
+            self._at(self.now + TICK_S, "tick", name)
+
+    def _receive(self, name: str, agent: _Agent, envelope: Envelope) -> None:
+        key = (envelope.sender, envelope.msg_id)
+        if key in agent.seen:
+            agent.duplicates += 1
+            return
+        agent.seen.add(key)
+        if envelope.receiver == BROADCAST:
+            agent.latest_round[envelope.sender] = max(agent.latest_round.get(envelope.sender, 0), envelope.round)
+        if envelope.type == "PING":
+            self._answer_ping(name, agent, envelope)
+            return
+        self._carry(name, agent.core.message(envelope, self.now))
+
+    # ---- the carrier's part ------------------------------------------------------------------
+    def _carry(self, name: str, effects: list) -> None:
+        agent = self.agents[name]
+        for effect in effects:
+            if not agent.alive:
+                return
+            if isinstance(effect, Send):
+                envelope = Envelope(msg_id=effect.msg_id, sender=name, receiver=effect.receiver, session=SESSION,
+                                    round=effect.round, content=effect.content)
+                self._send(name, agent, envelope, effect.epoch)
+                for _ in range(effect.copies):
+                    self._resend(name, agent)
+            elif isinstance(effect, NewRound):
+                self._new_round(name, effect.round)
+            elif isinstance(effect, Final):
+                agent.final = None if effect.report is None else {
+                    **effect.report, "sent": agent.sent, "dropped": {"duplicate": agent.duplicates},
+                    "cases": {"recalled": None, "stored": None}}
+            elif not isinstance(effect, Moved):
+                raise TypeError(f"the core asked for {effect!r}")
+
+    def _send(self, name: str, agent: _Agent, envelope: Envelope, epoch: int, timed: bool = False) -> None:
+        agent.sent += 1
+        agent.recent = [entry for entry in agent.recent if entry[0] > epoch - KEEP_ROUNDS]
+        if not timed:
+            agent.recent.append((max(epoch, envelope.round), envelope.receiver, envelope))
+        self._transmit(name, envelope)
+
+    def _transmit(self, name: str, envelope: Envelope, to: str | None = None) -> None:
+        """Put one copy on the wire (to every live peer for a broadcast), with drops, copies and latency."""
+        record = (envelope.sender, envelope.msg_id)
+        if record not in self._recorded:  # the trace is what the bus carried, once a message
+            self._recorded.add(record)
+            self.messages.append(to_wire(envelope))
+        receivers = [to] if to is not None else (
+            [p for p in self.agents if p != name] if envelope.receiver == BROADCAST else [envelope.receiver])
+        for receiver in receivers:
+            if receiver not in self.agents or self.rng.random() < self.drop_p:
+                continue
+            copies = 1 + int(self.rng.random() < self.duplicate_p)
+            for _ in range(copies):
+                self._at(self._arrival(name, receiver), "deliver", receiver, envelope)
+
+    def _arrival(self, sender: str, receiver: str) -> float:
+        delay_ms = self.latency.mean_ms + float(self.rng.uniform(0.0, self.latency.jitter_ms))
+        delay_ms += float(self.rng.uniform(*self.extra_delay_ms))
+        leaves = max(self.now, self.agents[sender].held_until)  # a cut-off sender's bytes wait in the link
+        return leaves + delay_ms / 1000.0
+
+    def _resend(self, name: str, agent: _Agent, to: str | None = None) -> None:
+        """What it sent in its recent rounds again: to one peer (what went to it or to all), or the broadcasts."""
+        for _, receiver, envelope in agent.recent:
+            if receiver in (BROADCAST, to):
+                self._transmit(name, envelope, to)
+
+    def _answer_ping(self, name: str, agent: _Agent, ping: Envelope) -> None:
+        ack = Envelope(msg_id=agent.core.new_msg_id(), sender=name, receiver=ping.sender, session=SESSION,
+                       round=ping.round, content=ACK(in_reply_to=ping.msg_id))
+        self._send(name, agent, ack, agent.core.round, timed=True)
+        self._resend(name, agent, to=ping.sender)
+
+    def _timers(self, name: str, agent: _Agent) -> None:
+        """A stalled round sends its recent messages again to whom it waits for; a peer heard in a later
+        round is PINGed, once a round, for what it sent (agents/base.py's repairs, on the virtual clock)."""
+        round_, since, wait = agent.stall
+        awaited = agent.core.awaited() & agent.core.peers
+        if round_ != agent.core.round:
+            agent.stall = (agent.core.round, self.now, self.liveness_s / 4)
+            agent.pulled.clear()
+            return
+        if awaited and self.now - since > wait:
+            for peer in sorted(awaited):
+                self._resend(name, agent, to=peer)
+            agent.stall = (round_, self.now, min(2 * wait, self.liveness_s))
+        for peer in sorted(awaited - agent.pulled):
+            if agent.latest_round.get(peer, -1) > agent.core.round:
+                agent.pulled.add(peer)
+                ping = Envelope(msg_id=agent.core.new_msg_id(), sender=name, receiver=peer, session=SESSION,
+                                round=agent.core.round, content=PING())
+                self._send(name, agent, ping, agent.core.round, timed=True)
+
+    # ---- process faults ------------------------------------------------------------------------
+    def _new_round(self, name: str, round_: int) -> None:
+        if round_ == kill_round(self.scenario.spec.faults, name):
+            self._kill(name)
+        for index, fault in enumerate(self._faults):  # as the launcher fires them: at the first agent in that round
+            if fault.round == round_ and fault.kind != "kill" and index not in self._fired:
+                self._fired.add(index)
+                self._fault(fault.agent, fault)
+
+    def _fault(self, name: str, fault) -> None:
+        if fault.kind == "kill":
+            self._kill(name)
+        else:  # pause or partition: everything to and from it waits until the end
+            agent = self.agents[name]
+            agent.held_until = max(agent.held_until, self.now + fault.seconds)
+            log.info("fault: %s %s for %g s (virtual)", fault.kind, name, fault.seconds)
+
+    def _kill(self, name: str) -> None:
+        agent = self.agents[name]
+        if not agent.alive:
+            return
+        agent.alive = False
+        log.info("fault: kill %s at %.3f s (virtual)", name, self.now)
+        for peer in self.agents:  # its socket closes: every token of it vanishes at once
+            if peer != name:
+                self._at(self.now + self.latency.mean_ms / 1000.0, "lost", peer, name)
+
+
+def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None) -> tuple[dict, list, float]:
+    """(finals, messages, virtual seconds to the last FINAL) of a simulated negotiation of ``problem``."""
+    simulation = Simulation(problem, latency, drop_p, seed)
+    started = time.perf_counter()
+    finals = simulation.run(progress)
+    log.info("simulated %d cameras: %.3f s virtual in %.2f s", len(finals), simulation.now,
+             time.perf_counter() - started)
+    return finals, simulation.messages, simulation.now
+
+
+def run_simulation(scenario_path: str, out: str, agents: int | None = None, seed: int | None = None,
+                   mode: str | None = None, latency: Latency = Latency(), drop_p: float = 0.0, progress=None) -> int:
+    """``vantage simulate``: the negotiation of the scenario simulated; writes OUT/result.json (as a run's,
+    with ``"simulated": true``, the virtual negotiation time and the wall time) and OUT/trace.jsonl; the
+    exit code a run would give."""
+    from launch.negotiation import build_result, report_outcome
+    from launch.recorder import write_trace
+    from protocol.exits import EXIT_OK, EXIT_UNCONVERGED
+    from scene.output import check_output_file, check_output_folder, write_json
+    from scene.problem import build_problem
+    from scene.scenario import load_scenario
+
+    folder = check_output_folder(out, "--out")
+    for name in ("result.json", "trace.jsonl"):
+        check_output_file(folder / name, "--out")
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
+    problem = build_problem(scenario)
+    for entry in problem.models:
+        problem.features(entry, progress=progress(f"features, camera entry {entry}") if progress else None)
+    started = time.perf_counter()
+    finals, messages, virtual_s = simulate(problem, latency, drop_p, scenario.seed)
+    wall_s = time.perf_counter() - started
+    survivors = [f for f in finals.values() if f is not None]
+    converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
+    result = build_result(problem, scenario, {c.id: None for c in scenario.cameras}, finals, messages, converged,
+                          virtual_s)
+    converged = report_outcome(result, finals, converged)
+    result |= {"simulated": True, "virtual_negotiation_time_s": round(virtual_s, 3), "wall_time_s": round(wall_s, 3),
+               "simulation": {"latency_ms": [latency.mean_ms, latency.jitter_ms], "drop": drop_p},
+               "run": {"scenario_file": str(scenario.path.resolve()), "agents_override": agents}}
+    folder.mkdir(parents=True, exist_ok=True)
+    write_trace(folder / "trace.jsonl", messages)
+    write_json(folder / "result.json", result)
+    return EXIT_OK if converged else EXIT_UNCONVERGED
