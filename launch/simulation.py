@@ -31,8 +31,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.base import TICK_S
+from agents.base import LEAVE_GRACE_S, TICK_S
 from agents.knowledge import KnowledgeBase
+from agents.liveness import LivenessMonitor
 from agents.negotiation_core import Final, Moved, NegotiationCore, NewRound, Send
 from protocol.codec import to_wire
 from protocol.faults import LinkFaults, kill_round
@@ -84,6 +85,8 @@ class _Agent:
     latest_round: dict = field(default_factory=dict)
     """The latest round each peer has broadcast in."""
     pulled: set = field(default_factory=set)
+    liveness: LivenessMonitor | None = None
+    """Suspicion of quiet peers it waits for (agents/liveness.py, the agents' own)."""
 
 
 class Simulation:
@@ -120,7 +123,7 @@ class Simulation:
         for camera in cameras:
             # as an agent fetches them: its own entry's table, the others' only in coverage mode (pair moves)
             tables = {c.id: tables_by_entry[c.entry] for c in cameras if coverage or c.entry == camera.entry}
-            agent = _Agent(core=None)
+            agent = _Agent(core=None, liveness=LivenessMonitor(self.liveness_s))
             agent.core = NegotiationCore(self.scenario, camera, tables_by_entry[camera.entry], tables,
                                          lambda a=agent: next(a.ids), self._assembled(agent, camera.id),
                                          lease_s=lease_for(self.liveness_s))
@@ -145,6 +148,7 @@ class Simulation:
         for name, agent in self.agents.items():
             for peer in self.agents:
                 if peer != name:
+                    agent.liveness.heard(peer, 0.0)
                     self._carry(name, agent.core.peer_joined(peer, 0.0))
         for name in self.agents:
             self._at(0.0, "tick", name)
@@ -192,6 +196,7 @@ class Simulation:
             agent.duplicates += 1
             return
         agent.seen.add(key)
+        agent.liveness.heard(envelope.sender, self.now)
         if envelope.receiver == BROADCAST:
             agent.latest_round[envelope.sender] = max(agent.latest_round.get(envelope.sender, 0), envelope.round)
         if envelope.type == "PING":
@@ -217,6 +222,7 @@ class Simulation:
                 agent.final = None if effect.report is None else {
                     **effect.report, "sent": agent.sent, "dropped": {"duplicate": agent.duplicates},
                     "cases": {"recalled": None, "stored": None}}
+                self._leave(name, LEAVE_GRACE_S)  # its process ends: its token goes
             elif not isinstance(effect, Moved):
                 raise TypeError(f"the core asked for {effect!r}")
 
@@ -262,9 +268,15 @@ class Simulation:
 
     def _timers(self, name: str, agent: _Agent) -> None:
         """A stalled round sends its recent messages again to whom it waits for; a peer heard in a later
-        round is PINGed, once a round, for what it sent (agents/base.py's repairs, on the virtual clock)."""
+        round is PINGed, once a round, for what it sent; a peer it waits for and that stays quiet is
+        PINGed as its liveness monitor says (agents/base.py's repairs, on the virtual clock)."""
         round_, since, wait = agent.stall
         awaited = agent.core.awaited() & agent.core.peers
+        for peer in agent.core.peers - awaited:
+            agent.liveness.quiet_is_normal(peer, self.now)
+        for peer in agent.liveness.due(self.now):
+            if peer in agent.core.peers:
+                self._ping(name, agent, peer)
         if round_ != agent.core.round:
             agent.stall = (agent.core.round, self.now, self.liveness_s / 4)
             agent.pulled.clear()
@@ -276,9 +288,12 @@ class Simulation:
         for peer in sorted(awaited - agent.pulled):
             if agent.latest_round.get(peer, -1) > agent.core.round:
                 agent.pulled.add(peer)
-                ping = Envelope(msg_id=agent.core.new_msg_id(), sender=name, receiver=peer, session=SESSION,
-                                round=agent.core.round, content=PING())
-                self._send(name, agent, ping, agent.core.round, timed=True)
+                self._ping(name, agent, peer)
+
+    def _ping(self, name: str, agent: _Agent, peer: str) -> None:
+        ping = Envelope(msg_id=agent.core.new_msg_id(), sender=name, receiver=peer, session=SESSION,
+                        round=agent.core.round, content=PING())
+        self._send(name, agent, ping, agent.core.round, timed=True)
 
     # ---- process faults ------------------------------------------------------------------------
     def _new_round(self, name: str, round_: int) -> None:
@@ -303,9 +318,13 @@ class Simulation:
             return
         agent.alive = False
         log.info("fault: kill %s at %.3f s (virtual)", name, self.now)
-        for peer in self.agents:  # its socket closes: every token of it vanishes at once
+        self._leave(name, 0.0)  # its socket closes: its token vanishes at once
+
+    def _leave(self, name: str, after_s: float) -> None:
+        """``name``'s token vanishes for every other camera ``after_s`` from now (plus a latency)."""
+        for peer in self.agents:
             if peer != name:
-                self._at(self.now + self.latency.mean_ms / 1000.0, "lost", peer, name)
+                self._at(self.now + after_s + self.latency.mean_ms / 1000.0, "lost", peer, name)
 
 
 def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None) -> tuple[dict, list, float]:
