@@ -713,6 +713,12 @@ def main(argv: list[str] | None = None) -> int:
     logs.setup(args.log_level, service=args.command in SERVICES)
     if args.command in SERVICES and args.command != "agent-template":  # the template opens no Zenoh session
         logs.route_zenoh_logs(args.log_level)
+    if args.command == "simulate":
+        from launch.process import ONE_THREAD
+
+        # every core's small products in one process: a BLAS thread pool made them 5x slower (plant_16)
+        for name, value in ONE_THREAD.items():
+            os.environ.setdefault(name, value)
     if getattr(args, "no_cache", False):
         os.environ["VANTAGE_NO_CACHE"] = "1"  # the children of a run inherit it
     if args.command in ("run", "bench", "sweep"):

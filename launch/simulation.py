@@ -85,6 +85,8 @@ class _Agent:
     latest_round: dict = field(default_factory=dict)
     """The latest round each peer has broadcast in."""
     pulled: set = field(default_factory=set)
+    ahead_since: dict = field(default_factory=dict)
+    """When each awaited peer was first heard in a later round than this agent's."""
     liveness: LivenessMonitor | None = None
     """Suspicion of quiet peers it waits for (agents/liveness.py, the agents' own)."""
 
@@ -106,6 +108,8 @@ class Simulation:
         self.now = 0.0
         self.messages: list[dict] = []
         self._recorded: set = set()
+        self._last_arrival: dict[tuple[str, str], float] = {}
+        """(sender, receiver) -> when the last message on that link arrives: a leaver's token goes after it."""
         self.agents = self._agents()
         self._faults = [f for f in spec.faults if f.kind in ("kill", "pause", "partition")]
         self._fired: set[int] = set()
@@ -246,7 +250,10 @@ class Simulation:
                 continue
             copies = 1 + int(self.rng.random() < self.duplicate_p)
             for _ in range(copies):
-                self._at(self._arrival(name, receiver), "deliver", receiver, envelope)
+                arrival = self._arrival(name, receiver)
+                link = (name, receiver)
+                self._last_arrival[link] = max(self._last_arrival.get(link, 0.0), arrival)
+                self._at(arrival, "deliver", receiver, envelope)
 
     def _arrival(self, sender: str, receiver: str) -> float:
         delay_ms = self.latency.mean_ms + float(self.rng.uniform(0.0, self.latency.jitter_ms))
@@ -280,13 +287,17 @@ class Simulation:
         if round_ != agent.core.round:
             agent.stall = (agent.core.round, self.now, self.liveness_s / 4)
             agent.pulled.clear()
+            agent.ahead_since.clear()
             return
         if awaited and self.now - since > wait:
             for peer in sorted(awaited):
                 self._resend(name, agent, to=peer)
             agent.stall = (round_, self.now, min(2 * wait, self.liveness_s))
         for peer in sorted(awaited - agent.pulled):
-            if agent.latest_round.get(peer, -1) > agent.core.round:
+            if agent.latest_round.get(peer, -1) <= agent.core.round:
+                agent.ahead_since.pop(peer, None)
+            # half a timeout after the evidence: a reply it sent before its later broadcast may still come
+            elif self.now - agent.ahead_since.setdefault(peer, self.now) >= self.liveness_s / 2:
                 agent.pulled.add(peer)
                 self._ping(name, agent, peer)
 
@@ -321,10 +332,12 @@ class Simulation:
         self._leave(name, 0.0)  # its socket closes: its token vanishes at once
 
     def _leave(self, name: str, after_s: float) -> None:
-        """``name``'s token vanishes for every other camera ``after_s`` from now (plus a latency)."""
+        """``name``'s token vanishes for every other camera ``after_s`` from now (plus a latency), and
+        after what it sent that camera: the token's end comes over the same link as its messages."""
         for peer in self.agents:
             if peer != name:
-                self._at(self.now + after_s + self.latency.mean_ms / 1000.0, "lost", peer, name)
+                gone = max(self.now + after_s + self.latency.mean_ms / 1000.0, self._last_arrival.get((name, peer), 0.0))
+                self._at(gone, "lost", peer, name)
 
 
 def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None) -> tuple[dict, list, float]:

@@ -14,6 +14,10 @@ Object search (Ye & Tsotsos 1999, section 8; SPEC section 8), scaled from the pa
 (1 unit = 0.1 m): simulation 1 (a 5 x 5 x 2.5 m room with a 0.5 x 3.7 x 1.9 m obstacle, the robot at
 (4.5, 1.0), camera height 1.5 m, uniform prior), simulation 2 (no obstacle, Gaussian priors with
 sigma 0.5, 1.5 and 5 m) and an office with four tables whose tops the prior favours (section 8.2).
+
+Plant floors (issue 28): rows x cols work cells, a part and fixtures in each, a few cameras per cell
+whose range of motion reaches into the neighbouring cells; ``plant_16`` (2 x 2 cells x 4 cameras) is
+bundled, larger ones are made by ``write_plant`` (bench/simulate.py).
 """
 from __future__ import annotations
 
@@ -178,6 +182,50 @@ def cell_scene() -> dict[str, trimesh.Trimesh]:
     }
 
 
+PLANT_PITCH = 5.5
+"""Metres between the centres of neighbouring work cells."""
+PLANT_REACH = 0.75
+"""How far a camera's range of motion reaches into the neighbouring cells, metres."""
+
+
+def plant_scene(rows: int, cols: int) -> dict[str, trimesh.Trimesh]:
+    """A plant floor of ``rows`` x ``cols`` work cells ``PLANT_PITCH`` apart: in each a part on a table
+    (the target), a fixture beside it and a column at a corner. The parts differ cell by cell (their
+    size and where on the table they stand follow the cell's index), so no two cells are copies."""
+    objects: dict[str, trimesh.Trimesh] = {}
+    for row in range(rows):
+        for col in range(cols):
+            k, x, y = row * cols + col, col * PLANT_PITCH, row * PLANT_PITCH
+            dx, dy = 0.15 * ((k % 3) - 1), 0.1 * ((k // 3 % 3) - 1)
+            size = (0.5 + 0.05 * (k % 4), 0.35 + 0.05 * (k % 3), 0.3)
+            objects[f"Target{k + 1}"] = box(size, (x + dx, y + dy, 0.95), 0.15)
+            objects[f"Table{k + 1}"] = box((1.6, 1.2, 0.1), (x, y, 0.75), 2.0)
+            objects[f"Fixture{k + 1}"] = box((0.1, 0.9, 0.7), (x + 0.55, y - 0.1, 1.15), 2.0)
+            objects[f"Column{k + 1}"] = box((0.3, 0.3, 3.0), (x - 1.9, y + 1.9, 1.5), 4.0)
+    return objects
+
+
+def plant_cameras(rows: int, cols: int, per_cell: int, voxel: float) -> list[dict]:
+    """A camera entry per cell, ``per_cell`` cameras each, whose range of motion is the cell and
+    ``PLANT_REACH`` of each neighbouring cell."""
+    half = PLANT_PITCH / 2 + PLANT_REACH
+    entries = []
+    for row in range(rows):
+        for col in range(cols):
+            x, y = col * PLANT_PITCH, row * PLANT_PITCH
+            entry = camera(per_cell, (x - half, y - half, 1.2), (x + half, y + half, 2.8), voxel)
+            entries.append(entry | {"id": f"cell{row * cols + col + 1}-cam"})
+    return entries
+
+
+def write_plant(out: Path, scenes: Path, rows: int, cols: int, per_cell: int = 4, voxel: float = 0.7) -> str:
+    """``plant_N.yaml`` (N = rows x cols x per_cell cameras) and its scene; the scenario's name."""
+    name = f"plant_{rows * cols * per_cell}"
+    write_obj(scenes / f"{name}.obj", plant_scene(rows, cols))
+    write_scenario(out, name, f"{name}.obj", plant_cameras(rows, cols, per_cell, voxel), utility={"mode": "coverage"})
+    return name
+
+
 def dxf_scene() -> tuple[dict[str, trimesh.Trimesh], dict[str, list]]:
     """A round part behind a half-height wall, the wall drawn as 3DFACE quads."""
     objects = {"Target1": cylinder(0.25, 0.3, (0.0, 0.0, 0.15), 16, 0.08)}
@@ -260,6 +308,7 @@ def main(out: Path = HERE) -> None:
     write_dxf(scenes / "dxf_cell.dxf", objects, quads)
     write_scenario(out, "dxf_cell", "dxf_cell.dxf", [camera(2, (-2.0, -2.0, 0.3), (2.0, 2.0, 2.4), 0.4)])
     write_search_scenarios(out, scenes)
+    write_plant(out, scenes, 2, 2)
 
 
 if __name__ == "__main__":

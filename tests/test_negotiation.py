@@ -1,6 +1,6 @@
-"""End-to-end runs of real agent processes over Zenoh: every bundled scenario converges, and the
-placement obeys the invariants; the same seed gives the same placement and message counts whatever
-the start order and timing."""
+"""End-to-end runs of real agent processes over Zenoh: every bundled scenario converges, the placement
+obeys the invariants, and the simulator (vantage simulate) gives the same placement, rounds and message
+counts; the same seed gives the same outcome whatever the start order and timing."""
 from __future__ import annotations
 
 import json
@@ -17,6 +17,8 @@ from scene.problem import build_problem
 from scene.scenario import load_scenario, scenario_files
 
 SCENARIOS = scenario_files(ROOT / "scenarios")
+SIXTEEN = ("cell_16cams", "plant_16")
+"""Scenarios of 16 agents: run one at a time (conftest.HEAVY)."""
 
 
 def read(out):
@@ -24,7 +26,7 @@ def read(out):
 
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
-@pytest.mark.parametrize("path", [pytest.param(p, marks=HEAVY) if p.stem == "cell_16cams" else p for p in SCENARIOS],
+@pytest.mark.parametrize("path", [pytest.param(p, marks=HEAVY) if p.stem in SIXTEEN else p for p in SCENARIOS],
                          ids=[p.stem for p in SCENARIOS])
 def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys, shared_bus):
     assert run(str(path), out=str(tmp_path), mode=mode, seed=3, connect=shared_bus) == 0
@@ -71,6 +73,10 @@ def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys, shared_bus):
         # the certificate: a bound no lower than what was reached, and the gap between them
         assert result["bound"] >= result["coverage"]["all"] - 1e-9
         assert result["gap"] == pytest.approx(1 - result["coverage"]["all"] / result["bound"], abs=1e-6)
+    # the simulator, on the same scenario and seed, agrees with the real processes
+    assert launcher.main(["simulate", str(path), "--mode", mode, "--seed", "3", "--out", str(tmp_path / "sim")]) == 0
+    simulated, _ = read(tmp_path / "sim")
+    assert simulated["simulated"] is True and placement_and_counts(simulated) == placement_and_counts(result)
 
 
 def placement_and_counts(result):
@@ -79,17 +85,22 @@ def placement_and_counts(result):
 
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
-def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path, shared_bus):
+def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path, shared_bus, capsys):
+    """Real processes started in reverse order at random moments, and simulations whose latencies reorder
+    the messages every way (jitter up to 50 times the mean): one outcome. The simulator's orders stand
+    for the many a loaded machine gives (they were three real runs, slower and fewer orders)."""
     scenario = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
-    outcomes = []
     rng = np.random.default_rng(11)
-    for k, (reverse, delays) in enumerate([(False, None), (True, None),
-                                           (True, {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)})]):
-        out = tmp_path / f"run{k}"
-        assert run(scenario, out=str(out), mode=mode, reverse=reverse, start_delays=delays or {},
-                   connect=shared_bus) == 0
+    delays = {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)}
+    assert run(scenario, out=str(tmp_path / "real"), mode=mode, reverse=True, start_delays=delays,
+               connect=shared_bus) == 0
+    outcomes = [placement_and_counts(read(tmp_path / "real")[0])]
+    for k, latency in enumerate(["1", "10,500", "2,100"]):
+        out = tmp_path / f"sim{k}"
+        assert launcher.main(["simulate", scenario, "--mode", mode, "--latency-ms", latency, "--seed", str(k),
+                              "--out", str(out)]) == 0
         outcomes.append(placement_and_counts(read(out)[0]))
-    assert outcomes[0] == outcomes[1] == outcomes[2]
+    assert all(outcome == outcomes[0] for outcome in outcomes)
 
 
 def test_trace_table(tmp_path, capsys):

@@ -1,35 +1,18 @@
-"""vantage simulate: the negotiation cores of every camera on one virtual clock agree with real processes
-over Zenoh, and a simulation with faults is the same to the byte for the same seed."""
+"""vantage simulate: a simulation with faults is the same to the byte for the same seed, faults are
+those of the scenario, bad options are one line. (That it agrees with real processes over Zenoh on every
+bundled scenario is checked beside their real runs, in tests/test_negotiation.py.)"""
 from __future__ import annotations
 
 import json
 
-import pytest
-
 import launcher
-from conftest import HEAVY, ROOT, bundled, write_scenario
-from launch.run import run
-from scene.scenario import scenario_files
-
-INSPECTIONS = [path for path in scenario_files(ROOT / "scenarios") if "task: search" not in path.read_text()]
-CASES = [pytest.param(path, mode, id=f"{path.stem}-{mode}", marks=[HEAVY] if path.stem == "cell_16cams" else [])
-         for path in INSPECTIONS for mode in ("thesis", "coverage")]
+from conftest import ROOT, bundled, write_scenario
 
 
 def _outcome(out) -> dict:
     result = json.loads((out / "result.json").read_text())
     return {"converged": result["converged"], "rounds": result["rounds"], "by_type": result["messages"]["by_type"],
             "placement": [(a["id"], a.get("position"), a.get("target"), a["status"]) for a in result["agents"]]}
-
-
-@pytest.mark.parametrize("path,mode", CASES)
-def test_the_simulator_agrees_with_a_real_run(path, mode, tmp_path, shared_bus, capsys):
-    assert run(str(path), out=str(tmp_path / "real"), mode=mode, casebase=str(tmp_path / "cb"), connect=shared_bus) == 0
-    assert launcher.main(["simulate", str(path), "--mode", mode, "--out", str(tmp_path / "sim")]) == 0
-    assert _outcome(tmp_path / "sim") == _outcome(tmp_path / "real")
-    simulated = json.loads((tmp_path / "sim" / "result.json").read_text())
-    assert simulated["simulated"] is True and simulated["invariants"]["ok"]
-    assert simulated["virtual_negotiation_time_s"] > 0 and simulated["wall_time_s"] > 0
 
 
 def test_a_simulation_with_faults_is_the_same_to_the_byte_for_the_same_seed(tmp_path, capsys):
@@ -71,3 +54,26 @@ def test_bad_simulation_options_are_one_line(capsys):
         assert launcher.main(["simulate", str(ROOT / "scenarios" / "cube_two_cameras.yaml"), *options]) == 2
         lines = capsys.readouterr().err.strip().splitlines()
         assert len(lines) == 1 and options[0] in lines[0]
+
+
+def test_lossy_reordering_links_never_end_on_a_wrong_arrangement(tmp_path, capsys):
+    """The core under the simulator's worst: 30% of deliveries lost, latencies that reorder everything,
+    duplicates, a pause. Every seed converges on an arrangement that passes the invariants (the placement
+    of the fault-free run), or says it did not converge: never a wrong arrangement reported as final."""
+    data = bundled("multi_target_3cams")
+    data["faults"] = [{"kind": "duplicate", "p": 0.2}, {"kind": "pause", "agent": "cam-3", "round": 3, "seconds": 2.5}]
+    scenario = str(write_scenario(tmp_path, data))
+    converged = 0
+    for seed in range(12):
+        out, clean = tmp_path / f"seed{seed}", tmp_path / f"clean{seed}"
+        assert launcher.main(["simulate", str(ROOT / "scenarios" / "multi_target_3cams.yaml"), "--seed", str(seed),
+                              "--out", str(clean)]) == 0
+        code = launcher.main(["simulate", scenario, "--drop", "0.3", "--latency-ms", "5,400", "--seed", str(seed),
+                              "--out", str(out)])
+        result = json.loads((out / "result.json").read_text())
+        assert code in (0, 3) and result["converged"] == (code == 0)
+        if code == 0:
+            converged += 1
+            assert result["invariants"]["ok"]
+            assert _outcome(out)["placement"] == _outcome(clean)["placement"]
+    assert converged >= 10

@@ -1,0 +1,142 @@
+"""The simulator against real processes, and plant floors past what one machine runs as processes.
+
+    .venv/bin/python bench/simulate.py [--plants 16 64 256] [--real 16] [--time-limit 1800]
+
+For each plant size N (scenarios/generate.py's plant floor: 2 x 2 cells of 4 cameras for 16, 4 x 4
+for 64, 8 x 8 for 256; the feature tables computed once into a cache of this invocation, which both
+the real run and the simulation read), ``vantage simulate`` runs in a process of its own, and for the
+sizes in ``--real`` a real ``vantage run`` beside it. Printed per row: wall time from the command's
+start to its result.json, peak RSS, rounds, messages per camera (sent, by the trace), and for the real
+run the same, side by side, with the ratio simulated / real wall time (the goal: <= 0.2). ``core
+KiB/cam`` is the simulator's memory beyond the feature tables, per camera: the peak RSS of the
+simulation less the RSS once the tables are loaded, over N (goal <= 1024).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from protocol.exits import EXIT_TERMINATED  # noqa: E402
+from protocol.transport import exit_on_sigterm  # noqa: E402
+
+SHAPES = {16: (2, 2), 64: (4, 4), 256: (8, 8)}
+"""Cameras -> (rows, cols) of cells of 4 cameras."""
+
+
+def make_plant(folder: Path, cameras: int) -> Path:
+    """The plant scenario of ``cameras`` cameras in ``folder`` (the bundled one for 16)."""
+    if cameras == 16:
+        return ROOT / "scenarios" / "plant_16.yaml"
+    sys.path.insert(0, str(ROOT / "scenarios"))
+    from generate import write_plant
+
+    (folder / "scenes").mkdir(parents=True, exist_ok=True)
+    rows, cols = SHAPES[cameras]
+    return folder / f"{write_plant(folder, folder / 'scenes', rows, cols)}.yaml"
+
+
+def measure_simulation(scenario: Path) -> dict:
+    """In this process (run as ``--one``): tables, then the simulation; what bench rows need."""
+    from launch.simulation import Latency, simulate
+    from scene.problem import build_problem
+    from scene.scenario import load_scenario
+
+    started = time.perf_counter()
+    problem = build_problem(load_scenario(scenario))
+    for entry in problem.models:
+        problem.features(entry)
+    tables_rss = _rss_kib()
+    finals, messages, virtual_s = simulate(problem, Latency(), 0.0, problem.scenario.seed)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rounds = max((m["round"] for m in messages), default=0)
+    return {"wall_s": time.perf_counter() - started, "peak_mib": peak / 1024, "rounds": rounds,
+            "messages": len(messages), "cameras": len(finals),
+            "final": sum(1 for f in finals.values() if f and f["status"] == "final"),
+            "core_kib_per_camera": max(peak - tables_rss, 0) / len(finals), "virtual_s": virtual_s}
+
+
+def _rss_kib() -> float:
+    with open("/proc/self/status") as status:
+        return float(next(line for line in status if line.startswith("VmRSS")).split()[1])
+
+
+def simulated(scenario: Path, time_limit: float, env: dict) -> dict | None:
+    """``measure_simulation`` in a process of its own (its peak RSS is the simulation's alone)."""
+    command = [sys.executable, __file__, "--one", str(scenario)]
+    try:
+        done = subprocess.run(command, capture_output=True, text=True, timeout=time_limit, env=env, check=True)
+    except subprocess.TimeoutExpired:
+        return None
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def real(scenario: Path, out: Path, env: dict) -> dict:
+    """A real ``vantage run``: wall time to its result.json, the run's figures, the agents' peak RSS."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, str(ROOT / "launcher.py"), "run", str(scenario), "--out", str(out)],
+                   capture_output=True, text=True, env=env, check=False)
+    wall = time.perf_counter() - started
+    result = json.loads((out / "result.json").read_text())
+    return {"wall_s": wall, "rounds": result["rounds"], "messages": result["messages"]["total"],
+            "cameras": len(result["agents"]), "final": sum(a["status"] == "final" for a in result["agents"]),
+            "by_type": result["messages"]["by_type"],
+            "placement": [(a["id"], a.get("position"), a.get("target")) for a in result["agents"]]}
+
+
+def warm_tables(scenario: Path, env: dict) -> float:
+    """Compute the plant's feature tables into the cache once; seconds taken."""
+    started = time.perf_counter()
+    subprocess.run([sys.executable, str(ROOT / "launcher.py"), "greedy", str(scenario)], capture_output=True,
+                   env=env, check=True)
+    return time.perf_counter() - started
+
+
+def main(plants: list[int], reals: list[int], time_limit: float) -> None:
+    with tempfile.TemporaryDirectory(prefix="vantage-bench-simulate-") as folder:
+        folder = Path(folder)
+        from launch.process import ONE_THREAD
+
+        # the simulation's process as vantage simulate sets it up: one BLAS thread
+        env = {**os.environ, **ONE_THREAD, "VANTAGE_CACHE": str(folder / "cache")}
+        print(f"{'cameras':>7} {'tables s':>8} | {'sim wall s':>10} {'peak MiB':>8} {'core KiB/cam':>12} {'rounds':>6} "
+              f"{'msg/cam':>7} | {'real wall s':>11} {'rounds':>6} {'msg/cam':>7} {'same':>5} {'sim/real':>8}")
+        for cameras in plants:
+            scenario = make_plant(folder / f"plant-{cameras}", cameras)
+            tables_s = warm_tables(scenario, env)
+            sim = simulated(scenario, time_limit, env)
+            line = f"{cameras:>7} {tables_s:>8.1f} | "
+            if sim is None:
+                line += f"{'> ' + str(int(time_limit)):>10} {'-':>8} {'-':>12} {'-':>6} {'-':>7} | "
+            else:
+                line += (f"{sim['wall_s']:>10.1f} {sim['peak_mib']:>8.0f} {sim['core_kib_per_camera']:>12.0f} "
+                         f"{sim['rounds']:>6} {sim['messages'] / cameras:>7.1f} | ")
+            if cameras in reals:
+                got = real(scenario, folder / f"real-{cameras}", env)
+                same = sim is not None and (sim["rounds"], sim["messages"]) == (got["rounds"], got["messages"])
+                ratio = f"{sim['wall_s'] / got['wall_s']:.2f}" if sim is not None else "-"
+                line += f"{got['wall_s']:>11.1f} {got['rounds']:>6} {got['messages'] / cameras:>7.1f} {str(same):>5} {ratio:>8}"
+            print(line, flush=True)
+
+
+if __name__ == "__main__":
+    exit_on_sigterm(EXIT_TERMINATED)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plants", type=int, nargs="+", default=[16, 64, 256], choices=sorted(SHAPES))
+    parser.add_argument("--real", type=int, nargs="*", default=[16], help="sizes also run as real processes")
+    parser.add_argument("--time-limit", type=float, default=1800.0, help="seconds a simulation may take")
+    parser.add_argument("--one", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.one:
+        print(json.dumps(measure_simulation(Path(args.one))))
+    else:
+        main(args.plants, args.real, args.time_limit)
