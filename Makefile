@@ -32,6 +32,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/learning.py
 	$(BIN)/python bench/chaos.py
 	$(BIN)/python bench/search.py
+	$(BIN)/python bench/simulate.py
 
 scenes: $(STAMP)
 	$(BIN)/python scenarios/generate.py
