@@ -77,3 +77,19 @@ def test_lossy_reordering_links_never_end_on_a_wrong_arrangement(tmp_path, capsy
             assert result["invariants"]["ok"]
             assert _outcome(out)["placement"] == _outcome(clean)["placement"]
     assert converged >= 10
+
+
+def test_trace_evaluate_export_and_replay_read_a_simulation_as_they_read_a_run(tmp_path, capsys):
+    scenario = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
+    out = tmp_path / "sim"
+    assert launcher.main(["simulate", scenario, "--mode", "coverage", "--out", str(out)]) == 0
+    result = json.loads((out / "result.json").read_text())
+    capsys.readouterr()
+    assert launcher.main(["trace", str(out / "trace.jsonl")]) == 0
+    assert capsys.readouterr().out.splitlines()[1].split()[1] == "FVL"
+    assert launcher.main(["evaluate", scenario, str(out / "result.json")]) == 0
+    assert json.loads(capsys.readouterr().out)["coverage"]["all"] == result["coverage"]["all"]
+    assert launcher.main(["export", str(out / "result.json"), "--json", str(tmp_path / "cameras.json")]) == 0
+    assert len(json.loads((tmp_path / "cameras.json").read_text())["cameras"]) == 3
+    assert launcher.main(["replay", str(out / "trace.jsonl"), "--rrd", str(tmp_path / "replay.rrd")]) == 0
+    assert (tmp_path / "replay.rrd").stat().st_size > 0
