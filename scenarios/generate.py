@@ -222,7 +222,7 @@ def write_plant(out: Path, scenes: Path, rows: int, cols: int, per_cell: int = 4
     """``plant_N.yaml`` (N = rows x cols x per_cell cameras) and its scene; the scenario's name."""
     name = f"plant_{rows * cols * per_cell}"
     write_obj(scenes / f"{name}.obj", plant_scene(rows, cols))
-    write_scenario(out, name, f"{name}.obj", plant_cameras(rows, cols, per_cell, voxel), utility={"mode": "coverage"})
+    write_scenario(out, name, f"{name}.obj", plant_cameras(rows, cols, per_cell, voxel))
     return name
 
 

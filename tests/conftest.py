@@ -10,9 +10,16 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-import pytest
-import yaml
+# one BLAS thread in the test processes too, before numpy loads: two xdist workers on two cores, and
+# the simulator's many small products (in-process vantage simulate), were slower with a pool apiece
+from launch.process import ONE_THREAD  # noqa: E402 (a module that loads no numpy)
+
+for _name, _value in ONE_THREAD.items():
+    os.environ.setdefault(_name, _value)
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import yaml  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))

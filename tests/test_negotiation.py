@@ -97,8 +97,7 @@ def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path, shared_bus, 
     outcomes = [placement_and_counts(read(tmp_path / "real")[0])]
     for k, latency in enumerate(["1", "10,500", "2,100"]):
         out = tmp_path / f"sim{k}"
-        assert launcher.main(["simulate", scenario, "--mode", mode, "--latency-ms", latency, "--seed", str(k),
-                              "--out", str(out)]) == 0
+        assert launcher.main(["simulate", scenario, "--mode", mode, "--latency-ms", latency, "--out", str(out)]) == 0
         outcomes.append(placement_and_counts(read(out)[0]))
     assert all(outcome == outcomes[0] for outcome in outcomes)
 
