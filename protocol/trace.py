@@ -17,12 +17,17 @@ def counts(messages: list[dict]) -> tuple[Counter, dict[str, Counter]]:
     return by_type, by_agent
 
 
-def liveness_messages(messages: list[dict]) -> int:
-    """PINGs and the ACKs answering them: how many depends on how loaded the machine was, not on the
-    negotiation (the rest of a trace is the same for the same scenario and seed)."""
+def negotiation_messages(messages: list[dict]) -> list[dict]:
+    """The messages less the PINGs and the ACKs answering them: those depend on how loaded the machine
+    was, the rest of a trace is the same for the same scenario and seed."""
     pings = {(m["sender"], m["msg_id"]) for m in messages if m["type"] == "PING"}
-    answers = sum(1 for m in messages if m["type"] == "ACK" and (m["receiver"], m["content"]["in_reply_to"]) in pings)
-    return len(pings) + answers
+    return [m for m in messages if m["type"] != "PING"
+            and not (m["type"] == "ACK" and (m["receiver"], m["content"]["in_reply_to"]) in pings)]
+
+
+def liveness_messages(messages: list[dict]) -> int:
+    """PINGs and the ACKs answering them (see :func:`negotiation_messages`)."""
+    return len(messages) - len(negotiation_messages(messages))
 
 
 def message_data(message: dict) -> str:

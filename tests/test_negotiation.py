@@ -10,6 +10,7 @@ import pytest
 
 import launcher
 from launch.run import run
+from protocol.trace import counts, negotiation_messages
 from conftest import HEAVY, ROOT, bundled, write_scenario
 from scene.conflict import conflict
 from scene.evaluation import Placement, evaluate
@@ -75,13 +76,16 @@ def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys, shared_bus):
         assert result["gap"] == pytest.approx(1 - result["coverage"]["all"] / result["bound"], abs=1e-6)
     # the simulator, on the same scenario and seed, agrees with the real processes
     assert launcher.main(["simulate", str(path), "--mode", mode, "--seed", "3", "--out", str(tmp_path / "sim")]) == 0
-    simulated, _ = read(tmp_path / "sim")
-    assert simulated["simulated"] is True and placement_and_counts(simulated) == placement_and_counts(result)
+    simulated = read(tmp_path / "sim")
+    assert simulated[0]["simulated"] is True and placement_and_counts(*simulated) == placement_and_counts(result, trace)
 
 
-def placement_and_counts(result):
-    return ([(a["id"], a["position"], a["target"], a["messages_sent"]) for a in result["agents"]],
-            result["messages"]["by_type"], result["rounds"])
+def placement_and_counts(result: dict, trace: list[str]) -> tuple:
+    """Each camera's place and negotiation messages by type (PINGs and their ACKs aside: a loaded
+    machine's), the run's by type, and its rounds."""
+    by_type, by_agent = counts(negotiation_messages([json.loads(line) for line in trace]))
+    return ([(a["id"], a["position"], a["target"], dict(by_agent.get(a["id"], {}))) for a in result["agents"]],
+            dict(by_type), result["rounds"])
 
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
@@ -94,11 +98,11 @@ def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path, shared_bus, 
     delays = {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)}
     assert run(scenario, out=str(tmp_path / "real"), mode=mode, reverse=True, start_delays=delays,
                connect=shared_bus) == 0
-    outcomes = [placement_and_counts(read(tmp_path / "real")[0])]
+    outcomes = [placement_and_counts(*read(tmp_path / "real"))]
     for k, latency in enumerate(["1", "10,500", "2,100"]):
         out = tmp_path / f"sim{k}"
         assert launcher.main(["simulate", scenario, "--mode", mode, "--latency-ms", latency, "--out", str(out)]) == 0
-        outcomes.append(placement_and_counts(read(out)[0]))
+        outcomes.append(placement_and_counts(*read(out)))
     assert all(outcome == outcomes[0] for outcome in outcomes)
 
 
