@@ -29,8 +29,9 @@ sys.path.insert(0, str(ROOT))
 from protocol.exits import EXIT_TERMINATED  # noqa: E402
 from protocol.transport import exit_on_sigterm  # noqa: E402
 
-SHAPES = {16: (2, 2), 64: (4, 4), 256: (8, 8)}
-"""Cameras -> (rows, cols) of cells of 4 cameras."""
+SHAPES = {16: (2, 2, 0.7), 64: (4, 4, 0.7), 256: (8, 8, 1.0)}
+"""Cameras -> (rows, cols) of cells of 4 cameras, and the voxel size (coarser for 256: today's protocol
+has every camera evaluate its whole table every round, and at 0.7 m 256 cameras took > 25 min)."""
 
 
 def make_plant(folder: Path, cameras: int) -> Path:
@@ -41,8 +42,8 @@ def make_plant(folder: Path, cameras: int) -> Path:
     from generate import write_plant
 
     (folder / "scenes").mkdir(parents=True, exist_ok=True)
-    rows, cols = SHAPES[cameras]
-    return folder / f"{write_plant(folder, folder / 'scenes', rows, cols)}.yaml"
+    rows, cols, voxel = SHAPES[cameras]
+    return folder / f"{write_plant(folder, folder / 'scenes', rows, cols, voxel=voxel)}.yaml"
 
 
 def measure_simulation(scenario: Path) -> dict:

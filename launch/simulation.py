@@ -50,7 +50,7 @@ KEEP_ROUNDS = 2
 SESSION = "simulated"
 
 
-@dataclass
+@dataclass(frozen=True)
 class Latency:
     mean_ms: float = 1.0
     jitter_ms: float = 0.0
