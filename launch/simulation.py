@@ -70,8 +70,9 @@ class _Agent:
 
     core: NegotiationCore
     ids: itertools.count = field(default_factory=itertools.count)
-    seen: set = field(default_factory=set)
-    """(sender, msg_id) of what it has received: a second copy is a duplicate."""
+    seen: dict = field(default_factory=dict)
+    """sender -> the msg_ids received from it: a second copy is a duplicate (sets of the envelopes' own
+    int objects, not (sender, msg_id) tuples: 64 cameras received 0.7 M messages)."""
     recent: list = field(default_factory=list)
     """(epoch, receiver, envelope) it sent in the last KEEP_ROUNDS rounds."""
     sent: int = 0
@@ -195,11 +196,11 @@ class Simulation:
             self._at(self.now + TICK_S, "tick", name)
 
     def _receive(self, name: str, agent: _Agent, envelope: Envelope) -> None:
-        key = (envelope.sender, envelope.msg_id)
-        if key in agent.seen:
+        seen = agent.seen.setdefault(envelope.sender, set())
+        if envelope.msg_id in seen:
             agent.duplicates += 1
             return
-        agent.seen.add(key)
+        seen.add(envelope.msg_id)
         agent.liveness.heard(envelope.sender, self.now)
         if envelope.receiver == BROADCAST:
             agent.latest_round[envelope.sender] = max(agent.latest_round.get(envelope.sender, 0), envelope.round)

@@ -61,7 +61,8 @@ def test_the_bound_tops_the_optimum_of_a_bundled_scenario():
     assert coverage_bound(instance, covered) >= optimum.share - 1e-9
     relaxed = relaxation_bound(instance)
     assert relaxed is not None and optimum.share - 1e-9 <= relaxed
-    found = certificate(instance, covered, optimum.share)
+    # time enough for the LP on a loaded machine (the default 10 s ran out beside three other jobs)
+    found = certificate(instance, covered, optimum.share, lp_time_s=300.0)
     assert found["bound"] >= optimum.share and found["gap"] < 0.05
 
 
