@@ -351,6 +351,21 @@ def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progr
     return finals, simulation.messages, simulation.now
 
 
+def _progress_line():
+    """Where a long simulation is, on a terminal: virtual time, the furthest round, agents done."""
+    from launch.status_line import StatusLine
+
+    line = StatusLine(final_elsewhere=False)
+
+    def show(simulation: Simulation) -> None:
+        if line.due(False):
+            done = sum(a.final is not None or not a.alive for a in simulation.agents.values())
+            furthest = max(a.core.round for a in simulation.agents.values())
+            line.show(f"simulating: {simulation.now:.2f} s virtual, round {furthest}, {done}/{len(simulation.agents)} "
+                      f"cameras done, {len(simulation.messages)} messages", False)
+    return show
+
+
 def run_simulation(scenario_path: str, out: str, agents: int | None = None, seed: int | None = None,
                    mode: str | None = None, latency: Latency = Latency(), drop_p: float = 0.0, progress=None) -> int:
     """``vantage simulate``: the negotiation of the scenario simulated; writes OUT/result.json (as a run's,
@@ -371,7 +386,7 @@ def run_simulation(scenario_path: str, out: str, agents: int | None = None, seed
     for entry in problem.models:
         problem.features(entry, progress=progress(f"features, camera entry {entry}") if progress else None)
     started = time.perf_counter()
-    finals, messages, virtual_s = simulate(problem, latency, drop_p, scenario.seed)
+    finals, messages, virtual_s = simulate(problem, latency, drop_p, scenario.seed, _progress_line() if progress else None)
     wall_s = time.perf_counter() - started
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)

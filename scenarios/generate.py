@@ -222,7 +222,9 @@ def write_plant(out: Path, scenes: Path, rows: int, cols: int, per_cell: int = 4
     """``plant_N.yaml`` (N = rows x cols x per_cell cameras) and its scene; the scenario's name."""
     name = f"plant_{rows * cols * per_cell}"
     write_obj(scenes / f"{name}.obj", plant_scene(rows, cols))
-    write_scenario(out, name, f"{name}.obj", plant_cameras(rows, cols, per_cell, voxel))
+    # coverage mode: a plant is planned for the area its cameras inspect together (the thesis utility
+    # rewards the vertices each camera sees, and crowds a plant's cameras onto the easiest parts: 15% coverage)
+    write_scenario(out, name, f"{name}.obj", plant_cameras(rows, cols, per_cell, voxel), utility={"mode": "coverage"})
     return name
 
 

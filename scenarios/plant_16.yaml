@@ -92,3 +92,5 @@ cameras:
     blur_circle: 1.0e-05
     pixel_size: 1.0e-05
     min_edge_pixels: 2
+utility:
+  mode: coverage

@@ -53,11 +53,9 @@ def test_bundled_scenario_negotiates(path, mode, tmp_path, capsys, shared_bus):
     capsys.readouterr()
     assert launcher.main(["evaluate", str(path), str(tmp_path / "result.json")]) == 0
     evaluated = json.loads(capsys.readouterr().out)
-    if mode == "thesis":  # evaluate reads utility.mode from the file, which is thesis for all bundled ones
-        assert evaluated["coverage"] == pytest.approx(result["coverage"])
+    assert evaluated["coverage"] == pytest.approx(result["coverage"])
+    if mode == load_scenario(path).utility.mode:  # evaluate reads utility.mode from the file
         assert evaluated["global_utility"] == pytest.approx(result["global_utility"])
-    else:
-        assert evaluated["coverage"] == pytest.approx(result["coverage"])
     # messages: the trace holds exactly the counted messages
     assert len(trace) == result["messages"]["total"]
     assert sum(sum(a["messages_sent"].values()) for a in agents) == result["messages"]["total"]
