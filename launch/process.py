@@ -119,8 +119,8 @@ class ChildProcess:
             except queue.Empty:
                 continue
             if line is None:
-                code = self.popen.wait()
-                said = f"; its log ({self.log}) ends: {self.last_log_line()}" if self.last_log_line() else ""
+                code, last = self.popen.wait(), self.last_log_line()
+                said = f"; its log ({self.log}) ends: {last}" if last else ""
                 raise RuntimeError(f"{self.name} exited (code {code}) before printing {prefix!r}{said}")
             if line.startswith(prefix):
                 return line

@@ -47,9 +47,6 @@ class _StderrHandler(logging.StreamHandler):
     """Writes to ``sys.stderr`` as it is when a record comes (a test's captured stream, a forked agent's
     log), not as it was when logging was set up."""
 
-    def __init__(self):
-        super().__init__()
-
     @property
     def stream(self):
         return sys.stderr
