@@ -304,7 +304,8 @@ def _final_line(process: ChildProcess, timeout_s: float) -> dict | None:
         final = json.loads(process.wait_for("FINAL ", timeout_s)[len("FINAL "):])
     except (TimeoutError, RuntimeError, ValueError):
         return None
-    if isinstance(final, dict) and isinstance(final.get("cases"), dict):
+    # only an agent that ended final learns: waiting for the others' STORED meant waiting for each one's exit
+    if isinstance(final, dict) and final.get("status") == "final" and isinstance(final.get("cases"), dict):
         try:
             final["cases"]["stored"] = json.loads(process.wait_for("STORED ", timeout_s)[len("STORED "):])["case"]
         except (TimeoutError, RuntimeError, ValueError, KeyError, TypeError):
