@@ -123,7 +123,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             print(f"{method}: no count up to {counts[-1]} reaches {args.goal:.0%} (best {best:.1%})")
         else:
             print(f"{method}: {result['fewest'][method]} cameras reach {args.goal:.0%}")
-    failed = [r["agents"] for r in result["rows"] if r["method"] == "agents" and r.get("note", "").startswith("the run failed")]
+    failed = [r["agents"] for r in result["rows"]
+              if r["method"] == "agents" and r.get("exit") not in (EXIT_OK, EXIT_UNCONVERGED)]
     if failed:
         print(f"agents: {len(failed)} of {len(counts)} runs failed before writing a result (cameras "
               f"{', '.join(map(str, failed))}); each row's note in sweep.json says why")

@@ -20,6 +20,7 @@ from agents.negotiation_core import Final, Moved, NegotiationCore, NewRound, Sen
 from agents.settle import settle, snap, worth_recalling
 from casebase.matching import recall
 from casebase.store import Case, CaseBase
+from protocol.exits import EXIT_OK
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import Envelope
 from scene.client import SceneClient
@@ -116,7 +117,7 @@ class CameraAgent(AgentBase):
         if final.report is not None:
             print("FINAL " + json.dumps({**final.report, "sent": self.bus.sent, "dropped": self.dropped(),
                                          "cases": self.cases}), flush=True)
-            if final.code == 0 and self.case_base is not None and self.signature is not None:
+            if final.code == EXIT_OK and self.case_base is not None and self.signature is not None:
                 self._learn(final.report["expected_utility"])
         self.stop(final.code)
 
