@@ -264,13 +264,6 @@ def _latency(text: str):
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def _probability(text: str) -> float:
-    value = _number(text)
-    if not 0.0 <= value < 1.0:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a probability in [0, 1)")
-    return value
-
-
 def cmd_certs(args: argparse.Namespace) -> int:
     from launch.secure import export_bundle, write_session_dir
     from scene.errors import InputError
@@ -493,8 +486,8 @@ def _seconds(text: str) -> float:
     return value
 
 
-def _gap(text: str) -> float:
-    """A relative gap: a share in [0, 1)."""
+def _share_below_one(text: str) -> float:
+    """A relative gap or a probability of loss: a share in [0, 1)."""
     value = _number(text)
     if not 0.0 <= value < 1.0:
         raise argparse.ArgumentTypeError(f"{text!r} is not a share in [0, 1)")
@@ -553,7 +546,7 @@ def _run_command(commands) -> None:
     _overrides(simulate)
     simulate.add_argument("--latency-ms", type=_latency, default="1", metavar="MEAN[,JITTER]",
                           help="delivery latency of each message, milliseconds: MEAN plus up to JITTER (default 1)")
-    simulate.add_argument("--drop", type=_probability, default=0.0, help="probability that a delivery is lost")
+    simulate.add_argument("--drop", type=_share_below_one, default=0.0, help="probability that a delivery is lost")
     simulate.add_argument("--out", default="out", help="folder for result.json and trace.jsonl (default out/)")
     _cache_flag(simulate)
     simulate.set_defaults(handler=cmd_simulate)
@@ -631,7 +624,7 @@ def _planner_commands(commands) -> None:
     optimum.add_argument("--agents", type=int, help="override the count of the first camera entry")
     optimum.add_argument("--objective", choices=("coverage", "thesis"), default="coverage")
     optimum.add_argument("--time-limit", type=_seconds, default=60.0, help="time limit of the whole solve, seconds")
-    optimum.add_argument("--gap", type=_gap, default=0.0,
+    optimum.add_argument("--gap", type=_share_below_one, default=0.0,
                          help="stop once the arrangement is proven within this share of the optimum (default 0: prove it)")
     optimum.add_argument("--start", action="append", metavar="RESULT",
                          help="also start from this result's arrangement (e.g. a run's result.json); repeatable")
