@@ -185,10 +185,8 @@ class Simulation:
         if kind == "deliver":
             self._receive(name, agent, payload)
         elif kind == "lost":
+            agent.liveness.forget(payload)
             self._carry(name, agent.core.peer_lost(payload, "liveliness token vanished", self.now))
-        elif kind == "pull":
-            self._resend(payload, agent, to=name)
-            return
         if agent.final is None:
             self._timers(name, agent)
             self._carry(name, agent.core.tick(self.now))
