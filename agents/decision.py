@@ -78,11 +78,16 @@ class PairMove:
     gain: float
 
 
+PAIR_BOUND_SLACK = 1e-9
+"""Points added to a pair's bound before it is compared: the bound and a pair's gain are sums of the same
+areas in other orders, so they may differ by rounding (~1e-13 points), never by this much."""
+
+
 def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs: dict[str, KnowledgeBase],
                    spec: UtilitySpec, radius: float, radius_of: dict[str, float]) -> PairMove | None:
     """Coverage mode's way out of a Nash equilibrium: the best joint re-choice of this agent and one peer,
-    everyone else fixed (each pair of shortlisted actions, conflicts excluded). ``peer_kbs`` holds the
-    action tables of the peers this agent can plan for.
+    everyone else fixed (each pair of shortlisted actions, conflicts excluded), if it gains more than
+    ``spec.phi``. ``peer_kbs`` holds the action tables of the peers this agent can plan for.
 
     A move to ``action`` alone lowers the coverage, but the peer's best response then beats the old
     pair by ``gain``: as that response's gain exceeds this agent's gain of moving back, the peer moves
@@ -103,9 +108,17 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
     counts = inspected_by.sum(axis=0)
     free_area = np.where((counts[None, :] - inspected_by) > 0, 0.0, area[None, :])
     tables = _PartnerTables(positions, radii, free_area, spec)
+    mine_reach = kb.inspected.column_offsets[1:] > kb.inspected.column_offsets[:-1]
     best: PairMove | None = None
     for peer in partners:
         k = column[peer]
+        now = kb.inspected.row(current) | inspected_by[k]
+        # the pair together covers at most the free area either can reach: most pairs, most rounds, cannot
+        # gain phi, and are passed over before any table of theirs is summed
+        reach = mine_reach | (peer_kbs[peer].inspected.column_offsets[1:] > peer_kbs[peer].inspected.column_offsets[:-1])
+        bound = scale * free_area[k][reach & ~now].sum()
+        if bound + PAIR_BOUND_SLACK <= (spec.phi if best is None else max(spec.phi, best.gain)):
+            continue
         mine = tables.shortlist(kb, radius, k)
         theirs = tables.shortlist(peer_kbs[peer], radius_of.get(peer, 0.0), k)
         if len(mine) == 0 or len(theirs) == 0:
@@ -116,8 +129,8 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
         apart = np.linalg.norm(kb.positions[mine][:, None] - peer_kbs[peer].positions[theirs][None, :], axis=2)
         together[apart < conflict_limit(spec.min_separation, radius, radius_of.get(peer, 0.0))] = -np.inf
         i, j = np.unravel_index(int(np.argmax(together)), together.shape)
-        gain = scale * (together[i, j] - free[kb.inspected.row(current) | inspected_by[k]].sum())
-        if mine[i] != current and (best is None or gain > best.gain):
+        gain = scale * (together[i, j] - free[now].sum())
+        if mine[i] != current and gain > spec.phi and (best is None or gain > best.gain):
             best = PairMove(int(mine[i]), peer, int(theirs[j]), float(gain))
     return best
 

@@ -489,9 +489,8 @@ class NegotiationCore:
         if self.spec.mode != "coverage" or self.pair_moves >= MAX_PAIR_MOVES:
             return None
         live = {p: self.tables[p] for p in self._active() if p in self.tables}
-        pair = best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
+        return best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
                               self.radius_of)
-        return pair if pair is not None and pair.gain > self.spec.phi else None
 
     def _conflicts(self) -> set[str]:
         mine = self.kb.positions[self.action]

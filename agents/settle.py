@@ -52,7 +52,7 @@ def _pair_moved(actions: dict[str, int], names: list[str], tables: dict[str, Kno
         partners = {peer: tables[peer] for peer in names if peer != name}
         pair = best_pair_move(tables[name], actions[name], _model_without(name, actions, tables), partners, spec,
                               radius_of.get(name, 0.0), radius_of)
-        if pair is not None and pair.gain > spec.phi:
+        if pair is not None:
             actions[name], actions[pair.peer] = pair.action, pair.peer_action
             return True
     return False

@@ -40,7 +40,7 @@ def test_settled_arrangement_is_a_fixed_point(mode):
         if mode == "coverage":
             partners = {peer: kb for peer in names if peer != name}
             pair = best_pair_move(kb, settled[name], model, partners, spec, radius_of[name], radius_of)
-            assert pair is None or pair.gain <= spec.phi
+            assert pair is None
 
 
 def test_snap_takes_the_nearest_action_on_the_target():
