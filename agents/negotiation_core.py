@@ -159,6 +159,9 @@ class NegotiationCore:
         """Started by hand into a running session: waits for the others' intentions, then takes their round."""
         self.welcomes: dict[str, Envelope] = {}
         """peer -> the intention it sent this late joiner, stamped with the peer's round."""
+        self.welcomed: set[str] = set()
+        """Peers I welcomed (sent my intention as they joined or came back) whose intention I lack: their
+        answer to my welcome is an FVL to me, which I do not answer in turn."""
         self.join_wait_s = negotiation.start_timeout_s
         """How long a joiner waits for every peer's welcome before it starts from those it has."""
         self.waiting_since = 0.0
@@ -234,6 +237,7 @@ class NegotiationCore:
         # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
         # welcome), and my final position may change
         self._send(peer, self._intention(float(self._evaluate().utility[self.action])), self.round)
+        self.welcomed.add(peer)
         log.info("%s %s at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
         self._team_changed()
 
@@ -266,12 +270,28 @@ class NegotiationCore:
             self.buffer.append(envelope)
         elif envelope.type != "PING":
             welcome = envelope.type == "FVL" and envelope.receiver == self.agent_id
-            if welcome and self.phase in (Phase.NEGOTIATING, Phase.FINISHING) and envelope.round > self.round:
+            negotiating = self.phase in (Phase.NEGOTIATING, Phase.FINISHING)
+            answer = welcome and envelope.sender in self.welcomed
+            if envelope.type == "FVL":
+                self.welcomed.discard(envelope.sender)
+            if welcome and negotiating and envelope.round > self.round:
                 self._rejoin(envelope, now)
+            elif answer:
+                self._set_intention(envelope.sender, envelope.content)
+            elif welcome and negotiating:
+                self._welcomed_back(envelope)
             elif self.joining and self.phase == Phase.WAITING and welcome:
                 self.welcomes[envelope.sender] = envelope  # an intention, not that peer's status of its round
             else:
                 self.buffer.append(envelope)
+
+    def _welcomed_back(self, welcome: Envelope) -> None:
+        """A peer took me in (back) at my round or an earlier one: it holds no intention of mine (it never
+        had one, or dropped it with my token), and may have moved while I could not hear it. Its intention
+        replaces what I held, and mine goes to it, as the answer to its welcome."""
+        self._set_intention(welcome.sender, welcome.content)
+        if self.action is not None:
+            self._send(welcome.sender, self._intention(float(self._evaluate().utility[self.action])), welcome.round)
 
     def _rejoin(self, welcome: Envelope, now: float) -> None:
         """A peer welcomed me back at a round ahead of mine: the others went on without me (they lost my

@@ -15,8 +15,13 @@ What it models of a real run, and how:
   recent messages);
 - the scenario's faults: message faults (drop, duplicate, delay) join the simulator's own; ``kill``
   removes an agent (its token goes at once); ``pause`` and ``partition`` hold everything to and from the
-  agent until they end (peers wait for it: a slow peer is not a dead one); a scene server restart
-  changes nothing here (the tables are held in-process).
+  agent until they end; a scene server restart changes nothing here (the tables are held in-process);
+- presence: a hold longer than the lease makes the agent's token vanish for its peers. In a launched run
+  (``launched=True``, as ``vantage run``) the launcher reports the process living, so peers wait for it
+  (a slow peer is not a dead one); agents started by hand (``launched=False``) lose it LEAVE_GRACE_S
+  later and take it back (READMITTED) when its token returns at the hold's end;
+- late joiners: cameras of the scenario that start at a given virtual time as ``vantage agent --join``
+  does, unknown to the others until their token appears.
 
 Same scenario and seed, same trace to the byte: every draw comes from one seeded generator, in the
 order of a priority queue keyed by (virtual time, sequence).
@@ -78,6 +83,8 @@ class _Agent:
     sent: int = 0
     duplicates: int = 0
     alive: bool = True
+    started: bool = False
+    """Its core has started: before, nothing reaches it (a joiner's subscriber is not declared yet)."""
     held_until: float = 0.0
     """Paused or cut off until then: nothing reaches it or leaves it before."""
     final: dict | None = None
@@ -95,8 +102,15 @@ class _Agent:
 class Simulation:
     """The cores of every camera of ``problem`` on one virtual clock."""
 
-    def __init__(self, problem: Problem, latency: Latency = Latency(), drop_p: float = 0.0, seed: int = 0):
+    def __init__(self, problem: Problem, latency: Latency = Latency(), drop_p: float = 0.0, seed: int = 0,
+                 joiners: dict[str, float] | None = None, launched: bool = True):
         self.problem, self.scenario = problem, problem.scenario
+        self.joiners = dict(joiners or {})
+        """camera id -> the virtual time it joins the running negotiation at."""
+        unknown = sorted(set(self.joiners) - {c.id for c in self.scenario.cameras})
+        if unknown:
+            raise ValueError(f"joiners {unknown} are not cameras of {self.scenario.path}")
+        self.launched = launched
         spec = self.scenario.spec
         message_faults = LinkFaults.from_scenario(spec.faults)
         self.drop_p = 1.0 - (1.0 - drop_p) * (1.0 - message_faults.drop_p)
@@ -131,13 +145,13 @@ class Simulation:
             agent = _Agent(core=None, liveness=LivenessMonitor(self.liveness_s))
             agent.core = NegotiationCore(self.scenario, camera, tables_by_entry[camera.entry], tables,
                                          lambda a=agent: next(a.ids), self._assembled(agent, camera.id),
-                                         lease_s=lease_for(self.liveness_s))
+                                         join=camera.id in self.joiners, lease_s=lease_for(self.liveness_s))
             agents[camera.id] = agent
         return agents
 
     def _assembled(self, agent: _Agent, name: str):
         """Round 0 may begin: every camera is here, or those missing have been waited for long enough."""
-        expected = {c.id for c in self.scenario.cameras} - {name}
+        expected = {c.id for c in self.scenario.cameras} - {name} - set(self.joiners)
         start_timeout = self.scenario.spec.negotiation.start_timeout_s
         return lambda since, now: expected <= agent.core.peers or now - since > start_timeout
 
@@ -148,15 +162,18 @@ class Simulation:
     def run(self, progress=None, deadline_s: float | None = None) -> dict[str, dict | None]:
         """Until every agent has ended; each one's FINAL report (None: it was killed)."""
         limit = self.scenario.spec.negotiation.timeout_s + 30.0 if deadline_s is None else deadline_s
-        for name, agent in self.agents.items():
-            self._carry(name, agent.core.start(0.0))
-        for name, agent in self.agents.items():
-            for peer in self.agents:
+        starting = [name for name in self.agents if name not in self.joiners]
+        for name in starting:
+            self.agents[name].started = True
+            self._carry(name, self.agents[name].core.start(0.0))
+        for name in starting:
+            for peer in starting:
                 if peer != name:
-                    agent.liveness.heard(peer, 0.0)
-                    self._carry(name, agent.core.peer_joined(peer, 0.0))
-        for name in self.agents:
+                    self._token(name, peer)
+        for name in starting:
             self._at(0.0, "tick", name)
+        for name, when in sorted(self.joiners.items(), key=lambda item: (item[1], item[0])):
+            self._at(when, "start", name)
         for fault in self._faults:
             if fault.after_s is not None:
                 self._at(fault.after_s, "fault", fault.agent, fault)
@@ -174,7 +191,7 @@ class Simulation:
 
     def _handle(self, kind: str, name: str, payload) -> None:
         agent = self.agents[name]
-        if not agent.alive or agent.final is not None:
+        if not agent.alive or agent.final is not None or not (agent.started or kind == "start"):
             return
         if kind == "fault":
             self._fault(name, payload)
@@ -182,8 +199,13 @@ class Simulation:
         if self.now < agent.held_until:  # paused or cut off: it all waits until then
             self._at(agent.held_until, kind, name, payload)
             return
+        if kind == "start":
+            self._join(name, agent)
+            return
         if kind == "deliver":
             self._receive(name, agent, payload)
+        elif kind == "joined":
+            self._token(name, payload)
         elif kind == "lost":
             agent.liveness.forget(payload)
             self._carry(name, agent.core.peer_lost(payload, "liveliness token vanished", self.now))
@@ -192,6 +214,23 @@ class Simulation:
             self._carry(name, agent.core.tick(self.now))
         if kind == "tick" and agent.final is None:
             self._at(self.now + TICK_S, "tick", name)
+
+    def _token(self, name: str, peer: str) -> None:
+        """``name`` sees ``peer``'s liveliness token (again)."""
+        agent = self.agents[name]
+        if agent.alive and self.agents[peer].alive and peer not in agent.core.peers:
+            agent.liveness.heard(peer, self.now)
+            self._carry(name, agent.core.peer_joined(peer, self.now))
+
+    def _join(self, name: str, agent: _Agent) -> None:
+        """A late joiner starts: it sees the live peers' tokens at once, they see its own a latency later."""
+        agent.started = True
+        self._carry(name, agent.core.start(self.now))
+        for peer, other in self.agents.items():
+            if peer != name and other.started and other.alive and other.final is None:
+                self._token(name, peer)
+                self._at(self.now + self.latency.mean_ms / 1000.0, "joined", peer, name)
+        self._at(self.now, "tick", name)
 
     def _receive(self, name: str, agent: _Agent, envelope: Envelope) -> None:
         seen = agent.seen.setdefault(envelope.sender, set())
@@ -321,6 +360,14 @@ class Simulation:
             agent = self.agents[name]
             agent.held_until = max(agent.held_until, self.now + fault.seconds)
             log.info("fault: %s %s for %g s (virtual)", fault.kind, name, fault.seconds)
+            lease = lease_for(self.liveness_s)
+            if not self.launched and fault.seconds > lease + LEAVE_GRACE_S:
+                # no launcher vouches for it: its token's end, unless it comes back within the grace (a
+                # flap), is a leave; its return a join
+                self._leave(name, lease + LEAVE_GRACE_S)
+                for peer in self.agents:
+                    if peer != name:
+                        self._at(agent.held_until + self.latency.mean_ms / 1000.0, "joined", peer, name)
 
     def _kill(self, name: str) -> None:
         agent = self.agents[name]
@@ -339,9 +386,11 @@ class Simulation:
                 self._at(gone, "lost", peer, name)
 
 
-def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None) -> tuple[dict, list, float]:
-    """(finals, messages, virtual seconds to the last FINAL) of a simulated negotiation of ``problem``."""
-    simulation = Simulation(problem, latency, drop_p, seed)
+def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None,
+             **options) -> tuple[dict, list, float]:
+    """(finals, messages, virtual seconds to the last FINAL) of a simulated negotiation of ``problem``;
+    ``options`` those of :class:`Simulation` (joiners, launched)."""
+    simulation = Simulation(problem, latency, drop_p, seed, **options)
     started = time.perf_counter()
     finals = simulation.run(progress)
     log.info("simulated %d cameras: %.3f s virtual in %.2f s", len(finals), simulation.now,

@@ -10,6 +10,7 @@ import time
 import pytest
 import zenoh
 
+import launcher
 from launch.run import run
 from launch.process import ChildProcess, start_bus, vantage_command
 from conftest import HEAVY, ROOT, agent_processes, bundled, write_scenario
@@ -35,14 +36,21 @@ def _placement(out) -> dict:
     return {a["id"]: (a.get("position"), a.get("target"), a["status"]) for a in result["agents"]}
 
 
+def _simulated(scenario: str, out, *options: str):
+    """``out`` once the fault-free negotiation of ``scenario`` is simulated there: the reference a real run
+    with faults must meet (that a simulation and a real run agree is tests/test_negotiation.py's; a
+    real reference run cost each of these tests 5-15 s)."""
+    assert launcher.main(["simulate", scenario, "--mode", "coverage", "--out", str(out), *options]) == 0
+    return out
+
+
 @pytest.mark.parametrize("name", ["multi_target_3cams", "single_target_3cams"])
 def test_loss_delay_and_duplication_leave_the_placement_as_it_is(name, tmp_path, shared_bus):
     lossy = [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05}, {"kind": "delay", "ms": [0, 80]}]
-    assert run(str(ROOT / "scenarios" / f"{name}.yaml"), out=str(tmp_path / "clean"), mode="coverage",
-               casebase=str(tmp_path / "cb-clean"), connect=shared_bus) == 0
+    clean = _simulated(str(ROOT / "scenarios" / f"{name}.yaml"), tmp_path / "clean")
     assert run(_scenario_with(tmp_path, name, lossy), out=str(tmp_path / "lossy"), mode="coverage",
                casebase=str(tmp_path / "cb-lossy"), connect=shared_bus) == 0
-    assert _placement(tmp_path / "lossy") == _placement(tmp_path / "clean")
+    assert _placement(tmp_path / "lossy") == _placement(clean)
     dropped = json.loads((tmp_path / "lossy" / "result.json").read_text())["messages"]["dropped"]
     assert dropped["duplicate"] > 0  # duplicates and retransmissions arrived and were set aside
 
@@ -159,8 +167,7 @@ def _positions(out) -> dict[str, list[float]]:
 def test_an_agent_paused_longer_than_the_lease_is_waited_for(tmp_path, shared_bus):
     """SIGSTOP cam-5 of 16 for 7 s (the lease is 6 s): its token goes, but its process lives, so the others
     wait for it instead of dropping it, and the run ends on the arrangement of the run without the pause."""
-    assert run(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), agents=16, mode="coverage",
-               out=str(tmp_path / "clean"), connect=shared_bus) == 0
+    clean = _simulated(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), tmp_path / "clean", "--agents", "16")
     scenario = _scenario_with(tmp_path, "multi_target_3cams",
                               [{"kind": "pause", "agent": "cam-5", "after_s": 1.0, "seconds": 7.0}])
     code = run(scenario, agents=16, mode="coverage", out=str(tmp_path / "out"), connect=shared_bus)
@@ -168,14 +175,13 @@ def test_an_agent_paused_longer_than_the_lease_is_waited_for(tmp_path, shared_bu
     logs = "".join(p.read_text() for p in (tmp_path / "out" / "logs").glob("cam-*.log"))
     assert "REACHABLE cam-5 again" in logs and "LOST cam-5" not in logs  # its token went: the pause was real
     assert code == 0 and result["invariants"] == {"ok": True, "violations": []}
-    assert _positions(tmp_path / "out") == _positions(tmp_path / "clean")
+    assert _positions(tmp_path / "out") == _positions(clean)
 
 
 def test_a_partitioned_agent_is_waited_for(tmp_path, shared_bus):
     """cam-2's link to the router cut for 10 s (longer than the 6 s lease) after round 1: both sides lose
     the other's tokens; nobody ends without it, and the run ends on the placement of the run without the cut."""
-    assert run(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), mode="coverage", out=str(tmp_path / "clean"),
-               casebase=str(tmp_path / "cb-clean"), connect=shared_bus) == 0
+    clean = _simulated(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), tmp_path / "clean")
     scenario = _scenario_with(tmp_path, "multi_target_3cams",
                               [{"kind": "partition", "agent": "cam-2", "round": 1, "seconds": 10.0}])
     code = run(scenario, mode="coverage", out=str(tmp_path / "out"), casebase=str(tmp_path / "cb"), connect=shared_bus)
@@ -183,7 +189,7 @@ def test_a_partitioned_agent_is_waited_for(tmp_path, shared_bus):
     logs = {p.stem: p.read_text() for p in (tmp_path / "out" / "logs").glob("cam-*.log")}
     assert "REACHABLE cam-2 again" in logs["cam-1"] and "REACHABLE cam-2 again" in logs["cam-3"]
     assert code == 0 and result["invariants"] == {"ok": True, "violations": []}
-    assert _positions(tmp_path / "out") == _positions(tmp_path / "clean")
+    assert _positions(tmp_path / "out") == _positions(clean)
 
 
 def test_round_0_waits_for_cameras_the_launcher_is_still_starting(tmp_path, shared_bus):
@@ -192,11 +198,11 @@ def test_round_0_waits_for_cameras_the_launcher_is_still_starting(tmp_path, shar
     scenario = _scenario_with(tmp_path, "multi_target_3cams", [], start_timeout_s=1.0)
     assert run(scenario, mode="coverage", out=str(tmp_path / "late"), connect=shared_bus,
                start_delays={"cam-3": 4.0}) == 0
-    assert run(scenario, mode="coverage", out=str(tmp_path / "prompt"), connect=shared_bus) == 0
+    prompt = _simulated(scenario, tmp_path / "prompt")
     late = [json.loads(line) for line in (tmp_path / "late" / "trace.jsonl").read_text().splitlines()]
     assert {m["sender"] for m in late if m["type"] == "FVL" and m["round"] == 0} == {"cam-1", "cam-2", "cam-3"}
     assert "JOINED" not in "".join(p.read_text() for p in (tmp_path / "late" / "logs").glob("cam-*.log"))
-    assert _placement(tmp_path / "late") == _placement(tmp_path / "prompt")
+    assert _placement(tmp_path / "late") == _placement(prompt)
 
 
 def _scripted_drops(out) -> dict[str, list[str]]:

@@ -8,8 +8,11 @@ import pytest
 
 from conftest import ROOT
 from launch.simulation import Latency, Simulation
+from protocol.transport import lease_for
+from scene.evaluation import Placement
+from scene.invariants import agreement_violations, arrangement_violations
 from scene.problem import build_problem
-from scene.scenario import load_scenario, scenario_files
+from scene.scenario import PauseFault, load_scenario, scenario_files
 
 SMALL = [p for p in scenario_files(ROOT / "scenarios") if p.stem not in ("cell_16cams", "plant_16")]
 
@@ -71,3 +74,61 @@ def test_lost_messages_are_repaired_with_pulls_not_storms():
     pings = sum(m["type"] == "PING" for m in lossy.messages)
     assert 0 < pings < len(lossy.messages) / 2
     assert not any(m["type"] == "PING" for m in clean.messages)
+
+
+def _violations(simulation: Simulation, finals: dict) -> list[str]:
+    """What launch/negotiation.py checks before it calls a run converged: conflicts, poses that are not
+    candidates, agents whose last view of the others is not where they ended."""
+    placements = [Placement(name, tuple(f["position"]), f["target"]) for name, f in finals.items() if f]
+    views = {name: f["view"] for name, f in finals.items() if f and "view" in f}
+    return (arrangement_violations(simulation.problem, placements)
+            + agreement_violations(views, {p.camera_id: p.position for p in placements}))
+
+
+def _core_lines(caplog, word: str) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.name == "agents.negotiation_core" and r.getMessage().startswith(word)]
+
+
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+@pytest.mark.parametrize("share", [0.0, 0.3, 0.6])
+def test_a_camera_joining_a_running_negotiation_is_taken_in(mode, share, caplog):
+    """cam-3 starts as ``vantage agent --join`` does, some way into the negotiation of the other two
+    (replaces nothing: the real test of a joiner, tests/test_faults.py, is about the launcher taking in
+    a process it did not start, and stays). The others welcome it (JOINED), it takes their round, and all
+    three end final on an arrangement that passes the invariants."""
+    caplog.set_level("INFO", logger="agents.negotiation_core")
+    path = ROOT / "scenarios" / "multi_target_3cams.yaml"
+    two = Simulation(build_problem(load_scenario(path, agents=2, mode=mode)), Latency(1.0, 0.5), 0.0, 1)
+    two.run()  # ends at the last FINAL
+    joining = Simulation(build_problem(load_scenario(path, mode=mode)), Latency(1.0, 0.5), 0.0, 1,
+                         joiners={"cam-3": share * two.now})
+    finals = joining.run()
+    assert all(f is not None and f["status"] == "final" for f in finals.values())
+    assert _violations(joining, finals) == []
+    welcomed_at = [int(line.rsplit(" ", 1)[1]) for line in _core_lines(caplog, "JOINED cam-3 at round")]
+    assert len(welcomed_at) == 2
+    first = min(m["round"] for m in joining.messages if m["sender"] == "cam-3" and m["receiver"] == "*")
+    assert first == min(welcomed_at)  # the earliest of the others' rounds (those ahead take it as past), not 0
+
+
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+@pytest.mark.parametrize("latency_ms", [300.0, 800.0])
+def test_a_hand_started_camera_back_from_a_long_pause_is_readmitted(mode, latency_ms, caplog):
+    """Agents started by hand (no launcher vouches for a silent process), on slow links (so the others
+    are still negotiating when it returns): cam-2, paused in round 1 for longer than the lease, is lost
+    by the others, who go on; when it returns they take it back (READMITTED) and it answers their welcome
+    with its intention: all end final on an arrangement that passes the invariants. (Before the answer,
+    coverage at 800 ms never ended: the others had dropped cam-2's intention with its token and, not
+    seeing it where it stood, proposed their own place there each round.) Replaces nothing: the real
+    pause tests are about a launcher vouching for a stopped process, and stay."""
+    caplog.set_level("INFO", logger="agents.negotiation_core")
+    data = load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode)
+    lease = lease_for(data.spec.negotiation.liveness_timeout_s)
+    spec = data.spec.model_copy(update={"faults": [PauseFault(kind="pause", agent="cam-2", round=1, seconds=lease + 1)]})
+    problem = build_problem(data.model_copy(update={"spec": spec}))
+    simulation = Simulation(problem, Latency(latency_ms, latency_ms / 2), 0.0, 1, launched=False)
+    finals = simulation.run()
+    assert all(f is not None and f["status"] == "final" for f in finals.values())
+    assert _violations(simulation, finals) == []
+    assert sorted(_core_lines(caplog, "LOST")) == ["LOST cam-2 liveliness token vanished"] * 2
+    assert len(_core_lines(caplog, "READMITTED cam-2")) == 2
