@@ -8,6 +8,7 @@ greedy, and the reported gap bounds how far the arrangement can be from the opti
 """
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass
 
@@ -147,10 +148,31 @@ def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | 
     return None if bound is None else min(bound / float(instance.areas.sum()), 1.0)
 
 
+_RELAXED: dict[bytes, float] = {}
+"""Certified relaxation bounds (m^2) of the instances met in this process, by fingerprint: a sweep
+certifies the agents', greedy's and the optimum's row of each camera count, the same LP of seconds
+three or four times (12 solves, 25 of a 49 s sweep of 1..3 cameras)."""
+
+
 def _relaxed_area(instance: Instance, model: Model, time_limit_s: float) -> float | None:
     """The certified bound of the relaxation, m^2 (None: no duals in time). Without the conflict rows:
     the certificate drops them anyway."""
-    duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights), time_limit_s)
-    if duals is None:
-        return None
-    return lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count, instance.n_targets)
+    key = _fingerprint(instance)
+    if key not in _RELAXED:
+        duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights), time_limit_s)
+        if duals is None:
+            return None
+        _RELAXED[key] = lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count,
+                                         instance.n_targets)
+    return _RELAXED[key]
+
+
+def _fingerprint(instance: Instance) -> bytes:
+    """What the relaxation depends on (no positions: it has no conflict rows), hashed."""
+    digest = hashlib.blake2b(digest_size=20)
+    digest.update(np.asarray([*instance.count, instance.n_targets], dtype=np.int64).tobytes())
+    digest.update(np.ascontiguousarray(instance.areas, dtype=np.float64).tobytes())
+    for inspected in instance.inspected:
+        digest.update(np.asarray(inspected.shape, dtype=np.int64).tobytes())
+        digest.update(np.packbits(inspected, axis=None).tobytes())
+    return digest.digest()
