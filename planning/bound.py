@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from planning.instance import Instance, instance_of
-from planning.optimum import relaxation_bound
+from planning.optimum import PROVEN, relaxation_bound
 from scene.evaluation import Placement, inspected_union
 from scene.problem import Problem
 from scene.types import BoolArray
@@ -55,7 +55,9 @@ def certificate(instance: Instance, covered: BoolArray, coverage: float, lp_time
     proven optimal). The bound is rounded up to 6 decimals (rounded to nearest, a bound at the coverage
     reached fell below it)."""
     bound, method = coverage_bound(instance, covered), "submodular"
-    relaxed = relaxation_bound(instance, lp_time_s)
+    # the relaxation can only lower the bound towards the coverage: once they are within PROVEN it has
+    # nothing left to prove (cell_16cams: 3-10 s of LP after a run, for a gap of 1e-6 either way)
+    relaxed = relaxation_bound(instance, lp_time_s) if bound - coverage > PROVEN * bound else None
     if relaxed is not None and relaxed < bound:
         bound, method = relaxed, "lp-relaxation"
     bound = min(math.ceil(bound * 1e6) / 1e6, 1.0)

@@ -79,7 +79,7 @@ def build_model(instance: Instance) -> Model:
     inspected = np.concatenate(instance.inspected)  # (n_actions, F)
     n_actions = len(inspected)
     # facets inspected by the same actions are one group; never-inspected groups are dropped
-    dense, inverse = np.unique(inspected.T, axis=0, return_inverse=True)
+    dense, inverse = unique_rows(inspected.T)
     weights = np.bincount(inverse.reshape(-1), weights=instance.areas, minlength=len(dense))
     useful = dense.any(axis=1)
     groups, weights = csr_matrix(dense[useful]), weights[useful]
@@ -105,6 +105,17 @@ def build_model(instance: Instance) -> Model:
     dominator = dominators(inspected, T)
     col_upper = np.concatenate([(dominator == np.arange(n_actions)).astype(np.float64), np.ones(n_groups)])
     return Model(cost, col_upper, matrix, lower, upper, groups, weights, offsets, inspected, dominator, pairs)
+
+
+def unique_rows(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(matrix, axis=0, return_inverse=True)`` of a (R, C) bool matrix, the same rows in the same
+    order: each row packed into bytes is one opaque value, compared as memcmp does, which orders
+    packed rows as their bits (``packbits`` puts the first column in the top bit). np.unique over the
+    C columns as fields took 6.3 s on cell_16cams (2,176 x 22,772), this 0.8 s."""
+    packed = np.ascontiguousarray(np.packbits(matrix, axis=1))
+    keys = packed.view(np.dtype((np.void, packed.shape[1]))).reshape(-1)
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    return matrix[first], inverse.reshape(-1)
 
 
 def dominators(inspected: np.ndarray, n_targets: int) -> np.ndarray:
