@@ -20,6 +20,7 @@ from protocol.trace import counts, liveness_messages
 from planning.bound import certify
 from scene.evaluation import Placement, evaluate
 from scene.invariants import agreement_violations, arrangement_violations, invariants
+from scene.neighbours import neighbour_graph
 from scene.output import write_json
 from scene.problem import build_problem
 from scene.resources import check_session
@@ -153,7 +154,7 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
     result = {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
               "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
               "global_utility": report["global_utility"], "coverage": report["coverage"],
-              "invariants": invariants(violations),
+              "invariants": invariants(violations), "neighbours": neighbour_graph(problem).degree(),
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
     if scenario.utility.mode == "coverage" and not certified:  # the router died: exit 4 without seconds of LP

@@ -84,6 +84,7 @@ def test_trace_evaluate_export_and_replay_read_a_simulation_as_they_read_a_run(t
     out = tmp_path / "sim"
     assert launcher.main(["simulate", scenario, "--mode", "coverage", "--out", str(out)]) == 0
     result = json.loads((out / "result.json").read_text())
+    assert result["neighbours"] == {"min": 2, "median": 2.0, "max": 2}  # three cameras around one cell
     capsys.readouterr()
     assert launcher.main(["trace", str(out / "trace.jsonl")]) == 0
     assert capsys.readouterr().out.splitlines()[1].split()[1] == "FVL"
