@@ -63,12 +63,18 @@ class CameraAgent(AgentBase):
     # ---- lifecycle hooks: events for the core ----------------------------------------------------
     def on_start(self) -> None:
         client = SceneClient(self.session, self.session_id)
+        neighbours, diameter = None, 0
+        if self.scenario.spec.negotiation.protocol == "local":
+            graph, diameter = client.neighbours()
+            neighbours = frozenset(graph.get(self.agent_id, ()))
+            self.expected &= neighbours  # round 0 waits for the neighbours only
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
-        self.tables = self._tables(client)
+        self.tables = self._tables(client, neighbours)
         if self.case_base is not None and self.signature is None:
             self.signature = client.signature()
         self.core = NegotiationCore(self.scenario, self.camera, self.kb, self.tables, self.new_msg_id,
-                                    self.team_assembled, self._recall(), self.join, self.lease_s)
+                                    self.team_assembled, self._recall(), self.join, self.lease_s,
+                                    neighbours, diameter)
         self._carry(self.core.start(time.monotonic()))
 
     def on_message(self, envelope: Envelope) -> None:
@@ -149,12 +155,14 @@ class CameraAgent(AgentBase):
         self.cases["recalled"] = found.case.case_id
         return action
 
-    def _tables(self, client: SceneClient) -> dict[str, KnowledgeBase]:
+    def _tables(self, client: SceneClient, neighbours: frozenset[str] | None) -> dict[str, KnowledgeBase]:
         """The action tables this agent knows, by camera (its own included): a camera of its entry has
-        its own; in coverage mode, for pair moves, the other entries' are fetched too."""
+        its own; in coverage mode, for pair moves, the other entries' are fetched too (under the local
+        protocol, its neighbours' only)."""
         by_entry = {self.camera.entry: self.kb}
         for camera in self.scenario.cameras:
-            if camera.entry not in by_entry and self.spec.mode == "coverage":
+            wanted = neighbours is None or camera.id in neighbours
+            if camera.entry not in by_entry and self.spec.mode == "coverage" and wanted:
                 by_entry[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec.beta)
         return {c.id: by_entry[c.entry] for c in self.scenario.cameras if c.entry in by_entry}
 

@@ -30,6 +30,8 @@ class PeerState:
     terminated: bool = False
     status: dict[int, str] = field(default_factory=dict)
     """round -> type of the status message (FVL, ALU or FP) the peer sent in that round."""
+    quiet: dict[int, int] = field(default_factory=dict)
+    """round -> the quiet count of the peer's FP that round (local protocol; absent: 0)."""
     last_status_id: int = 0
     """msg_id of the peer's latest status message: what a NAK disagrees with."""
 

@@ -125,9 +125,21 @@ class NegotiationCore:
 
     def __init__(self, scenario: Scenario, camera: Camera, kb: KnowledgeBase, tables: dict[str, KnowledgeBase],
                  new_msg_id: Callable[[], int], assembled: Callable[[float, float], bool],
-                 initial_action: int | None = None, join: bool = False, lease_s: float = 6.0):
+                 initial_action: int | None = None, join: bool = False, lease_s: float = 6.0,
+                 neighbours: frozenset[str] | None = None, diameter: int = 0):
         negotiation = scenario.spec.negotiation
         ids = [c.id for c in scenario.cameras]
+        self.local = negotiation.protocol == "local"
+        if self.local and neighbours is None:
+            raise ValueError("the local protocol needs the camera's neighbours (scene/neighbours.py)")
+        self.neighbours, self.diameter = neighbours, diameter
+        """Local protocol: the cameras this one hears and is heard by, and the hops its termination waits
+        for (an upper bound on the neighbour graph's diameter)."""
+        self.entry_of = {c.id: c.entry for c in scenario.cameras}
+        self.ignored = 0
+        """Messages from cameras that are not neighbours, set aside (local protocol)."""
+        self.quiet: dict[int, int] = {}
+        """round -> the quiet count of my FP that round (local protocol)."""
         self.agent_id = camera.id
         self.scenario, self.camera, self.spec = scenario, camera, scenario.utility
         self.kb, self.tables = kb, tables
@@ -183,7 +195,10 @@ class NegotiationCore:
         return self.effects.drain()
 
     def message(self, envelope: Envelope, now: float) -> list:
-        self._on_message(envelope, now)
+        if self._neighbour(envelope.sender):
+            self._on_message(envelope, now)
+        else:
+            self.ignored += 1
         return self.effects.drain()
 
     def tick(self, now: float) -> list:
@@ -191,13 +206,15 @@ class NegotiationCore:
         return self.effects.drain()
 
     def peer_joined(self, peer: str, now: float) -> list:
-        self.peers.add(peer)
-        self._on_joined(peer)
+        if self._neighbour(peer):
+            self.peers.add(peer)
+            self._on_joined(peer)
         return self.effects.drain()
 
     def peer_lost(self, peer: str, reason: str, now: float) -> list:
-        self.peers.discard(peer)
-        self._on_lost(peer, reason)
+        if self._neighbour(peer):
+            self.peers.discard(peer)
+            self._on_lost(peer, reason)
         return self.effects.drain()
 
     def router_lost(self, now: float) -> list:
@@ -247,6 +264,10 @@ class NegotiationCore:
         self.lost.add(peer)
         self.model.drop(peer)
         log.info("LOST %s %s", peer, reason)
+        if self.local and not any(self.entry_of.get(p) == self.entry_of.get(peer) for p in self._live()):
+            # the last camera of its entry I know of: the graph may have lost a node, and its diameter
+            # grown past what the scene server said; the number of cameras bounds any diameter
+            self.diameter = max(self.diameter, len(set(self.entry_of) | self.peers | self.lost))
         self._team_changed()
 
     def _team_changed(self) -> None:
@@ -265,8 +286,9 @@ class NegotiationCore:
                 self.rnd_from.add(envelope.sender)
         elif envelope.type in ("ACK", "NAK") and envelope.receiver == self.agent_id:
             self._on_answer(envelope)
-        elif envelope.type == "FP":  # a status of its round, and a query to answer
-            self.pending_fp.append(envelope)
+        elif envelope.type == "FP":  # a status of its round, and (global protocol) a query to answer
+            if not self.local:
+                self.pending_fp.append(envelope)
             self.buffer.append(envelope)
         elif envelope.type != "PING":
             welcome = envelope.type == "FVL" and envelope.receiver == self.agent_id
@@ -353,6 +375,9 @@ class NegotiationCore:
         return awaited
 
     # ---- bookkeeping ---------------------------------------------------------------------
+    def _neighbour(self, peer: str) -> bool:
+        return not self.local or peer in self.neighbours
+
     def _live(self) -> list[str]:
         return sorted(self.peers - self.lost)
 
@@ -392,6 +417,7 @@ class NegotiationCore:
             peer.contribution, peer.gain = content.contribution, content.gain
         elif envelope.type == "FP":
             peer.gain = 0.0
+            peer.quiet[envelope.round] = content.quiet or 0
         elif envelope.type == "TERM":
             peer.terminated = True
         elif envelope.type == "NAK" and content.reason == "blocked":
@@ -405,6 +431,8 @@ class NegotiationCore:
         inspected[[f for f in content.inspected if f < self.model.n_faces]] = True
         peer.intention = Intention(np.asarray(content.position), content.target, visible, inspected)
         peer.contribution, peer.gain = content.utility, 0.0
+        if content.seniority is not None:
+            peer.seniority = content.seniority
 
     def _on_answer(self, envelope: Envelope) -> None:
         if envelope.type == "NAK" and envelope.content.reason == "blocked":
@@ -463,15 +491,41 @@ class NegotiationCore:
 
     def _all_final(self) -> bool:
         """Every active agent sent FP last round, and the team has not changed since those FPs were decided."""
+        return self._calm() and self.team_round < self.round - 1
+
+    def _fixpoint_known(self) -> bool:
+        """Local protocol: every camera sent FP in one round, so none will move again (docs/protocol.md,
+        "Termination"): my last FP's quiet count passed the graph's diameter, or a neighbour knew it
+        first (it sent TERM)."""
+        return (self.quiet.get(self.round - 1, 0) > self.diameter
+                or any(self.model.peer(p).terminated for p in self._live()))
+
+    def _quiet(self) -> int:
+        """The quiet count of an FP of mine this round: 1 + the least of my and my active neighbours'
+        counts of the last round (a status that was not FP counts 0); 1 if the team changed since (the
+        counting starts over). By induction, a count of k means every camera within k - 1 hops sent FP
+        in round r - (k - 1)."""
+        if self.team_round >= self.round - 1:
+            return 1
+        last = [self.quiet.get(self.round - 1, 0)] + [self.model.peer(p).quiet.get(self.round - 1, 0)
+                                                       for p in self._active()]
+        return 1 + min(last)
+
+    def _calm(self) -> bool:
+        """I and every active peer (under the local protocol: neighbour) sent FP last round."""
         mine = self.status.get(self.round - 1)
-        return (mine is not None and mine.kind == "FP" and self.team_round < self.round - 1
+        return (mine is not None and mine.kind == "FP"
                 and all(self.model.peer(p).status.get(self.round - 1) in ("FP", "TERM") for p in self._active()))
 
     def _play_round(self) -> None:
         self._apply_buffer(self.round - 1)
         if self.rnr_id is not None and set(self._live()) <= self.rnd_from:
             self.rnr_id = None
-        if self._all_final():
+        if self.local and self._fixpoint_known():
+            self._send(BROADCAST, TERM(position=self._position()), copies=TERM_COPIES - 1)
+            self._finish(EXIT_OK)
+            return
+        if not self.local and self._all_final():
             self.phase = Phase.FINISHING
             return
         evaluation = self._evaluate()
@@ -482,8 +536,12 @@ class NegotiationCore:
         self.history.note_conflicts(conflicts)
         move = self._resolve(conflicts, best) if conflicts else None
         mover = self._designated_mover()
-        # pair moves only where no agent alone can gain: at a (unilateral) equilibrium, or when mine was the bid
-        pair = self._pair_move() if not conflicts and gain <= self.spec.phi and mover in (None, self.agent_id) else None
+        # pair moves only where no agent alone can gain: at a (unilateral) equilibrium, or when mine was the
+        # bid; under the local protocol a bid only where the whole neighbourhood has settled (as the global
+        # protocol bids only when nobody in the team does): bidding wherever no neighbour bid, pair moves
+        # answered one another's dips on a 64-camera plant for 120 rounds, and ended lower than without
+        settled = mover is None and (not self.local or self._calm())
+        pair = self._pair_move() if not conflicts and gain <= self.spec.phi and (settled or mover == self.agent_id) else None
         if not conflicts and (self.forced or mover == self.agent_id) and best is not None:
             if self.forced or gain > self.spec.phi:
                 move = best
@@ -501,6 +559,9 @@ class NegotiationCore:
         elif conflicts or gain > self.spec.phi:
             self._status(ALU(position=self._position(), adjusted_utility=current,
                              contribution=self._contribution(current), gain=gain), Status("ALU", gain))
+        elif self.local:
+            self.quiet[self.round] = self._quiet()
+            self._status(FP(position=self._position(), quiet=self.quiet[self.round]), Status("FP"))
         else:
             self._status(FP(position=self._position()), Status("FP"))
 
@@ -562,7 +623,8 @@ class NegotiationCore:
         """My current action as an FVL."""
         return FVL(position=self._position(), target=self.kb.target_name(self.action),
                    visible=self.kb.visible.ids(self.action).tolist(),
-                   inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility)
+                   inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility,
+                   seniority=self.seniority if self.local else None)
 
     def _status(self, content, status: Status) -> None:
         self.status[self.round] = status

@@ -133,8 +133,11 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
     report = evaluate(problem, list(placements.values()))
     views = {name: final["view"] for name, final in finals.items() if final is not None and "view" in final}
+    graph = neighbour_graph(problem)
+    local = scenario.spec.negotiation.protocol == "local"
     violations = arrangement_violations(problem, list(placements.values()))
-    violations += agreement_violations(views, {name: p.position for name, p in placements.items()})
+    violations += agreement_violations(views, {name: p.position for name, p in placements.items()},
+                                       graph.neighbours if local else None)
     by_type, by_agent = counts(messages)
     evaluated = {agent["id"]: agent for agent in report["agents"]}
     agents = []
@@ -154,7 +157,7 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
     result = {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
               "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
               "global_utility": report["global_utility"], "coverage": report["coverage"],
-              "invariants": invariants(violations), "neighbours": neighbour_graph(problem).degree(),
+              "invariants": invariants(violations), "neighbours": graph.degree(),
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
     if scenario.utility.mode == "coverage" and not certified:  # the router died: exit 4 without seconds of LP

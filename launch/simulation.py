@@ -44,6 +44,7 @@ from protocol.codec import to_wire
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, BROADCAST, PING, Envelope
 from protocol.transport import lease_for
+from scene.neighbours import neighbour_graph
 from scene.problem import Problem
 
 log = logging.getLogger(__name__)
@@ -111,6 +112,8 @@ class Simulation:
         if unknown:
             raise ValueError(f"joiners {unknown} are not cameras of {self.scenario.path}")
         self.launched = launched
+        self.graph = neighbour_graph(problem) if problem.scenario.spec.negotiation.protocol == "local" else None
+        """Local protocol: who hears whom (a broadcast reaches the sender's neighbours only)."""
         spec = self.scenario.spec
         message_faults = LinkFaults.from_scenario(spec.faults)
         self.drop_p = 1.0 - (1.0 - drop_p) * (1.0 - message_faults.drop_p)
@@ -140,18 +143,28 @@ class Simulation:
         coverage = self.scenario.utility.mode == "coverage"
         agents = {}
         for camera in cameras:
-            # as an agent fetches them: its own entry's table, the others' only in coverage mode (pair moves)
-            tables = {c.id: tables_by_entry[c.entry] for c in cameras if coverage or c.entry == camera.entry}
+            # as an agent fetches them: its own entry's table, its peers' only in coverage mode (pair moves)
+            peers = set(self._peers_of(camera.id))
+            tables = {c.id: tables_by_entry[c.entry] for c in cameras
+                      if c.id == camera.id or (coverage and c.id in peers)}
             agent = _Agent(core=None, liveness=LivenessMonitor(self.liveness_s))
+            neighbours = None if self.graph is None else frozenset(self.graph.neighbours[camera.id])
             agent.core = NegotiationCore(self.scenario, camera, tables_by_entry[camera.entry], tables,
                                          lambda a=agent: next(a.ids), self._assembled(agent, camera.id),
-                                         join=camera.id in self.joiners, lease_s=lease_for(self.liveness_s))
+                                         join=camera.id in self.joiners, lease_s=lease_for(self.liveness_s),
+                                         neighbours=neighbours, diameter=0 if self.graph is None else self.graph.diameter)
             agents[camera.id] = agent
         return agents
 
+    def _peers_of(self, name: str):
+        """The cameras ``name`` hears and is heard by: its neighbours (local protocol) or everyone."""
+        if self.graph is not None:
+            return self.graph.neighbours[name]
+        return [c.id for c in self.scenario.cameras if c.id != name]
+
     def _assembled(self, agent: _Agent, name: str):
         """Round 0 may begin: every camera is here, or those missing have been waited for long enough."""
-        expected = {c.id for c in self.scenario.cameras} - {name} - set(self.joiners)
+        expected = set(self._peers_of(name)) - set(self.joiners)
         start_timeout = self.scenario.spec.negotiation.start_timeout_s
         return lambda since, now: expected <= agent.core.peers or now - since > start_timeout
 
@@ -167,8 +180,8 @@ class Simulation:
             self.agents[name].started = True
             self._carry(name, self.agents[name].core.start(0.0))
         for name in starting:
-            for peer in starting:
-                if peer != name:
+            for peer in self._peers_of(name):
+                if peer not in self.joiners:
                     self._token(name, peer)
         for name in starting:
             self._at(0.0, "tick", name)
@@ -226,8 +239,9 @@ class Simulation:
         """A late joiner starts: it sees the live peers' tokens at once, they see its own a latency later."""
         agent.started = True
         self._carry(name, agent.core.start(self.now))
-        for peer, other in self.agents.items():
-            if peer != name and other.started and other.alive and other.final is None:
+        for peer in self._peers_of(name):
+            other = self.agents[peer]
+            if other.started and other.alive and other.final is None:
                 self._token(name, peer)
                 self._at(self.now + self.latency.mean_ms / 1000.0, "joined", peer, name)
         self._at(self.now, "tick", name)
@@ -282,7 +296,7 @@ class Simulation:
             self._recorded.add(record)
             self.messages.append(to_wire(envelope))
         receivers = [to] if to is not None else (
-            [p for p in self.agents if p != name] if envelope.receiver == BROADCAST else [envelope.receiver])
+            self._peers_of(name) if envelope.receiver == BROADCAST else [envelope.receiver])
         for receiver in receivers:
             if receiver not in self.agents or self.rng.random() < self.drop_p:
                 continue
@@ -365,9 +379,8 @@ class Simulation:
                 # no launcher vouches for it: its token's end, unless it comes back within the grace (a
                 # flap), is a leave; its return a join
                 self._leave(name, lease + LEAVE_GRACE_S)
-                for peer in self.agents:
-                    if peer != name:
-                        self._at(agent.held_until + self.latency.mean_ms / 1000.0, "joined", peer, name)
+                for peer in self._peers_of(name):
+                    self._at(agent.held_until + self.latency.mean_ms / 1000.0, "joined", peer, name)
 
     def _kill(self, name: str) -> None:
         agent = self.agents[name]
@@ -380,10 +393,9 @@ class Simulation:
     def _leave(self, name: str, after_s: float) -> None:
         """``name``'s token vanishes for every other camera ``after_s`` from now (plus a latency), and
         after what it sent that camera: the token's end comes over the same link as its messages."""
-        for peer in self.agents:
-            if peer != name:
-                gone = max(self.now + after_s + self.latency.mean_ms / 1000.0, self._last_arrival.get((name, peer), 0.0))
-                self._at(gone, "lost", peer, name)
+        for peer in self._peers_of(name):
+            gone = max(self.now + after_s + self.latency.mean_ms / 1000.0, self._last_arrival.get((name, peer), 0.0))
+            self._at(gone, "lost", peer, name)
 
 
 def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None,

@@ -21,7 +21,7 @@ MAX_PENDING_IDS = 1 << 16
 
 def to_wire(envelope: Envelope) -> dict:
     """The envelope as the JSON object of the wire and of ``trace.jsonl``."""
-    data = envelope.model_dump(mode="json")
+    data = envelope.model_dump(mode="json", exclude_none=True)  # a field of one protocol only is left out
     content = data.pop("content")
     kind = content.pop("type")
     return {"msg_id": data["msg_id"], "sender": data["sender"], "receiver": data["receiver"], "type": kind,

@@ -32,6 +32,9 @@ class FVL(_Content):
     visible: list[Annotated[int, Field(ge=0)]]
     inspected: list[Annotated[int, Field(ge=0)]]
     utility: Coordinate
+    seniority: Coordinate | None = None
+    """Local protocol only: the sender's seniority number, so that its neighbours need not ask for it
+    (RNR/RND: a reply from every neighbour, 48 per camera on a 64-camera plant)."""
 
 
 class ALU(_Content):
@@ -50,6 +53,9 @@ class FP(_Content):
 
     type: Literal["FP"] = "FP"
     position: Position
+    quiet: Annotated[int, Field(ge=0, lt=2**31)] | None = None
+    """Local protocol only (SPEC 6a): for how many rounds the sender and, hop by hop, the cameras around
+    it have all sent FP (agents/negotiation_core.py); absent under the global protocol."""
 
 
 class ACK(_Content):

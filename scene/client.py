@@ -72,6 +72,11 @@ class SceneClient:
                 arrays[name][start:stop] = values
         return arrays
 
+    def neighbours(self) -> tuple[dict[str, list[str]], int]:
+        """Every camera's neighbours, and the neighbour graph's diameter (the local protocol's)."""
+        answer = json.loads(self.ask("neighbours"))
+        return answer["neighbours"], int(answer["diameter"])
+
     def signature(self) -> Signature:
         """The scene's signature (thesis 4.9), for recalling cases."""
         return Signature.from_json(json.loads(self.ask("signature")))

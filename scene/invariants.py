@@ -39,13 +39,15 @@ def arrangement_violations(problem: Problem, placements: list[Placement]) -> lis
 
 
 def agreement_violations(views: dict[str, dict[str, list[float] | None]],
-                         positions: dict[str, tuple[float, float, float]]) -> list[str]:
+                         positions: dict[str, tuple[float, float, float]],
+                         neighbours: dict[str, tuple[str, ...]] | None = None) -> list[str]:
     """``views``: each reporting agent's last known position of each peer (None: it dropped the peer);
-    ``positions``: the final position each camera reports."""
+    ``positions``: the final position each camera reports; ``neighbours``: under the local protocol,
+    whom each agent negotiates with (it holds no view of anyone else)."""
     violations = []
     for agent, view in sorted(views.items()):
         for peer, position in sorted(positions.items()):
-            if peer == agent:
+            if peer == agent or (neighbours is not None and peer not in neighbours.get(agent, ())):
                 continue
             seen = view.get(peer)
             if seen is None:

@@ -12,17 +12,26 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components, shortest_path
 from scipy.spatial import cKDTree
 
 from scene.conflict import conflict_limit
 from scene.problem import Problem
 
 
+EXACT_DIAMETER_ENTRIES = 4096
+"""Entry graphs up to this size get their exact diameter (a breadth-first search from every entry, in
+scipy); larger ones twice the eccentricity of a central entry, an upper bound."""
+
+
 @dataclass(frozen=True)
 class NeighbourGraph:
-    """neighbours[camera id] : the ids of its neighbours, sorted."""
+    """neighbours[camera id] : the ids of its neighbours, sorted; diameter : an upper bound on the hops
+    between any two cameras of one connected part (the local protocol's termination waits that long)."""
 
     neighbours: dict[str, tuple[str, ...]]
+    diameter: int
 
     def degree(self) -> dict[str, float]:
         """result.json's ``neighbours`` block: min, median and max degree."""
@@ -63,6 +72,48 @@ def neighbour_graph(problem: Problem) -> NeighbourGraph:
     by_entry: dict[int, list[str]] = {}
     for camera in problem.scenario.cameras:
         by_entry.setdefault(camera.entry, []).append(camera.id)
-    return NeighbourGraph({camera.id: tuple(sorted(peer for e in entries[camera.entry] for peer in by_entry.get(e, [])
-                                                   if peer != camera.id))
-                           for camera in problem.scenario.cameras})
+    neighbours = {camera.id: tuple(sorted(peer for e in entries[camera.entry] for peer in by_entry.get(e, [])
+                                          if peer != camera.id))
+                  for camera in problem.scenario.cameras}
+    manned = {e: near & set(by_entry) for e, near in entries.items() if e in by_entry}
+    # two cameras of one entry are one hop apart; of two entries, as many as the entries are
+    shared = any(len(ids) > 1 for ids in by_entry.values())
+    return NeighbourGraph(neighbours, max(entry_diameter(manned), int(shared)))
+
+
+def entry_diameter(entries: dict[int, set[int]]) -> int:
+    """The diameter (hops) of the entry graph's largest connected part, or an upper bound past
+    EXACT_DIAMETER_ENTRIES entries."""
+    order = sorted(entries)
+    index = {e: k for k, e in enumerate(order)}
+    rows = [index[e] for e in order for f in entries[e] if f != e]
+    columns = [index[f] for e in order for f in entries[e] if f != e]
+    graph = csr_matrix((np.ones(len(rows)), (rows, columns)), shape=(len(order), len(order)))
+    if len(order) <= EXACT_DIAMETER_ENTRIES:
+        hops = shortest_path(graph, unweighted=True, directed=False)
+        finite = hops[np.isfinite(hops)]
+        return int(finite.max()) if len(finite) else 0
+    return max(2 * _eccentricity(graph, _central(graph, part)) for part in _components(graph))
+
+
+def _components(graph) -> list[np.ndarray]:
+    count, labels = connected_components(graph, directed=False)
+    return [np.flatnonzero(labels == k) for k in range(count)]
+
+
+def _eccentricity(graph, node: int) -> int:
+    hops = shortest_path(graph, unweighted=True, directed=False, indices=[node])[0]
+    return int(hops[np.isfinite(hops)].max())
+
+
+def _central(graph, part: np.ndarray) -> int:
+    """A node near the middle of ``part``: halfway along a longest shortest path found by two sweeps."""
+    first = int(part[0])
+    hops = shortest_path(graph, unweighted=True, directed=False, indices=[first])[0]
+    far = int(np.argmax(np.where(np.isfinite(hops), hops, -1)))
+    hops, predecessors = shortest_path(graph, unweighted=True, directed=False, indices=[far], return_predecessors=True)
+    end = int(np.argmax(np.where(np.isfinite(hops[0]), hops[0], -1)))
+    path = [end]
+    while path[-1] != far:
+        path.append(int(predecessors[0][path[-1]]))
+    return path[len(path) // 2]

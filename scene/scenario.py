@@ -130,6 +130,9 @@ class UtilitySpec(StrictModel):
 
 
 class NegotiationSpec(StrictModel):
+    protocol: Literal["local", "global"] = "global"
+    """``global``: thesis 4.7, every camera hears every status and one camera moves a round; ``local``
+    (SPEC 6a): statuses go to neighbours, every camera whose gain beats its neighbours' moves."""
     max_rounds: Annotated[int, Field(ge=1)] = 200
     timeout_s: Positive = 60.0
     liveness_timeout_s: Positive = 2.0

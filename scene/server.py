@@ -30,6 +30,7 @@ from protocol import keys
 from protocol.transport import client_config, exit_on_sigterm, lease_for, open_session, wait_for_signal
 from scene.candidates import feasible_mask
 from scene.feature_table import ARRAY_NAMES
+from scene.neighbours import NeighbourGraph, neighbour_graph
 from scene.npz import arrays_to_npz
 from scene.problem import Problem, build_problem
 from scene.queries import RequestError, serve
@@ -71,10 +72,11 @@ class CollisionRequest(_Request):
 class SceneService:
     """The answers, independent of Zenoh (the queryables only move bytes)."""
 
-    QUERIES = ("targets", "candidates", "features", "focus", "collision", "signature")
+    QUERIES = ("targets", "candidates", "features", "focus", "collision", "signature", "neighbours")
 
     def __init__(self, problem: Problem):
         self.problem = problem
+        self._graph: NeighbourGraph | None = None
 
     def _model(self, entry: int):
         if entry not in self.problem.models:
@@ -112,6 +114,12 @@ class SceneService:
         in_focus = (depth >= optics.near) & (depth <= optics.far)
         return json.dumps({"near": optics.near, "far": optics.far, "depth": depth.tolist(),
                            "in_focus": in_focus.tolist()}).encode()
+
+    def neighbours(self, _: bytes) -> bytes:
+        """Every camera's neighbours and the graph's diameter (scene/neighbours.py), computed once."""
+        if self._graph is None:
+            self._graph = neighbour_graph(self.problem)
+        return json.dumps({"neighbours": self._graph.neighbours, "diameter": self._graph.diameter}).encode()
 
     def signature(self, _: bytes) -> bytes:
         return json.dumps(signature_of(self.problem.scene).to_json()).encode()

@@ -1,0 +1,118 @@
+"""The local protocol (SPEC 6a) on the core, simulated: statuses to neighbours only, every camera whose
+gain beats its neighbours' moves, termination decided by the cameras themselves and never early."""
+from __future__ import annotations
+
+import sys
+from collections import defaultdict
+
+import pytest
+
+from agents.action_history import ActionHistory
+from agents.mental_model import Intention, MentalModel
+from agents.decision import evaluate_actions
+from conftest import ROOT
+from launch.negotiation import build_result
+from launch.simulation import Latency, Simulation
+from scene.neighbours import neighbour_graph
+from scene.problem import build_problem
+from scene.scenario import load_scenario, scenario_files
+
+sys.path.insert(0, str(ROOT / "scenarios"))
+from generate import write_plant  # noqa: E402
+
+SMALL = [p for p in scenario_files(ROOT / "scenarios") if p.stem not in ("cell_16cams", "plant_16")]
+
+
+def _with_protocol(scenario, protocol: str):
+    negotiation = scenario.spec.negotiation.model_copy(update={"protocol": protocol})
+    return scenario.model_copy(update={"spec": scenario.spec.model_copy(update={"negotiation": negotiation})})
+
+
+def _negotiate(scenario, latency: Latency = Latency(), drop: float = 0.0, seed: int = 0):
+    problem = build_problem(scenario)
+    simulation = Simulation(problem, latency, drop, seed)
+    finals = simulation.run()
+    converged = all(f is not None and f["status"] == "final" for f in finals.values())
+    result = build_result(problem, scenario, {c.id: None for c in scenario.cameras}, finals, simulation.messages,
+                          converged, simulation.now, certified=False)
+    return simulation, finals, result
+
+
+@pytest.fixture(scope="module")
+def row_plant(tmp_path_factory):
+    """Four work cells in a row, two cameras each: cells 1 and 4 are two neighbour hops apart."""
+    folder = tmp_path_factory.mktemp("row")
+    (folder / "scenes").mkdir()
+    name = write_plant(folder, folder / "scenes", 1, 4, per_cell=2, voxel=1.0)
+    return _with_protocol(load_scenario(folder / f"{name}.yaml"), "local")
+
+
+@pytest.mark.parametrize("path", SMALL, ids=[p.stem for p in SMALL])
+@pytest.mark.parametrize("mode", ["thesis", "coverage"])
+def test_local_ends_where_global_does_or_better(path, mode):
+    """On every small bundled scenario (one neighbourhood each): converged, invariants, coverage at least
+    global's less 0.005, and no seniority queries (FVLs carry the numbers) nor FP answers (a neighbour's
+    own status of the round answers an FP)."""
+    scenario = load_scenario(path, mode=mode)
+    _, _, local = _negotiate(_with_protocol(scenario, "local"))
+    _, _, global_ = _negotiate(_with_protocol(scenario, "global"))
+    assert local["converged"] and local["invariants"]["ok"], local["invariants"]
+    assert local["coverage"]["all"] >= global_["coverage"]["all"] - 0.005
+    assert not set(local["messages"]["by_type"]) & {"RNR", "RND", "ACK", "NAK"}
+
+
+def test_a_row_of_cells_moves_several_cameras_a_round_and_speaks_to_neighbours_only(row_plant):
+    simulation, finals, result = _negotiate(row_plant)
+    assert result["converged"] and result["invariants"]["ok"], result["invariants"]
+    graph = neighbour_graph(simulation.problem)
+    movers = defaultdict(set)
+    for m in simulation.messages:
+        if m["type"] == "FVL" and m["round"] > 0 and m["receiver"] == "*":
+            movers[m["round"]].add(m["sender"])
+        if m["receiver"] != "*":
+            assert m["receiver"] in graph.neighbours[m["sender"]], m
+    assert max(len(names) for names in movers.values()) >= 2
+    assert "cell4-cam-1" not in graph.neighbours["cell1-cam-1"]  # so it is a floor, not one neighbourhood
+
+
+def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
+    """Never early: in the final arrangement no camera has a move of its own that gains more than phi,
+    given its neighbours where they ended (coverage mode: the utility depends on neighbours only)."""
+    simulation, finals, _ = _negotiate(row_plant)
+    graph = neighbour_graph(simulation.problem)
+    spec = row_plant.utility
+    radius = max(c.body_radius for c in row_plant.cameras)
+    for camera in row_plant.cameras:
+        core = simulation.agents[camera.id].core
+        model = MentalModel(core.kb.targets.n_vertices, core.kb.targets.n_faces)
+        for peer in graph.neighbours[camera.id]:  # where each neighbour ended, from its own table
+            kb, action = simulation.agents[peer].core.kb, finals[peer]["action"]
+            model.peer(peer).intention = Intention(kb.positions[action], kb.target_name(action),
+                                                   kb.visible.row(action), kb.inspected.row(action))
+        evaluation = evaluate_actions(core.kb, model, ActionHistory(), spec, camera.body_radius, radius,
+                                      len(graph.neighbours[camera.id]) + 1)
+        best = evaluation.best()
+        mine = finals[camera.id]["action"]
+        assert evaluation.utility[best] - evaluation.utility[mine] <= spec.phi + 1e-9, camera.id
+
+
+def test_lossy_reordering_links_end_on_the_clean_placement_or_say_they_did_not(row_plant):
+    """30% of deliveries lost, latencies that reorder: each round of 8 cameras waits for the repair of a
+    lost status (a pull half a liveness timeout after the evidence), so rounds take seconds: the
+    negotiation is given 10 virtual minutes."""
+    clean = {n: f["position"] for n, f in _negotiate(row_plant)[1].items()}
+    negotiation = row_plant.spec.negotiation.model_copy(update={"timeout_s": 600.0})
+    slow = row_plant.model_copy(update={"spec": row_plant.spec.model_copy(update={"negotiation": negotiation})})
+    converged = 0
+    for seed in range(4):
+        _, finals, result = _negotiate(slow, Latency(5.0, 300.0), 0.3, seed)
+        if result["converged"]:
+            converged += 1
+            assert result["invariants"]["ok"] and {n: f["position"] for n, f in finals.items()} == clean
+    assert converged >= 3
+
+
+def test_the_same_seed_gives_the_same_trace(row_plant):
+    first, _, _ = _negotiate(row_plant, Latency(5.0, 50.0), 0.2, 3)
+    second, _, _ = _negotiate(row_plant, Latency(5.0, 50.0), 0.2, 3)
+    assert first.messages == second.messages
