@@ -537,10 +537,9 @@ class NegotiationCore:
         move = self._resolve(conflicts, best) if conflicts else None
         mover = self._designated_mover()
         # pair moves only where no agent alone can gain: at a (unilateral) equilibrium, or when mine was the
-        # bid; under the local protocol a bid only where the whole neighbourhood has settled (as the global
-        # protocol bids only when nobody in the team does): bidding wherever no neighbour bid, pair moves
-        # answered one another's dips on a 64-camera plant for 120 rounds, and ended lower than without
-        settled = mover is None and (not self.local or self._calm())
+        # bid; never in a round after everyone (under local: every neighbour) sent FP, where the global
+        # protocol ends
+        settled = mover is None and (not self.local or not self._calm())
         pair = self._pair_move() if not conflicts and gain <= self.spec.phi and (settled or mover == self.agent_id) else None
         if not conflicts and (self.forced or mover == self.agent_id) and best is not None:
             if self.forced or gain > self.spec.phi:
@@ -568,6 +567,11 @@ class NegotiationCore:
     def _pair_move(self) -> PairMove | None:
         """Coverage mode, when no move of mine alone gains: a joint move with one peer that would."""
         if self.spec.mode != "coverage" or self.pair_moves >= MAX_PAIR_MOVES:
+            return None
+        if self.local and not set(self.entry_of) - {self.agent_id} <= self.neighbours:
+            # a pair move pays only if the partner answers the dip before anyone else does, which one mover
+            # a round guarantees; under local only a neighbourhood that is the whole team has that. Tried
+            # on a 64-camera plant anyway, they came one per three rounds for 120 rounds, and ended lower
             return None
         live = {p: self.tables[p] for p in self._active() if p in self.tables}
         return best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
