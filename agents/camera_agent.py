@@ -65,9 +65,9 @@ class CameraAgent(AgentBase):
         client = SceneClient(self.session, self.session_id)
         neighbours, diameter = None, 0
         if self.scenario.spec.negotiation.protocol == "local":
-            graph, diameter = client.neighbours()
-            neighbours = frozenset(graph.get(self.agent_id, ()))
-            self.expected &= neighbours  # round 0 waits for the neighbours only
+            entries, diameter = client.neighbours()
+            neighbours = entries.get(self.camera.entry, frozenset({self.camera.entry}))
+            self.expected &= {c.id for c in self.scenario.cameras if c.entry in neighbours}  # round 0 waits for them
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
         self.tables = self._tables(client, neighbours)
         if self.case_base is not None and self.signature is None:
@@ -155,13 +155,13 @@ class CameraAgent(AgentBase):
         self.cases["recalled"] = found.case.case_id
         return action
 
-    def _tables(self, client: SceneClient, neighbours: frozenset[str] | None) -> dict[str, KnowledgeBase]:
+    def _tables(self, client: SceneClient, neighbours: frozenset[int] | None) -> dict[str, KnowledgeBase]:
         """The action tables this agent knows, by camera (its own included): a camera of its entry has
         its own; in coverage mode, for pair moves, the other entries' are fetched too (under the local
         protocol, its neighbours' only)."""
         by_entry = {self.camera.entry: self.kb}
         for camera in self.scenario.cameras:
-            wanted = neighbours is None or camera.id in neighbours
+            wanted = neighbours is None or camera.entry in neighbours
             if camera.entry not in by_entry and self.spec.mode == "coverage" and wanted:
                 by_entry[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec.beta)
         return {c.id: by_entry[c.entry] for c in self.scenario.cameras if c.entry in by_entry}

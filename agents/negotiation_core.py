@@ -126,15 +126,16 @@ class NegotiationCore:
     def __init__(self, scenario: Scenario, camera: Camera, kb: KnowledgeBase, tables: dict[str, KnowledgeBase],
                  new_msg_id: Callable[[], int], assembled: Callable[[float, float], bool],
                  initial_action: int | None = None, join: bool = False, lease_s: float = 6.0,
-                 neighbours: frozenset[str] | None = None, diameter: int = 0):
+                 neighbours: frozenset[int] | None = None, diameter: int = 0):
         negotiation = scenario.spec.negotiation
         ids = [c.id for c in scenario.cameras]
         self.local = negotiation.protocol == "local"
         if self.local and neighbours is None:
             raise ValueError("the local protocol needs the camera's neighbours (scene/neighbours.py)")
         self.neighbours, self.diameter = neighbours, diameter
-        """Local protocol: the cameras this one hears and is heard by, and the hops its termination waits
-        for (an upper bound on the neighbour graph's diameter)."""
+        """Local protocol: the camera entries whose cameras this one hears and is heard by (a camera of an
+        entry it does not know, started by hand elsewhere, counts as a neighbour), and the hops its
+        termination waits for (an upper bound on the neighbour graph's diameter)."""
         self.entry_of = {c.id: c.entry for c in scenario.cameras}
         self.ignored = 0
         """Messages from cameras that are not neighbours, set aside (local protocol)."""
@@ -376,7 +377,7 @@ class NegotiationCore:
 
     # ---- bookkeeping ---------------------------------------------------------------------
     def _neighbour(self, peer: str) -> bool:
-        return not self.local or peer in self.neighbours
+        return not self.local or peer not in self.entry_of or self.entry_of[peer] in self.neighbours
 
     def _live(self) -> list[str]:
         return sorted(self.peers - self.lost)
@@ -495,10 +496,9 @@ class NegotiationCore:
 
     def _fixpoint_known(self) -> bool:
         """Local protocol: every camera sent FP in one round, so none will move again (docs/protocol.md,
-        "Termination"): my last FP's quiet count passed the graph's diameter, or a neighbour knew it
-        first (it sent TERM)."""
-        return (self.quiet.get(self.round - 1, 0) > self.diameter
-                or any(self.model.peer(p).terminated for p in self._live()))
+        "Termination"): the quiet count my FP would carry this round passes the graph's diameter, or a
+        neighbour knew it first (it sent TERM)."""
+        return self._quiet() > self.diameter or any(self.model.peer(p).terminated for p in self._live())
 
     def _quiet(self) -> int:
         """The quiet count of an FP of mine this round: 1 + the least of my and my active neighbours'
@@ -568,7 +568,7 @@ class NegotiationCore:
         """Coverage mode, when no move of mine alone gains: a joint move with one peer that would."""
         if self.spec.mode != "coverage" or self.pair_moves >= MAX_PAIR_MOVES:
             return None
-        if self.local and not set(self.entry_of) - {self.agent_id} <= self.neighbours:
+        if self.local and not set(self.entry_of.values()) <= self.neighbours:
             # a pair move pays only if the partner answers the dip before anyone else does, which one mover
             # a round guarantees; under local only a neighbourhood that is the whole team has that. Tried
             # on a 64-camera plant anyway, they came one per three rounds for 120 rounds, and ended lower

@@ -148,7 +148,7 @@ class Simulation:
             tables = {c.id: tables_by_entry[c.entry] for c in cameras
                       if c.id == camera.id or (coverage and c.id in peers)}
             agent = _Agent(core=None, liveness=LivenessMonitor(self.liveness_s))
-            neighbours = None if self.graph is None else frozenset(self.graph.neighbours[camera.id])
+            neighbours = None if self.graph is None else self.graph.entries[camera.entry]
             agent.core = NegotiationCore(self.scenario, camera, tables_by_entry[camera.entry], tables,
                                          lambda a=agent: next(a.ids), self._assembled(agent, camera.id),
                                          join=camera.id in self.joiners, lease_s=lease_for(self.liveness_s),

@@ -72,10 +72,10 @@ class SceneClient:
                 arrays[name][start:stop] = values
         return arrays
 
-    def neighbours(self) -> tuple[dict[str, list[str]], int]:
-        """Every camera's neighbours, and the neighbour graph's diameter (the local protocol's)."""
+    def neighbours(self) -> tuple[dict[int, frozenset[int]], int]:
+        """Each camera entry's neighbour entries, and the neighbour graph's diameter (the local protocol's)."""
         answer = json.loads(self.ask("neighbours"))
-        return answer["neighbours"], int(answer["diameter"])
+        return {int(e): frozenset(near) for e, near in answer["entries"].items()}, int(answer["diameter"])
 
     def signature(self) -> Signature:
         """The scene's signature (thesis 4.9), for recalling cases."""

@@ -32,6 +32,9 @@ class NeighbourGraph:
 
     neighbours: dict[str, tuple[str, ...]]
     diameter: int
+    entries: dict[int, frozenset[int]]
+    """For each camera entry, the entries whose cameras neighbour its cameras (itself included): what
+    an agent needs to tell a camera it has not heard of yet (one started by hand) by its entry."""
 
     def degree(self) -> dict[str, float]:
         """result.json's ``neighbours`` block: min, median and max degree."""
@@ -78,7 +81,8 @@ def neighbour_graph(problem: Problem) -> NeighbourGraph:
     manned = {e: near & set(by_entry) for e, near in entries.items() if e in by_entry}
     # two cameras of one entry are one hop apart; of two entries, as many as the entries are
     shared = any(len(ids) > 1 for ids in by_entry.values())
-    return NeighbourGraph(neighbours, max(entry_diameter(manned), int(shared)))
+    return NeighbourGraph(neighbours, max(entry_diameter(manned), int(shared)),
+                          {e: frozenset(near) for e, near in entries.items()})
 
 
 def entry_diameter(entries: dict[int, set[int]]) -> int:

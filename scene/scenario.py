@@ -130,7 +130,7 @@ class UtilitySpec(StrictModel):
 
 
 class NegotiationSpec(StrictModel):
-    protocol: Literal["local", "global"] = "global"
+    protocol: Literal["local", "global"] = "local"
     """``global``: thesis 4.7, every camera hears every status and one camera moves a round; ``local``
     (SPEC 6a): statuses go to neighbours, every camera whose gain beats its neighbours' moves."""
     max_rounds: Annotated[int, Field(ge=1)] = 200

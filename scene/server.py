@@ -116,10 +116,12 @@ class SceneService:
                            "in_focus": in_focus.tolist()}).encode()
 
     def neighbours(self, _: bytes) -> bytes:
-        """Every camera's neighbours and the graph's diameter (scene/neighbours.py), computed once."""
+        """Each camera entry's neighbour entries and the graph's diameter (scene/neighbours.py), computed
+        once: an agent tells its neighbours by their entries, also cameras started by hand."""
         if self._graph is None:
             self._graph = neighbour_graph(self.problem)
-        return json.dumps({"neighbours": self._graph.neighbours, "diameter": self._graph.diameter}).encode()
+        return json.dumps({"entries": {str(e): sorted(near) for e, near in self._graph.entries.items()},
+                           "diameter": self._graph.diameter}).encode()
 
     def signature(self, _: bytes) -> bytes:
         return json.dumps(signature_of(self.problem.scene).to_json()).encode()

@@ -113,6 +113,12 @@ def bundled(name: str) -> dict:
     return data
 
 
+def with_protocol(scenario, protocol: str):
+    """A loaded scenario under the negotiation protocol ``protocol`` (``local`` or ``global``)."""
+    negotiation = scenario.spec.negotiation.model_copy(update={"protocol": protocol})
+    return scenario.model_copy(update={"spec": scenario.spec.model_copy(update={"negotiation": negotiation})})
+
+
 def write_scenario(folder: Path, data: dict, file_name: str = "scenario.yaml") -> Path:
     path = folder / file_name
     path.write_text(yaml.safe_dump(data))

@@ -15,7 +15,7 @@ from casebase.matching import kabsch, recall
 from scene.signature import Signature, signature_of
 from casebase.store import SCHEMA_VERSION, Case, CaseBase
 from scene.errors import InputError
-from conftest import ROOT
+from conftest import ROOT, bundled, write_scenario
 from scene.model import load_scene
 from scene.scenario import load_scenario
 
@@ -214,18 +214,24 @@ def _negotiation(out) -> tuple[int, dict]:
     return result["messages"]["total"] - result["messages"]["liveness"], result
 
 
-def test_learning_shortens_a_repeat_and_a_new_camera_joins(tmp_path, shared_bus):
+@pytest.mark.parametrize("protocol", ["global", "local"])
+def test_learning_shortens_a_repeat_and_a_new_camera_joins(tmp_path, shared_bus, protocol):
+    """A repeat starts from the stored arrangement: under the global protocol at most 0.4 of the first
+    run's messages; under the local one (whose first run is already half as long) its floor, an FVL, an
+    FP and a TERM a camera."""
     casebase = tmp_path / "cases"
-    assert run(str(LEARNING), out=str(tmp_path / "first"), casebase=str(casebase), connect=shared_bus) == 0
+    data = bundled("learning")
+    data["negotiation"] = {**data.get("negotiation", {}), "protocol": protocol}
+    scenario = str(write_scenario(tmp_path, data, "learning.yaml"))
+    assert run(scenario, out=str(tmp_path / "first"), casebase=str(casebase), connect=shared_bus) == 0
     first, first_result = _negotiation(tmp_path / "first")
     assert sorted(p.name for p in casebase.glob("*.sqlite")) == ["cam-1.sqlite", "cam-2.sqlite", "cam-3.sqlite"]
-    assert run(str(LEARNING), out=str(tmp_path / "repeat"), casebase=str(casebase), connect=shared_bus) == 0
+    assert run(scenario, out=str(tmp_path / "repeat"), casebase=str(casebase), connect=shared_bus) == 0
     repeat, repeat_result = _negotiation(tmp_path / "repeat")
-    assert repeat <= 0.4 * first
+    assert repeat <= 0.4 * first if protocol == "global" else repeat == 3 * 3
     assert repeat_result["coverage"]["all"] >= first_result["coverage"]["all"] - 1e-12
     # a fourth camera with an empty case base negotiates beside the three experienced ones
-    assert run(str(LEARNING), agents=4, out=str(tmp_path / "four"), casebase=str(casebase),
-               connect=shared_bus) == 0
+    assert run(scenario, agents=4, out=str(tmp_path / "four"), casebase=str(casebase), connect=shared_bus) == 0
     _, four = _negotiation(tmp_path / "four")
     assert [a["status"] for a in four["agents"]] == ["final"] * 4
     assert (casebase / "cam-4.sqlite").exists()

@@ -10,7 +10,7 @@ import pytest
 from agents.action_history import ActionHistory
 from agents.mental_model import Intention, MentalModel
 from agents.decision import evaluate_actions
-from conftest import ROOT
+from conftest import ROOT, with_protocol
 from launch.negotiation import build_result
 from launch.simulation import Latency, Simulation
 from scene.neighbours import neighbour_graph
@@ -21,11 +21,6 @@ sys.path.insert(0, str(ROOT / "scenarios"))
 from generate import write_plant  # noqa: E402
 
 SMALL = [p for p in scenario_files(ROOT / "scenarios") if p.stem not in ("cell_16cams", "plant_16")]
-
-
-def _with_protocol(scenario, protocol: str):
-    negotiation = scenario.spec.negotiation.model_copy(update={"protocol": protocol})
-    return scenario.model_copy(update={"spec": scenario.spec.model_copy(update={"negotiation": negotiation})})
 
 
 def _negotiate(scenario, latency: Latency = Latency(), drop: float = 0.0, seed: int = 0):
@@ -44,7 +39,7 @@ def row_plant(tmp_path_factory):
     folder = tmp_path_factory.mktemp("row")
     (folder / "scenes").mkdir()
     name = write_plant(folder, folder / "scenes", 1, 4, per_cell=2, voxel=1.0)
-    return _with_protocol(load_scenario(folder / f"{name}.yaml"), "local")
+    return with_protocol(load_scenario(folder / f"{name}.yaml"), "local")
 
 
 @pytest.mark.parametrize("path", SMALL, ids=[p.stem for p in SMALL])
@@ -54,8 +49,8 @@ def test_local_ends_where_global_does_or_better(path, mode):
     global's less 0.005, and no seniority queries (FVLs carry the numbers) nor FP answers (a neighbour's
     own status of the round answers an FP)."""
     scenario = load_scenario(path, mode=mode)
-    _, _, local = _negotiate(_with_protocol(scenario, "local"))
-    _, _, global_ = _negotiate(_with_protocol(scenario, "global"))
+    _, _, local = _negotiate(with_protocol(scenario, "local"))
+    _, _, global_ = _negotiate(with_protocol(scenario, "global"))
     assert local["converged"] and local["invariants"]["ok"], local["invariants"]
     assert local["coverage"]["all"] >= global_["coverage"]["all"] - 0.005
     assert not set(local["messages"]["by_type"]) & {"RNR", "RND", "ACK", "NAK"}

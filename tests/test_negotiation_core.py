@@ -6,7 +6,7 @@ from collections import defaultdict
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, with_protocol
 from launch.simulation import Latency, Simulation
 from protocol.transport import lease_for
 from scene.evaluation import Placement
@@ -18,7 +18,9 @@ SMALL = [p for p in scenario_files(ROOT / "scenarios") if p.stem not in ("cell_1
 
 
 def _simulated(path, mode: str = "thesis", latency: Latency = Latency(), drop: float = 0.0, seed: int = 0):
-    problem = build_problem(load_scenario(path, mode=mode))
+    """The global protocol's negotiation (the rules these tests check are its own; the local protocol's
+    are tests/test_local_protocol.py's)."""
+    problem = build_problem(with_protocol(load_scenario(path, mode=mode), "global"))
     simulation = Simulation(problem, latency, drop, seed)
     finals = simulation.run()
     return simulation, finals
@@ -122,7 +124,9 @@ def test_a_hand_started_camera_back_from_a_long_pause_is_readmitted(mode, latenc
     seeing it where it stood, proposed their own place there each round.) Replaces nothing: the real
     pause tests are about a launcher vouching for a stopped process, and stay."""
     caplog.set_level("INFO", logger="agents.negotiation_core")
-    data = load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode)
+    # the global protocol's timing: the local one ends sooner, before cam-2 is back at 300 ms, and a
+    # camera that returns to a finished team is issue 30's (a durable arrangement to plan around)
+    data = with_protocol(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode), "global")
     lease = lease_for(data.spec.negotiation.liveness_timeout_s)
     spec = data.spec.model_copy(update={"faults": [PauseFault(kind="pause", agent="cam-2", round=1, seconds=lease + 1)]})
     problem = build_problem(data.model_copy(update={"spec": spec}))
