@@ -1,6 +1,6 @@
 """The simulator against real processes, and plant floors past what one machine runs as processes.
 
-    .venv/bin/python bench/simulate.py [--plants 16 64 256] [--real 16] [--time-limit 1800]
+    .venv/bin/python bench/simulate.py [--plants 16 64 256] [--real 16] [--time-limit 1800] [--protocol local|global]
 
 For each plant size N (scenarios/generate.py's plant floor: 2 x 2 cells of 4 cameras for 16, 4 x 4
 for 64, 8 x 8 for 256; the feature tables computed once into a cache of this invocation, which both
@@ -34,16 +34,27 @@ SHAPES = {16: (2, 2, 0.7), 64: (4, 4, 0.7), 256: (8, 8, 1.0)}
 has every camera evaluate its whole table every round, and at 0.7 m 256 cameras took > 25 min)."""
 
 
-def make_plant(folder: Path, cameras: int) -> Path:
-    """The plant scenario of ``cameras`` cameras in ``folder`` (the bundled one for 16)."""
-    if cameras == 16:
-        return ROOT / "scenarios" / "plant_16.yaml"
-    sys.path.insert(0, str(ROOT / "scenarios"))
-    from generate import write_plant
+def make_plant(folder: Path, cameras: int, protocol: str) -> Path:
+    """The plant scenario of ``cameras`` cameras in ``folder`` (the bundled one for 16), negotiated by
+    ``protocol``."""
+    import yaml
 
-    (folder / "scenes").mkdir(parents=True, exist_ok=True)
-    rows, cols, voxel = SHAPES[cameras]
-    return folder / f"{write_plant(folder, folder / 'scenes', rows, cols, voxel=voxel)}.yaml"
+    folder.mkdir(parents=True, exist_ok=True)
+    if cameras == 16:
+        source = ROOT / "scenarios" / "plant_16.yaml"
+    else:
+        sys.path.insert(0, str(ROOT / "scenarios"))
+        from generate import write_plant
+
+        (folder / "scenes").mkdir(parents=True, exist_ok=True)
+        rows, cols, voxel = SHAPES[cameras]
+        source = folder / f"{write_plant(folder, folder / 'scenes', rows, cols, voxel=voxel)}.yaml"
+    data = yaml.safe_load(source.read_text())
+    data["scene"]["file"] = str((source.parent / data["scene"]["file"]).resolve())
+    data["negotiation"] = {**data.get("negotiation", {}), "protocol": protocol}
+    path = folder / f"{source.stem}-{protocol}.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
 
 
 def measure_simulation(scenario: Path) -> dict:
@@ -102,7 +113,7 @@ def warm_tables(scenario: Path, env: dict) -> float:
     return time.perf_counter() - started
 
 
-def main(plants: list[int], reals: list[int], time_limit: float) -> None:
+def main(plants: list[int], reals: list[int], time_limit: float, protocol: str) -> None:
     with tempfile.TemporaryDirectory(prefix="vantage-bench-simulate-") as folder:
         folder = Path(folder)
         from launch.process import ONE_THREAD
@@ -112,7 +123,7 @@ def main(plants: list[int], reals: list[int], time_limit: float) -> None:
         print(f"{'cameras':>7} {'tables s':>8} | {'sim wall s':>10} {'peak MiB':>8} {'core KiB/cam':>12} {'rounds':>6} "
               f"{'msg/cam':>7} | {'real wall s':>11} {'rounds':>6} {'msg/cam':>7} {'same':>5} {'sim/real':>8}")
         for cameras in plants:
-            scenario = make_plant(folder / f"plant-{cameras}", cameras)
+            scenario = make_plant(folder / f"plant-{cameras}", cameras, protocol)
             tables_s = warm_tables(scenario, env)
             sim = simulated(scenario, time_limit, env)
             line = f"{cameras:>7} {tables_s:>8.1f} | "
@@ -135,9 +146,11 @@ if __name__ == "__main__":
     parser.add_argument("--plants", type=int, nargs="+", default=[16, 64, 256], choices=sorted(SHAPES))
     parser.add_argument("--real", type=int, nargs="*", default=[16], help="sizes also run as real processes")
     parser.add_argument("--time-limit", type=float, default=1800.0, help="seconds a simulation may take")
+    parser.add_argument("--protocol", choices=["local", "global"], default="local",
+                        help="negotiation.protocol of the plants (the issue 28 baseline is global)")
     parser.add_argument("--one", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.one:
         print(json.dumps(measure_simulation(Path(args.one))))
     else:
-        main(args.plants, args.real, args.time_limit)
+        main(args.plants, args.real, args.time_limit, args.protocol)

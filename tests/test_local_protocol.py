@@ -11,7 +11,7 @@ from agents.action_history import ActionHistory
 from agents.mental_model import Intention, MentalModel
 from agents.decision import evaluate_actions
 from conftest import ROOT, with_protocol
-from launch.negotiation import build_result
+from launch.negotiation import build_result, report_outcome
 from launch.simulation import Latency, Simulation
 from scene.neighbours import neighbour_graph
 from scene.problem import build_problem
@@ -94,16 +94,24 @@ def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
 def test_lossy_reordering_links_end_on_the_clean_placement_or_say_they_did_not(row_plant):
     """30% of deliveries lost, latencies that reorder: each round of 8 cameras waits for the repair of a
     lost status (a pull half a liveness timeout after the evidence), so rounds take seconds: the
-    negotiation is given 10 virtual minutes."""
+    negotiation is given 10 virtual minutes. A run that ends either ends on the clean placement with the
+    invariants holding, or says it did not converge: never a wrong arrangement called converged.
+    Measured on these 8 seeds: 3 clean; in the other 5 a TERM and both its copies were lost (2.7% a link
+    at 30%) and the camera's token went before a neighbour had it, so the neighbour dropped it and
+    ended without it (an agreement violation, caught). The global protocol on the same seeds: 3 clean,
+    2 caught violations, 3 not ended in 10 minutes. The repair is a finished camera that lingers until
+    its neighbours have ended (issue 30)."""
     clean = {n: f["position"] for n, f in _negotiate(row_plant)[1].items()}
     negotiation = row_plant.spec.negotiation.model_copy(update={"timeout_s": 600.0})
     slow = row_plant.model_copy(update={"spec": row_plant.spec.model_copy(update={"negotiation": negotiation})})
     converged = 0
-    for seed in range(4):
+    for seed in range(8):
         _, finals, result = _negotiate(slow, Latency(5.0, 300.0), 0.3, seed)
-        if result["converged"]:
+        if report_outcome(result, finals, result["converged"], quiet=True):
             converged += 1
-            assert result["invariants"]["ok"] and {n: f["position"] for n, f in finals.items()} == clean
+            assert {n: f["position"] for n, f in finals.items()} == clean
+        else:
+            assert not result["converged"]
     assert converged >= 3
 
 
