@@ -41,6 +41,11 @@ class BitRows:
         return self._column_index[0]
 
     @cached_property
+    def any_rows(self) -> BoolArray:
+        """(N,) bool: the bits some row has (what any action of the table can reach)."""
+        return self.column_offsets[1:] > self.column_offsets[:-1]
+
+    @cached_property
     def column_rows(self) -> IntArray:
         """(nnz,) uint16 (int32 beyond 65,536 rows), for each bit the rows having it, increasing: the
         largest thing an agent holds (3 M entries at a yard-sized table)."""

@@ -108,14 +108,13 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
     counts = inspected_by.sum(axis=0)
     free_area = np.where((counts[None, :] - inspected_by) > 0, 0.0, area[None, :])
     tables = _PartnerTables(positions, radii, free_area, spec)
-    mine_reach = kb.inspected.column_offsets[1:] > kb.inspected.column_offsets[:-1]
     best: PairMove | None = None
     for peer in partners:
         k = column[peer]
         now = kb.inspected.row(current) | inspected_by[k]
         # the pair together covers at most the free area either can reach: most pairs, most rounds, cannot
         # gain phi, and are passed over before any table of theirs is summed
-        reach = mine_reach | (peer_kbs[peer].inspected.column_offsets[1:] > peer_kbs[peer].inspected.column_offsets[:-1])
+        reach = kb.inspected.any_rows | peer_kbs[peer].inspected.any_rows
         bound = scale * free_area[k][reach & ~now].sum()
         if bound + PAIR_BOUND_SLACK <= (spec.phi if best is None else max(spec.phi, best.gain)):
             continue

@@ -254,7 +254,7 @@ class NegotiationCore:
             return
         # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
         # welcome), and my final position may change
-        self._send(peer, self._intention(float(self._evaluate().utility[self.action])), self.round)
+        self._send(peer, self._current_intention(), self.round)
         self.welcomed.add(peer)
         log.info("%s %s at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
         self._team_changed()
@@ -314,7 +314,7 @@ class NegotiationCore:
         replaces what I held, and mine goes to it, as the answer to its welcome."""
         self._set_intention(welcome.sender, welcome.content)
         if self.action is not None:
-            self._send(welcome.sender, self._intention(float(self._evaluate().utility[self.action])), welcome.round)
+            self._send(welcome.sender, self._current_intention(), welcome.round)
 
     def _rejoin(self, welcome: Envelope, now: float) -> None:
         """A peer welcomed me back at a round ahead of mine: the others went on without me (they lost my
@@ -622,6 +622,10 @@ class NegotiationCore:
         self.effects.items.append(Moved(tuple(map(float, self.kb.positions[action])),
                                         tuple(map(float, self.kb.look_at(action)))))
         self._status(self._intention(utility), Status("FVL"))
+
+    def _current_intention(self) -> FVL:
+        """My current action as an FVL, at its utility given what I know now (a welcome's content)."""
+        return self._intention(float(self._evaluate().utility[self.action]))
 
     def _intention(self, utility: float) -> FVL:
         """My current action as an FVL."""

@@ -243,7 +243,7 @@ class Simulation:
             other = self.agents[peer]
             if other.started and other.alive and other.final is None:
                 self._token(name, peer)
-                self._at(self.now + self.latency.mean_ms / 1000.0, "joined", peer, name)
+                self._at(self.now + self._hop_s, "joined", peer, name)
         self._at(self.now, "tick", name)
 
     def _receive(self, name: str, agent: _Agent, envelope: Envelope) -> None:
@@ -306,6 +306,11 @@ class Simulation:
                 link = (name, receiver)
                 self._last_arrival[link] = max(self._last_arrival.get(link, 0.0), arrival)
                 self._at(arrival, "deliver", receiver, envelope)
+
+    @property
+    def _hop_s(self) -> float:
+        """The mean latency, seconds: how long after its cause a token's change reaches a peer."""
+        return self.latency.mean_ms / 1000.0
 
     def _arrival(self, sender: str, receiver: str) -> float:
         delay_ms = self.latency.mean_ms + float(self.rng.uniform(0.0, self.latency.jitter_ms))
@@ -380,7 +385,7 @@ class Simulation:
                 # flap), is a leave; its return a join
                 self._leave(name, lease + LEAVE_GRACE_S)
                 for peer in self._peers_of(name):
-                    self._at(agent.held_until + self.latency.mean_ms / 1000.0, "joined", peer, name)
+                    self._at(agent.held_until + self._hop_s, "joined", peer, name)
 
     def _kill(self, name: str) -> None:
         agent = self.agents[name]
@@ -394,15 +399,13 @@ class Simulation:
         """``name``'s token vanishes for every other camera ``after_s`` from now (plus a latency), and
         after what it sent that camera: the token's end comes over the same link as its messages."""
         for peer in self._peers_of(name):
-            gone = max(self.now + after_s + self.latency.mean_ms / 1000.0, self._last_arrival.get((name, peer), 0.0))
+            gone = max(self.now + after_s + self._hop_s, self._last_arrival.get((name, peer), 0.0))
             self._at(gone, "lost", peer, name)
 
 
-def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None,
-             **options) -> tuple[dict, list, float]:
-    """(finals, messages, virtual seconds to the last FINAL) of a simulated negotiation of ``problem``;
-    ``options`` those of :class:`Simulation` (joiners, launched)."""
-    simulation = Simulation(problem, latency, drop_p, seed, **options)
+def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progress=None) -> tuple[dict, list, float]:
+    """(finals, messages, virtual seconds to the last FINAL) of a simulated negotiation of ``problem``."""
+    simulation = Simulation(problem, latency, drop_p, seed)
     started = time.perf_counter()
     finals = simulation.run(progress)
     log.info("simulated %d cameras: %.3f s virtual in %.2f s", len(finals), simulation.now,
