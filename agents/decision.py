@@ -34,12 +34,9 @@ class Evaluation:
         return int(np.argmax(masked))
 
 
-def conflict_mask(positions: FloatArray, others: FloatArray, spec: UtilitySpec, radius: float,
-                  other_radii: FloatArray) -> BoolArray:
-    """(A,) bool: the position of each action conflicts with some other intended position."""
-    if len(others) == 0:
-        return np.zeros(len(positions), dtype=bool)
-    distance = distances(positions, others)
+def conflict_mask(distance: FloatArray, spec: UtilitySpec, radius: float, other_radii: FloatArray) -> BoolArray:
+    """(A,) bool: the position of each action conflicts with some other intended position; ``distance``
+    (A, P) metres from each action's position to the P others'."""
     return np.any(distance < conflict_limit(spec.min_separation, radius, other_radii[None, :]), axis=1)
 
 
@@ -51,14 +48,15 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     coverage mode: 100 x the target area only this agent would inspect (its marginal contribution).
     """
     others = model.positions()
-    feasible = ~conflict_mask(kb.positions, others, spec, body_radius, np.full(len(others), other_radius))
+    distance = kb.by_action(distances(kb.candidates, others))
+    feasible = ~conflict_mask(distance, spec, body_radius, np.full(len(others), other_radius))
     if spec.mode == "coverage":
         area = kb.targets.face_areas
         utility = 100.0 * (kb.inspected.dot(np.where(model.others_inspected(), 0.0, area))) / area.sum()
     else:
         shared = np.rint(kb.visible.dot(model.others_visible().astype(np.float64))).astype(np.int64)
-        n_conflicts = history.conflict_counts(kb.positions, spec.min_separation)
-        p_conflict = conflict_probability(kb.positions, others, n_conflicts, n_live, spec.conflict_scale)
+        n_conflicts = kb.by_action(history.conflict_counts(kb.candidates, spec.min_separation))
+        p_conflict = conflict_probability(distance, n_conflicts, n_live, spec.conflict_scale)
         utility = adjusted_utility(kb.mu, shared, kb.targets, spec.gamma, p_conflict)
     return Evaluation(utility, feasible)
 
@@ -146,7 +144,7 @@ class _PartnerTables:
         key = (id(kb), radius)
         if key not in self._cache:
             added = kb.inspected.dot(self.free_area.T)  # (A, P)
-            distance = distances(kb.positions, self.positions)
+            distance = kb.by_action(distances(kb.candidates, self.positions))
             blocked = distance < conflict_limit(self.spec.min_separation, radius, self.radii[None, :])
             self._cache[key] = (added, blocked)
         return self._cache[key]

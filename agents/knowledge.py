@@ -19,13 +19,15 @@ FETCHED = ("visible", "inspected", "counts")
 
 @dataclass(frozen=True)
 class KnowledgeBase:
-    """positions : (A, 3) float, metres; target : (A,) int; mu : (A,) float, eq 4.3 points;
+    """candidates : (C, 3) float, metres, the camera's viewpoints; positions : (A, 3) float, metres, each
+    action's (A = C x T); target : (A,) int; mu : (A,) float, eq 4.3 points;
     visible : A rows of V vertex bits; inspected : A rows of F facet bits (agents/bit_rows.py: an
     action sees a few percent of the facets, so "area each action would add" is a sum over set bits,
     100x faster than a dense product at 20,000 actions).
     """
 
     targets: TargetSet
+    candidates: FloatArray
     positions: FloatArray
     target: IntArray
     mu: FloatArray
@@ -44,6 +46,7 @@ class KnowledgeBase:
         n_actions = n_candidates * n_targets
         return cls(
             targets=targets,
+            candidates=arrays["positions"],
             positions=np.repeat(arrays["positions"], n_targets, axis=0),
             target=np.tile(np.arange(n_targets), n_candidates),
             mu=local_utility(counts.reshape(-1, 5), targets, beta),
@@ -60,6 +63,11 @@ class KnowledgeBase:
     @property
     def n_actions(self) -> int:
         return len(self.positions)
+
+    def by_action(self, per_candidate: np.ndarray) -> np.ndarray:
+        """Rows per candidate (C, ...) as rows per action (A, ...): what depends on the position only is
+        computed T times fewer (distances to the others were 60% of a 16-camera thesis run)."""
+        return np.repeat(per_candidate, len(self.targets.names), axis=0)
 
     def target_name(self, action: int) -> str:
         return self.targets.names[int(self.target[action])]

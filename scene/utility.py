@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene.conflict import distances
 from scene.target_set import TargetSet
 from scene.types import BoolArray, FloatArray
 
@@ -22,13 +21,12 @@ def local_utility(counts: np.ndarray, targets: TargetSet, beta: tuple[float, ...
     return points(counts, targets.n_vertices, targets.n_edges, targets.n_faces, beta)
 
 
-def conflict_probability(positions: FloatArray, others: FloatArray, n_conflicts: np.ndarray, n_live: int,
-                         scale: float) -> FloatArray:
-    """(A,) float: P_c of eq 4.6 for each position (A, 3) against the others' (k, 3):
+def conflict_probability(distance: FloatArray, n_conflicts: np.ndarray, n_live: int, scale: float) -> FloatArray:
+    """(A,) float: P_c of eq 4.6 for each of A positions, ``distance`` (A, k) metres to the k others':
     N_c / (s (N_total - 1)) if s >= 1 else 1 - s, clipped to [0, 1]; s = mean distance / ``scale``."""
-    if len(others) == 0:
-        return np.zeros(len(positions))
-    s = distances(positions, others).mean(axis=1) / scale
+    if distance.shape[1] == 0:
+        return np.zeros(len(distance))
+    s = distance.mean(axis=1) / scale
     with np.errstate(divide="ignore", invalid="ignore"):
         far = n_conflicts / (s * max(n_live - 1, 1))
     return np.clip(np.where(s >= 1.0, far, 1.0 - s), 0.0, 1.0)

@@ -16,7 +16,8 @@ from scene.model import SceneObject, build_scene, clean_mesh
 from scene.loading import RawObject
 from scene.optics import OpticsModel
 from scene.scenario import Box, Optics
-from scene.utility import coverage, local_utility
+from scene.conflict import distances
+from scene.utility import conflict_probability, coverage, local_utility
 from scene.visibility import SegmentOccluder
 
 THESIS_OPTICS = OpticsModel.from_spec(Optics(**OPTICS))
@@ -98,6 +99,18 @@ def test_depth_of_field_by_hand():
 def test_far_limit_is_infinite_past_hyperfocal():
     optics = OpticsModel(0.01, 0.001, 0.0101, 0.005, 0.00001, 0.00001, 2)  # a f == c_b (D - f)
     assert optics.far == math.inf
+
+
+def test_conflict_probability_by_hand():
+    """Eq 4.6 as SPEC 4.2 reads it, scale 1 m, 3 live agents: two others 1 m and 3 m from the first position
+    (s = 2, one recorded conflict: 1 / (2 x 2)), 0.25 m and 0.75 m from the second (s = 0.5: 1 - s)."""
+    positions = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0]])
+    others = np.array([[1.0, 0.0, 0.0], [-3.0, 0.0, 0.0]])
+    others_near = np.array([[0.75, 0.0, 0.0], [-0.25, 0.0, 0.0]])
+    far = conflict_probability(distances(positions[:1], others), np.array([1]), 3, 1.0)
+    near = conflict_probability(distances(positions[1:], others_near), np.array([1]), 3, 1.0)
+    assert far == pytest.approx([0.25]) and near == pytest.approx([0.5])
+    assert conflict_probability(distances(positions, others[:0]), np.array([4, 4]), 3, 1.0).tolist() == [0.0, 0.0]
 
 
 def test_fov_angle():
