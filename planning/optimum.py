@@ -11,15 +11,19 @@ from __future__ import annotations
 import hashlib
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import highspy
 
+import planning.model
+import planning.relaxation
 from planning.errors import NoArrangement
 from planning.instance import Instance, greedy_actions
 from planning.local_search import swap_descent
 from planning.model import Model, build_model
 from planning.relaxation import lagrangian_bound, solve_relaxation
+from scene.table_cache import TableCache, table_key
 
 
 PROVEN = 1e-6
@@ -152,6 +156,9 @@ _RELAXED: dict[bytes, float] = {}
 """Certified relaxation bounds (m^2) of the instances met in this process, by fingerprint: a sweep
 certifies the agents', greedy's and the optimum's row of each camera count, the same LP of seconds
 three or four times (12 solves, 25 of a 49 s sweep of 1..3 cameras)."""
+BOUND = ".bound"
+"""Kept in the table cache too (scene/table_cache.py): every coverage run of a scene certifies the same
+instance, an LP of 2 s for three cameras and 3-12 s for sixteen, in a fresh process each time."""
 
 
 def _relaxed_area(instance: Instance, model: Model, time_limit_s: float) -> float | None:
@@ -159,12 +166,23 @@ def _relaxed_area(instance: Instance, model: Model, time_limit_s: float) -> floa
     the certificate drops them anyway."""
     key = _fingerprint(instance)
     if key not in _RELAXED:
+        cache, cache_key = TableCache.in_force(), table_key([key, *_CERTIFYING_CODE])
+        stored = cache.get_bytes(cache_key, BOUND) if cache is not None else None
+        if stored is not None and len(stored) == 8:
+            _RELAXED[key] = float(np.frombuffer(stored, dtype="<f8")[0])
+            return _RELAXED[key]
         duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights), time_limit_s)
         if duals is None:
             return None
         _RELAXED[key] = lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count,
                                          instance.n_targets)
+        if cache is not None:
+            cache.put_bytes(cache_key, np.asarray([_RELAXED[key]], dtype="<f8").tobytes(), BOUND)
     return _RELAXED[key]
+
+
+_CERTIFYING_CODE = tuple(Path(module.__file__).read_bytes() for module in (planning.relaxation, planning.model))
+"""What a stored bound was computed by, part of its key: a changed certificate never meets an old bound."""
 
 
 def _fingerprint(instance: Instance) -> bytes:

@@ -29,6 +29,7 @@ from scene.feature_table import FeatureTable
 DIGEST_BYTES = 32
 DEFAULT_LIMIT_MB = 2048
 _ENGINE = ("numpy", "numba", "embreex", "trimesh")
+TABLE = ".table"
 
 
 def cache_folder() -> Path | None:
@@ -72,7 +73,8 @@ def table_key(parts: list) -> str:
 
 
 class TableCache:
-    """Feature tables by key in one folder; every failure to read or write is a miss, never an error."""
+    """Feature tables (and other results of their arithmetic: planning/optimum.py's certified bounds) by
+    key in one folder; every failure to read or write is a miss, never an error."""
 
     def __init__(self, folder: Path, limit_bytes: int | None = None):
         self.folder = folder
@@ -83,38 +85,47 @@ class TableCache:
         folder = cache_folder()
         return None if folder is None else cls(folder)
 
-    def _path(self, key: str) -> Path:
-        return self.folder / f"{key}.table"
+    def _path(self, key: str, suffix: str = TABLE) -> Path:
+        return self.folder / f"{key}{suffix}"
 
     def get(self, key: str) -> FeatureTable | None:
-        path = self._path(key)
+        payload = self.get_bytes(key)
+        if payload is None:
+            return None
+        try:
+            return FeatureTable.from_bytes(payload)
+        except (ValueError, KeyError, OSError):
+            _unlink(self._path(key))  # foreign: recomputed by the caller
+            return None
+
+    def put(self, key: str, table: FeatureTable) -> None:
+        self.put_bytes(key, table.to_bytes())
+
+    def get_bytes(self, key: str, suffix: str = TABLE) -> bytes | None:
+        """The payload stored under ``key`` (a ``suffix`` names what kind of thing it is), or None."""
+        path = self._path(key, suffix)
         try:
             data = path.read_bytes()
         except OSError:
             return None
         payload = data[DIGEST_BYTES:]
-        try:
-            if len(data) <= DIGEST_BYTES or hashlib.sha256(payload).digest() != data[:DIGEST_BYTES]:
-                raise ValueError("digest mismatch")
-            table = FeatureTable.from_bytes(payload)
-        except (ValueError, KeyError, OSError):
-            _unlink(path)  # corrupt or foreign: recomputed by the caller
+        if len(data) <= DIGEST_BYTES or hashlib.sha256(payload).digest() != data[:DIGEST_BYTES]:
+            _unlink(path)  # truncated or corrupt: recomputed by the caller
             return None
         try:
             os.utime(path)  # recently used: kept longest
         except OSError:
-            pass  # another process trimmed it since: the table read is as good
-        return table
+            pass  # another process trimmed it since: the payload read is as good
+        return payload
 
-    def put(self, key: str, table: FeatureTable) -> None:
-        payload = table.to_bytes()
+    def put_bytes(self, key: str, payload: bytes, suffix: str = TABLE) -> None:
         partial = None
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             handle, partial = tempfile.mkstemp(dir=self.folder, prefix=".", suffix=".partial")
             with os.fdopen(handle, "wb") as stream:
                 stream.write(hashlib.sha256(payload).digest() + payload)
-            os.replace(partial, self._path(key))
+            os.replace(partial, self._path(key, suffix))
             partial = None
             self._trim()
         except OSError:
@@ -123,7 +134,7 @@ class TableCache:
 
     def _trim(self) -> None:
         entries = []
-        for path in self.folder.glob("*.table"):
+        for path in self.folder.glob("[!.]*"):  # not the partial files of writers under way
             try:
                 status = path.stat()
             except OSError:

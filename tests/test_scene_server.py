@@ -26,14 +26,15 @@ def local_problem():
     return problem
 
 
-@pytest.fixture
-def scene_client(router):
-    server = ChildProcess(vantage_command("scene-server", str(SCENARIO), "--connect", router, "--session", "t1"),
-                          "scene-server")
+@pytest.fixture(scope="module")
+def scene_client(shared_bus):
+    """One server for the module's questions (none changes it): a server started for each took 3-4 s."""
+    server = ChildProcess(vantage_command("scene-server", str(SCENARIO), "--connect", shared_bus, "--session",
+                                          "scene-server-test"), "scene-server")
     try:
         server.wait_ready(120)
-        with zenoh.open(client_config(router)) as session:
-            yield SceneClient(session, "t1", timeout_s=20)
+        with zenoh.open(client_config(shared_bus)) as session:
+            yield SceneClient(session, "scene-server-test", timeout_s=20)
     finally:
         server.stop()
 

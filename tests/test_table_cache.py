@@ -105,3 +105,23 @@ def test_a_failed_write_leaves_no_partial_file(own_cache, monkeypatch):
     monkeypatch.setattr("scene.table_cache.os.replace", lambda *a: (_ for _ in ()).throw(OSError(28, "No space left")))
     TableCache(own_cache).put("k" * 64, table)
     assert [p.name for p in own_cache.iterdir() if p.suffix == ".partial"] == []
+
+
+@pytest.mark.parametrize("damage", [None, "flip"])
+def test_a_certified_bound_is_stored_and_a_damaged_one_is_solved_again(own_cache, monkeypatch, damage):
+    """The relaxation's certified bound of an instance is kept beside its tables: another process (here:
+    the in-process memo cleared) takes it without an LP; a damaged one is solved again, to the same bound."""
+    from planning import optimum
+    from planning.instance import instance_of
+    instance = instance_of(build_problem(load_scenario(SCENARIO, mode="coverage")))
+    monkeypatch.setattr(optimum, "_RELAXED", {})
+    solved = optimum.relaxation_bound(instance)
+    (stored,) = own_cache.glob(f"*{optimum.BOUND}")
+    monkeypatch.setattr(optimum, "_RELAXED", {})
+    data = stored.read_bytes()
+    if damage:
+        stored.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))
+    else:
+        monkeypatch.setattr(optimum, "solve_relaxation", lambda *a, **k: pytest.fail("solved again"))
+    assert optimum.relaxation_bound(instance) == solved
+    assert stored.read_bytes() == data  # a damaged one written anew
