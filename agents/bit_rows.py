@@ -20,6 +20,8 @@ from scene.types import BoolArray, FloatArray, IntArray, PackedBits
 CHUNK_ROWS = 256
 """Rows unpacked at a time while indexing: the dense form of a whole table is never held (4,096 rows of
 2,176 facets took 40 MB of temporaries, 256 take 2 MB and 20% more time)."""
+COUNT_ROWS = 4096
+"""Rows ANDed at a time (a few MB of temporaries)."""
 ENTRIES_PER_PASS = 1 << 16
 """Set bits a sum takes at a time (~3 MB of temporaries)."""
 
@@ -87,6 +89,13 @@ class BitRows:
     def ids(self, row: int) -> IntArray:
         """The set bits of one row, increasing."""
         return np.flatnonzero(self.row(row))
+
+    def count_common(self, bits: BoolArray) -> IntArray:
+        """(A,) int64: how many of ``bits`` (N,) each row has, by AND and popcount of the packed rows
+        (the V_int of a thesis-mode round: 6 s of a 16-camera simulation as a sum of ones)."""
+        mask = np.packbits(np.asarray(bits, dtype=bool))
+        return np.concatenate([np.bitwise_count(self.packed[start:start + COUNT_ROWS] & mask).sum(axis=1, dtype=np.int64)
+                               for start in range(0, len(self.packed), COUNT_ROWS)] or [np.zeros(0, np.int64)])
 
     def dot(self, weights: FloatArray) -> FloatArray:
         """Each row's sum of ``weights`` over its set bits: weights (N,) -> (A,), or (N, P) -> (A, P)."""

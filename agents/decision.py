@@ -54,7 +54,7 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
         area = kb.targets.face_areas
         utility = 100.0 * (kb.inspected.dot(np.where(model.others_inspected(), 0.0, area))) / area.sum()
     else:
-        shared = np.rint(kb.visible.dot(model.others_visible().astype(np.float64))).astype(np.int64)
+        shared = kb.visible.count_common(model.others_visible())
         n_conflicts = kb.by_action(history.conflict_counts(kb.candidates, spec.min_separation))
         p_conflict = conflict_probability(distance, n_conflicts, n_live, spec.conflict_scale)
         utility = adjusted_utility(kb.mu, shared, kb.targets, spec.gamma, p_conflict)

@@ -24,8 +24,18 @@ def test_rows_and_sums_equal_the_dense_and_csr_forms(density):
     csr = sparse.csr_array(dense, dtype=np.float64)
     assert np.array_equal(rows.dot(weights), csr @ weights)  # bit for bit, not approximately
     assert np.array_equal(rows.dot(matrix), csr @ matrix)
+    mask = rng.random(77) < 0.4
+    assert np.array_equal(rows.count_common(mask), (dense & mask).sum(axis=1))
     # sums are floats even when no weight is set (density 0, or no free area left): they take -inf
     assert rows.dot(np.zeros(77)).dtype == rows.dot(np.zeros((77, 2))).dtype == np.float64
+
+
+def test_counting_in_chunks_gives_the_same_counts(monkeypatch):
+    rng = np.random.default_rng(7)
+    dense, mask = rng.random((1000, 21)) < 0.3, rng.random(21) < 0.5
+    monkeypatch.setattr("agents.bit_rows.COUNT_ROWS", 7)
+    assert np.array_equal(BitRows.from_dense(dense).count_common(mask), (dense & mask).sum(axis=1))
+    assert BitRows.from_dense(dense[:0]).count_common(mask).shape == (0,)
 
 
 def test_unpacking_in_chunks_gives_the_same_rows(monkeypatch):

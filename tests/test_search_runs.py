@@ -80,21 +80,29 @@ def test_a_killed_searcher_leaves_the_others_searching(tmp_path):
 
 
 def test_lost_repeated_and_late_messages_change_nothing_in_a_search(tmp_path):
+    """The lossy run against the simulation of the same search (which the clean processes equal:
+    test_bundled_search_runs_as_processes_like_the_simulation): a LOOK and a RESULT a look, a MOVE a
+    move, a TERM a searcher."""
     data = bundled("search_office")
     data["search"]["target_true"] = [0.6, 0.6, 0.3]  # a corner far from both: some 90 looks and 5 moves
-    outcomes = {}
-    for name, faults in (("clean", []), ("faulty", [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05},
-                                                   {"kind": "delay", "ms": [0, 50]}])):
-        path = tmp_path / f"{name}.yaml"
-        path.write_text(yaml.safe_dump({**data, "faults": faults}))
-        assert run(str(path), out=str(tmp_path / name)) == 0
-        result = json.loads((tmp_path / name / "result.json").read_text())
-        # PINGs and their ACKs pull what was lost: a lossy run has more of them, and the rest is the same
-        searched = {kind: n for kind, n in result["messages"]["by_type"].items() if kind not in ("PING", "ACK")}
-        outcomes[name] = (result["found_by"], result["time_s"], result["looks"], result["moves"], searched,
-                          result["detection_curve"])
-    assert outcomes["faulty"] == outcomes["clean"]
-    assert outcomes["clean"][2] > 20
+    faults = [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05}, {"kind": "delay", "ms": [0, 50]}]
+    path = tmp_path / "faulty.yaml"
+    path.write_text(yaml.safe_dump({**data, "faults": faults}))
+    assert run(str(path), out=str(tmp_path / "faulty")) == 0
+    result = json.loads((tmp_path / "faulty" / "result.json").read_text())
+    scenario = load_scenario(path)
+    spec = scenario.spec.search
+    clean = simulate(spec, SearchWorld(spec, load_triangles(scenario), scenario.seed), len(scenario.cameras),
+                     scenario.seed)
+    ids = [camera.id for camera in scenario.cameras]
+    # PINGs and their ACKs pull what was lost: a lossy run has more of them, and the rest is the same
+    searched = {kind: n for kind, n in result["messages"]["by_type"].items() if kind not in ("PING", "ACK")}
+    expected = {"LOOK": clean.looks, "MOVE": clean.moves, "RESULT": clean.looks, "TERM": len(ids)}
+    assert searched == {kind: n for kind, n in expected.items() if n}
+    assert (result["found_by"], result["time_s"], result["actions"], result["looks"], result["moves"]) == \
+        (ids[clean.finder], clean.time_s, clean.actions, clean.looks, clean.moves)
+    assert np.allclose(result["detection_curve"], clean.curve, atol=1e-12)
+    assert clean.found and clean.looks > 20
 
 
 BAD = [

@@ -113,7 +113,7 @@ def test_a_certified_bound_is_stored_and_a_damaged_one_is_solved_again(own_cache
     the in-process memo cleared) takes it without an LP; a damaged one is solved again, to the same bound."""
     from planning import optimum
     from planning.instance import instance_of
-    instance = instance_of(build_problem(load_scenario(SCENARIO, mode="coverage")))
+    instance = instance_of(build_problem(load_scenario(ROOT / "scenarios" / "cube_two_cameras.yaml", mode="coverage")))
     monkeypatch.setattr(optimum, "_RELAXED", {})
     solved = optimum.relaxation_bound(instance)
     (stored,) = own_cache.glob(f"*{optimum.BOUND}")
