@@ -20,6 +20,7 @@ from agents.negotiation_core import Final, Moved, NegotiationCore, NewRound, Sen
 from agents.settle import settle, snap, worth_recalling
 from casebase.matching import recall
 from casebase.store import Case, CaseBase
+from protocol import keys
 from protocol.exits import EXIT_OK
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import Envelope
@@ -68,6 +69,8 @@ class CameraAgent(AgentBase):
             entries, diameter = client.neighbours()
             neighbours = entries.get(self.camera.entry, frozenset({self.camera.entry}))
             self.expected &= {c.id for c in self.scenario.cameras if c.entry in neighbours}  # round 0 waits for them
+            group = str(self.camera.entry) if self.camera.entry in entries else keys.ANY_GROUP
+            self.bus.listen_nearby(group, [str(entry) for entry in neighbours])
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
         self.tables = self._tables(client, neighbours)
         if self.case_base is not None and self.signature is None:

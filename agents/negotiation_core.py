@@ -653,7 +653,7 @@ class NegotiationCore:
                       "stopped_by": stopped_by, "round": self.round, "position": list(self._position()),
                       "target": self.kb.target_name(self.action), "look_at": self.kb.look_at(self.action).tolist(),
                       "action": int(self.action), "expected_utility": float(evaluation.utility[self.action]),
-                      "view": self._view()}
+                      "view": self._view(), "ignored": self.ignored}
         self.effects.items.append(Final(code, report))
 
     def arrangement(self) -> list[tuple[str, tuple, str]]:

@@ -159,7 +159,8 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
               "global_utility": report["global_utility"], "coverage": report["coverage"],
               "invariants": invariants(violations), "neighbours": graph.degree(),
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
-                           "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals)}}
+                           "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals),
+                           "ignored": sum((final or {}).get("ignored", 0) for final in finals.values())}}
     if scenario.utility.mode == "coverage" and not certified:  # the router died: exit 4 without seconds of LP
         result |= {"bound": None, "bound_method": "none: the router was lost", "gap": None}
     elif scenario.utility.mode == "coverage":

@@ -5,7 +5,8 @@ A client is known by its certificate's common name (mTLS). Every client may rece
 the scene and the registry; what it may *send* is its role's alone:
 
 - a camera puts only under message keys whose sender part is its id, subscribes only to its inbox and
-  the broadcasts, and declares only its own liveliness token and registry queryable;
+  the broadcasts (to all, or a group's: protocol/keys.py), and declares only its own liveliness token
+  and registry queryable;
 - the scene server declares and answers only the scene queryables and holds its own token;
 - the launcher subscribes to every message (its recorder) and holds the launcher/launched tokens.
 
@@ -30,9 +31,9 @@ def _rule(rule_id: str, messages: list[str], flow: str, key_exprs: list[str]) ->
 
 def camera_rules(camera_id: str) -> list[dict]:
     return [
-        _rule(f"{camera_id}/send", ["put"], "ingress", [f"vantage/*/msg/*/{camera_id}"]),
+        _rule(f"{camera_id}/send", ["put"], "ingress", [f"vantage/*/msg/*/{camera_id}", f"vantage/*/msg/near/*/{camera_id}"]),
         _rule(f"{camera_id}/listen", ["declare_subscriber"], "ingress",
-              [f"vantage/*/msg/{camera_id}/*", "vantage/*/msg/all/*"]),
+              [f"vantage/*/msg/{camera_id}/*", "vantage/*/msg/all/*", "vantage/*/msg/near/*/*"]),
         _rule(f"{camera_id}/token", ["liveliness_token"], "ingress", [f"vantage/*/alive/{camera_id}"]),
         _rule(f"{camera_id}/record", ["declare_queryable", "reply"], "ingress", [f"vantage/*/registry/{camera_id}"]),
     ]

@@ -83,8 +83,21 @@ class MessageBus:
         # subscribers call back on two threads, so a peer's unicast and its next broadcast may arrive
         # swapped: nothing depends on their order (statuses are applied by round, answers by the FP
         # they answer, seniority numbers never change).
+        self.group: str | None = None
+        """The group this agent's broadcasts go to (its neighbours listen to it), None: to all."""
         self._subscribers = [session.declare_subscriber(expression, self._on_sample)
                              for expression in (keys.inbox(session_id, agent_id), keys.broadcasts(session_id))]
+
+    def listen_nearby(self, group: str, groups: list[str]) -> None:
+        """Broadcast to ``group`` and hear the broadcasts of ``groups`` only (the local protocol: one's own
+        and the neighbour entries'), and of cameras of no known entry; one of those (``group`` is
+        keys.ANY_GROUP) hears every group. Called before this agent's token is declared: no neighbour
+        sends it a status before that."""
+        wanted = ["*"] if group == keys.ANY_GROUP else sorted({*groups, keys.ANY_GROUP})
+        self._subscribers.pop().undeclare()  # the broadcasts to all
+        self._subscribers += [self.session.declare_subscriber(keys.nearby(self.session_id, g), self._on_sample)
+                              for g in wanted]
+        self.group = group
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         with self._lock:
@@ -105,14 +118,14 @@ class MessageBus:
             self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
             self._recent.append((max(epoch, envelope.round), envelope.receiver, payload))
             identity = None if timed else (envelope.receiver, envelope.type, envelope.round)
-            self._publish(keys.message(self.session_id, envelope.receiver, self.agent_id), payload, identity)
+            self._publish(keys.message(self.session_id, envelope.receiver, self.agent_id, self.group), payload, identity)
             self.sent += 1
 
     def resend_recent(self, to: str = BROADCAST) -> None:
         """Publish again what was sent in the last KEEP_ROUNDS rounds: to one peer, what was sent to it
         or to all (a copy only it receives); to all, the broadcasts."""
         with self._send_lock:
-            key = keys.message(self.session_id, to, self.agent_id)
+            key = keys.message(self.session_id, to, self.agent_id, self.group)
             for _, receiver, payload in self._recent:
                 if receiver in (BROADCAST, to):
                     self._publish(key, payload, None)  # sent again because a round was slow: timing

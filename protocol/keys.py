@@ -3,17 +3,29 @@ from __future__ import annotations
 
 ROOT = "vantage"
 ALL = "all"
-"""Receiver segment of broadcast messages (receiver ``*`` in the envelope)."""
+"""Receiver segment of broadcast messages (receiver ``*`` in the envelope) under the global protocol."""
+NEAR = "near"
+"""Receiver segment of broadcasts under the local protocol, followed by the sender's group (its camera
+entry): a camera subscribes to its neighbour entries' groups only, so the router sends it nothing else
+(and a key of six chunks never meets an inbox ``msg/<id>/*``, whatever the ids)."""
+ANY_GROUP = "any"
+"""The group of a camera whose entry has no neighbours on record (started by hand from another scenario
+file): everyone listens to it, and it listens to every group."""
 
 
-def message(session: str, receiver: str, sender: str) -> str:
-    return f"{ROOT}/{session}/msg/{ALL if receiver == '*' else receiver}/{sender}"
+def message(session: str, receiver: str, sender: str, group: str | None = None) -> str:
+    """A message's key: to one receiver, to all (``*``), or, with ``group``, to the sender's neighbours."""
+    if receiver != "*":
+        return f"{ROOT}/{session}/msg/{receiver}/{sender}"
+    return f"{ROOT}/{session}/msg/{ALL}/{sender}" if group is None else f"{ROOT}/{session}/msg/{NEAR}/{group}/{sender}"
 
 
 def sender_of(key: str) -> str | None:
     """The sender segment of a message key (the last one of ``message``'s), None for another key."""
     parts = str(key).split("/")
-    return parts[4] if len(parts) == 5 and parts[0] == ROOT and parts[2] == "msg" else None
+    if len(parts) < 5 or parts[0] != ROOT or parts[2] != "msg":
+        return None
+    return parts[-1] if len(parts) == 5 or (len(parts) == 6 and parts[3] == NEAR) else None
 
 
 def inbox(session: str, agent_id: str) -> str:
@@ -23,6 +35,11 @@ def inbox(session: str, agent_id: str) -> str:
 
 def broadcasts(session: str) -> str:
     return f"{ROOT}/{session}/msg/{ALL}/*"
+
+
+def nearby(session: str, group: str = "*") -> str:
+    """The broadcasts of one group's cameras (``*``: of every group)."""
+    return f"{ROOT}/{session}/msg/{NEAR}/{group}/*"
 
 
 def all_messages(session: str) -> str:

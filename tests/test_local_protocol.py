@@ -2,6 +2,7 @@
 gain beats its neighbours' moves, termination decided by the cameras themselves and never early."""
 from __future__ import annotations
 
+import json
 import sys
 from collections import defaultdict
 
@@ -10,12 +11,15 @@ import pytest
 from agents.action_history import ActionHistory
 from agents.mental_model import Intention, MentalModel
 from agents.decision import evaluate_actions
+import launcher
 from conftest import ROOT, with_protocol
+from launch.run import run
 from launch.negotiation import build_result, report_outcome
 from launch.simulation import Latency, Simulation
 from scene.neighbours import neighbour_graph
 from scene.problem import build_problem
 from scene.scenario import load_scenario, scenario_files
+from test_negotiation import placement_and_counts
 
 sys.path.insert(0, str(ROOT / "scenarios"))
 from generate import write_plant  # noqa: E402
@@ -34,12 +38,16 @@ def _negotiate(scenario, latency: Latency = Latency(), drop: float = 0.0, seed: 
 
 
 @pytest.fixture(scope="module")
-def row_plant(tmp_path_factory):
+def row_plant_file(tmp_path_factory):
     """Four work cells in a row, two cameras each: cells 1 and 4 are two neighbour hops apart."""
     folder = tmp_path_factory.mktemp("row")
     (folder / "scenes").mkdir()
-    name = write_plant(folder, folder / "scenes", 1, 4, per_cell=2, voxel=1.0)
-    return with_protocol(load_scenario(folder / f"{name}.yaml"), "local")
+    return folder / f"{write_plant(folder, folder / 'scenes', 1, 4, per_cell=2, voxel=1.0)}.yaml"
+
+
+@pytest.fixture(scope="module")
+def row_plant(row_plant_file):
+    return with_protocol(load_scenario(row_plant_file), "local")
 
 
 @pytest.mark.parametrize("path", SMALL, ids=[p.stem for p in SMALL])
@@ -68,6 +76,20 @@ def test_a_row_of_cells_moves_several_cameras_a_round_and_speaks_to_neighbours_o
             assert m["receiver"] in graph.neighbours[m["sender"]], m
     assert max(len(names) for names in movers.values()) >= 2
     assert "cell4-cam-1" not in graph.neighbours["cell1-cam-1"]  # so it is a floor, not one neighbourhood
+
+
+def test_over_zenoh_a_camera_hears_its_neighbours_only(row_plant_file, tmp_path, shared_bus):
+    """Real processes: the router sends a camera's statuses to its neighbours' subscribers only (keys
+    ``msg/near/<entry>/<sender>``), so no camera sets aside a message (``ignored`` 0; with every status to
+    all, the eight cameras set aside 71 between them), and the run is its simulation."""
+    assert load_scenario(row_plant_file).spec.negotiation.protocol == "local"  # the default
+    assert run(str(row_plant_file), out=str(tmp_path / "real"), connect=shared_bus) == 0
+    assert launcher.main(["simulate", str(row_plant_file), "--out", str(tmp_path / "sim")]) == 0
+    real, simulated = (json.loads((tmp_path / name / "result.json").read_text()) for name in ("real", "sim"))
+    assert real["converged"] and real["invariants"]["ok"], real["invariants"]
+    assert real["messages"]["ignored"] == 0 and simulated["messages"]["ignored"] == 0
+    traces = [(tmp_path / name / "trace.jsonl").read_text().splitlines() for name in ("real", "sim")]
+    assert placement_and_counts(real, traces[0]) == placement_and_counts(simulated, traces[1])
 
 
 def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):

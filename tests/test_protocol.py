@@ -107,6 +107,9 @@ def test_an_envelope_claiming_another_sender_than_its_key_is_dropped():
     # the forgery took nothing from cam-1: its own message of that id still arrives
     assert decoder.decode(forged, keys.message("s1", "*", "cam-1")) is not None
     assert decoder.decode(encode(envelope_with(3, sender="cam-2")), keys.message("s1", "cam-1", "cam-2")) is not None
+    # a neighbour's broadcast (the local protocol's key) names its sender last, as the others do
+    assert keys.sender_of(keys.message("s1", "*", "cam-2", group="4")) == "cam-2"
+    assert keys.sender_of("vantage/s1/msg/cam-1/extra/cam-2") is None
 
 
 def test_unknown_content_keys_are_rejected():

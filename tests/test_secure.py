@@ -69,7 +69,7 @@ def test_the_access_list_gives_each_camera_its_own_keys_only(session_dir):
     acl = json.loads((session_dir / "router.json5").read_text())["access_control"]
     assert acl["default_permission"] == "deny"
     rules = {rule["id"]: rule for rule in acl["rules"]}
-    assert rules["cam-2/send"]["key_exprs"] == ["vantage/*/msg/*/cam-2"]
+    assert rules["cam-2/send"]["key_exprs"] == ["vantage/*/msg/*/cam-2", "vantage/*/msg/near/*/cam-2"]
     assert rules["cam-2/send"]["flows"] == ["ingress"] and rules["cam-2/send"]["messages"] == ["put"]
     mine = [p for p in acl["policies"] if p["subjects"] == ["cam-2"]][0]["rules"]
     assert all(rules[r]["key_exprs"] != ["vantage/**"] for r in mine)
@@ -77,10 +77,11 @@ def test_the_access_list_gives_each_camera_its_own_keys_only(session_dir):
 
 
 def _forged(session_id: str, k: int, on_key_of: str) -> tuple[str, bytes]:
-    """An envelope claiming to come from cam-1, well formed, of this session, new (its msg_id is nobody's)."""
+    """An envelope claiming to come from cam-1, well formed, of this session, new (its msg_id is nobody's),
+    on the key of a broadcast of the scenario's one camera entry (the local protocol's, protocol/keys.py)."""
     fvl = FVL(position=(0.1, 0.2, 1.0), target="Target1", visible=[1, 2, 3], inspected=[4, 5], utility=99.0)
     envelope = Envelope(msg_id=10**6 + k, sender="cam-1", receiver="*", session=session_id, round=k % 4, content=fvl)
-    return keys.message(session_id, "*", on_key_of), encode(envelope)
+    return keys.message(session_id, "*", on_key_of, group="0"), encode(envelope)
 
 
 def _impersonate(endpoint: str, directory: Path, stop: threading.Event, sent: list[int]) -> None:
