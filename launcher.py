@@ -282,10 +282,24 @@ def cmd_certs(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(args.scenario, agents=args.agents)
     hosts = [host.strip() for host in (args.hosts or "").split(",") if host.strip()]
-    names = write_session_dir(args.dir, [camera.id for camera in scenario.cameras], hosts, args.scenario)
+    names = write_session_dir(args.dir, [camera.id for camera in scenario.cameras], hosts, args.scenario,
+                              _listening_groups(scenario))
     print(f"wrote a CA and {len(names)} certificates with their Zenoh configurations to {args.dir}: {', '.join(names)}")
     print(f"run it on this machine with: vantage run {args.scenario} --secure {args.dir}")
     return EXIT_OK
+
+
+def _listening_groups(scenario) -> dict[str, tuple[str, list[str]]] | None:
+    """Under the local protocol, each camera's group and the groups it hears, from the neighbour graph (the
+    feature tables: computed here if no cache holds them), for the access list; None under global."""
+    if scenario.spec.negotiation.protocol != "local":
+        return None
+    from scene.neighbours import neighbour_graph
+    from scene.problem import build_problem
+
+    entries = neighbour_graph(build_problem(scenario)).entries
+    return {camera.id: (str(camera.entry), [str(e) for e in sorted(entries.get(camera.entry, {camera.entry}))])
+            for camera in scenario.cameras}
 
 
 def cmd_objects(args: argparse.Namespace) -> int:

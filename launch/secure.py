@@ -28,9 +28,10 @@ def _tls(name: str, side: str) -> dict:
             f"{side}_private_key": f"{name}-key.pem", f"{side}_certificate": f"{name}.pem"}
 
 
-def _config(name: str, camera_ids: list[str]) -> dict:
+def _config(name: str, camera_ids: list[str], groups: dict | None) -> dict:
     if name == ROUTER:
-        return {"transport": {"link": {"tls": _tls(name, "listen")}}, "access_control": access_control(camera_ids)}
+        return {"transport": {"link": {"tls": _tls(name, "listen")}},
+                "access_control": access_control(camera_ids, groups)}
     return {"transport": {"link": {"tls": _tls(name, "connect")}}}
 
 
@@ -46,9 +47,10 @@ def _authority(directory: Path):
 
 
 def write_session_dir(directory: str | Path, camera_ids: list[str], hosts: list[str] = (),
-                      scenario_file: str = "--scenario") -> list[str]:
+                      scenario_file: str = "--scenario", groups: dict[str, tuple[str, list[str]]] | None = None) -> list[str]:
     """Keys, certificates and Zenoh configurations for every process of a session (the CA reused when the
-    directory has one); the names of the processes, in the order written."""
+    directory has one); the names of the processes, in the order written. ``groups``: see
+    protocol/access.py (local protocol)."""
     from protocol import certs
 
     for camera_id in camera_ids:
@@ -64,7 +66,7 @@ def write_session_dir(directory: str | Path, camera_ids: list[str], hosts: list[
             key, certificate = certs.issue(authority, name, [*ROUTER_HOSTS, *hosts] if name == ROUTER else ())
             certs.write_key(directory / f"{name}-key.pem", key)
             certs.write_certificate(directory / f"{name}.pem", certificate)
-            (directory / f"{name}.json5").write_text(json.dumps(_config(name, camera_ids), indent=2) + "\n")
+            (directory / f"{name}.json5").write_text(json.dumps(_config(name, camera_ids, groups), indent=2) + "\n")
     except OSError as error:
         raise InputError(directory, "DIR", f"cannot write the certificates: {error.strerror}") from None
     return names

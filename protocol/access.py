@@ -5,8 +5,8 @@ A client is known by its certificate's common name (mTLS). Every client may rece
 the scene and the registry; what it may *send* is its role's alone:
 
 - a camera puts only under message keys whose sender part is its id, subscribes only to its inbox and
-  the broadcasts (to all, or a group's: protocol/keys.py), and declares only its own liveliness token
-  and registry queryable;
+  the broadcasts (to all; under the local protocol its neighbour entries' groups alone, protocol/keys.py),
+  and declares only its own liveliness token and registry queryable;
 - the scene server declares and answers only the scene queryables and holds its own token;
 - the launcher subscribes to every message (its recorder) and holds the launcher/launched tokens.
 
@@ -14,6 +14,8 @@ Zenoh matches a rule only when the rule's key expression includes the message's 
 expression, so the wildcards below sit where a session id or a peer id goes (``vantage/*/...``).
 """
 from __future__ import annotations
+
+from protocol.keys import ANY_GROUP
 
 ROUTER, SCENE_SERVER, LAUNCHER = "router", "scene-server", "launcher"
 SERVICES = (ROUTER, SCENE_SERVER, LAUNCHER)
@@ -29,11 +31,18 @@ def _rule(rule_id: str, messages: list[str], flow: str, key_exprs: list[str]) ->
     return {"id": rule_id, "messages": messages, "flows": [flow], "permission": "allow", "key_exprs": key_exprs}
 
 
-def camera_rules(camera_id: str) -> list[dict]:
+def camera_rules(camera_id: str, groups: tuple[str, list[str]] | None = None) -> list[dict]:
+    """``groups``: under the local protocol, the camera's own group and the groups it hears (its entry and
+    the neighbour entries, protocol/keys.py): it broadcasts to its own and subscribes to those only."""
+    if groups is None:
+        send, listen = [f"vantage/*/msg/*/{camera_id}"], [f"vantage/*/msg/{camera_id}/*", "vantage/*/msg/all/*"]
+    else:
+        own, heard = groups
+        send = [f"vantage/*/msg/*/{camera_id}", f"vantage/*/msg/near/{own}/{camera_id}"]
+        listen = [f"vantage/*/msg/{camera_id}/*"] + [f"vantage/*/msg/near/{g}/*" for g in sorted({*heard, ANY_GROUP})]
     return [
-        _rule(f"{camera_id}/send", ["put"], "ingress", [f"vantage/*/msg/*/{camera_id}", f"vantage/*/msg/near/*/{camera_id}"]),
-        _rule(f"{camera_id}/listen", ["declare_subscriber"], "ingress",
-              [f"vantage/*/msg/{camera_id}/*", "vantage/*/msg/all/*", "vantage/*/msg/near/*/*"]),
+        _rule(f"{camera_id}/send", ["put"], "ingress", send),
+        _rule(f"{camera_id}/listen", ["declare_subscriber"], "ingress", listen),
         _rule(f"{camera_id}/token", ["liveliness_token"], "ingress", [f"vantage/*/alive/{camera_id}"]),
         _rule(f"{camera_id}/record", ["declare_queryable", "reply"], "ingress", [f"vantage/*/registry/{camera_id}"]),
     ]
@@ -49,10 +58,12 @@ def service_rules(name: str) -> list[dict]:
     raise ValueError(f"no access rules for {name!r}")
 
 
-def access_control(camera_ids: list[str]) -> dict:
-    """The ``access_control`` section of the router's configuration for these cameras."""
+def access_control(camera_ids: list[str], groups: dict[str, tuple[str, list[str]]] | None = None) -> dict:
+    """The ``access_control`` section of the router's configuration for these cameras; ``groups`` (local
+    protocol): each camera's own group and those it hears, so that the list follows the neighbour graph."""
     clients = [SCENE_SERVER, LAUNCHER, *camera_ids]
-    own = {name: service_rules(name) for name in (SCENE_SERVER, LAUNCHER)} | {c: camera_rules(c) for c in camera_ids}
+    own = {name: service_rules(name) for name in (SCENE_SERVER, LAUNCHER)} | {
+        c: camera_rules(c, None if groups is None else groups[c]) for c in camera_ids}
     shared = [_rule("receive", _EGRESS, "egress", ["vantage/**"]), _rule("read", _READ, "ingress", ["vantage/**"])]
     return {
         "enabled": True,

@@ -92,6 +92,18 @@ def test_over_zenoh_a_camera_hears_its_neighbours_only(row_plant_file, tmp_path,
     assert placement_and_counts(real, traces[0]) == placement_and_counts(simulated, traces[1])
 
 
+def test_the_access_list_of_a_secure_session_follows_the_neighbour_graph(row_plant_file, tmp_path, capsys):
+    """``vantage certs``: a camera of the first cell may listen to the groups of cells 1 to 3 (its
+    neighbours) and of unknown entries, never to cell 4's, and broadcast to its own cell's group alone."""
+    assert launcher.main(["certs", str(tmp_path / "tls"), "--scenario", str(row_plant_file)]) == 0
+    acl = json.loads((tmp_path / "tls" / "router.json5").read_text())["access_control"]
+    rules = {rule["id"]: rule["key_exprs"] for rule in acl["rules"]}
+    assert rules["cell1-cam-1/listen"] == ["vantage/*/msg/cell1-cam-1/*"] + [
+        f"vantage/*/msg/near/{group}/*" for group in ("0", "1", "2", "any")]
+    assert rules["cell1-cam-1/send"] == ["vantage/*/msg/*/cell1-cam-1", "vantage/*/msg/near/0/cell1-cam-1"]
+    assert rules["cell4-cam-2/listen"][1:] == [f"vantage/*/msg/near/{group}/*" for group in ("1", "2", "3", "any")]
+
+
 def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
     """Never early: in the final arrangement no camera has a move of its own that gains more than phi,
     given its neighbours where they ended (coverage mode: the utility depends on neighbours only)."""

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+import launcher
 from conftest import ROOT
 from launch.process import ChildProcess, start_bus, vantage_command
 from launch.run import run
@@ -28,7 +29,7 @@ CAMERAS = ["cam-1", "cam-2", "cam-3"]
 @pytest.fixture(scope="module")
 def session_dir(tmp_path_factory) -> Path:
     directory = tmp_path_factory.mktemp("tls")
-    write_session_dir(directory, CAMERAS)
+    assert launcher.main(["certs", str(directory), "--scenario", SCENARIO]) == 0
     return directory
 
 
@@ -69,7 +70,7 @@ def test_the_access_list_gives_each_camera_its_own_keys_only(session_dir):
     acl = json.loads((session_dir / "router.json5").read_text())["access_control"]
     assert acl["default_permission"] == "deny"
     rules = {rule["id"]: rule for rule in acl["rules"]}
-    assert rules["cam-2/send"]["key_exprs"] == ["vantage/*/msg/*/cam-2", "vantage/*/msg/near/*/cam-2"]
+    assert rules["cam-2/send"]["key_exprs"] == ["vantage/*/msg/*/cam-2", "vantage/*/msg/near/0/cam-2"]
     assert rules["cam-2/send"]["flows"] == ["ingress"] and rules["cam-2/send"]["messages"] == ["put"]
     mine = [p for p in acl["policies"] if p["subjects"] == ["cam-2"]][0]["rules"]
     assert all(rules[r]["key_exprs"] != ["vantage/**"] for r in mine)
