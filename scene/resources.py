@@ -9,7 +9,9 @@ and, once the scene is loaded, its target set:
 
 - feature table: actions x (3 V + E + F) bits packed, plus counts (SPEC 3; scene/feature_table.py);
 - an agent: ~80 MiB of interpreter, libraries and bus, plus the tables it holds packed and their
-  column index (agents/bit_rows.py, ~15% of the bits set in the bundled scenes);
+  column index (agents/bit_rows.py, ~15% of the bits set in the bundled scenes): in thesis mode its own
+  entry's; in coverage mode every entry's under the global protocol, under the local one its own and
+  those of the entries that can be its neighbours (:func:`possible_neighbours`);
 - the scene server: ~300 MiB plus every table.
 """
 from __future__ import annotations
@@ -17,6 +19,8 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+
+import numpy as np
 
 from scene.errors import InputError
 
@@ -101,6 +105,33 @@ def table_bytes(candidates: int, n_targets: int, n_vertices: int, n_edges: int, 
     return actions * ((3 * n_vertices + n_edges + n_faces) / 8 + 20) + candidates * n_faces / 8
 
 
+def possible_neighbours(scenario, targets) -> dict[int, set[int]]:
+    """For each camera entry, the entries whose cameras can be its neighbours (SPEC 6a), from geometry alone,
+    before any table: a superset of the neighbour graph's (scene/neighbours.py). A facet both can inspect
+    has its vertices in view and in focus of both, so within ``far / cos(alpha / 2)`` of both ranges of
+    motion; two cameras that can conflict have ranges of motion closer than the conflict distance."""
+    from scene.conflict import conflict_limit
+    from scene.optics import OpticsModel
+
+    entries = {camera.entry: camera for camera in scenario.cameras}
+    low = {e: np.asarray(c.range_of_motion.min, dtype=np.float64) for e, c in entries.items()}
+    high = {e: np.asarray(c.range_of_motion.max, dtype=np.float64) for e, c in entries.items()}
+    reached = {}
+    for e, camera in entries.items():
+        optics = OpticsModel.from_spec(camera.optics)
+        reach = optics.far / math.cos(optics.fov_full_angle / 2)
+        gap = np.maximum(np.maximum(low[e] - targets.vertices, targets.vertices - high[e]), 0.0)
+        reached[e] = np.linalg.norm(gap, axis=1) <= reach
+    near = {e: {e} for e in entries}
+    for e in entries:
+        for f in entries:
+            gap = float(np.linalg.norm(np.maximum(np.maximum(low[e] - high[f], low[f] - high[e]), 0.0)))
+            limit = float(conflict_limit(scenario.utility.min_separation, entries[e].body_radius, entries[f].body_radius))
+            if gap < limit or bool((reached[e] & reached[f]).any()):
+                near[e].add(f)
+    return near
+
+
 def estimate_session(scenario, targets) -> SessionEstimate:
     """``targets``: the loaded scene's TargetSet."""
     n_targets, n_vertices, n_edges, n_faces = len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces
@@ -111,10 +142,14 @@ def estimate_session(scenario, targets) -> SessionEstimate:
             count = math.prod(axis_counts(box.min, box.max, camera.voxel_size))
             tables[camera.entry] = table_bytes(count, n_targets, n_vertices, n_edges, n_faces)
     index_share = 1 + SET_BIT_SHARE * 32  # packed bits plus a 32-bit row id for each set bit
+    held = {entry: [entry] for entry in tables}
+    if scenario.utility.mode == "coverage":
+        local = scenario.spec.negotiation.protocol == "local"
+        near = possible_neighbours(scenario, targets) if local else {entry: list(tables) for entry in tables}
+        held = {entry: sorted(near[entry]) for entry in tables}
     agents = 0.0
     for camera in scenario.cameras:
-        held = tables.values() if scenario.utility.mode == "coverage" else [tables[camera.entry]]
-        agents += AGENT_BASE_BYTES + sum(held) * index_share
+        agents += AGENT_BASE_BYTES + sum(tables[entry] for entry in held[camera.entry]) * index_share
     return SessionEstimate(tables, agents, SERVER_BASE_BYTES + sum(tables.values()))
 
 

@@ -18,6 +18,7 @@ from launch.negotiation import build_result, report_outcome
 from launch.simulation import Latency, Simulation
 from scene.neighbours import neighbour_graph
 from scene.problem import build_problem
+from scene.resources import AGENT_BASE_BYTES, SET_BIT_SHARE, estimate_session, possible_neighbours
 from scene.scenario import load_scenario, scenario_files
 from test_negotiation import placement_and_counts
 
@@ -102,6 +103,22 @@ def test_the_access_list_of_a_secure_session_follows_the_neighbour_graph(row_pla
         f"vantage/*/msg/near/{group}/*" for group in ("0", "1", "2", "any")]
     assert rules["cell1-cam-1/send"] == ["vantage/*/msg/*/cell1-cam-1", "vantage/*/msg/near/0/cell1-cam-1"]
     assert rules["cell4-cam-2/listen"][1:] == [f"vantage/*/msg/near/{group}/*" for group in ("1", "2", "3", "any")]
+
+
+def test_the_memory_check_counts_the_tables_of_possible_neighbours_only(row_plant):
+    """Before any table: the entries that can be neighbours by geometry hold every real neighbour entry (a
+    superset: the estimate stays an upper bound) and leave cell 4 out of cell 1's; so an agent's estimate
+    under local holds three or four tables of the four, under global all four."""
+    problem = build_problem(row_plant)
+    possible = possible_neighbours(row_plant, problem.scene.targets)
+    real = neighbour_graph(problem).entries
+    assert all(real[entry] <= possible[entry] for entry in real) and 3 not in possible[0]
+    local = estimate_session(row_plant, problem.scene.targets)
+    global_ = estimate_session(with_protocol(row_plant, "global"), problem.scene.targets)
+    tables = local.table_bytes
+    held = sum(sum(tables[e] for e in possible[c.entry]) for c in row_plant.cameras)
+    assert local.agent_bytes == pytest.approx(len(row_plant.cameras) * AGENT_BASE_BYTES + held * (1 + SET_BIT_SHARE * 32))
+    assert local.agent_bytes < global_.agent_bytes
 
 
 def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
