@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 from scene.candidates import CollisionWorld, candidate_positions
 from scene.errors import InputError
@@ -37,10 +38,15 @@ class CameraModel:
 class Problem:
     scenario: Scenario
     scene: SceneModel
-    occluder: SegmentOccluder
     collisions: CollisionWorld
     models: dict[int, CameraModel]
     _features: dict[int, FeatureTable]
+
+    @cached_property
+    def occluder(self) -> SegmentOccluder:
+        """Built when a table is first computed, not before: a scene server or launcher whose tables all come
+        from the cache never casts a ray (its Embree scene and convex-vertex planes took 0.2 s a process)."""
+        return SegmentOccluder(self.scene)
 
     def model_of(self, camera: Camera) -> CameraModel:
         return self.models[camera.entry]
@@ -100,4 +106,4 @@ def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | Non
         )
         if on_entry is not None:
             on_entry(camera.entry, len(candidates))
-    return Problem(scenario, scene, SegmentOccluder(scene), collisions, models, {})
+    return Problem(scenario, scene, collisions, models, {})
