@@ -4,8 +4,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from scene.scenario import Optics
-
 
 @dataclass(frozen=True)
 class OpticsModel:
@@ -22,7 +20,9 @@ class OpticsModel:
     height_px: int | None = None
 
     @classmethod
-    def from_spec(cls, spec: Optics) -> "OpticsModel":
+    def from_spec(cls, spec) -> "OpticsModel":
+        """From a scenario's ``optics`` block (scene/scenario.py ``Optics``; not imported: the scenario's
+        validation asks scene/resources.py, which asks this module, what a camera can reach)."""
         return cls(**spec.model_dump())
 
     @property
