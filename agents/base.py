@@ -119,6 +119,11 @@ class AgentBase:
         Asked once a tick."""
         return set(self.peers)
 
+    def can_act(self) -> bool:
+        """Whether ``on_tick`` would act at once: the next tick then takes what has arrived without waiting
+        for more (a searcher whose turn it is again waited a whole tick for nothing, 0.1 s a look)."""
+        return False
+
     # ---- fixed lifecycle -------------------------------------------------------------------
     def start(self) -> int:
         exit_on_sigterm()
@@ -220,7 +225,7 @@ class AgentBase:
             return
         # everything that has arrived is taken at once: a message left queued would look like silence
         try:
-            envelope = self.bus.inbox.get(timeout=TICK_S)
+            envelope = self.bus.inbox.get(block=False) if self.can_act() else self.bus.inbox.get(timeout=TICK_S)
             while True:
                 self._receive(envelope, time.monotonic())
                 envelope = self.bus.inbox.get_nowait()

@@ -103,10 +103,13 @@ class SearchAgent(AgentBase):
         """Silence is suspicious only from an agent this one waits for."""
         return set(self._blockers()) if self.phase == "searching" else set()
 
+    def can_act(self) -> bool:
+        return self.phase == "searching" and not self._blockers()
+
     def on_tick(self, now: float) -> None:
         if self.phase == "waiting" and self.team_assembled(self.waiting_since, now):
             self.phase = "searching"
-        if self.phase == "searching" and not self._blockers():
+        if self.can_act():
             self._act()
 
     # ---- the order of events -------------------------------------------------------------------

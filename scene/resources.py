@@ -8,8 +8,9 @@ range of motion and voxel size (an upper bound on the candidates: infeasible one
 and, once the scene is loaded, its target set:
 
 - feature table: actions x (3 V + E + F) bits packed, plus counts (SPEC 3; scene/feature_table.py);
-- an agent: ~80 MiB of interpreter, libraries and bus, plus the tables it holds packed and their
-  column index (agents/bit_rows.py, ~15% of the bits set in the bundled scenes): in thesis mode its own
+- an agent: ~80 MiB of interpreter, libraries and bus, plus what it holds of tables (the visible and
+  inspected rows packed, and in coverage mode the inspected bits' column index, agents/bit_rows.py, ~15%
+  of the bits set in the bundled scenes): in thesis mode its own
   entry's; in coverage mode every entry's under the global protocol, under the local one its own and
   those of the entries that can be its neighbours (:func:`possible_neighbours`);
 - the scene server: ~300 MiB plus every table.
@@ -95,6 +96,8 @@ def check_agents(scenario) -> None:
 class SessionEstimate:
     table_bytes: dict[int, float]
     """camera entry -> its feature table, packed."""
+    held_bytes: dict[int, float]
+    """camera entry -> the tables one of its agents holds (beyond AGENT_BASE_BYTES)."""
     agent_bytes: float
     """all agents together."""
     server_bytes: float
@@ -103,6 +106,15 @@ class SessionEstimate:
 def table_bytes(candidates: int, n_targets: int, n_vertices: int, n_edges: int, n_faces: int) -> float:
     actions = candidates * n_targets
     return actions * ((3 * n_vertices + n_edges + n_faces) / 8 + 20) + candidates * n_faces / 8
+
+
+def agent_table_bytes(candidates: int, n_targets: int, n_vertices: int, n_faces: int, indexed: bool) -> float:
+    """What an agent holds of one entry's table (agents/knowledge.py): visible and inspected rows packed,
+    each action's position, target and eq 4.3 points (40 bytes), and in coverage mode the column index of
+    the inspected bits (agents/bit_rows.py: a 16-bit row id a set bit up to 65,536 rows, else 32-bit)."""
+    actions = candidates * n_targets
+    index = actions * n_faces * SET_BIT_SHARE * (2 if actions <= 1 << 16 else 4) + 8 * n_faces if indexed else 0.0
+    return actions * ((n_vertices + n_faces) / 8 + 40) + index
 
 
 def possible_neighbours(scenario, targets) -> dict[int, set[int]]:
@@ -135,22 +147,20 @@ def possible_neighbours(scenario, targets) -> dict[int, set[int]]:
 def estimate_session(scenario, targets) -> SessionEstimate:
     """``targets``: the loaded scene's TargetSet."""
     n_targets, n_vertices, n_edges, n_faces = len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces
-    tables = {}
+    candidates = {}
     for camera in scenario.cameras:
-        if camera.entry not in tables:
-            box = camera.range_of_motion
-            count = math.prod(axis_counts(box.min, box.max, camera.voxel_size))
-            tables[camera.entry] = table_bytes(count, n_targets, n_vertices, n_edges, n_faces)
-    index_share = 1 + SET_BIT_SHARE * 32  # packed bits plus a 32-bit row id for each set bit
+        box = camera.range_of_motion
+        candidates.setdefault(camera.entry, math.prod(axis_counts(box.min, box.max, camera.voxel_size)))
+    tables = {e: table_bytes(c, n_targets, n_vertices, n_edges, n_faces) for e, c in candidates.items()}
+    coverage = scenario.utility.mode == "coverage"
     held = {entry: [entry] for entry in tables}
-    if scenario.utility.mode == "coverage":
+    if coverage:
         local = scenario.spec.negotiation.protocol == "local"
-        near = possible_neighbours(scenario, targets) if local else {entry: list(tables) for entry in tables}
-        held = {entry: sorted(near[entry]) for entry in tables}
-    agents = 0.0
-    for camera in scenario.cameras:
-        agents += AGENT_BASE_BYTES + sum(tables[entry] for entry in held[camera.entry]) * index_share
-    return SessionEstimate(tables, agents, SERVER_BASE_BYTES + sum(tables.values()))
+        held = possible_neighbours(scenario, targets) if local else {entry: list(tables) for entry in tables}
+    held_bytes = {entry: sum(agent_table_bytes(candidates[e], n_targets, n_vertices, n_faces, coverage)
+                             for e in held[entry]) for entry in tables}
+    agents = sum(AGENT_BASE_BYTES + held_bytes[camera.entry] for camera in scenario.cameras)
+    return SessionEstimate(tables, held_bytes, agents, SERVER_BASE_BYTES + sum(tables.values()))
 
 
 def check_tables(scenario, targets) -> None:

@@ -9,6 +9,7 @@ from collections import defaultdict
 import pytest
 
 from agents.action_history import ActionHistory
+from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
 from agents.decision import evaluate_actions
 import launcher
@@ -18,7 +19,7 @@ from launch.negotiation import build_result, report_outcome
 from launch.simulation import Latency, Simulation
 from scene.neighbours import neighbour_graph
 from scene.problem import build_problem
-from scene.resources import AGENT_BASE_BYTES, SET_BIT_SHARE, estimate_session, possible_neighbours
+from scene.resources import estimate_session, possible_neighbours
 from scene.scenario import load_scenario, scenario_files
 from test_negotiation import placement_and_counts
 
@@ -107,17 +108,20 @@ def test_the_access_list_of_a_secure_session_follows_the_neighbour_graph(row_pla
 
 def test_the_memory_check_counts_the_tables_of_possible_neighbours_only(row_plant):
     """Before any table: the entries that can be neighbours by geometry hold every real neighbour entry (a
-    superset: the estimate stays an upper bound) and leave cell 4 out of cell 1's; so an agent's estimate
-    under local holds three or four tables of the four, under global all four."""
+    superset: the estimate stays an upper bound) and leave cell 4 out of cell 1's; what the estimate gives
+    an agent bounds what its knowledge bases hold once built, and is less than under global."""
     problem = build_problem(row_plant)
     possible = possible_neighbours(row_plant, problem.scene.targets)
     real = neighbour_graph(problem).entries
     assert all(real[entry] <= possible[entry] for entry in real) and 3 not in possible[0]
     local = estimate_session(row_plant, problem.scene.targets)
     global_ = estimate_session(with_protocol(row_plant, "global"), problem.scene.targets)
-    tables = local.table_bytes
-    held = sum(sum(tables[e] for e in possible[c.entry]) for c in row_plant.cameras)
-    assert local.agent_bytes == pytest.approx(len(row_plant.cameras) * AGENT_BASE_BYTES + held * (1 + SET_BIT_SHARE * 32))
+    targets, beta = problem.scene.targets, row_plant.utility.beta
+    held = [KnowledgeBase.from_table(targets, problem.features(entry), beta) for entry in real[0]]
+    real_bytes = sum(kb.visible.packed.nbytes + kb.inspected.packed.nbytes + kb.inspected.column_rows.nbytes
+                     + kb.inspected.column_offsets.nbytes + kb.positions.nbytes + kb.target.nbytes + kb.mu.nbytes
+                     for kb in held)
+    assert real_bytes <= local.held_bytes[0] < global_.held_bytes[0]
     assert local.agent_bytes < global_.agent_bytes
 
 
