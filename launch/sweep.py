@@ -12,11 +12,14 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
+from launch.process import start_bus
 from launch.run import run
 from planning.bound import certify
 from protocol.exits import EXIT_OK, EXIT_UNCONVERGED
+from protocol.transport import lease_for
 from planning.errors import NoArrangement
 from planning.instance import actions_in_file, complete, greedy_actions, instance_of, placements_of
 from planning.optimum import solve_coverage
@@ -59,13 +62,14 @@ def sweep(scenario_path: str, counts: list[int], methods: tuple[str, ...], goal:
     for entry in problem.models:  # once for the whole sweep: the runs' scene servers read the cache
         problem.features(entry)
     rows, done, total = [], 0, len(counts) * len(methods)
-    for n in counts:
-        problem.scenario = load_scenario(scenario_path, agents=n, mode="coverage")
-        for method in methods:
-            rows.append(_row(problem, scenario_path, method, n, folder, time_limit_s))
-            done += 1
-            if progress is not None:
-                progress(done, total)
+    with _bus_for(problem.scenario, "agents" in methods) as connect:
+        for n in counts:
+            problem.scenario = load_scenario(scenario_path, agents=n, mode="coverage")
+            for method in methods:
+                rows.append(_row(problem, scenario_path, method, n, folder, time_limit_s, connect))
+                done += 1
+                if progress is not None:
+                    progress(done, total)
     sweep_json = {"scenario": str(scenario_path), "goal": goal, "rows": rows,
                   "fewest": {m: fewest(rows, m, goal) for m in methods}}
     write_json(folder / "sweep.json", sweep_json)
@@ -73,14 +77,29 @@ def sweep(scenario_path: str, counts: list[int], methods: tuple[str, ...], goal:
     return sweep_json
 
 
-def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_limit_s: float) -> dict:
+@contextmanager
+def _bus_for(scenario, wanted: bool):
+    """One router for all the agents' runs of a sweep (each a session of its own on it), stopped at its end:
+    a router of its own for each of up to 256 counts cost a process start each; None if no run needs one."""
+    if not wanted:
+        yield None
+        return
+    bus, endpoint = start_bus("--lease-s", str(lease_for(scenario.spec.negotiation.liveness_timeout_s)), name="sweep-bus")
+    try:
+        yield endpoint
+    finally:
+        bus.stop()
+
+
+def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_limit_s: float,
+         connect: str | None) -> dict:
     started = time.monotonic()
     result_path = folder / f"{method}-{n}" / "result.json"
     row = {"agents": n, "method": method}
     if method == "agents":
         # each count's agents start from an empty case base of their own: a sweep is one scenario, not a course
         code = run(scenario_path, agents=n, mode="coverage", out=str(result_path.parent),
-                   casebase=str(result_path.parent / "casebase"))
+                   casebase=str(result_path.parent / "casebase"), connect=connect)
         row["exit"] = code
         if code not in (EXIT_OK, EXIT_UNCONVERGED) or not result_path.is_file():  # it wrote no result to read
             return row | {"coverage": None, "converged": False, "time_s": round(time.monotonic() - started, 3),
