@@ -16,7 +16,7 @@ from pathlib import Path
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.base import AgentBase
 from agents.knowledge import KnowledgeBase
-from agents.negotiation_core import Final, Moved, NegotiationCore, NewRound, Send, describe
+from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send, describe
 from agents.settle import settle, snap, worth_recalling
 from casebase.matching import recall
 from casebase.store import Case, CaseBase
@@ -118,6 +118,10 @@ class CameraAgent(AgentBase):
                 self.mechanism.move_to(effect.position, effect.look_at)
             elif isinstance(effect, Final):
                 self._finish(effect)
+            elif isinstance(effect, Resend):
+                self.bus.resend_recent(to=effect.receiver)
+            elif isinstance(effect, Leave):
+                self.stop(self.exit_code)
         self.round = self.core.round
 
     def _finish(self, final: Final) -> None:
@@ -128,7 +132,7 @@ class CameraAgent(AgentBase):
                                          "cases": self.cases}), flush=True)
             if final.code == EXIT_OK and self.case_base is not None and self.signature is not None:
                 self._learn(final.report["expected_utility"])
-        self.stop(final.code)
+        self.exit_code = final.code  # the process ends at the core's Leave
 
     def _recall(self) -> int | None:
         """The case base's initial estimate: the stored arrangement carried into this scene, snapped to the

@@ -101,6 +101,28 @@ class Final:
     report: dict
 
 
+@dataclass(frozen=True)
+class Leave:
+    """The process may end (its token goes): every neighbour has finished (sent TERM) or gone, or this
+    camera stopped. A finished camera lingers until then, answering pulls: a token's end may overtake
+    the TERM before it (seen at 64 cameras on 2 cores: the neighbour dropped the camera's place and
+    moved into it for a round), and a TERM lost with all its copies is pulled again."""
+
+
+@dataclass(frozen=True)
+class Resend:
+    """Send again, as copies, what went lately to ``receiver`` or to all: a lingering camera's TERM, every
+    half lease, to each neighbour that has not finished (it may have lost every copy, and with no later
+    message of mine it has no cause to pull)."""
+
+    receiver: str
+
+
+LINGER_LEASES = 10
+"""The longest a finished camera lingers, in leases: a neighbour that never finishes nor goes (a bug, a
+stuck process the launcher still reports as living) does not keep it for ever."""
+
+
 @dataclass
 class Effects:
     """What the core asks for, in order; drained by its carrier after every event."""
@@ -139,6 +161,10 @@ class NegotiationCore:
         self.entry_of = {c.id: c.entry for c in scenario.cameras}
         self.ignored = 0
         """Messages from cameras that are not neighbours, set aside (local protocol)."""
+        self.done_at: float | None = None
+        """When this camera finished (its first tick since), for LINGER_LEASES."""
+        self.resent_at = 0.0
+        self.left = False
         self.quiet: dict[int, int] = {}
         """round -> the quiet count of my FP that round (local protocol)."""
         self.agent_id = camera.id
@@ -196,18 +222,31 @@ class NegotiationCore:
         return self.effects.drain()
 
     def message(self, envelope: Envelope, now: float) -> list:
-        if self._neighbour(envelope.sender):
+        if self.phase == Phase.DONE:  # lingering: only a neighbour's end matters now
+            if envelope.type == "TERM" and self._neighbour(envelope.sender):
+                self.model.peer(envelope.sender).terminated = True
+                self._leave()
+        elif self._neighbour(envelope.sender):
             self._on_message(envelope, now)
         else:
             self.ignored += 1
         return self.effects.drain()
 
     def tick(self, now: float) -> list:
-        self._on_tick(now)
+        if self.phase == Phase.DONE:
+            if self.done_at is None:
+                self.done_at = self.resent_at = now
+            if now - self.done_at > LINGER_LEASES * self.lease_s:
+                self._leave(force=True)
+            elif not self.left and now - self.resent_at >= self.lease_s / 2:
+                self.resent_at = now
+                self.effects.items.extend(Resend(peer) for peer in self._active())
+        else:
+            self._on_tick(now)
         return self.effects.drain()
 
     def peer_joined(self, peer: str, now: float) -> list:
-        if self._neighbour(peer):
+        if self._neighbour(peer) and self.phase != Phase.DONE:  # a finished camera waits for no newcomer
             self.peers.add(peer)
             self._on_joined(peer)
         return self.effects.drain()
@@ -215,12 +254,18 @@ class NegotiationCore:
     def peer_lost(self, peer: str, reason: str, now: float) -> list:
         if self._neighbour(peer):
             self.peers.discard(peer)
-            self._on_lost(peer, reason)
+            if self.phase == Phase.DONE:
+                self._leave()
+            else:
+                self._on_lost(peer, reason)
         return self.effects.drain()
 
     def router_lost(self, now: float) -> list:
         """Nothing can be negotiated any more: the best arrangement so far, for the launcher."""
-        self._finish(EXIT_INFRA, "the router was lost")
+        if self.phase == Phase.DONE:
+            self._leave(force=True)
+        else:
+            self._finish(EXIT_INFRA, "the router was lost")
         return self.effects.drain()
 
     # ---- what the carrier sends ------------------------------------------------------------
@@ -655,6 +700,13 @@ class NegotiationCore:
                       "action": int(self.action), "expected_utility": float(evaluation.utility[self.action]),
                       "view": self._view(), "ignored": self.ignored}
         self.effects.items.append(Final(code, report))
+        self._leave(force=code != EXIT_OK)
+
+    def _leave(self, force: bool = False) -> None:
+        """Leave once every live neighbour has sent TERM (or at once, ``force``), once."""
+        if not self.left and (force or not self._active()):
+            self.left = True
+            self.effects.items.append(Leave())
 
     def arrangement(self) -> list[tuple[str, tuple, str]]:
         """Every camera's (id, position, target) as this agent ends: its own and the others' it knows."""

@@ -6,8 +6,11 @@ For each plant size N (scenarios/generate.py's plant floor: 2 x 2 cells of 4 cam
 for 64, 8 x 8 for 256; the feature tables computed once into a cache of this invocation, which both
 the real run and the simulation read), ``vantage simulate`` runs in a process of its own, and for the
 sizes in ``--real`` a real ``vantage run`` beside it. Printed per row: wall time from the command's
-start to its result.json, peak RSS, rounds, messages per camera (sent, by the trace), and for the real
-run the same, side by side, with the ratio simulated / real wall time (the goal: <= 0.2). ``core
+start to its result.json, peak RSS, rounds, negotiation messages per camera (sent, by the trace, PINGs
+and their ACKs aside), and for the real run the same, side by side, with the seconds from the end of
+the negotiation to result.json (``after s``), the liveness share of all its messages, the messages its
+cameras set aside as not their neighbours' (``ignored``), whether rounds, messages by type and
+placement equal the simulation's (``same``) and the ratio simulated / real wall time (the goal: <= 0.2). ``core
 KiB/cam`` is the simulator's memory beyond the feature tables, per camera: the peak RSS of the
 simulation less the RSS once the tables are loaded, over N (goal <= 1024).
 """
@@ -72,9 +75,17 @@ def measure_simulation(scenario: Path) -> dict:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     rounds = max((m["round"] for m in messages), default=0)
     return {"wall_s": time.perf_counter() - started, "peak_mib": peak / 1024, "rounds": rounds,
-            "messages": len(messages), "cameras": len(finals),
+            "messages": len(messages), "cameras": len(finals), "by_type": _negotiation_by_type(messages),
+            "placement": sorted([name, f and f["position"], f and f["target"]] for name, f in finals.items()),
             "final": sum(1 for f in finals.values() if f and f["status"] == "final"),
             "core_kib_per_camera": max(peak - tables_rss, 0) / len(finals), "virtual_s": virtual_s}
+
+
+def _negotiation_by_type(messages: list[dict]) -> dict[str, int]:
+    """Messages by type less the PINGs and the ACKs answering them (a loaded machine's, not the protocol's)."""
+    from protocol.trace import counts, negotiation_messages
+
+    return dict(sorted(counts(negotiation_messages(messages))[0].items()))
 
 
 def _rss_kib() -> float:
@@ -99,10 +110,13 @@ def real(scenario: Path, out: Path, env: dict) -> dict:
                    capture_output=True, text=True, env=env, check=False)
     wall = time.perf_counter() - started
     result = json.loads((out / "result.json").read_text())
+    trace = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines()]
     return {"wall_s": wall, "rounds": result["rounds"], "messages": result["messages"]["total"],
             "cameras": len(result["agents"]), "final": sum(a["status"] == "final" for a in result["agents"]),
-            "by_type": result["messages"]["by_type"],
-            "placement": [(a["id"], a.get("position"), a.get("target")) for a in result["agents"]]}
+            "by_type": _negotiation_by_type(trace), "liveness": result["messages"]["liveness"],
+            "ignored": result["messages"]["ignored"],
+            "after_s": wall - result["start_time_s"] - result["negotiation_time_s"],
+            "placement": sorted([a["id"], a.get("position"), a.get("target")] for a in result["agents"])}
 
 
 def warm_tables(scenario: Path, env: dict) -> float:
@@ -121,7 +135,8 @@ def main(plants: list[int], reals: list[int], time_limit: float, protocol: str) 
         # the simulation's process as vantage simulate sets it up: one BLAS thread
         env = {**os.environ, **ONE_THREAD, "VANTAGE_CACHE": str(folder / "cache")}
         print(f"{'cameras':>7} {'tables s':>8} | {'sim wall s':>10} {'peak MiB':>8} {'core KiB/cam':>12} {'rounds':>6} "
-              f"{'msg/cam':>7} | {'real wall s':>11} {'rounds':>6} {'msg/cam':>7} {'same':>5} {'sim/real':>8}")
+              f"{'msg/cam':>7} | {'real wall s':>11} {'after s':>7} {'rounds':>6} {'msg/cam':>7} {'live %':>6} "
+              f"{'ignored':>7} {'same':>5} {'sim/real':>8}")
         for cameras in plants:
             scenario = make_plant(folder / f"plant-{cameras}", cameras, protocol)
             tables_s = warm_tables(scenario, env)
@@ -131,12 +146,14 @@ def main(plants: list[int], reals: list[int], time_limit: float, protocol: str) 
                 line += f"{'> ' + str(int(time_limit)):>10} {'-':>8} {'-':>12} {'-':>6} {'-':>7} | "
             else:
                 line += (f"{sim['wall_s']:>10.1f} {sim['peak_mib']:>8.0f} {sim['core_kib_per_camera']:>12.0f} "
-                         f"{sim['rounds']:>6} {sim['messages'] / cameras:>7.1f} | ")
+                         f"{sim['rounds']:>6} {sum(sim['by_type'].values()) / cameras:>7.1f} | ")
             if cameras in reals:
                 got = real(scenario, folder / f"real-{cameras}", env)
-                same = sim is not None and (sim["rounds"], sim["messages"]) == (got["rounds"], got["messages"])
+                same = sim is not None and all(sim[k] == got[k] for k in ("rounds", "by_type", "placement"))
                 ratio = f"{sim['wall_s'] / got['wall_s']:.2f}" if sim is not None else "-"
-                line += f"{got['wall_s']:>11.1f} {got['rounds']:>6} {got['messages'] / cameras:>7.1f} {str(same):>5} {ratio:>8}"
+                line += (f"{got['wall_s']:>11.1f} {got['after_s']:>7.1f} {got['rounds']:>6} "
+                         f"{sum(got['by_type'].values()) / cameras:>7.1f} {100 * got['liveness'] / got['messages']:>6.1f} "
+                         f"{got['ignored']:>7} {str(same):>5} {ratio:>8}")
             print(line, flush=True)
 
 

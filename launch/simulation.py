@@ -39,7 +39,7 @@ import numpy as np
 from agents.base import LEAVE_GRACE_S, TICK_S
 from agents.knowledge import KnowledgeBase
 from agents.liveness import LivenessMonitor
-from agents.negotiation_core import Final, Moved, NegotiationCore, NewRound, Send
+from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send
 from protocol.codec import to_wire
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, BROADCAST, PING, Envelope
@@ -89,6 +89,8 @@ class _Agent:
     held_until: float = 0.0
     """Paused or cut off until then: nothing reaches it or leaves it before."""
     final: dict | None = None
+    left: bool = False
+    """Its process has ended (after its FINAL it lingers until its neighbours have: NegotiationCore's Leave)."""
     stall: tuple = (0, 0.0, 0.0)
     """(round, since when, wait before the next resend)."""
     latest_round: dict = field(default_factory=dict)
@@ -124,6 +126,8 @@ class Simulation:
         self.queue: list = []
         self._order = itertools.count()
         self.now = 0.0
+        self.final_at = 0.0
+        """When the last FINAL was reported (the cameras linger a little after it)."""
         self.messages: list[dict] = []
         self._recorded: set = set()
         self._last_arrival: dict[tuple[str, str], float] = {}
@@ -191,7 +195,7 @@ class Simulation:
             if fault.after_s is not None:
                 self._at(fault.after_s, "fault", fault.agent, fault)
         events = 0
-        while self.queue and any(a.alive and a.final is None for a in self.agents.values()):
+        while self.queue and any(a.alive and not a.left for a in self.agents.values()):
             when, _, kind, name, payload = heapq.heappop(self.queue)
             if when > limit:
                 break
@@ -204,7 +208,7 @@ class Simulation:
 
     def _handle(self, kind: str, name: str, payload) -> None:
         agent = self.agents[name]
-        if not agent.alive or agent.final is not None or not (agent.started or kind == "start"):
+        if not agent.alive or agent.left or not (agent.started or kind == "start"):
             return
         if kind == "fault":
             self._fault(name, payload)
@@ -222,10 +226,10 @@ class Simulation:
         elif kind == "lost":
             agent.liveness.forget(payload)
             self._carry(name, agent.core.peer_lost(payload, "liveliness token vanished", self.now))
-        if agent.final is None:
+        if not agent.left:
             self._timers(name, agent)
             self._carry(name, agent.core.tick(self.now))
-        if kind == "tick" and agent.final is None:
+        if kind == "tick" and not agent.left:
             self._at(self.now + TICK_S, "tick", name)
 
     def _token(self, name: str, peer: str) -> None:
@@ -241,7 +245,7 @@ class Simulation:
         self._carry(name, agent.core.start(self.now))
         for peer in self._peers_of(name):
             other = self.agents[peer]
-            if other.started and other.alive and other.final is None:
+            if other.started and other.alive and not other.left:
                 self._token(name, peer)
                 self._at(self.now + self._hop_s, "joined", peer, name)
         self._at(self.now, "tick", name)
@@ -278,6 +282,11 @@ class Simulation:
                 agent.final = None if effect.report is None else {
                     **effect.report, "sent": agent.sent, "dropped": {"duplicate": agent.duplicates},
                     "cases": {"recalled": None, "stored": None}}
+                self.final_at = self.now
+            elif isinstance(effect, Resend):
+                self._resend(name, agent, to=effect.receiver)
+            elif isinstance(effect, Leave):
+                agent.left = True
                 self._leave(name, LEAVE_GRACE_S)  # its process ends: its token goes
             elif not isinstance(effect, Moved):
                 raise TypeError(f"the core asked for {effect!r}")
@@ -408,9 +417,9 @@ def simulate(problem: Problem, latency: Latency, drop_p: float, seed: int, progr
     simulation = Simulation(problem, latency, drop_p, seed)
     started = time.perf_counter()
     finals = simulation.run(progress)
-    log.info("simulated %d cameras: %.3f s virtual in %.2f s", len(finals), simulation.now,
+    log.info("simulated %d cameras: %.3f s virtual in %.2f s", len(finals), simulation.final_at,
              time.perf_counter() - started)
-    return finals, simulation.messages, simulation.now
+    return finals, simulation.messages, simulation.final_at
 
 
 def _progress_line():

@@ -35,7 +35,7 @@ def _negotiate(scenario, latency: Latency = Latency(), drop: float = 0.0, seed: 
     finals = simulation.run()
     converged = all(f is not None and f["status"] == "final" for f in finals.values())
     result = build_result(problem, scenario, {c.id: None for c in scenario.cameras}, finals, simulation.messages,
-                          converged, simulation.now, certified=False)
+                          converged, simulation.final_at, certified=False)
     return simulation, finals, result
 
 
