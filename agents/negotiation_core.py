@@ -700,6 +700,9 @@ class NegotiationCore:
                       "action": int(self.action), "expected_utility": float(evaluation.utility[self.action]),
                       "view": self._view(), "ignored": self.ignored}
         self.effects.items.append(Final(code, report))
+        for envelope in self.buffer:  # a TERM of this round, not applied yet: that neighbour has finished too
+            if envelope.type == "TERM":
+                self.model.peer(envelope.sender).terminated = True
         self._leave(force=code != EXIT_OK)
 
     def _leave(self, force: bool = False) -> None:

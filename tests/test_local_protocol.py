@@ -151,11 +151,11 @@ def test_lossy_reordering_links_end_on_the_clean_placement_or_say_they_did_not(r
     lost status (a pull half a liveness timeout after the evidence), so rounds take seconds: the
     negotiation is given 10 virtual minutes. A run that ends either ends on the clean placement with the
     invariants holding, or says it did not converge: never a wrong arrangement called converged.
-    Measured on these 8 seeds: 3 clean; in the other 5 a TERM and both its copies were lost (2.7% a link
-    at 30%) and the camera's token went before a neighbour had it, so the neighbour dropped it and
-    ended without it (an agreement violation, caught). The global protocol on the same seeds: 3 clean,
-    2 caught violations, 3 not ended in 10 minutes. The repair is a finished camera that lingers until
-    its neighbours have ended (issue 30)."""
+    Measured on these 8 seeds: all 8 clean. Before finished cameras lingered (NegotiationCore's Leave), 3:
+    in the other 5 a TERM and both its copies were lost (2.7% a link at 30%) and the camera's token went
+    before a neighbour had it, so the neighbour dropped it and ended without it (an agreement violation,
+    caught). The global protocol on the same seeds: 5 clean, 1 caught violation, 2 not ended in 10
+    minutes (before: 3, 2, 3)."""
     clean = {n: f["position"] for n, f in _negotiate(row_plant)[1].items()}
     negotiation = row_plant.spec.negotiation.model_copy(update={"timeout_s": 600.0})
     slow = row_plant.model_copy(update={"spec": row_plant.spec.model_copy(update={"negotiation": negotiation})})
@@ -167,7 +167,7 @@ def test_lossy_reordering_links_end_on_the_clean_placement_or_say_they_did_not(r
             assert {n: f["position"] for n, f in finals.items()} == clean
         else:
             assert not result["converged"]
-    assert converged >= 3
+    assert converged == 8
 
 
 def test_the_same_seed_gives_the_same_trace(row_plant):
