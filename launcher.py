@@ -294,12 +294,12 @@ def _listening_groups(scenario) -> dict[str, tuple[str, list[str]]] | None:
     feature tables: computed here if no cache holds them), for the access list; None under global."""
     if scenario.spec.negotiation.protocol != "local":
         return None
+    from protocol import keys
     from scene.neighbours import neighbour_graph
     from scene.problem import build_problem
 
     entries = neighbour_graph(build_problem(scenario)).entries
-    return {camera.id: (str(camera.entry), [str(e) for e in sorted(entries.get(camera.entry, {camera.entry}))])
-            for camera in scenario.cameras}
+    return {camera.id: keys.groups_of(camera.entry, entries) for camera in scenario.cameras}
 
 
 def cmd_objects(args: argparse.Namespace) -> int:

@@ -69,8 +69,7 @@ class CameraAgent(AgentBase):
             entries, diameter = client.neighbours()
             neighbours = entries.get(self.camera.entry, frozenset({self.camera.entry}))
             self.expected &= {c.id for c in self.scenario.cameras if c.entry in neighbours}  # round 0 waits for them
-            group = str(self.camera.entry) if self.camera.entry in entries else keys.ANY_GROUP
-            self.bus.listen_nearby(group, [str(entry) for entry in neighbours])
+            self.bus.listen_nearby(*keys.groups_of(self.camera.entry, entries))
         self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
         self.tables = self._tables(client, neighbours)
         if self.case_base is not None and self.signature is None:

@@ -35,8 +35,8 @@ class Evaluation:
 
 
 def conflict_mask(distance: FloatArray, spec: UtilitySpec, radius: float, other_radii: FloatArray) -> BoolArray:
-    """(A,) bool: the position of each action conflicts with some other intended position; ``distance``
-    (A, P) metres from each action's position to the P others'."""
+    """(n,) bool: each of n positions conflicts with some other intended position; ``distance`` (n, P)
+    metres from each to the P others'."""
     return np.any(distance < conflict_limit(spec.min_separation, radius, other_radii[None, :]), axis=1)
 
 
@@ -48,15 +48,15 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     coverage mode: 100 x the target area only this agent would inspect (its marginal contribution).
     """
     others = model.positions()
-    distance = kb.by_action(distances(kb.candidates, others))
-    feasible = ~conflict_mask(distance, spec, body_radius, np.full(len(others), other_radius))
+    distance = distances(kb.candidates, others)  # (C, P): a position's, whatever the target
+    feasible = kb.by_action(~conflict_mask(distance, spec, body_radius, np.full(len(others), other_radius)))
     if spec.mode == "coverage":
         area = kb.targets.face_areas
         utility = 100.0 * (kb.inspected.dot(np.where(model.others_inspected(), 0.0, area))) / area.sum()
     else:
         shared = kb.visible.count_common(model.others_visible())
-        n_conflicts = kb.by_action(history.conflict_counts(kb.candidates, spec.min_separation))
-        p_conflict = conflict_probability(distance, n_conflicts, n_live, spec.conflict_scale)
+        n_conflicts = history.conflict_counts(kb.candidates, spec.min_separation)
+        p_conflict = kb.by_action(conflict_probability(distance, n_conflicts, n_live, spec.conflict_scale))
         utility = adjusted_utility(kb.mu, shared, kb.targets, spec.gamma, p_conflict)
     return Evaluation(utility, feasible)
 
@@ -144,8 +144,8 @@ class _PartnerTables:
         key = (id(kb), radius)
         if key not in self._cache:
             added = kb.inspected.dot(self.free_area.T)  # (A, P)
-            distance = kb.by_action(distances(kb.candidates, self.positions))
-            blocked = distance < conflict_limit(self.spec.min_separation, radius, self.radii[None, :])
+            distance = distances(kb.candidates, self.positions)
+            blocked = kb.by_action(distance < conflict_limit(self.spec.min_separation, radius, self.radii[None, :]))
             self._cache[key] = (added, blocked)
         return self._cache[key]
 

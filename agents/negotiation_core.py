@@ -240,7 +240,7 @@ class NegotiationCore:
                 self._leave(force=True)
             elif not self.left and now - self.resent_at >= self.lease_s / 2:
                 self.resent_at = now
-                self.effects.items.extend(Resend(peer) for peer in self._active())
+                self.effects.items.extend(Resend(peer) for peer in self._unfinished())
         else:
             self._on_tick(now)
         return self.effects.drain()
@@ -305,7 +305,7 @@ class NegotiationCore:
         self._team_changed()
 
     def _on_lost(self, peer: str, reason: str) -> None:
-        if self.model.peer(peer).terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer):
+        if self._ended(peer):
             return  # it left after its TERM: its final position stands, and it answers nothing any more
         self.lost.add(peer)
         self.model.drop(peer)
@@ -700,14 +700,19 @@ class NegotiationCore:
                       "action": int(self.action), "expected_utility": float(evaluation.utility[self.action]),
                       "view": self._view(), "ignored": self.ignored}
         self.effects.items.append(Final(code, report))
-        for envelope in self.buffer:  # a TERM of this round, not applied yet: that neighbour has finished too
-            if envelope.type == "TERM":
-                self.model.peer(envelope.sender).terminated = True
         self._leave(force=code != EXIT_OK)
+
+    def _ended(self, peer: str) -> bool:
+        """``peer`` sent TERM: applied, or still buffered (of a round this camera has not played)."""
+        return self.model.peer(peer).terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer)
+
+    def _unfinished(self) -> list[str]:
+        """The live neighbours a finished camera lingers for."""
+        return [p for p in self._live() if not self._ended(p)]
 
     def _leave(self, force: bool = False) -> None:
         """Leave once every live neighbour has sent TERM (or at once, ``force``), once."""
-        if not self.left and (force or not self._active()):
+        if not self.left and (force or not self._unfinished()):
             self.left = True
             self.effects.items.append(Leave())
 

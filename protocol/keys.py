@@ -37,6 +37,14 @@ def broadcasts(session: str) -> str:
     return f"{ROOT}/{session}/msg/{ALL}/*"
 
 
+def groups_of(entry: int, entries: dict) -> tuple[str, list[str]]:
+    """A camera's broadcast group and the groups it hears under the local protocol, from each entry's
+    neighbour entries (scene/neighbours.py): its entry and theirs; ANY_GROUP for an entry not among them."""
+    if entry not in entries:
+        return ANY_GROUP, [str(entry)]
+    return str(entry), [str(e) for e in sorted(entries[entry])]
+
+
 def nearby(session: str, group: str = "*") -> str:
     """The broadcasts of one group's cameras (``*``: of every group)."""
     return f"{ROOT}/{session}/msg/{NEAR}/{group}/*"

@@ -122,25 +122,35 @@ def possible_neighbours(scenario, targets) -> dict[int, set[int]]:
     before any table: a superset of the neighbour graph's (scene/neighbours.py). A facet both can inspect
     has its vertices in view and in focus of both, so within ``far / cos(alpha / 2)`` of both ranges of
     motion; two cameras that can conflict have ranges of motion closer than the conflict distance."""
+    from scipy.sparse import csr_matrix
+    from scipy.spatial import cKDTree
+
     from scene.conflict import conflict_limit
     from scene.optics import OpticsModel
 
-    entries = {camera.entry: camera for camera in scenario.cameras}
-    low = {e: np.asarray(c.range_of_motion.min, dtype=np.float64) for e, c in entries.items()}
-    high = {e: np.asarray(c.range_of_motion.max, dtype=np.float64) for e, c in entries.items()}
-    reached = {}
-    for e, camera in entries.items():
+    entries = sorted({camera.entry: camera for camera in scenario.cameras}.items())
+    low = np.array([c.range_of_motion.min for _, c in entries], dtype=np.float64)
+    high = np.array([c.range_of_motion.max for _, c in entries], dtype=np.float64)
+    radii = np.array([c.body_radius for _, c in entries])
+    tree = cKDTree(targets.vertices)
+    rows, columns = [], []
+    for k, (_, camera) in enumerate(entries):
         optics = OpticsModel.from_spec(camera.optics)
         reach = optics.far / math.cos(optics.fov_full_angle / 2)
-        gap = np.maximum(np.maximum(low[e] - targets.vertices, targets.vertices - high[e]), 0.0)
-        reached[e] = np.linalg.norm(gap, axis=1) <= reach
-    near = {e: {e} for e in entries}
-    for e in entries:
-        for f in entries:
-            gap = float(np.linalg.norm(np.maximum(np.maximum(low[e] - high[f], low[f] - high[e]), 0.0)))
-            limit = float(conflict_limit(scenario.utility.min_separation, entries[e].body_radius, entries[f].body_radius))
-            if gap < limit or bool((reached[e] & reached[f]).any()):
-                near[e].add(f)
+        # the vertices near the box first (a ball around it), then those within reach of the box itself
+        around = np.asarray(tree.query_ball_point((low[k] + high[k]) / 2, reach + np.linalg.norm(high[k] - low[k]) / 2),
+                            dtype=np.int64)
+        gap = np.maximum(np.maximum(low[k] - targets.vertices[around], targets.vertices[around] - high[k]), 0.0)
+        hit = around[np.linalg.norm(gap, axis=1) <= reach]
+        rows += [k] * len(hit)
+        columns += hit.tolist()
+    reached = csr_matrix((np.ones(len(rows)), (rows, columns)), shape=(len(entries), targets.n_vertices))
+    common = (reached @ reached.T).toarray() > 0  # (E, E): a vertex within reach of both
+    near = {}
+    for k, (entry, _) in enumerate(entries):
+        box_gap = np.linalg.norm(np.maximum(np.maximum(low[k] - high, low - high[k]), 0.0), axis=1)
+        close = box_gap < conflict_limit(scenario.utility.min_separation, radii[k], radii)
+        near[entry] = {entries[j][0] for j in np.flatnonzero(common[k] | close)} | {entry}
     return near
 
 
