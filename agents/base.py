@@ -47,6 +47,8 @@ class AgentBase:
     pull_when_late = False
     """Pull what awaited peers sent once a round has lasted a liveness timeout, instead of on evidence
     (a peer heard in a later round): for agents whose rounds are not the team's lockstep rounds."""
+    keep_rounds: int | None = MessageBus.KEEP_ROUNDS
+    """How many of its rounds an agent keeps what it sent, to send again to a peer that lost it."""
 
     def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
                  lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
@@ -131,7 +133,7 @@ class AgentBase:
         with open_session(config, self.connect) as session:
             self.session = session
             self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_seed,
-                                  on_ping=self._pings.put)
+                                  on_ping=self._pings.put, keep_rounds=self.keep_rounds)
             responder = threading.Thread(target=self._answer_pings, name=f"{self.agent_id}-pings", daemon=True)
             responder.start()
             # ROUTER_PATIENCE leases without a router, not a liveness timeout: a cut link comes back, and the

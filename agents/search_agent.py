@@ -31,6 +31,10 @@ from search.team import starts_of
 
 class SearchAgent(AgentBase):
     pull_when_late = True  # a searcher's round is its own look count: a peer's says nothing of mine
+    # and a peer may still need what I sent many of my rounds ago: a RESULT lost while I went on for three
+    # more actions was gone from two rounds' copies, and both searchers waited for ever (a search sends
+    # two messages a look: all of them is little)
+    keep_rounds = None
     def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
                  config_file: str | None = None):
         ids = [c.id for c in scenario.cameras]

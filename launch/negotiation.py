@@ -24,7 +24,7 @@ from scene.neighbours import neighbour_graph
 from scene.output import write_json
 from scene.problem import build_problem
 from scene.resources import check_session
-from viewer.recording import LiveView, save_recording, warn
+from viewer.failure import warn
 
 log = logging.getLogger(__name__)
 
@@ -59,7 +59,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     launch = Session(scenario_path, scenario, options)
     out = Path(options.out)
     try:
-        live_view = LiveView(problem, launch.session_id) if options.rerun == "spawn" else None
+        live_view = _live_view(problem, launch.session_id) if options.rerun == "spawn" else None
         finals, messages, joiners = launch.run_session(Progress(problem), live_view)
     except InfrastructureError as error:
         log.error("infrastructure failure: %s", error)
@@ -84,10 +84,22 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         return EXIT_INFRA
     if options.rerun == "save":
         try:
+            from viewer.recording import save_recording  # rerun's import (0.6 s) only in a run that records
+
             save_recording(problem, messages, out / "negotiation.rrd", launch.session_id)
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def _live_view(problem, session_id: str):
+    """The live viewer of ``--rerun spawn``, or None with a warning if rerun cannot even be imported."""
+    try:
+        from viewer.recording import LiveView  # rerun's import (0.6 s) only in a run that draws
+    except Exception as error:
+        warn(error)
+        return None
+    return LiveView(problem, session_id)
 
 
 def report_outcome(result: dict, finals: dict, converged: bool, quiet: bool = False) -> bool:

@@ -17,7 +17,7 @@ from scene.output import write_json
 from scene.resources import check_agents
 from search.belief import CubeGrid
 from search.team import DetectionCurve, LookRecord, SearchOutcome, outcome_of
-from viewer.recording import save_search_recording, spawn_search_recording, warn
+from viewer.failure import warn
 
 log = logging.getLogger(__name__)
 
@@ -103,7 +103,11 @@ def run_search(scenario_path: str, scenario, options: RunOptions) -> int:
 
 def _record(rerun: str, scenario, messages: list[dict], path: Path, session_id: str) -> None:
     """The rerun recording, if asked for: a failure is a warning, the result is written already."""
+    if rerun == "off":
+        return
     try:
+        from viewer.recording import save_search_recording, spawn_search_recording  # rerun's import: 0.6 s
+
         if rerun == "save":
             save_search_recording(scenario, messages, path, session_id)
         elif rerun == "spawn":

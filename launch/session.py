@@ -105,6 +105,7 @@ class Session:
         self.servers: list[ChildProcess] = []
         self.relays: dict[str, Relay] = {}
         self.template: AgentTemplate | None = None
+        self._template_up = False
         self.launched: dict[str, zenoh.LivelinessToken] = {}
         """agent -> the token saying its process lives (held until the process has exited); "" -> the
         launcher's own token, held as long as it holds any."""
@@ -124,8 +125,9 @@ class Session:
         return process
 
     def start_template(self) -> None:
-        """The agent template, started first: its imports run while the router and the scene server start.
-        Vantage's bytecode is written first, for it and for agents exec'd if it fails."""
+        """The agent template, started first: its imports run while the router starts. It forks the scene
+        server too, which imports its geometry (trimesh, scipy) itself, after the fork: the agents forked
+        later stay lean. Vantage's bytecode is written first, for it and for processes exec'd if it fails."""
         ensure_bytecode()
         if not AgentTemplate.SUPPORTED:
             return
@@ -134,10 +136,11 @@ class Session:
         self.processes.append(self.template.process)
 
     def _template_ready(self) -> None:
-        """Wait until the template has imported; if it cannot, warn and start the agents by exec."""
-        if self.template is not None:
+        """Wait until the template has imported (once); if it cannot, warn and start processes by exec."""
+        if self.template is not None and not self._template_up:
             try:
                 self.template.process.wait_ready(STARTUP_S)
+                self._template_up = True
             except (TimeoutError, RuntimeError) as error:
                 self._without_template(error)
 
@@ -158,13 +161,15 @@ class Session:
 
     def start_scene_server(self, connect: str) -> None:
         self.connect = connect
-        self.servers.append(self._start(self._server_command(connect), "scene-server"))
+        self._template_ready()
+        self.servers.append(self._start(self._server_command(connect), "scene-server", self.template))
         _ready(self.servers[0], STARTUP_S)
 
     def restart_scene_server(self) -> None:
         # not waited for (the old one is reaped at the end): running agents hold their tables
         self.servers[-1].signal(signal.SIGTERM)
-        self.servers.append(self._start(self._server_command(self.connect), f"scene-server-{len(self.servers) + 1}"))
+        self.servers.append(self._start(self._server_command(self.connect), f"scene-server-{len(self.servers) + 1}",
+                                        self.template))
 
     def start_agents(self, session: zenoh.Session, reverse: bool, start_delays: dict[str, float]) -> None:
         """Start one agent process per camera. From spawn until it has exited the launcher holds a

@@ -66,15 +66,18 @@ class MessageBus:
     KEEP_ROUNDS = 2
 
     def __init__(self, session: zenoh.Session, session_id: str, agent_id: str, faults: LinkFaults | None = None,
-                 fault_seed: tuple[int, ...] = (), on_ping: Callable[[Envelope], None] | None = None):
+                 fault_seed: tuple[int, ...] = (), on_ping: Callable[[Envelope], None] | None = None,
+                 keep_rounds: int | None = KEEP_ROUNDS):
+        """``keep_rounds``: how many of my rounds what I sent is kept to be sent again; None: all of it."""
         self.session, self.session_id, self.agent_id = session, session_id, agent_id
+        self.keep_rounds = keep_rounds
         self.decoder = Decoder(session_id)
         self.inbox: queue.Queue[Envelope] = queue.Queue()
         self.sent = 0
         self.resent = 0
         self._faults = FaultyLink(self._put, faults, fault_seed) if faults and faults.any else None
         self._recent: list[tuple[int, str, bytes]] = []
-        """(the round it is kept as of, receiver, payload) of the last KEEP_ROUNDS rounds."""
+        """(the round it is kept as of, receiver, payload) of the last ``keep_rounds`` rounds."""
         self.on_ping = on_ping
         self._lock = threading.Lock()
         self._send_lock = threading.Lock()
@@ -115,7 +118,8 @@ class MessageBus:
         copies when lost, and its asker waited for ever)."""
         payload = encode(envelope)
         with self._send_lock:
-            self._recent = [entry for entry in self._recent if entry[0] > epoch - self.KEEP_ROUNDS]
+            if self.keep_rounds is not None:
+                self._recent = [entry for entry in self._recent if entry[0] > epoch - self.keep_rounds]
             self._recent.append((max(epoch, envelope.round), envelope.receiver, payload))
             identity = None if timed else (envelope.receiver, envelope.type, envelope.round)
             self._publish(keys.message(self.session_id, envelope.receiver, self.agent_id, self.group), payload, identity)

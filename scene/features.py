@@ -8,18 +8,14 @@ inspected. Orientation depends only on r0 and is kept per candidate.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-
 import numpy as np
 
 from scene import facet_kernels, threads
 from scene.target_set import TargetSet
 from scene.optics import OpticsModel
 from scene.feature_table import PACKED_NAMES, FeatureTable
-from scene.types import BoolArray, FloatArray, PackedBits
+from scene.types import BoolArray, FloatArray, PackedBits, Progress
 from scene.visibility import SegmentOccluder
-
-Progress = Callable[[int, int], None]
 
 MAX_CHUNK = 64
 CHUNK_PAIRS = 4_000_000

@@ -8,18 +8,20 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 from scene.candidates import CollisionWorld, candidate_positions
 from scene.errors import InputError
 from scene.feature_table import FeatureTable
-from scene.features import Progress, compute_features
 from scene.model import SceneModel, load_scene
 from scene.optics import OpticsModel
 from scene.resources import check_room, check_tables
 from scene.scenario import Camera, Scenario
 from scene.table_cache import TableCache, table_key
-from scene.types import FloatArray
-from scene.visibility import SegmentOccluder
+from scene.types import FloatArray, Progress
+
+if TYPE_CHECKING:
+    from scene.visibility import SegmentOccluder
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,8 @@ class Problem:
     def occluder(self) -> SegmentOccluder:
         """Built when a table is first computed, not before: a scene server or launcher whose tables all come
         from the cache never casts a ray (its Embree scene and convex-vertex planes took 0.2 s a process)."""
+        from scene.visibility import SegmentOccluder  # numba and Embree: 0.25 s of imports a process
+
         return SegmentOccluder(self.scene)
 
     def model_of(self, camera: Camera) -> CameraModel:
@@ -75,6 +79,8 @@ class Problem:
 
     def features_at(self, model: CameraModel, positions: FloatArray, progress: Progress | None = None) -> FeatureTable:
         """Feature table of arbitrary positions (n, 3) for a camera model."""
+        from scene.features import compute_features  # numba: not imported by a process reading cached tables
+
         theta = self.scenario.utility.orientation_threshold_deg
         return compute_features(self.scene.targets, model.optics, self.occluder, positions, theta, progress=progress)
 

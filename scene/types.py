@@ -4,6 +4,8 @@ All geometry is in metres, float64 unless stated otherwise.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import numpy.typing as npt
 
@@ -16,3 +18,6 @@ PackedBits = npt.NDArray[np.uint8]
 
 Vec3 = tuple[float, float, float]
 """A point or direction in world coordinates, metres."""
+
+Progress = Callable[[int, int], None]
+"""Called with (done, total) as long work advances."""

@@ -7,7 +7,6 @@ end of the run, exactly as ``vantage replay`` builds it from ``trace.jsonl``.
 """
 from __future__ import annotations
 
-import logging
 import os
 import shutil
 import sys
@@ -18,17 +17,11 @@ import rerun as rr
 from protocol.trace import ordered
 from scene.output import writes_through
 from scene.problem import Problem
+from viewer.failure import warn
 from viewer.negotiation import NegotiationLog
-
-log = logging.getLogger(__name__)
 
 APPLICATION_ID = "vantage"
 MODES = ("off", "save", "spawn")
-
-
-def warn(error: BaseException) -> None:
-    first_line = (str(error).strip().splitlines() or [""])[0]
-    log.warning("rerun viewer disabled: %s: %s", type(error).__name__, first_line)
 
 
 def _viewer_on_path() -> None:
