@@ -163,10 +163,11 @@ def test_sigterm_to_the_launcher_stops_every_child(tmp_path):
     try:
         parent = psutil.Process(launcher_process.pid)
         deadline = time.monotonic() + 120
-        while len(parent.children()) < 3 and time.monotonic() < deadline:  # bus, scene server, an agent
+        # bus, agent template, and the scene server and an agent forked from the template
+        while len(parent.children(recursive=True)) < 4 and time.monotonic() < deadline:
             time.sleep(0.05)
-        assert len(parent.children()) >= 3
-        children = parent.children()
+        assert len(parent.children(recursive=True)) >= 4
+        children = parent.children(recursive=True)
         launcher_process.send_signal(signal.SIGTERM)
         assert launcher_process.wait(30) == 143
         gone, alive = psutil.wait_procs(children, timeout=10)

@@ -29,7 +29,7 @@ def tables_equal(a: FeatureTable, b: FeatureTable) -> bool:
 def test_a_hit_equals_a_fresh_computation(own_cache, monkeypatch):
     fresh = build_problem(load_scenario(SCENARIO)).features(0)
     assert len(list(own_cache.glob("*.table"))) == 1
-    monkeypatch.setattr("scene.problem.compute_features", lambda *a, **k: pytest.fail("recomputed on a hit"))
+    monkeypatch.setattr("scene.features.compute_features", lambda *a, **k: pytest.fail("recomputed on a hit"))
     cached = build_problem(load_scenario(SCENARIO)).features(0)
     assert tables_equal(fresh, cached)
 
