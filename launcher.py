@@ -211,7 +211,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from agents.camera_agent import main as agent_main
 
     return agent_main(args.scenario, args.id, _endpoint(args, "--connect"), args.session, args.agents, args.seed,
-                      args.mode, _zenoh_config(args, args.id), args.casebase, args.join)
+                      args.mode, _zenoh_config(args, args.id), args.casebase, args.join, args.protocol)
 
 
 def cmd_agent_template(args: argparse.Namespace) -> int:
@@ -224,8 +224,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from launch.run import run
 
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=_endpoint(args, "--connect"),
-               config_file=args.zenoh_config, secure=args.secure, mode=args.mode, casebase=args.casebase, rerun=args.rerun,
-               session_id=args.session)
+               config_file=args.zenoh_config, secure=args.secure, mode=args.mode, protocol=args.protocol,
+               casebase=args.casebase, rerun=args.rerun, session_id=args.session)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -246,7 +246,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from launch.status_line import ProgressLine
 
     code = run_simulation(args.scenario, args.out, args.agents, args.seed, args.mode, args.latency_ms, args.drop,
-                          progress=ProgressLine)
+                          progress=ProgressLine, protocol=args.protocol)
     summary = json.loads((Path(args.out) / "result.json").read_text())
     print(f"simulated: {'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
           f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}; "
@@ -381,6 +381,7 @@ def _overrides(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--agents", type=int, help="override the count of the first camera entry")
     parser.add_argument("--seed", type=int, help="override the scenario's seed")
     parser.add_argument("--mode", choices=("thesis", "coverage"), help="override utility.mode")
+    parser.add_argument("--protocol", choices=("local", "global"), help="override negotiation.protocol")
 
 
 def _cache_flag(parser: argparse.ArgumentParser) -> None:

@@ -187,8 +187,8 @@ class CameraAgent(AgentBase):
 
 def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
          seed: int | None = None, mode: str | None = None, config_file: str | None = None,
-         casebase: str | None = None, join: bool = False) -> int:
-    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
+         casebase: str | None = None, join: bool = False, protocol: str | None = None) -> int:
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode, protocol=protocol)
     cameras = {camera.id: camera for camera in scenario.cameras}
     if agent_id not in cameras:
         raise InputError(scenario_path, "cameras", f"no camera {agent_id!r}; cameras are {', '.join(cameras)}")

@@ -167,6 +167,7 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
         agents.append(entry)
     rounds = max((m["round"] for m in messages), default=0)
     result = {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
+              "protocol": scenario.spec.negotiation.protocol,
               "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
               "global_utility": report["global_utility"], "coverage": report["coverage"],
               "invariants": invariants(violations), "neighbours": graph.degree(),

@@ -15,7 +15,8 @@ def run(scenario_path: str, **options) -> int:
     options = RunOptions(**options)
     scenario_path = os.path.abspath(scenario_path)  # relative to the caller; the children get it absolute
     check_outputs(options)
-    scenario = load_scenario(scenario_path, agents=options.agents, seed=options.seed, mode=options.mode)
+    scenario = load_scenario(scenario_path, agents=options.agents, seed=options.seed, mode=options.mode,
+                             protocol=options.protocol)
     if options.secure is not None:
         from launch.secure import check_session_dir
 

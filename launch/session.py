@@ -36,7 +36,7 @@ class InfrastructureError(Exception):
 class RunOptions:
     """What ``vantage run`` was asked for beside the scenario file.
 
-    ``agents``, ``seed`` and ``mode`` override the file (every process gets the same overrides);
+    ``agents``, ``seed``, ``mode`` and ``protocol`` override the file (every process gets the same overrides);
     ``connect`` names an existing router; ``rerun`` is off, save or spawn; ``session_id`` fixes the
     session id (default: a fresh one), for cameras joining by hand. ``start_delays`` (seconds per camera)
     and ``reverse`` start order exist to show that neither changes the outcome."""
@@ -44,6 +44,7 @@ class RunOptions:
     agents: int | None = None
     seed: int | None = None
     mode: str | None = None
+    protocol: str | None = None
     out: str = "out"
     connect: str | None = None
     config_file: str | None = None
@@ -78,6 +79,8 @@ class RunOptions:
     def overrides(self) -> list[str]:
         """The override flags of every child process."""
         extra = [] if self.mode is None else ["--mode", self.mode]
+        if self.protocol is not None:
+            extra += ["--protocol", self.protocol]
         if self.agents is not None:
             extra += ["--agents", str(self.agents)]
         if self.seed is not None:

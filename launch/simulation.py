@@ -438,7 +438,8 @@ def _progress_line():
 
 
 def run_simulation(scenario_path: str, out: str, agents: int | None = None, seed: int | None = None,
-                   mode: str | None = None, latency: Latency = Latency(), drop_p: float = 0.0, progress=None) -> int:
+                   mode: str | None = None, latency: Latency = Latency(), drop_p: float = 0.0, progress=None,
+                   protocol: str | None = None) -> int:
     """``vantage simulate``: the negotiation of the scenario simulated; writes OUT/result.json (as a run's,
     with ``"simulated": true``, the virtual negotiation time and the wall time) and OUT/trace.jsonl; the
     exit code a run would give."""
@@ -452,7 +453,7 @@ def run_simulation(scenario_path: str, out: str, agents: int | None = None, seed
     folder = check_output_folder(out, "--out")
     for name in ("result.json", "trace.jsonl"):
         check_output_file(folder / name, "--out")
-    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
+    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode, protocol=protocol)
     problem = build_problem(scenario)
     for entry in problem.models:
         problem.features(entry, progress=progress(f"features, camera entry {entry}") if progress else None)

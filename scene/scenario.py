@@ -282,8 +282,9 @@ def first_problem(error: ValidationError) -> tuple[str, str]:
 
 
 def parse_scenario(data: object, path: Path, agents: int | None = None, seed: int | None = None,
-                   mode: str | None = None) -> Scenario:
-    """Validate already-parsed YAML ``data`` read from ``path``; ``agents``/``seed``/``mode`` override the file."""
+                   mode: str | None = None, protocol: str | None = None) -> Scenario:
+    """Validate already-parsed YAML ``data`` read from ``path``; ``agents``/``seed``/``mode`` (utility.mode)
+    and ``protocol`` (negotiation.protocol) override the file."""
     if not isinstance(data, dict):
         raise InputError(path, "(top level)", "a scenario must be a mapping of keys to values")
     if seed is not None:
@@ -291,6 +292,9 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     if mode is not None:
         utility = data.get("utility") if isinstance(data.get("utility"), dict) else {}
         data = {**data, "utility": {**utility, "mode": mode}}
+    if protocol is not None:
+        negotiation = data.get("negotiation") if isinstance(data.get("negotiation"), dict) else {}
+        data = {**data, "negotiation": {**negotiation, "protocol": protocol}}
     try:
         spec = ScenarioSpec.model_validate(data)
     except ValidationError as error:
@@ -331,7 +335,7 @@ def _check_task(spec: ScenarioSpec, path: Path) -> None:
 
 
 def load_scenario(path: str | Path, agents: int | None = None, seed: int | None = None,
-                  mode: str | None = None) -> Scenario:
+                  mode: str | None = None, protocol: str | None = None) -> Scenario:
     """Read and validate a scenario YAML file; raises :class:`InputError`."""
     path = Path(path)
     try:
@@ -346,7 +350,7 @@ def load_scenario(path: str | Path, agents: int | None = None, seed: int | None 
         mark = getattr(error, "problem_mark", None)
         where = f"line {mark.line + 1}" if mark is not None else "(file)"
         raise InputError(path, where, f"not valid YAML: {getattr(error, 'problem', error)}") from None
-    return parse_scenario(data, path, agents, seed, mode)
+    return parse_scenario(data, path, agents, seed, mode, protocol)
 
 
 def scenario_files(folder: str | Path, task: str = "inspect") -> list[Path]:

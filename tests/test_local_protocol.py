@@ -39,6 +39,26 @@ def _negotiate(scenario, latency: Latency = Latency(), drop: float = 0.0, seed: 
     return simulation, finals, result
 
 
+def test_the_protocol_flag_overrides_the_file(tmp_path, capsys):
+    """``--protocol global`` on a scenario that says nothing (local by default) negotiates as the global
+    protocol does, and result.json says which protocol ran; a protocol that does not exist is one line."""
+    path = ROOT / "scenarios" / "multi_target_3cams.yaml"
+    assert launcher.main(["simulate", str(path), "--protocol", "global", "--out", str(tmp_path)]) == 0
+    result = json.loads((tmp_path / "result.json").read_text())
+    trace = (tmp_path / "trace.jsonl").read_text().splitlines()
+    scenario = load_scenario(path)
+    expected = {}
+    for protocol in ("local", "global"):
+        simulation, _, report = _negotiate(with_protocol(scenario, protocol))
+        expected[protocol] = placement_and_counts(report, [json.dumps(m) for m in simulation.messages])
+    assert expected["global"] != expected["local"]
+    assert result["protocol"] == "global" and placement_and_counts(result, trace) == expected["global"]
+    capsys.readouterr()
+    assert launcher.main(["simulate", str(path), "--protocol", "gossip", "--out", str(tmp_path / "bad")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "--protocol" in lines[0] and "gossip" in lines[0], lines
+
+
 @pytest.fixture(scope="module")
 def row_plant_file(tmp_path_factory):
     """Four work cells in a row, two cameras each: cells 1 and 4 are two neighbour hops apart."""

@@ -135,7 +135,9 @@ def test_bench_table(tmp_path, capsys):
     rows = list(csv.DictReader((tmp_path / "bench.csv").open()))
     methods = [row["method"] for row in rows]
     assert methods[0].startswith("optimum") and "greedy" in methods and "selfish" in methods
-    assert any(m.startswith("random") for m in methods) and sum(m.startswith("agents") for m in methods) == 2
+    assert any(m.startswith("random") for m in methods)
+    assert [m for m in methods if m.startswith("agents")] == [f"agents, {mode} mode, {protocol}" for mode in
+                                                              ("thesis", "coverage") for protocol in ("local", "global")]
     for row in rows:
         assert float(row["coverage"]) <= float(rows[0]["coverage"]) + 1e-9
     assert (tmp_path / "bench.md").read_text().startswith("| scenario |")
