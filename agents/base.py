@@ -45,8 +45,10 @@ LATE_CAP_TIMEOUTS = 4
 
 class AgentBase:
     pull_when_late = False
-    """Pull what awaited peers sent once a round has lasted a liveness timeout, instead of on evidence
-    (a peer heard in a later round): for agents whose rounds are not the team's lockstep rounds."""
+    """Pull what awaited peers sent whenever a late round sends its copies, instead of on evidence (a peer
+    heard in a later round): for agents whose rounds are not the team's lockstep rounds. Pulled only after
+    a whole liveness timeout, each message a searcher lost cost two seconds (a lossy search of 90 looks:
+    24 s); a PING is a liveness message, which no count of the negotiation includes."""
     keep_rounds: int | None = MessageBus.KEEP_ROUNDS
     """How many of its rounds an agent keeps what it sent, to send again to a peer that lost it."""
 
@@ -308,10 +310,9 @@ class AgentBase:
             self._progress = (self.round, now, min(max(self.retransmit_s, 2 * self._usual_round()),
                                                    LATE_CAP_TIMEOUTS * self.liveness.timeout_s))
         elif now - since > wait:
-            late = self.pull_when_late and now - self._round_began >= self.liveness.timeout_s
             for peer in sorted(awaited & self.peers):
                 self.bus.resend_recent(to=peer)
-                if late:
+                if self.pull_when_late:
                     self.send(peer, PING())
             self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
         if not self.pull_when_late:
