@@ -98,7 +98,8 @@ class SearchAgent(AgentBase):
             self.terminated.add(envelope.sender)
 
     def _valid_look(self, look: LOOK) -> bool:
-        return len(look.cubes) == len(look.b) and all(0 <= c < self.searcher.grid.n for c in look.cubes)
+        cubes = np.asarray(look.cubes, dtype=np.int64)
+        return len(cubes) == len(look.b) and (len(cubes) == 0 or (cubes.min() >= 0 and cubes.max() < self.searcher.grid.n))
 
     def dropped(self) -> dict[str, int]:
         return super().dropped() | {"invalid": self.invalid}

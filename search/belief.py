@@ -6,6 +6,7 @@ the region (seed eq 2: they sum to 1).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,7 +32,7 @@ class CubeGrid:
 
     @property
     def n(self) -> int:
-        return int(np.prod(self.shape))
+        return math.prod(self.shape)  # not np.prod: asked once a cube when a LOOK is checked
 
     def centres(self) -> np.ndarray:
         """(n, 3) float: every cube's centre."""
