@@ -526,14 +526,21 @@ class NegotiationCore:
         return utility * (self.camera.weight if self.spec.mode == "thesis" else 1.0)
 
     def _designated_mover(self) -> str | None:
-        """The agent with the largest gain above phi reported in the previous round (ties: lowest id)."""
-        bids = [(self.model.peer(p).gain, p) for p in self._active()
+        """The agent with the largest gain above phi reported in the previous round (under local: among my
+        neighbours and me). Ties: under global the lowest id (thesis 4.7, kept bit-identical); under local
+        the most senior (the FVLs carry the numbers), so that no camera wins every tie by its name, then
+        the lowest id."""
+        bids = [(self.model.peer(p).gain, self.model.peer(p).seniority, p) for p in self._active()
                 if self.model.peer(p).status.get(self.round - 1) == "ALU"]
         mine = self.status.get(self.round - 1)
         if mine is not None and mine.kind == "ALU":
-            bids.append((mine.gain, self.agent_id))
-        bids = [(gain, name) for gain, name in bids if gain > self.spec.phi]
-        return min(bids, key=lambda bid: (-bid[0], bid[1]))[1] if bids else None
+            bids.append((mine.gain, self.seniority, self.agent_id))
+        bids = [bid for bid in bids if bid[0] > self.spec.phi]
+        if not bids:
+            return None
+        if not self.local:
+            return min(bids, key=lambda bid: (-bid[0], bid[2]))[2]
+        return min(bids, key=lambda bid: (-bid[0], -(bid[1] if bid[1] is not None else -1.0), bid[2]))[2]
 
     def _all_final(self) -> bool:
         """Every active agent sent FP last round, and the team has not changed since those FPs were decided."""

@@ -11,6 +11,7 @@ import pytest
 from agents.action_history import ActionHistory
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import Intention, MentalModel
+from agents.negotiation_core import Status
 from agents.decision import evaluate_actions
 import launcher
 from conftest import ROOT, with_protocol
@@ -37,6 +38,25 @@ def _negotiate(scenario, latency: Latency = Latency(), drop: float = 0.0, seed: 
     result = build_result(problem, scenario, {c.id: None for c in scenario.cameras}, finals, simulation.messages,
                           converged, simulation.final_at, certified=False)
     return simulation, finals, result
+
+
+@pytest.mark.parametrize("protocol", ["local", "global"])
+def test_a_tie_of_gains_goes_to_the_most_senior_under_local(protocol):
+    """Three bids of one gain in the last round: under local the most senior camera moves (the numbers come
+    with the FVLs), not the one whose name sorts first; under global the lowest id, as thesis 4.7 has it."""
+    scenario = with_protocol(load_scenario(ROOT / "scenarios" / "single_target_3cams.yaml"), protocol)
+    simulation = Simulation(build_problem(scenario))
+    names = sorted(simulation.agents)
+    core = simulation.agents[names[0]].core
+    core.peers, core.round, core.seniority = set(names[1:]), 1, 0.2
+    gain = core.spec.phi + 1.0
+    core.status[0] = Status("ALU", gain)
+    for peer, seniority in zip(names[1:], (0.9, 0.5)):
+        state = core.model.peer(peer)
+        state.status[0], state.gain, state.seniority = "ALU", gain, seniority
+    assert core._designated_mover() == (names[1] if protocol == "local" else names[0])
+    core.model.peer(names[1]).gain = gain - 0.5  # a larger gain wins whatever the seniority
+    assert core._designated_mover() == (names[2] if protocol == "local" else names[0])
 
 
 def test_the_protocol_flag_overrides_the_file(tmp_path, capsys):
