@@ -16,7 +16,7 @@ from protocol.messages import MAX_MESSAGE_BYTES, MESSAGE_TYPES, Envelope
 
 DROP_REASONS = ("malformed", "unknown_type", "foreign_session", "oversize", "duplicate", "impersonation")
 MAX_PENDING_IDS = 1 << 16
-"""Ids a sender may be ahead of its oldest missing one; beyond that its messages are dropped as a flood."""
+"""Ids of a sender's kept above its oldest missing one, at most: beyond, the older half is taken as seen."""
 
 
 def to_wire(envelope: Envelope) -> dict:
@@ -55,7 +55,13 @@ def validate(data: dict) -> Envelope:
 
 @dataclass
 class _SeenIds:
-    """The msg_ids seen from one sender: every id below ``low``, and those in ``above``."""
+    """The msg_ids seen from one sender: every id below ``low``, and those in ``above``.
+
+    A receiver never gets the ids its sender used for others (unicasts to other cameras, statuses to
+    other neighbourhoods), so the oldest missing id may never come: ``above`` is kept to MAX_PENDING_IDS by
+    taking its older half as seen. Refusing every message past it instead made an agent deaf to a peer
+    after 65,536 messages of that peer's, which a lingering session's liveness traffic reaches. A message
+    that old arriving after all is dropped as a duplicate."""
 
     low: int = 0
     above: set[int] = field(default_factory=set)
@@ -64,12 +70,15 @@ class _SeenIds:
         return isinstance(msg_id, int) and (msg_id < self.low or msg_id in self.above)
 
     def first_time(self, msg_id: int) -> bool:
-        if self.seen(msg_id) or len(self.above) >= MAX_PENDING_IDS:
+        if self.seen(msg_id):
             return False
         self.above.add(msg_id)
         while self.low in self.above:
             self.above.remove(self.low)
             self.low += 1
+        if len(self.above) > MAX_PENDING_IDS:
+            kept = sorted(self.above)[len(self.above) // 2:]
+            self.low, self.above = kept[0], set(kept)
         return True
 
 

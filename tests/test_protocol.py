@@ -112,6 +112,19 @@ def test_an_envelope_claiming_another_sender_than_its_key_is_dropped():
     assert keys.sender_of("vantage/s1/msg/cam-1/extra/cam-2") is None
 
 
+def test_a_sender_whose_oldest_id_never_comes_is_still_heard(monkeypatch):
+    """msg_id 0 went to another camera: every later message still arrives once, however many (the window
+    of ids kept above the gap is bounded; 8 here for speed, 65,536 in use), and copies are dropped."""
+    import protocol.codec
+
+    monkeypatch.setattr(protocol.codec, "MAX_PENDING_IDS", 8)
+    decoder = Decoder("s1")
+    assert all(decoder.decode(encode(envelope_with(i))) is not None for i in range(1, 41))
+    assert decoder.decode(encode(envelope_with(40))) is None and decoder.decode(encode(envelope_with(37))) is None
+    assert decoder.accepted == 40 and decoder.counters()["duplicate"] == 2
+    assert len(decoder._seen["cam-1"].above) <= 8
+
+
 def test_unknown_content_keys_are_rejected():
     wire = to_wire(envelope_with(1))
     wire["content"]["extra"] = 1
