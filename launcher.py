@@ -139,9 +139,15 @@ def cmd_greedy(args: argparse.Namespace) -> int:
 
     if args.out:
         check_output_file(args.out, "--out")
+    from launch.status_line import ProgressLine
+    from planning.bound import certify
+
     problem = _problem(args.scenario, args.agents)
-    _compute_tables(problem)
-    report = evaluate(problem, greedy_placement(problem)) | {"method": "sequential-greedy"}
+    for entry in problem.models:  # what greedy reads: not the full tables (a plant's took 80 s and 3.6 GB)
+        problem.inspected_rows(entry, progress=ProgressLine(f"inspected facets, camera entry {entry}"))
+    placements = greedy_placement(problem)
+    report = evaluate(problem, placements) | {"method": "sequential-greedy"}
+    report |= certify(problem, placements, report["coverage"]["all"])
     if args.out:
         write_json(args.out, report)
     print(json.dumps(report, indent=2))

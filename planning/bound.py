@@ -25,9 +25,8 @@ from scene.types import BoolArray
 LP_TIME_S = 10.0
 """How long the linear relaxation may take (measured: 1.4-8 s on the bundled scenarios, 2 loaded cores)."""
 CERTIFICATE_MB = 512
-"""The largest dense action x facet matrix the certificate builds; a bigger scene gets none."""
-CHUNK_ROWS = 4096
-"""Rows of an inspected matrix multiplied at a time (as floats, 8 bytes a facet)."""
+"""The largest dense action x facet matrix the linear relaxation is built from; a bigger scene (a plant
+floor) is certified by the submodular bound alone, from the sparse rows."""
 
 
 def coverage_bound(instance: Instance, covered: BoolArray) -> float:
@@ -40,11 +39,9 @@ def coverage_bound(instance: Instance, covered: BoolArray) -> float:
     everything = covered.copy()
     gain = 0.0
     for inspected, count in zip(instance.inspected, instance.count):
-        added = np.concatenate([inspected[start:start + CHUNK_ROWS] @ free
-                                for start in range(0, len(inspected), CHUNK_ROWS)] or [np.zeros(0)])
-        per_position = added.reshape(-1, instance.n_targets).max(axis=1, initial=0.0)
+        per_position = (inspected @ free).reshape(-1, instance.n_targets).max(axis=1, initial=0.0)
         gain += float(np.sort(per_position)[::-1][:count].sum())
-        everything |= inspected.any(axis=0)
+        everything[inspected.indices] = True
     total = float(areas.sum())
     return min(float(areas[covered].sum()) + gain, float(areas[everything].sum())) / total
 
@@ -57,7 +54,8 @@ def certificate(instance: Instance, covered: BoolArray, coverage: float, lp_time
     bound, method = coverage_bound(instance, covered), "submodular"
     # the relaxation can only lower the bound towards the coverage: once they are within PROVEN it has
     # nothing left to prove (cell_16cams: 3-10 s of LP after a run, for a gap of 1e-6 either way)
-    relaxed = relaxation_bound(instance, lp_time_s) if bound - coverage > PROVEN * bound else None
+    small = instance.dense_bytes() <= CERTIFICATE_MB * 2**20
+    relaxed = relaxation_bound(instance, lp_time_s) if small and bound - coverage > PROVEN * bound else None
     if relaxed is not None and relaxed < bound:
         bound, method = relaxed, "lp-relaxation"
     bound = min(math.ceil(bound * 1e6) / 1e6, 1.0)
@@ -66,13 +64,7 @@ def certificate(instance: Instance, covered: BoolArray, coverage: float, lp_time
 
 
 def certify(problem: Problem, placements: list[Placement], coverage: float, instance: Instance | None = None) -> dict:
-    """The certificate of ``placements`` (which reach ``coverage``) in a scene, or ``bound: None`` with the
-    reason where the dense instance would pass CERTIFICATE_MB (a big CAD scene must not run out of memory
-    after its run). ``instance``: the problem's, if already built."""
-    targets = problem.scene.targets
-    size_mb = sum(len(m.candidates) for m in problem.models.values()) * len(targets.names) * targets.n_faces / 2**20
-    if size_mb > CERTIFICATE_MB:
-        return {"bound": None, "bound_method": f"none: the action x facet matrix would take {size_mb:.0f} MB",
-                "gap": None}
+    """The certificate of ``placements`` (which reach ``coverage``) in a scene. ``instance``: the
+    problem's, if already built."""
     instance = instance if instance is not None else instance_of(problem)
     return certificate(instance, inspected_union(problem, placements), coverage)

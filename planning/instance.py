@@ -10,12 +10,14 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from planning.errors import NoArrangement
 from scene.conflict import conflict_limit
 from scene.errors import InputError
 from scene.evaluation import Placement
+from scene.inspected_rows import InspectedRows
 from scene.problem import Problem
 
 
@@ -23,26 +25,40 @@ from scene.problem import Problem
 class Instance:
     """What the MILP needs, independent of scenes: per entry, candidate positions and inspected sets.
 
-    positions[e] : (C_e, 3) float; inspected[e] : (C_e * T, F) bool (action c * T + t);
-    radius[e], count[e]: body radius and number of cameras; areas : (F,) float.
+    positions[e] : (C_e, 3) float; inspected[e] : (C_e * T, F) bool, a scipy CSR matrix (action c * T + t;
+    given dense, it is made one): a plant's actions each inspect a few facets of a floor's, and its dense
+    matrices took 7.4 GB at 256 cameras; radius[e], count[e]: body radius and number of cameras;
+    areas : (F,) float.
     """
 
     positions: list[np.ndarray]
-    inspected: list[np.ndarray]
+    inspected: list[csr_matrix]
     radius: list[float]
     count: list[int]
     areas: np.ndarray
     n_targets: int
     min_separation: float
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "inspected", [csr_matrix(m, dtype=bool) for m in self.inspected])
+
+    def dense_bytes(self) -> int:
+        """What the dense action x facet matrix of all entries would take (the MILP builds it)."""
+        return sum(m.shape[0] for m in self.inspected) * len(self.areas)
+
+
+def rows_matrix(rows: InspectedRows) -> csr_matrix:
+    """(A, F) bool CSR of an entry's inspected rows."""
+    return csr_matrix((np.ones(len(rows.facets), dtype=bool), rows.facets, rows.offsets),
+                      shape=(rows.n_actions, rows.n_faces))
+
 
 def instance_of(problem: Problem) -> Instance:
     entries = sorted(problem.models)
     counts = {e: sum(1 for c in problem.scenario.cameras if c.entry == e) for e in entries}
-    tables = [problem.features(e) for e in entries]
     return Instance(
         positions=[problem.models[e].candidates for e in entries],
-        inspected=[t.inspected_matrix() for t in tables],
+        inspected=[rows_matrix(problem.inspected_rows(e)) for e in entries],
         radius=[problem.models[e].body_radius for e in entries],
         count=[counts[e] for e in entries],
         areas=problem.scene.targets.face_areas,
@@ -82,9 +98,9 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
                 ok &= distance >= conflict_limit(instance.min_separation, instance.radius[e], radius)
             if not ok.any():
                 break
-            gain = np.where(ok, (instance.inspected[e] & ~covered) @ instance.areas, -np.inf)
+            gain = np.where(ok, instance.inspected[e] @ np.where(covered, 0.0, instance.areas), -np.inf)
             best = int(np.argmax(gain))
-            covered |= instance.inspected[e][best]
+            covered[instance.inspected[e][best].indices] = True
             taken.append((positions[best], instance.radius[e]))
             mine.append(best)
         chosen.append(sorted(mine))
@@ -105,7 +121,7 @@ def covered_by(instance: Instance, actions: list[list[int]]) -> np.ndarray:
     covered = np.zeros(len(instance.areas), dtype=bool)
     for e, ids in enumerate(actions):
         for action in ids:
-            covered |= instance.inspected[e][action]
+            covered[instance.inspected[e][action].indices] = True
     return covered
 
 

@@ -76,7 +76,7 @@ class Model:
 
 def build_model(instance: Instance) -> Model:
     T = instance.n_targets
-    inspected = np.concatenate(instance.inspected)  # (n_actions, F)
+    inspected = vstack(instance.inspected).toarray()  # (n_actions, F): a model small enough to solve
     n_actions = len(inspected)
     # facets inspected by the same actions are one group; never-inspected groups are dropped
     dense, inverse = unique_rows(inspected.T)

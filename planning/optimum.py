@@ -192,5 +192,5 @@ def _fingerprint(instance: Instance) -> bytes:
     digest.update(np.ascontiguousarray(instance.areas, dtype=np.float64).tobytes())
     for inspected in instance.inspected:
         digest.update(np.asarray(inspected.shape, dtype=np.int64).tobytes())
-        digest.update(np.packbits(inspected, axis=None).tobytes())
+        digest.update(np.packbits(inspected.toarray(), axis=None).tobytes())
     return digest.digest()

@@ -19,8 +19,9 @@ from scipy.spatial import cKDTree
 
 from scene import facet_kernels, threads
 from scene.optics import OpticsModel
+from scene.inspected_rows import InspectedRows
 from scene.target_set import TargetSet
-from scene.types import FloatArray, IntArray, PackedBits, Progress
+from scene.types import FloatArray, IntArray, Progress
 from scene.visibility import SegmentOccluder
 
 GROUP_EDGE = 2.0
@@ -28,36 +29,6 @@ GROUP_EDGE = 2.0
 plant's 1 m voxels one a group spent most of the time finding patches."""
 SLACK = 1e-9
 """Metres added to the reach: the kernels' own tolerances (1e-12) are inside it."""
-
-
-@dataclass(frozen=True)
-class InspectedRows:
-    """The inspected facets of every action a = c * T + t (candidate c looking at target t).
-
-    positions : (C, 3) float, metres
-    offsets : (C * T + 1,) int64 into ``facets``
-    facets : (nnz,) int32, each row's facet ids, increasing
-    """
-
-    positions: FloatArray
-    n_targets: int
-    n_faces: int
-    offsets: IntArray
-    facets: np.ndarray
-
-    @property
-    def n_actions(self) -> int:
-        return len(self.offsets) - 1
-
-    @property
-    def nbytes(self) -> int:
-        return self.positions.nbytes + self.offsets.nbytes + self.facets.nbytes
-
-    def packed(self) -> PackedBits:
-        """(C, T, ceil(F / 8)) uint8: the rows as :attr:`FeatureTable.inspected` packs them."""
-        dense = np.zeros((self.n_actions, self.n_faces), dtype=bool)
-        dense[np.repeat(np.arange(self.n_actions), np.diff(self.offsets)), self.facets] = True
-        return np.packbits(dense, axis=-1).reshape(len(self.positions), self.n_targets, -1)
 
 
 def reach(optics: OpticsModel) -> float:

@@ -6,18 +6,22 @@ one candidate set and one feature table per entry.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import TYPE_CHECKING
 
 from scene.candidates import CollisionWorld, candidate_positions
 from scene.errors import InputError
 from scene.feature_table import FeatureTable
+from scene.inspected_rows import InspectedRows
 from scene.model import SceneModel, load_scene
 from scene.optics import OpticsModel
 from scene.resources import check_room, check_tables
 from scene.scenario import Camera, Scenario
 from scene.table_cache import TableCache, table_key
+
+ROWS = ".rows"
+"""The table cache's suffix of an entry's inspected rows."""
 from scene.types import FloatArray, Progress
 
 if TYPE_CHECKING:
@@ -43,6 +47,7 @@ class Problem:
     collisions: CollisionWorld
     models: dict[int, CameraModel]
     _features: dict[int, FeatureTable]
+    _rows: dict[int, InspectedRows] = field(default_factory=dict)
 
     @cached_property
     def occluder(self) -> SegmentOccluder:
@@ -70,6 +75,29 @@ class Problem:
                 progress(len(model.candidates), len(model.candidates))
             self._features[entry] = table
         return self._features[entry]
+
+    def inspected_rows(self, entry: int, progress: Progress | None = None) -> InspectedRows:
+        """The facets each action of a camera entry inspects (scene/coverage_table.py), all a planner of
+        coverage needs: from its full table when that is loaded, else from the table cache, else computed on
+        what each candidate reaches (a 256-camera plant's: 6 s and 9 MB, against 80 s and 3.6 GB in full)."""
+        if entry not in self._rows:
+            model = self.models[entry]
+            cache = TableCache.in_force()
+            key = table_key([*self._table_inputs(model), "inspected rows"]) if cache is not None else ""
+            payload = cache.get_bytes(key, ROWS) if cache is not None else None
+            if payload is not None:
+                rows = InspectedRows.from_bytes(payload)
+            elif entry in self._features:
+                rows = InspectedRows.of_table(self._features[entry])
+            else:
+                from scene.coverage_table import compute_inspected  # numba: only where a table is computed
+
+                rows = compute_inspected(self.scene.targets, model.optics, self.occluder, model.candidates,
+                                         self.scenario.utility.orientation_threshold_deg, progress)
+            if cache is not None and payload is None:
+                cache.put_bytes(key, rows.to_bytes(), ROWS)
+            self._rows[entry] = rows
+        return self._rows[entry]
 
     def _table_inputs(self, model: CameraModel) -> list:
         """Everything a camera entry's feature table is computed from (see scene/table_cache.py)."""

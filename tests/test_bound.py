@@ -26,7 +26,7 @@ def test_the_bound_is_never_below_the_optimum(instance, seed):
         return
     rng = np.random.default_rng(seed)
     # any arrangement S, good or bad, even one breaking the conflict rule: the bound holds for all
-    actions = [sorted(rng.choice(len(i), size=min(c, len(i)), replace=False).tolist())
+    actions = [sorted(rng.choice(i.shape[0], size=min(c, i.shape[0]), replace=False).tolist())
                for i, c in zip(instance.inspected, instance.count)]
     bound = coverage_bound(instance, covered_by(instance, actions))
     assert bound >= optimum - 1e-9
@@ -76,14 +76,18 @@ def test_the_linear_relaxation_is_never_below_the_optimum(instance):
     assert relaxed is not None and relaxed >= optimum - 1e-9
 
 
-def test_a_scene_too_big_for_the_certificate_gets_none(monkeypatch):
+def test_a_scene_too_big_for_the_relaxation_is_certified_by_the_submodular_bound(monkeypatch):
+    """Past CERTIFICATE_MB of dense matrix (a plant floor) no LP is built: the bound is the submodular one,
+    from the sparse rows, still a bound; with the LP, the bound is no looser."""
     import planning.bound as bound
 
     problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_2cams.yaml"))
     placements = selfish_placement(problem)
     coverage = evaluate(problem, placements)["coverage"]["all"]
     monkeypatch.setattr(bound, "CERTIFICATE_MB", 0)
-    skipped = bound.certify(problem, placements, coverage)
-    assert skipped["bound"] is None and skipped["gap"] is None and "MB" in skipped["bound_method"]
+    alone = bound.certify(problem, placements, coverage)
+    assert alone["bound_method"] == "submodular" and alone["bound"] >= coverage
+    assert alone["gap"] == pytest.approx(1 - coverage / alone["bound"], abs=1e-6)
     monkeypatch.setattr(bound, "CERTIFICATE_MB", 512)
-    assert bound.certify(problem, placements, coverage)["bound"] >= coverage
+    with_lp = bound.certify(problem, placements, coverage)
+    assert coverage <= with_lp["bound"] <= alone["bound"] and with_lp["bound_method"] == "lp-relaxation"

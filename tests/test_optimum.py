@@ -44,7 +44,7 @@ def brute_force(instance: Instance) -> float | None:
     T = instance.n_targets
     node_offsets = np.cumsum([0] + [len(p) for p in instance.positions])
     conflicts = {tuple(p) for p in conflicting_pairs(instance)}
-    per_entry = [list(itertools.combinations(range(len(instance.inspected[e])), count))
+    per_entry = [list(itertools.combinations(range(instance.inspected[e].shape[0]), count))
                  for e, count in enumerate(instance.count)]
     best = None
     for choice in itertools.product(*per_entry):
