@@ -43,10 +43,12 @@ class NeighbourGraph:
 
 
 def entry_reach(problem: Problem, entry: int) -> np.ndarray:
-    """(F,) bool: the facets some action of camera entry ``entry`` inspects."""
-    table = problem.features(entry)
-    packed = np.bitwise_or.reduce(table.inspected.reshape(-1, table.inspected.shape[-1]), axis=0)
-    return np.unpackbits(packed, count=table.n_faces).astype(bool)
+    """(F,) bool: the facets some action of camera entry ``entry`` inspects (its inspected rows: a plant's
+    graph needs no full table)."""
+    rows = problem.inspected_rows(entry)
+    reach = np.zeros(rows.n_faces, dtype=bool)
+    reach[rows.facets] = True
+    return reach
 
 
 def neighbour_entries(problem: Problem) -> dict[int, set[int]]:

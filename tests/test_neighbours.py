@@ -8,6 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from conftest import ROOT
+from scene.inspected_rows import InspectedRows
 from scene.neighbours import entry_reach, neighbour_entries, neighbour_graph
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -36,14 +37,14 @@ def test_a_row_of_cells_is_a_chain_of_neighbourhoods(tmp_path):
 def _stub(reach: list[list[bool]], candidates: list[list[list[float]]], min_separation: float):
     """A problem of one camera per entry: entry e's one action inspects ``reach[e]``, its candidates are
     ``candidates[e]`` (radius 0.05 m)."""
-    def features(entry):
-        bits = np.packbits(np.asarray(reach[entry], dtype=bool))[None, None, :]
-        return SimpleNamespace(inspected=bits, n_faces=len(reach[entry]))
+    def inspected_rows(entry):
+        facets = np.flatnonzero(reach[entry]).astype(np.int32)
+        return InspectedRows(np.zeros((1, 3)), 1, len(reach[entry]), np.array([0, len(facets)]), facets)
 
     models = {e: SimpleNamespace(candidates=np.asarray(c, dtype=float), body_radius=0.05) for e, c in enumerate(candidates)}
     scenario = SimpleNamespace(utility=SimpleNamespace(min_separation=min_separation),
                                cameras=[SimpleNamespace(id=f"cam-{e + 1}", entry=e) for e in models])
-    return SimpleNamespace(models=models, features=features, scenario=scenario)
+    return SimpleNamespace(models=models, inspected_rows=inspected_rows, scenario=scenario)
 
 
 def test_a_common_facet_or_a_shared_place_makes_neighbours_and_nothing_else():
