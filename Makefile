@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/chaos.py
 	$(BIN)/python bench/search.py
 	$(BIN)/python bench/simulate.py
+	$(BIN)/python bench/tables.py
 
 scenes: $(STAMP)
 	$(BIN)/python scenarios/generate.py

@@ -215,6 +215,9 @@ Other figures (this machine, 2 cores), from the benchmarks in `bench/`:
   proof after 120 s, gap 51% (the root LP by dual simplex alone takes 87 s). cell_16cams: proven
   optimal in 13.7 s (25.3 s before), by the relaxation's bound.
 - `bench/scale.py`: rounds, messages per agent and negotiation time for 2 to 32 agents.
+- `bench/tables.py`: plant floors' full feature tables against their coverage tables (the inspected
+  facets only, computed on what each group of candidates can reach): at 256 cameras 80.5 s and 3.6 GB
+  against 6.4 s and 8.7 MB; `vantage greedy` there reads the latter: 29 s, 464 MB, certified within 0.07%.
 - `bench/search.py`: the object search (`task: search`), greedy against non-planning and random and
   teams of 1, 2 and 4 searchers, 100 seeded trials a setting; tables in `docs/search.md`:
 
