@@ -100,7 +100,7 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
     scale = 100.0 / area.sum()
     positions = np.array([intentions[n].position for n in names])
     radii = np.array([radius_of.get(n, 0.0) for n in names])
-    inspected_by = np.array([intentions[n].inspected for n in names])
+    inspected_by = np.array([model.inspected_bits(intentions[n]) for n in names])
     column = {n: k for k, n in enumerate(names)}
     # free_area[k]: the area nobody but partner k (and this agent) covers, (P, F)
     counts = inspected_by.sum(axis=0)

@@ -10,15 +10,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from scene.types import BoolArray, FloatArray
+from scene.types import BoolArray, FloatArray, IntArray
 
 
 @dataclass
 class Intention:
+    """A peer's announced action. visible, inspected : the ids of its vertices and facets, increasing
+    (an FVL's lists): a few hundred each, where dense rows of the whole target set took 28 KB a peer
+    (2.4 MB a camera at a 256-camera plant)."""
+
     position: FloatArray
     target: str
-    visible: BoolArray
-    inspected: BoolArray
+    visible: IntArray
+    inspected: IntArray
 
 
 @dataclass
@@ -55,16 +59,32 @@ class MentalModel:
         return {name: p.intention for name, p in sorted(self.peers.items()) if p.intention is not None}
 
     def others_visible(self) -> BoolArray:
-        union = np.zeros(self.n_vertices, dtype=bool)
-        for intention in self.intentions().values():
-            union |= intention.visible
-        return union
+        """(V,) bool: the vertices some peer's intention sees."""
+        return self._union(self.n_vertices, [i.visible for i in self.intentions().values()])
 
     def others_inspected(self) -> BoolArray:
-        union = np.zeros(self.n_faces, dtype=bool)
-        for intention in self.intentions().values():
-            union |= intention.inspected
+        """(F,) bool: the facets some peer's intention inspects."""
+        return self._union(self.n_faces, [i.inspected for i in self.intentions().values()])
+
+    def inspected_bits(self, intention: Intention) -> BoolArray:
+        """(F,) bool of one intention's inspected facets."""
+        return self._union(self.n_faces, [intention.inspected])
+
+    @staticmethod
+    def _union(width: int, ids: list[IntArray]) -> BoolArray:
+        union = np.zeros(width, dtype=bool)
+        if ids:
+            union[np.concatenate(ids)] = True
         return union
+
+    def intend(self, agent_id: str, position, target: str, visible, inspected) -> None:
+        """Record a peer's intention from the ids it announced (those outside the target set dropped)."""
+        def ids(values, width: int) -> IntArray:
+            values = np.asarray(values, dtype=np.int64).reshape(-1)
+            return np.unique(values[(values >= 0) & (values < width)]).astype(np.int32)
+
+        self.peer(agent_id).intention = Intention(np.asarray(position, dtype=np.float64), target,
+                                                  ids(visible, self.n_vertices), ids(inspected, self.n_faces))
 
     def positions(self) -> FloatArray:
         """(k, 3) float: intended positions of the peers with an intention, by id."""

@@ -39,7 +39,7 @@ import numpy as np
 from agents.action_history import ActionHistory
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
-from agents.mental_model import Intention, MentalModel
+from agents.mental_model import MentalModel
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, TERM, TERM_COPIES, Envelope
 from scene.conflict import conflict
@@ -471,11 +471,7 @@ class NegotiationCore:
 
     def _set_intention(self, sender: str, content: FVL) -> None:
         peer = self.model.peer(sender)
-        visible = np.zeros(self.model.n_vertices, dtype=bool)
-        visible[[v for v in content.visible if v < self.model.n_vertices]] = True
-        inspected = np.zeros(self.model.n_faces, dtype=bool)
-        inspected[[f for f in content.inspected if f < self.model.n_faces]] = True
-        peer.intention = Intention(np.asarray(content.position), content.target, visible, inspected)
+        self.model.intend(sender, content.position, content.target, content.visible, content.inspected)
         peer.contribution, peer.gain = content.utility, 0.0
         if content.seniority is not None:
             peer.seniority = content.seniority

@@ -14,7 +14,7 @@ import numpy as np
 from agents.action_history import ActionHistory
 from agents.decision import best_pair_move, evaluate_actions
 from agents.knowledge import KnowledgeBase
-from agents.mental_model import Intention, MentalModel
+from agents.mental_model import MentalModel
 from scene.scenario import UtilitySpec
 from scene.utility import adjusted_utility, shared_counts
 
@@ -65,8 +65,8 @@ def _model_without(name: str, actions: dict[str, int], tables: dict[str, Knowled
     for other, action in sorted(actions.items()):
         if other != name:
             table = tables[other]
-            model.peer(other).intention = Intention(table.positions[action], table.target_name(action),
-                                                    table.visible.row(action), table.inspected.row(action))
+            model.intend(other, table.positions[action], table.target_name(action), table.visible.ids(action),
+                         table.inspected.ids(action))
     return model
 
 

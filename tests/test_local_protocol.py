@@ -10,7 +10,7 @@ import pytest
 
 from agents.action_history import ActionHistory
 from agents.knowledge import KnowledgeBase
-from agents.mental_model import Intention, MentalModel
+from agents.mental_model import MentalModel
 from agents.negotiation_core import Status
 from agents.decision import evaluate_actions
 import launcher
@@ -177,8 +177,8 @@ def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
         model = MentalModel(core.kb.targets.n_vertices, core.kb.targets.n_faces)
         for peer in graph.neighbours[camera.id]:  # where each neighbour ended, from its own table
             kb, action = simulation.agents[peer].core.kb, finals[peer]["action"]
-            model.peer(peer).intention = Intention(kb.positions[action], kb.target_name(action),
-                                                   kb.visible.row(action), kb.inspected.row(action))
+            model.intend(peer, kb.positions[action], kb.target_name(action), kb.visible.ids(action),
+                         kb.inspected.ids(action))
         evaluation = evaluate_actions(core.kb, model, ActionHistory(), spec, camera.body_radius, radius,
                                       len(graph.neighbours[camera.id]) + 1)
         best = evaluation.best()
