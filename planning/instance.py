@@ -40,7 +40,11 @@ class Instance:
     min_separation: float
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "inspected", [csr_matrix(m, dtype=bool) for m in self.inspected])
+        matrices = [csr_matrix(m, dtype=bool) for m in self.inspected]
+        for matrix in matrices:
+            matrix.eliminate_zeros()
+            matrix.sort_indices()  # one form for one set of rows: the relaxation's cache key hashes it
+        object.__setattr__(self, "inspected", matrices)
 
     def dense_bytes(self) -> int:
         """What the dense action x facet matrix of all entries would take (the MILP builds it)."""

@@ -190,7 +190,7 @@ def _fingerprint(instance: Instance) -> bytes:
     digest = hashlib.blake2b(digest_size=20)
     digest.update(np.asarray([*instance.count, instance.n_targets], dtype=np.int64).tobytes())
     digest.update(np.ascontiguousarray(instance.areas, dtype=np.float64).tobytes())
-    for inspected in instance.inspected:
+    for inspected in instance.inspected:  # canonical CSR (sorted indices): no dense copy of a big matrix
         digest.update(np.asarray(inspected.shape, dtype=np.int64).tobytes())
-        digest.update(np.packbits(inspected.toarray(), axis=None).tobytes())
+        digest.update(inspected.indptr.astype(np.int64).tobytes() + b"|" + inspected.indices.astype(np.int64).tobytes())
     return digest.digest()
