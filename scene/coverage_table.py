@@ -25,8 +25,8 @@ from scene.types import FloatArray, IntArray, Progress
 from scene.visibility import SegmentOccluder
 
 GROUP_EDGE = 2.0
-"""Metres: candidates in one cube of this edge are computed together (their reach is one ball): a
-plant's 1 m voxels one a group spent most of the time finding patches."""
+"""Metres: candidates in one cube of this edge are computed together (their reach is one ball): with a
+plant's 1 m voxels one a group, most of the time went to finding patches."""
 SLACK = 1e-9
 """Metres added to the reach: the kernels' own tolerances (1e-12) are inside it."""
 
@@ -38,8 +38,8 @@ def reach(optics: OpticsModel) -> float:
 
 @dataclass(frozen=True)
 class _Patch:
-    """The target facets a group of candidates can reach, renumbered: vertices, edges and facets of the
-    patch index ``vertex_ids``, ``edge_ids`` and ``face_ids`` of the target set."""
+    """The target facets a group of candidates can reach, renumbered: ``vertices`` are the target set's
+    ``vertex_ids``, ``faces`` its ``face_ids``; edges, faces and face_edges index the patch's own rows."""
 
     vertex_ids: IntArray
     face_ids: IntArray
