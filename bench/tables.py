@@ -33,19 +33,13 @@ SHAPES[1024] = (16, 16, 1.0)  # past what a full table of it fits here
 
 def measure(scenario: Path, kind: str) -> dict:
     """In this process (run as ``--one``): every entry's table of ``kind`` (full or coverage)."""
-    from scene.coverage_table import compute_inspected
     from scene.problem import build_problem
     from scene.scenario import load_scenario
 
     problem = build_problem(load_scenario(scenario))
-    theta = problem.scenario.utility.orientation_threshold_deg
     started, nbytes = time.perf_counter(), 0
-    for entry, model in problem.models.items():
-        if kind == "full":
-            nbytes += problem.features(entry).nbytes
-        else:
-            nbytes += compute_inspected(problem.scene.targets, model.optics, problem.occluder, model.candidates,
-                                        theta).nbytes
+    for entry in problem.models:
+        nbytes += (problem.features(entry) if kind == "full" else problem.inspected_rows(entry)).nbytes
     return {"seconds": time.perf_counter() - started, "bytes": nbytes,
             "rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 

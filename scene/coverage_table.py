@@ -51,23 +51,24 @@ class _Patch:
 
 
 @dataclass(frozen=True)
-class _Index:
+class ReachIndex:
     """Where target facets are: a k-d tree of the vertices and each vertex's facets (CSR), so that a
-    group's patch costs what it holds, not the whole floor."""
+    group's patch costs what it holds, not the whole floor. One per target set: every entry's table
+    asks it (rebuilt per entry, a 1,024-camera plant built it 256 times)."""
 
     tree: cKDTree
     face_offsets: IntArray
     vertex_faces: IntArray
 
     @classmethod
-    def of(cls, targets: TargetSet) -> "_Index":
+    def of(cls, targets: TargetSet) -> "ReachIndex":
         corner_of = targets.faces.reshape(-1)
         order = np.argsort(corner_of, kind="stable")
         offsets = np.concatenate([[0], np.cumsum(np.bincount(corner_of, minlength=targets.n_vertices))])
         return cls(cKDTree(targets.vertices), offsets.astype(np.int64), (order // 3).astype(np.int64))
 
 
-def _patch(targets: TargetSet, index: _Index, centre: FloatArray, radius: float) -> _Patch:
+def _patch(targets: TargetSet, index: ReachIndex, centre: FloatArray, radius: float) -> _Patch:
     """The facets whose three corners lie within ``radius`` of ``centre``."""
     near_ids = np.asarray(index.tree.query_ball_point(centre, radius), dtype=np.int64)
     near = np.zeros(targets.n_vertices, dtype=bool)
@@ -139,14 +140,16 @@ def _groups(positions: FloatArray) -> list[IntArray]:
 
 
 def compute_inspected(targets: TargetSet, optics: OpticsModel, occluder: SegmentOccluder, positions: FloatArray,
-                      theta_deg: float, progress: Progress | None = None) -> InspectedRows:
+                      theta_deg: float, progress: Progress | None = None,
+                      index: ReachIndex | None = None) -> InspectedRows:
     """The inspected facets of every (candidate, target) action, the full table's to the bit.
 
     positions : (C, 3) float, metres, feasible candidate viewpoints
     theta_deg : orientation threshold, degrees
+    index : the target set's :class:`ReachIndex`, if built already
     """
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    index, limit = _Index.of(targets), reach(optics)
+    index, limit = index if index is not None else ReachIndex.of(targets), reach(optics)
     min_cosine = math.cos(math.radians(theta_deg)) - 1e-12
     groups = _groups(positions)
     rows: list[tuple[IntArray, IntArray, IntArray]] = []

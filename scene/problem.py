@@ -48,6 +48,8 @@ class Problem:
     models: dict[int, CameraModel]
     _features: dict[int, FeatureTable]
     _rows: dict[int, InspectedRows] = field(default_factory=dict)
+    _reach_index: object | None = None
+    """scene.coverage_table.ReachIndex of the target set, once an entry's rows are computed."""
 
     @cached_property
     def occluder(self) -> SegmentOccluder:
@@ -90,10 +92,12 @@ class Problem:
             elif entry in self._features:
                 rows = InspectedRows.of_table(self._features[entry])
             else:
-                from scene.coverage_table import compute_inspected  # numba: only where a table is computed
+                from scene.coverage_table import ReachIndex, compute_inspected  # numba: where a table is computed
 
+                if self._reach_index is None:
+                    self._reach_index = ReachIndex.of(self.scene.targets)
                 rows = compute_inspected(self.scene.targets, model.optics, self.occluder, model.candidates,
-                                         self.scenario.utility.orientation_threshold_deg, progress)
+                                         self.scenario.utility.orientation_threshold_deg, progress, self._reach_index)
             if cache is not None and payload is None:
                 cache.put_bytes(key, rows.to_bytes(), ROWS)
             self._rows[entry] = rows

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-from scene.coverage_table import _Index, _groups, _patch, compute_inspected, reach
+from scene.coverage_table import ReachIndex, _groups, _patch, compute_inspected, reach
 from scene.problem import build_problem
 from scene.scenario import load_scenario, scenario_files
 
@@ -42,5 +42,5 @@ def test_no_point_in_view_and_in_focus_lies_beyond_the_reach(name):
         model = problem.models[0]
         members = _groups(model.candidates)[0]
         centre = model.candidates[members].mean(axis=0)
-        patch = _patch(targets, _Index.of(targets), centre, reach(model.optics) + 1.0)
+        patch = _patch(targets, ReachIndex.of(targets), centre, reach(model.optics) + 1.0)
         assert 0 < len(patch.face_ids) < targets.n_faces
