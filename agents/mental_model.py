@@ -79,14 +79,16 @@ class MentalModel:
 
     def intend(self, agent_id: str, position, target: str, visible, inspected) -> None:
         """Record a peer's intention from the ids it announced (those outside the target set dropped)."""
-        def ids(values, width: int) -> IntArray:
-            values = np.asarray(values, dtype=np.int64).reshape(-1)
-            return np.unique(values[(values >= 0) & (values < width)]).astype(np.int32)
-
         self.peer(agent_id).intention = Intention(np.asarray(position, dtype=np.float64), target,
-                                                  ids(visible, self.n_vertices), ids(inspected, self.n_faces))
+                                                  _ids(visible, self.n_vertices), _ids(inspected, self.n_faces))
 
     def positions(self) -> FloatArray:
         """(k, 3) float: intended positions of the peers with an intention, by id."""
         intentions = self.intentions()
         return np.array([i.position for i in intentions.values()]).reshape(-1, 3)
+
+
+def _ids(values, width: int) -> IntArray:
+    """Announced ids, increasing, without repeats and without those outside [0, width)."""
+    values = np.asarray(values, dtype=np.int64).reshape(-1)
+    return np.unique(values[(values >= 0) & (values < width)]).astype(np.int32)

@@ -35,6 +35,7 @@ class SearchAgent(AgentBase):
     # more actions was gone from two rounds' copies, and both searchers waited for ever (a search sends
     # two messages a look: all of them is little)
     keep_rounds = None
+
     def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
                  config_file: str | None = None):
         ids = [c.id for c in scenario.cameras]

@@ -192,5 +192,6 @@ def _fingerprint(instance: Instance) -> bytes:
     digest.update(np.ascontiguousarray(instance.areas, dtype=np.float64).tobytes())
     for inspected in instance.inspected:  # canonical CSR (sorted indices): no dense copy of a big matrix
         digest.update(np.asarray(inspected.shape, dtype=np.int64).tobytes())
-        digest.update(inspected.indptr.astype(np.int64).tobytes() + b"|" + inspected.indices.astype(np.int64).tobytes())
+        digest.update(inspected.indptr.astype(np.int64).tobytes())
+        digest.update(inspected.indices.astype(np.int64).tobytes())
     return digest.digest()

@@ -183,6 +183,4 @@ def _assemble(rows: list, positions: FloatArray, n_targets: int, n_faces: int) -
         candidate = target = facet = np.zeros(0, dtype=np.int64)
     action = candidate.astype(np.int64) * n_targets + target
     order = np.lexsort((facet, action))
-    counts = np.bincount(action[order], minlength=len(positions) * n_targets)
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return InspectedRows(positions, n_targets, n_faces, offsets, facet[order].astype(np.int32))
+    return InspectedRows.from_pairs(positions, n_targets, n_faces, action[order], facet[order])

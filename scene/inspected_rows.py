@@ -42,12 +42,22 @@ class InspectedRows:
         return np.packbits(dense, axis=-1).reshape(len(self.positions), self.n_targets, -1)
 
     @classmethod
+    def from_pairs(cls, positions: FloatArray, n_targets: int, n_faces: int, action: IntArray,
+                   facet: IntArray) -> "InspectedRows":
+        """From (action, facet) pairs sorted by action, then facet."""
+        counts = np.bincount(action, minlength=len(positions) * n_targets)
+        return cls(positions, n_targets, n_faces, np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+                   np.asarray(facet, dtype=np.int32))
+
+    @classmethod
     def of_table(cls, table: FeatureTable) -> "InspectedRows":
-        """The rows of a full table's ``inspected`` bits."""
-        action, facet = np.nonzero(table.inspected_matrix())
-        counts = np.bincount(action, minlength=table.n_candidates * table.n_targets)
-        return cls(table.positions, table.n_targets, table.n_faces,
-                   np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), facet.astype(np.int32))
+        """The rows of a full table's ``inspected`` bits, unpacking only the bytes that hold a set bit (the
+        whole matrix unpacked took twice as long: 0.34 s of cell_16cams, on every coverage run's path)."""
+        packed = table.inspected.reshape(table.n_candidates * table.n_targets, -1)
+        rows, columns = np.nonzero(packed)
+        entry, bit = np.nonzero(np.unpackbits(packed[rows, columns][:, None], axis=1))
+        return cls.from_pairs(table.positions, table.n_targets, table.n_faces, rows[entry],
+                              columns[entry] * 8 + bit)
 
     def to_bytes(self) -> bytes:
         return dataclass_to_npz(self)

@@ -48,8 +48,6 @@ class Problem:
     models: dict[int, CameraModel]
     _features: dict[int, FeatureTable]
     _rows: dict[int, InspectedRows] = field(default_factory=dict)
-    _reach_index: object | None = None
-    """scene.coverage_table.ReachIndex of the target set, once an entry's rows are computed."""
 
     @cached_property
     def occluder(self) -> SegmentOccluder:
@@ -58,6 +56,14 @@ class Problem:
         from scene.visibility import SegmentOccluder  # numba and Embree: 0.25 s of imports a process
 
         return SegmentOccluder(self.scene)
+
+    @cached_property
+    def reach_index(self):
+        """scene.coverage_table.ReachIndex of the target set: built with the first inspected rows computed,
+        once for every entry."""
+        from scene.coverage_table import ReachIndex  # scipy and numba: where rows are computed
+
+        return ReachIndex.of(self.scene.targets)
 
     def model_of(self, camera: Camera) -> CameraModel:
         return self.models[camera.entry]
@@ -82,26 +88,26 @@ class Problem:
         """The facets each action of a camera entry inspects (scene/coverage_table.py), all a planner of
         coverage needs: from its full table when that is loaded, else from the table cache, else computed on
         what each candidate reaches (a 256-camera plant's: 6 s and 9 MB, against 80 s and 3.6 GB in full)."""
-        if entry not in self._rows:
-            model = self.models[entry]
-            cache = TableCache.in_force()
-            key = table_key([*self._table_inputs(model), "inspected rows"]) if cache is not None else ""
-            payload = cache.get_bytes(key, ROWS) if cache is not None else None
-            if payload is not None:
-                rows = InspectedRows.from_bytes(payload)
-            elif entry in self._features:
-                rows = InspectedRows.of_table(self._features[entry])
-            else:
-                from scene.coverage_table import ReachIndex, compute_inspected  # numba: where a table is computed
+        if entry in self._rows:
+            return self._rows[entry]
+        if entry in self._features:
+            self._rows[entry] = InspectedRows.of_table(self._features[entry])
+            return self._rows[entry]
+        model = self.models[entry]
+        cache = TableCache.in_force()
+        key = table_key([*self._table_inputs(model), "inspected rows"]) if cache is not None else ""
+        payload = cache.get_bytes(key, ROWS) if cache is not None else None
+        if payload is not None:
+            rows = InspectedRows.from_bytes(payload)
+        else:
+            from scene.coverage_table import compute_inspected  # numba: only where a table is computed
 
-                if self._reach_index is None:
-                    self._reach_index = ReachIndex.of(self.scene.targets)
-                rows = compute_inspected(self.scene.targets, model.optics, self.occluder, model.candidates,
-                                         self.scenario.utility.orientation_threshold_deg, progress, self._reach_index)
-            if cache is not None and payload is None:
+            rows = compute_inspected(self.scene.targets, model.optics, self.occluder, model.candidates,
+                                     self.scenario.utility.orientation_threshold_deg, progress, self.reach_index)
+            if cache is not None:
                 cache.put_bytes(key, rows.to_bytes(), ROWS)
-            self._rows[entry] = rows
-        return self._rows[entry]
+        self._rows[entry] = rows
+        return rows
 
     def _table_inputs(self, model: CameraModel) -> list:
         """Everything a camera entry's feature table is computed from (see scene/table_cache.py)."""
