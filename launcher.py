@@ -39,12 +39,16 @@ def _problem(scenario_path: str, agents: int | None = None):
     return build_problem(scenario)
 
 
-def _compute_tables(problem) -> None:
-    """Every camera entry's feature table, with progress on a terminal."""
+def _compute_tables(problem, coverage: bool) -> None:
+    """Every camera entry's table a planner reads, with progress on a terminal: the inspected facets of a
+    coverage planner, the full feature table of a thesis one."""
     from launch.status_line import ProgressLine
 
     for entry in problem.models:
-        problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+        if coverage:
+            problem.inspected_rows(entry, progress=ProgressLine(f"inspected facets, camera entry {entry}"))
+        else:
+            problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
 
 
 def cmd_features(args: argparse.Namespace) -> int:
@@ -139,12 +143,10 @@ def cmd_greedy(args: argparse.Namespace) -> int:
 
     if args.out:
         check_output_file(args.out, "--out")
-    from launch.status_line import ProgressLine
     from planning.bound import certify
 
     problem = _problem(args.scenario, args.agents)
-    for entry in problem.models:  # what greedy reads: not the full tables (a plant's took 80 s and 3.6 GB)
-        problem.inspected_rows(entry, progress=ProgressLine(f"inspected facets, camera entry {entry}"))
+    _compute_tables(problem, coverage=True)  # what greedy reads: not the full tables (a plant's: 80 s, 3.6 GB)
     placements = greedy_placement(problem)
     report = evaluate(problem, placements) | {"method": "sequential-greedy"}
     report |= certify(problem, placements, report["coverage"]["all"])
@@ -444,7 +446,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
 
     problem = _problem(args.scenario, args.agents)
     starts = [actions_in_file(problem, path) for path in args.start or ()]  # bad input before the long work
-    _compute_tables(problem)
+    _compute_tables(problem, coverage=args.objective != "thesis")
     if args.objective == "thesis":
         solution = solve_thesis(problem)
         placements, extra = solution.placements, {"objective": "thesis", "global_utility_optimum": solution.value,

@@ -1,12 +1,16 @@
-"""Rows of bits (which vertices each action sees, which facets it inspects), kept packed as they come
-from the scene server, with a column index (for each bit, the rows that have it) for the sums an agent
-needs every round: "what would each action add" touches only the bits whose weight is not zero, which
-in coverage mode are the few facets nobody else inspects yet. Plain numpy: an agent imports no sparse
-matrix library, and holds ~5x less than a dense bool matrix.
+"""Rows of bits (which vertices each action sees, which facets it inspects) with a column index (for
+each bit, the rows that have it) for the sums an agent needs every round: "what would each action add"
+touches only the bits whose weight is not zero, which in coverage mode are the few facets nobody else
+inspects yet. Plain numpy: an agent imports no sparse matrix library.
+
+Two layouts, whichever is smaller: :class:`PackedRows` (``np.packbits`` rows as the full feature table
+has them, ~5x less than dense bools: the bundled cells, where an action inspects 2-27% of the facets) and
+:class:`SparseRows` (each row's bit ids: a plant floor, where it inspects 0.1%: 120 KB an entry of a
+256-camera plant against 14.5 MB packed).
 
 Every sum runs over a row's bits in increasing bit order starting from 0.0 and skips zero weights
-(x + 0.0 == x): the same floats, to the last bit, as the CSR product it replaces, so that placements
-and message counts do not move.
+(x + 0.0 == x): the same floats, to the last bit, in both layouts and as the CSR product it replaces,
+so that placements and message counts do not move.
 """
 from __future__ import annotations
 
@@ -15,6 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
+from scene.ragged import gather
 from scene.types import BoolArray, FloatArray, IntArray, PackedBits
 
 CHUNK_ROWS = 256
@@ -26,16 +31,28 @@ ENTRIES_PER_PASS = 1 << 16
 """Set bits a sum takes at a time (~3 MB of temporaries)."""
 
 
-@dataclass(frozen=True)
 class BitRows:
-    """packed : (A, ceil(N / 8)) uint8 rows of ``np.packbits``; width : N."""
+    """A rows x ``width`` bit matrix; subclasses hold the bits and build the column index."""
 
-    packed: PackedBits
     width: int
 
-    @classmethod
-    def from_packed(cls, packed: PackedBits, width: int) -> "BitRows":
-        return cls(np.ascontiguousarray(packed), width)
+    def __len__(self) -> int:
+        raise NotImplementedError
+
+    def rows(self, rows: IntArray) -> BoolArray:
+        """(len(rows), N) bool."""
+        raise NotImplementedError
+
+    def ids(self, row: int) -> IntArray:
+        """The set bits of one row, increasing."""
+        raise NotImplementedError
+
+    def _build_column_index(self) -> tuple[IntArray, IntArray]:
+        raise NotImplementedError
+
+    def row(self, row: int) -> BoolArray:
+        """(N,) bool."""
+        return self.rows(np.array([row]))[0]
 
     @cached_property
     def column_offsets(self) -> IntArray:
@@ -56,38 +73,59 @@ class BitRows:
     @cached_property
     def _column_index(self) -> tuple[IntArray, IntArray]:
         """Built at the first sum, not before: rows that are only read (the visible vertices an agent
-        reports, in coverage mode) never cost an index."""
-        counts = np.zeros(self.width, dtype=np.int64)
-        for dense in _chunks(self.packed, self.width):
-            counts += dense.sum(axis=0)
-        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        rows = np.empty(int(offsets[-1]), dtype=np.uint16 if len(self.packed) <= 1 << 16 else np.int32)
-        filled = offsets[:-1].copy()
-        for start, dense in zip(range(0, len(self.packed), CHUNK_ROWS), _chunks(self.packed, self.width)):
-            columns, chunk_rows = np.nonzero(dense.T)  # by column, then row: rows stay increasing
-            first = np.searchsorted(columns, np.arange(self.width))
-            rows[filled[columns] + np.arange(len(columns)) - first[columns]] = chunk_rows + start
-            filled += np.bincount(columns, minlength=self.width)
-        return offsets, rows
+        reports) never cost an index."""
+        return self._build_column_index()
+
+    def _row_dtype(self):
+        return np.uint16 if len(self) <= 1 << 16 else np.int32
+
+    def dot(self, weights: FloatArray) -> FloatArray:
+        """Each row's sum of ``weights`` over its set bits: weights (N,) -> (A,), or (N, P) -> (A, P)."""
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.ndim == 2:
+            return np.stack([self.dot(column) for column in weights.T], axis=1).reshape(len(self), -1)
+        sums = np.zeros(len(self), dtype=np.float64)
+        for bits in self._passes(np.flatnonzero(weights)):
+            # the column segments of those bits, one after the other, in increasing bit order
+            entries, lengths = gather(self.column_offsets, bits)
+            # add.at adds in array order, and pass after pass in increasing bit order: each row's sum runs
+            # over its bits in increasing order from 0.0
+            np.add.at(sums, self.column_rows[entries], np.repeat(weights[bits], lengths))
+        return sums
+
+    def _passes(self, bits: IntArray) -> list[IntArray]:
+        """``bits`` (increasing) cut into runs of about ENTRIES_PER_PASS set entries: the temporaries of a
+        sum over every bit took 40 bytes an entry, 120 MB at a yard-sized table (22,772 actions x 2,176
+        facets), three times the agent's own tables."""
+        lengths = self.column_offsets[bits + 1] - self.column_offsets[bits]
+        cuts = np.unique(np.searchsorted(np.cumsum(lengths), np.arange(ENTRIES_PER_PASS, int(lengths.sum()),
+                                                                       ENTRIES_PER_PASS)))
+        return [run for run in np.split(bits, cuts) if len(run)]
+
+
+@dataclass(frozen=True, eq=False)
+class PackedRows(BitRows):
+    """packed : (A, ceil(N / 8)) uint8 rows of ``np.packbits``; width : N."""
+
+    packed: PackedBits
+    width: int
 
     @classmethod
-    def from_dense(cls, dense: BoolArray) -> "BitRows":
+    def from_packed(cls, packed: PackedBits, width: int) -> "PackedRows":
+        return cls(np.ascontiguousarray(packed), width)
+
+    @classmethod
+    def from_dense(cls, dense: BoolArray) -> "PackedRows":
         dense = np.asarray(dense, dtype=bool)
         return cls.from_packed(np.packbits(dense, axis=1), dense.shape[1])
 
     def __len__(self) -> int:
         return len(self.packed)
 
-    def row(self, row: int) -> BoolArray:
-        """(N,) bool."""
-        return np.unpackbits(self.packed[row], count=self.width).astype(bool)
-
     def rows(self, rows: IntArray) -> BoolArray:
-        """(len(rows), N) bool."""
         return np.unpackbits(self.packed[np.asarray(rows, dtype=np.int64)], axis=1, count=self.width).astype(bool)
 
     def ids(self, row: int) -> IntArray:
-        """The set bits of one row, increasing."""
         return np.flatnonzero(self.row(row))
 
     def count_common(self, bits: BoolArray) -> IntArray:
@@ -97,31 +135,48 @@ class BitRows:
         return np.concatenate([np.bitwise_count(self.packed[start:start + COUNT_ROWS] & mask).sum(axis=1, dtype=np.int64)
                                for start in range(0, len(self.packed), COUNT_ROWS)] or [np.zeros(0, np.int64)])
 
-    def dot(self, weights: FloatArray) -> FloatArray:
-        """Each row's sum of ``weights`` over its set bits: weights (N,) -> (A,), or (N, P) -> (A, P)."""
-        weights = np.asarray(weights, dtype=np.float64)
-        if weights.ndim == 2:
-            return np.stack([self.dot(column) for column in weights.T], axis=1).reshape(len(self), -1)
-        sums = np.zeros(len(self), dtype=np.float64)
-        for bits, lengths in self._passes(np.flatnonzero(weights)):
-            # the column segments of those bits, one after the other, in increasing bit order
-            starts = np.repeat(self.column_offsets[bits] - np.concatenate([[0], np.cumsum(lengths)[:-1]]), lengths)
-            entries = starts + np.arange(int(lengths.sum()))
-            # add.at adds in array order, and pass after pass in increasing bit order: each row's sum runs
-            # over its bits in increasing order from 0.0
-            np.add.at(sums, self.column_rows[entries], np.repeat(weights[bits], lengths))
-        return sums
+    def _build_column_index(self) -> tuple[IntArray, IntArray]:
+        counts = np.zeros(self.width, dtype=np.int64)
+        for dense in self._chunks():
+            counts += dense.sum(axis=0)
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        rows = np.empty(int(offsets[-1]), dtype=self._row_dtype())
+        filled = offsets[:-1].copy()
+        for start, dense in zip(range(0, len(self.packed), CHUNK_ROWS), self._chunks()):
+            columns, chunk_rows = np.nonzero(dense.T)  # by column, then row: rows stay increasing
+            first = np.searchsorted(columns, np.arange(self.width))
+            rows[filled[columns] + np.arange(len(columns)) - first[columns]] = chunk_rows + start
+            filled += np.bincount(columns, minlength=self.width)
+        return offsets, rows
 
-    def _passes(self, bits: IntArray) -> list[tuple[IntArray, IntArray]]:
-        """``bits`` (increasing) cut into runs of about ENTRIES_PER_PASS set entries, each with its bits'
-        column lengths: the temporaries of a sum over every bit took 40 bytes an entry, 120 MB at a
-        yard-sized table (22,772 actions x 2,176 facets), three times the agent's own tables."""
-        lengths = self.column_offsets[bits + 1] - self.column_offsets[bits]
-        cuts = np.unique(np.searchsorted(np.cumsum(lengths), np.arange(ENTRIES_PER_PASS, int(lengths.sum()),
-                                                                       ENTRIES_PER_PASS)))
-        return [(run, length) for run, length in zip(np.split(bits, cuts), np.split(lengths, cuts)) if len(run)]
+    def _chunks(self):
+        for start in range(0, len(self.packed), CHUNK_ROWS):
+            yield np.unpackbits(self.packed[start:start + CHUNK_ROWS], axis=1, count=self.width).astype(bool)
 
 
-def _chunks(packed: PackedBits, width: int):
-    for start in range(0, len(packed), CHUNK_ROWS):
-        yield np.unpackbits(packed[start:start + CHUNK_ROWS], axis=1, count=width).astype(bool)
+@dataclass(frozen=True, eq=False)
+class SparseRows(BitRows):
+    """offsets : (A + 1,) int64 into ``bits``; bits : (nnz,) int32, each row's set bits, increasing;
+    width : N."""
+
+    offsets: IntArray
+    bits: IntArray
+    width: int
+
+    def __len__(self) -> int:
+        return len(self.offsets) - 1
+
+    def rows(self, rows: IntArray) -> BoolArray:
+        entries, lengths = gather(self.offsets, rows)
+        dense = np.zeros((len(rows), self.width), dtype=bool)
+        dense[np.repeat(np.arange(len(rows)), lengths), self.bits[entries]] = True
+        return dense
+
+    def ids(self, row: int) -> IntArray:
+        return self.bits[self.offsets[row]:self.offsets[row + 1]].astype(np.int64)
+
+    def _build_column_index(self) -> tuple[IntArray, IntArray]:
+        offsets = np.concatenate([[0], np.cumsum(np.bincount(self.bits, minlength=self.width))]).astype(np.int64)
+        row_of_entry = np.repeat(np.arange(len(self), dtype=self._row_dtype()), np.diff(self.offsets))
+        # a stable sort by bit keeps each bit's rows in the increasing order the rows come in
+        return offsets, row_of_entry[np.argsort(self.bits, kind="stable")]

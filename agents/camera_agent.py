@@ -70,7 +70,7 @@ class CameraAgent(AgentBase):
             neighbours = entries.get(self.camera.entry, frozenset({self.camera.entry}))
             self.expected &= {c.id for c in self.scenario.cameras if c.entry in neighbours}  # round 0 waits for them
             self.bus.listen_nearby(*keys.groups_of(self.camera.entry, entries))
-        self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec.beta)
+        self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec)
         self.tables = self._tables(client, neighbours)
         if self.case_base is not None and self.signature is None:
             self.signature = client.signature()
@@ -169,7 +169,7 @@ class CameraAgent(AgentBase):
         for camera in self.scenario.cameras:
             wanted = neighbours is None or camera.entry in neighbours
             if camera.entry not in by_entry and self.spec.mode == "coverage" and wanted:
-                by_entry[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec.beta)
+                by_entry[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec)
         return {c.id: by_entry[c.entry] for c in self.scenario.cameras if c.entry in by_entry}
 
     def _learn(self, utility: float) -> None:

@@ -6,59 +6,88 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from agents.bit_rows import BitRows
+from agents.bit_rows import BitRows, PackedRows, SparseRows
 from scene.client import SceneClient
 from scene.feature_table import FeatureTable
+from scene.inspected_rows import InspectedRows
+from scene.scenario import UtilitySpec
 from scene.target_set import TargetSet
 from scene.types import FloatArray, IntArray
 from scene.utility import local_utility
 
 FETCHED = ("visible", "inspected", "counts")
-"""What an agent takes of its feature table: the bits it tells the others and sums, and the counts of eq 4.3."""
+"""What a thesis-mode agent takes of its feature table: the bits it tells the others and sums, and the
+counts of eq 4.3. A coverage-mode agent takes the inspected facets only (scene server ``inspected``)."""
 
 
 @dataclass(frozen=True)
 class KnowledgeBase:
     """candidates : (C, 3) float, metres, the camera's viewpoints; positions : (A, 3) float, metres, each
-    action's (A = C x T); target : (A,) int; mu : (A,) float, eq 4.3 points;
-    visible : A rows of V vertex bits; inspected : A rows of F facet bits (agents/bit_rows.py: an
+    action's (A = C x T); target : (A,) int; inspected : A rows of F facet bits (agents/bit_rows.py: an
     action sees a few percent of the facets, so "area each action would add" is a sum over set bits,
     100x faster than a dense product at 20,000 actions).
+    Thesis mode only (None in coverage mode, whose decisions and reports need neither): mu : (A,) float,
+    eq 4.3 points; visible : A rows of V vertex bits.
     """
 
     targets: TargetSet
     candidates: FloatArray
     positions: FloatArray
     target: IntArray
-    mu: FloatArray
-    visible: BitRows
     inspected: BitRows
+    mu: FloatArray | None = None
+    visible: PackedRows | None = None
+
+    @classmethod
+    def of_actions(cls, targets: TargetSet, candidates: FloatArray, inspected: BitRows, **thesis) -> "KnowledgeBase":
+        n_targets = len(targets.names)
+        return cls(targets, candidates, np.repeat(candidates, n_targets, axis=0),
+                   np.tile(np.arange(n_targets), len(candidates)), inspected, **thesis)
 
     @classmethod
     def from_table(cls, targets: TargetSet, table: FeatureTable, beta: tuple[float, ...]) -> "KnowledgeBase":
+        """A thesis-mode knowledge base, of a full feature table."""
         return cls.from_arrays(targets, {name: getattr(table, name) for name in ("positions", *FETCHED)}, beta)
 
     @classmethod
     def from_arrays(cls, targets: TargetSet, arrays: dict[str, np.ndarray], beta: tuple[float, ...]) -> "KnowledgeBase":
         """From ``positions`` and the :data:`FETCHED` arrays of a feature table (scene/feature_table.py)."""
         counts = arrays["counts"]
-        n_candidates, n_targets = counts.shape[:2]
-        n_actions = n_candidates * n_targets
-        return cls(
-            targets=targets,
-            candidates=arrays["positions"],
-            positions=np.repeat(arrays["positions"], n_targets, axis=0),
-            target=np.tile(np.arange(n_targets), n_candidates),
+        n_actions = counts.shape[0] * counts.shape[1]
+        return cls.of_actions(
+            targets, arrays["positions"],
+            PackedRows.from_packed(arrays["inspected"].reshape(n_actions, -1), targets.n_faces),
             mu=local_utility(counts.reshape(-1, 5), targets, beta),
-            visible=BitRows.from_packed(arrays["visible"].reshape(n_actions, -1), targets.n_vertices),
-            inspected=BitRows.from_packed(arrays["inspected"].reshape(n_actions, -1), targets.n_faces),
-        )
+            visible=PackedRows.from_packed(arrays["visible"].reshape(n_actions, -1), targets.n_vertices))
 
     @classmethod
-    def fetch(cls, client: SceneClient, entry: int, beta: tuple[float, ...]) -> "KnowledgeBase":
+    def from_rows(cls, targets: TargetSet, rows: InspectedRows) -> "KnowledgeBase":
+        """A coverage-mode knowledge base, in the layout the scene server would send it in."""
+        if rows.packs_smaller:
+            inspected = PackedRows.from_packed(rows.packed().reshape(rows.n_actions, -1), rows.n_faces)
+        else:
+            inspected = SparseRows(rows.offsets, rows.facets, rows.n_faces)
+        return cls.of_actions(targets, rows.positions, inspected)
+
+    @classmethod
+    def of_entry(cls, problem, entry: int) -> "KnowledgeBase":
+        """In process, as the scene server of ``problem`` (scene/problem.py) gives it to an agent of
+        camera entry ``entry``: the simulator's and the tests'."""
+        targets = problem.scene.targets
+        if problem.scenario.utility.mode == "coverage":
+            return cls.from_rows(targets, problem.inspected_rows(entry))
+        return cls.from_table(targets, problem.features(entry), problem.scenario.utility.beta)
+
+    @classmethod
+    def fetch(cls, client: SceneClient, entry: int, spec: UtilitySpec) -> "KnowledgeBase":
         targets = client.targets()
         candidates = client.candidates(entry)
-        return cls.from_arrays(targets, client.feature_arrays(entry, len(candidates), FETCHED), beta)
+        if spec.mode != "coverage":
+            return cls.from_arrays(targets, client.feature_arrays(entry, len(candidates), FETCHED), spec.beta)
+        layout = client.inspected(entry, len(candidates), len(targets.names))
+        if isinstance(layout, np.ndarray):
+            return cls.of_actions(targets, candidates, PackedRows.from_packed(layout, targets.n_faces))
+        return cls.of_actions(targets, candidates, SparseRows(*layout, targets.n_faces))
 
     @property
     def n_actions(self) -> int:
@@ -74,3 +103,11 @@ class KnowledgeBase:
 
     def look_at(self, action: int) -> FloatArray:
         return self.targets.centroids[int(self.target[action])]
+
+    def reported_vertices(self, action: int) -> IntArray:
+        """The vertex ids an FVL of ``action`` carries: its visible vertices in thesis mode (they count
+        for the others' overlap, V_int); in coverage mode, which has no use for the rest, the vertices of
+        the facets it inspects (all visible), so that no agent holds a visibility table."""
+        if self.visible is not None:
+            return self.visible.ids(action)
+        return np.unique(self.targets.faces[self.inspected.ids(action)])

@@ -678,7 +678,7 @@ class NegotiationCore:
     def _intention(self, utility: float) -> FVL:
         """My current action as an FVL."""
         return FVL(position=self._position(), target=self.kb.target_name(self.action),
-                   visible=self.kb.visible.ids(self.action).tolist(),
+                   visible=self.kb.reported_vertices(self.action).tolist(),
                    inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility,
                    seniority=self.seniority if self.local else None)
 

@@ -65,7 +65,7 @@ def _model_without(name: str, actions: dict[str, int], tables: dict[str, Knowled
     for other, action in sorted(actions.items()):
         if other != name:
             table = tables[other]
-            model.intend(other, table.positions[action], table.target_name(action), table.visible.ids(action),
+            model.intend(other, table.positions[action], table.target_name(action), table.reported_vertices(action),
                          table.inspected.ids(action))
     return model
 

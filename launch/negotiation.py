@@ -14,7 +14,7 @@ import numpy as np
 from casebase.store import record_run
 from launch.recorder import write_trace
 from launch.session import InfrastructureError, RunOptions, Session
-from launch.status_line import StatusLine
+from launch.status_line import ProgressLine, StatusLine
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol.trace import counts, liveness_messages
 from planning.bound import certify
@@ -23,7 +23,7 @@ from scene.invariants import agreement_violations, arrangement_violations, invar
 from scene.neighbours import neighbour_graph
 from scene.output import write_json
 from scene.problem import build_problem
-from scene.resources import check_session
+from scene.resources import check_processes, check_session
 from viewer.failure import warn
 
 log = logging.getLogger(__name__)
@@ -55,7 +55,12 @@ class Progress(StatusLine):
 def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     """Run one negotiation; ``options.rerun`` save writes OUT/negotiation.rrd, spawn opens a live viewer."""
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
-    check_session(scenario, problem.scene.targets)
+    check_processes(scenario)
+    near = None
+    if scenario.utility.mode == "coverage":  # counted by the memory check, then read by the scene server
+        problem.agents_tables(ProgressLine)  # from the table cache, and by the launcher's certificate
+        near = neighbour_graph(problem).entries if scenario.spec.negotiation.protocol == "local" else None
+    check_session(problem, near)
     launch = Session(scenario_path, scenario, options)
     out = Path(options.out)
     try:

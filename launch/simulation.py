@@ -138,13 +138,9 @@ class Simulation:
         """Indices in _faults of the faults done."""
 
     def _agents(self) -> dict[str, _Agent]:
-        tables_by_entry = {}
-        for entry in self.problem.models:
-            table = self.problem.features(entry)
-            tables_by_entry[entry] = KnowledgeBase.from_table(self.problem.scene.targets, table,
-                                                              self.scenario.utility.beta)
-        cameras = self.scenario.cameras
         coverage = self.scenario.utility.mode == "coverage"
+        tables_by_entry = {entry: KnowledgeBase.of_entry(self.problem, entry) for entry in self.problem.models}
+        cameras = self.scenario.cameras
         agents = {}
         for camera in cameras:
             # as an agent fetches them: its own entry's table, its peers' only in coverage mode (pair moves)
@@ -455,8 +451,7 @@ def run_simulation(scenario_path: str, out: str, agents: int | None = None, seed
         check_output_file(folder / name, "--out")
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode, protocol=protocol)
     problem = build_problem(scenario)
-    for entry in problem.models:
-        problem.features(entry, progress=progress(f"features, camera entry {entry}") if progress else None)
+    problem.agents_tables(progress)
     started = time.perf_counter()
     finals, messages, virtual_s = simulate(problem, latency, drop_p, scenario.seed, _progress_line() if progress else None)
     wall_s = time.perf_counter() - started

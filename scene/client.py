@@ -72,6 +72,25 @@ class SceneClient:
                 arrays[name][start:stop] = values
         return arrays
 
+    def inspected(self, entry: int, n_candidates: int, n_targets: int) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+        """The inspected facets of an entry's actions (a = c * T + t) in the scene server's layout for it:
+        packed bits (C * T, ceil(F / 8)) uint8, into an array allocated once as :meth:`feature_arrays`
+        does, or compressed rows: offsets (C * T + 1,) int64, facets (nnz,) int32."""
+        packed, offsets, facets = None, [np.zeros(1, np.int64)], []
+        for start in range(0, n_candidates, BATCH):
+            stop = min(start + BATCH, n_candidates)
+            part = npz_arrays(self.ask("inspected", {"entry": entry, "candidates": list(range(start, stop))}))
+            if "packed" in part:
+                if packed is None:
+                    packed = np.empty((n_candidates * n_targets, part["packed"].shape[-1]), dtype=np.uint8)
+                packed[start * n_targets:stop * n_targets] = part["packed"].reshape(-1, packed.shape[1])
+            else:
+                offsets.append(part["offsets"][1:] + offsets[-1][-1])
+                facets.append(part["facets"])
+        if packed is not None:
+            return packed
+        return np.concatenate(offsets), np.concatenate(facets)
+
     def neighbours(self) -> tuple[dict[int, frozenset[int]], int]:
         """Each camera entry's neighbour entries, and the neighbour graph's diameter (the local protocol's)."""
         answer = json.loads(self.ask("neighbours"))

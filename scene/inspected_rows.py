@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scene.feature_table import FeatureTable
+from scene.ragged import gather
 from scene.npz import dataclass_to_npz, npz_fields
 from scene.types import FloatArray, IntArray, PackedBits
 
@@ -34,6 +35,20 @@ class InspectedRows:
     @property
     def nbytes(self) -> int:
         return self.positions.nbytes + self.offsets.nbytes + self.facets.nbytes
+
+    @property
+    def packs_smaller(self) -> bool:
+        """Whether the rows take fewer bytes packed (a bit per facet) than as ids (4 bytes a set bit, 8 an
+        offset): at 1 set bit in 32, the layout an agent holds them in (agents/bit_rows.py)."""
+        return self.n_actions * ((self.n_faces + 7) // 8) <= 4 * len(self.facets) + self.offsets.nbytes
+
+    def subset(self, candidates: IntArray) -> "InspectedRows":
+        """The rows of some candidates (ids into :attr:`positions`), in their order."""
+        candidates = np.asarray(candidates, dtype=np.int64)
+        actions = (candidates[:, None] * self.n_targets + np.arange(self.n_targets)).reshape(-1)
+        entries, lengths = gather(self.offsets, actions)
+        return InspectedRows(self.positions[candidates], self.n_targets, self.n_faces,
+                             np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64), self.facets[entries])
 
     def packed(self) -> PackedBits:
         """(C, T, ceil(F / 8)) uint8: the rows as :attr:`FeatureTable.inspected` packs them."""

@@ -84,6 +84,19 @@ class Problem:
             self._features[entry] = table
         return self._features[entry]
 
+    def agents_tables(self, progress_of: Callable[[str], Progress] | None = None) -> None:
+        """Compute (or read from the cache) every entry's tables its agents read: in coverage mode the
+        inspected facets only, in thesis mode the full feature tables. ``progress_of`` makes a progress
+        callback from a label."""
+        coverage = self.scenario.utility.mode == "coverage"
+        for entry in self.models:
+            label = f"{'inspected facets' if coverage else 'features'}, camera entry {entry}"
+            progress = None if progress_of is None else progress_of(label)
+            if coverage:
+                self.inspected_rows(entry, progress)
+            else:
+                self.features(entry, progress)
+
     def inspected_rows(self, entry: int, progress: Progress | None = None) -> InspectedRows:
         """The facets each action of a camera entry inspects (scene/coverage_table.py), all a planner of
         coverage needs: from its full table when that is loaded, else from the table cache, else computed on

@@ -7,13 +7,13 @@ whose agents go to other machines, or to accept the risk). Estimates, per camera
 range of motion and voxel size (an upper bound on the candidates: infeasible ones are dropped later)
 and, once the scene is loaded, its target set:
 
-- feature table: actions x (3 V + E + F) bits packed, plus counts (SPEC 3; scene/feature_table.py);
-- an agent: ~80 MiB of interpreter, libraries and bus, plus what it holds of tables (the visible and
-  inspected rows packed, and in coverage mode the inspected bits' column index, agents/bit_rows.py, ~15%
-  of the bits set in the bundled scenes): in thesis mode its own
-  entry's; in coverage mode every entry's under the global protocol, under the local one its own and
-  those of the entries that can be its neighbours (:func:`possible_neighbours`);
-- the scene server: ~300 MiB plus every table.
+- thesis mode: the feature table, actions x (3 V + E + F) bits packed plus counts (SPEC 3;
+  scene/feature_table.py); an agent holds its own entry's visible and inspected rows;
+- coverage mode: each entry's inspected facets (no full table is computed), bounded by a bit per facet
+  before they are computed and counted exactly once they are, before any process starts; an agent holds
+  them for every entry under the global protocol, under the local one for its neighbours' entries;
+- an agent: ~80 MiB of interpreter, libraries and bus beyond that; the scene server ~300 MiB beyond
+  every table.
 """
 from __future__ import annotations
 
@@ -21,7 +21,6 @@ import math
 import os
 from dataclasses import dataclass
 
-import numpy as np
 
 from scene.errors import InputError
 
@@ -30,7 +29,6 @@ AGENT_BASE_BYTES = 80 * MIB
 SERVER_BASE_BYTES = 300 * MIB
 CANDIDATE_BYTES = 64
 """Building one candidate: its centre, the feasibility masks, the collision query (before any table)."""
-SET_BIT_SHARE = 0.15
 LIMIT_VARIABLE = "VANTAGE_MEMORY_LIMIT_MB"
 
 
@@ -95,7 +93,7 @@ def check_agents(scenario) -> None:
 @dataclass(frozen=True)
 class SessionEstimate:
     table_bytes: dict[int, float]
-    """camera entry -> its feature table, packed."""
+    """camera entry -> what the scene server holds of its tables."""
     held_bytes: dict[int, float]
     """camera entry -> the tables one of its agents holds (beyond AGENT_BASE_BYTES)."""
     agent_bytes: float
@@ -103,84 +101,79 @@ class SessionEstimate:
     server_bytes: float
 
 
-def table_bytes(candidates: int, n_targets: int, n_vertices: int, n_edges: int, n_faces: int) -> float:
+def table_bytes(candidates: int, n_targets: int, n_vertices: int, n_edges: int, n_faces: int, mode: str) -> float:
+    """An entry's tables as the scene server computes them: in thesis mode the full feature table; in
+    coverage mode an upper bound on its inspected facets before they are known (their layout is the
+    smaller of packed bits and compressed rows, scene/inspected_rows.py)."""
     actions = candidates * n_targets
+    if mode == "coverage":
+        return actions * math.ceil(n_faces / 8) + candidates * 24
     return actions * ((3 * n_vertices + n_edges + n_faces) / 8 + 20) + candidates * n_faces / 8
 
 
-def agent_table_bytes(candidates: int, n_targets: int, n_vertices: int, n_faces: int, indexed: bool) -> float:
-    """What an agent holds of one entry's table (agents/knowledge.py): visible and inspected rows packed,
-    each action's position, target and eq 4.3 points (40 bytes), and in coverage mode the column index of
-    the inspected bits (agents/bit_rows.py: a 16-bit row id a set bit up to 65,536 rows, else 32-bit)."""
-    actions = candidates * n_targets
-    index = actions * n_faces * SET_BIT_SHARE * (2 if actions <= 1 << 16 else 4) + 8 * n_faces if indexed else 0.0
-    return actions * ((n_vertices + n_faces) / 8 + 40) + index
+def thesis_knowledge_bytes(candidates: int, n_targets: int, n_vertices: int, n_faces: int) -> float:
+    """What a thesis-mode agent holds of its entry's table (agents/knowledge.py): visible and inspected
+    rows packed, each action's position, target and eq 4.3 points (40 bytes)."""
+    return candidates * n_targets * ((n_vertices + n_faces) / 8 + 40)
 
 
-def possible_neighbours(scenario, targets) -> dict[int, set[int]]:
-    """For each camera entry, the entries whose cameras can be its neighbours (SPEC 6a), from geometry alone,
-    before any table: a superset of the neighbour graph's (scene/neighbours.py). A facet both can inspect
-    has its vertices in view and in focus of both, so within ``far / cos(alpha / 2)`` of both ranges of
-    motion; two cameras that can conflict have ranges of motion closer than the conflict distance."""
-    from scipy.sparse import csr_matrix
-    from scipy.spatial import cKDTree
-
-    from scene.conflict import conflict_limit
-    from scene.optics import OpticsModel
-
-    entries = sorted({camera.entry: camera for camera in scenario.cameras}.items())
-    low = np.array([c.range_of_motion.min for _, c in entries], dtype=np.float64)
-    high = np.array([c.range_of_motion.max for _, c in entries], dtype=np.float64)
-    radii = np.array([c.body_radius for _, c in entries])
-    tree = cKDTree(targets.vertices)
-    rows, columns = [], []
-    for k, (_, camera) in enumerate(entries):
-        optics = OpticsModel.from_spec(camera.optics)
-        reach = optics.far / math.cos(optics.fov_full_angle / 2)
-        # the vertices near the box first (a ball around it), then those within reach of the box itself
-        around = np.asarray(tree.query_ball_point((low[k] + high[k]) / 2, reach + np.linalg.norm(high[k] - low[k]) / 2),
-                            dtype=np.int64)
-        gap = np.maximum(np.maximum(low[k] - targets.vertices[around], targets.vertices[around] - high[k]), 0.0)
-        hit = around[np.linalg.norm(gap, axis=1) <= reach]
-        rows += [k] * len(hit)
-        columns += hit.tolist()
-    reached = csr_matrix((np.ones(len(rows)), (rows, columns)), shape=(len(entries), targets.n_vertices))
-    common = (reached @ reached.T).toarray() > 0  # (E, E): a vertex within reach of both
-    near = {}
-    for k, (entry, _) in enumerate(entries):
-        box_gap = np.linalg.norm(np.maximum(np.maximum(low[k] - high, low - high[k]), 0.0), axis=1)
-        close = box_gap < conflict_limit(scenario.utility.min_separation, radii[k], radii)
-        near[entry] = {entries[j][0] for j in np.flatnonzero(common[k] | close)} | {entry}
-    return near
+def coverage_knowledge_bytes(rows) -> float:
+    """What a coverage-mode agent holds of an entry's inspected facets (``rows``: InspectedRows), once its
+    pair moves have summed over them: the rows in their smaller layout, their column index (a 16-bit row
+    id a set bit up to 65,536 rows, else 32-bit, agents/bit_rows.py) and each action's position and target."""
+    nnz = len(rows.facets)
+    layout = rows.n_actions * math.ceil(rows.n_faces / 8) if rows.packs_smaller else 4 * nnz + rows.offsets.nbytes
+    index = nnz * (2 if rows.n_actions <= 1 << 16 else 4) + 8 * (rows.n_faces + 1)
+    return layout + index + 32 * rows.n_actions + rows.positions.nbytes
 
 
-def estimate_session(scenario, targets) -> SessionEstimate:
-    """``targets``: the loaded scene's TargetSet."""
-    n_targets, n_vertices, n_edges, n_faces = len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces
+def voxel_counts(scenario) -> dict[int, int]:
+    """camera entry -> its voxel centres (an upper bound on its candidates)."""
     candidates = {}
     for camera in scenario.cameras:
         box = camera.range_of_motion
         candidates.setdefault(camera.entry, math.prod(axis_counts(box.min, box.max, camera.voxel_size)))
-    tables = {e: table_bytes(c, n_targets, n_vertices, n_edges, n_faces) for e, c in candidates.items()}
-    coverage = scenario.utility.mode == "coverage"
-    held = {entry: [entry] for entry in tables}
-    if coverage:
-        local = scenario.spec.negotiation.protocol == "local"
-        held = possible_neighbours(scenario, targets) if local else {entry: list(tables) for entry in tables}
-    held_bytes = {entry: sum(agent_table_bytes(candidates[e], n_targets, n_vertices, n_faces, coverage)
-                             for e in held[entry]) for entry in tables}
-    agents = sum(AGENT_BASE_BYTES + held_bytes[camera.entry] for camera in scenario.cameras)
-    return SessionEstimate(tables, held_bytes, agents, SERVER_BASE_BYTES + sum(tables.values()))
+    return candidates
+
+
+def estimate_session(problem, near: dict[int, frozenset[int]] | None = None) -> SessionEstimate:
+    """What a negotiation of ``problem`` (scene/problem.py) holds. In coverage mode, from every entry's
+    inspected facets (computed here, or read from the table cache: what the scene server serves and the
+    launcher later certifies with); ``near``: for each entry the entries whose facets its agents hold
+    (the neighbour graph's, scene/neighbours.py, under the local protocol), None for every entry."""
+    scenario, targets = problem.scenario, problem.scene.targets
+    sizes = (len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces)
+    if scenario.utility.mode != "coverage":
+        candidates = voxel_counts(scenario)
+        tables = {e: table_bytes(c, *sizes, "thesis") for e, c in candidates.items()}
+        held = {e: thesis_knowledge_bytes(c, sizes[0], sizes[1], sizes[3]) for e, c in candidates.items()}
+    else:
+        rows = {entry: problem.inspected_rows(entry) for entry in problem.models}
+        tables = {entry: float(r.nbytes) for entry, r in rows.items()}
+        held = {entry: sum(coverage_knowledge_bytes(rows[e]) for e in (rows if near is None else near[entry]))
+                for entry in rows}
+    agents = sum(AGENT_BASE_BYTES + held[camera.entry] for camera in scenario.cameras)
+    return SessionEstimate(tables, held, agents, SERVER_BASE_BYTES + sum(tables.values()))
 
 
 def check_tables(scenario, targets) -> None:
     """Once the scene is loaded, before candidates and tables are built: each entry's table must fit."""
-    for entry, size in estimate_session(scenario, targets).table_bytes.items():
-        _refuse(scenario.path, f"cameras[{entry}].voxel_size", size, "its feature table would")
+    sizes = (len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces, scenario.utility.mode)
+    for entry, candidates in voxel_counts(scenario).items():
+        what = "its inspected facets could" if scenario.utility.mode == "coverage" else "its feature table would"
+        _refuse(scenario.path, f"cameras[{entry}].voxel_size", table_bytes(candidates, *sizes), what)
 
 
-def check_session(scenario, targets) -> None:
-    """Before a negotiation's processes start: the scene server and every agent must fit together."""
-    estimate = estimate_session(scenario, targets)
-    _refuse(scenario.path, "cameras", estimate.server_bytes + estimate.agent_bytes,
-            f"the scene server and {len(scenario.cameras)} agents")
+def check_processes(scenario) -> None:
+    """Before any table is computed: the scene server and one process per camera must fit."""
+    cameras = len(scenario.cameras)
+    _refuse(scenario.path, "cameras", SERVER_BASE_BYTES + cameras * AGENT_BASE_BYTES, f"{cameras} agents")
+
+
+def check_session(problem, near: dict[int, frozenset[int]] | None = None) -> None:
+    """Before a negotiation's processes start: the scene server and every agent must fit together
+    (``near`` as :func:`estimate_session` takes it)."""
+    estimate = estimate_session(problem, near)
+    cameras = len(problem.scenario.cameras)
+    _refuse(problem.scenario.path, "cameras", estimate.server_bytes + estimate.agent_bytes,
+            f"the scene server and {cameras} agents")

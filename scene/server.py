@@ -9,6 +9,10 @@ under ``vantage/<session>/scene/``:
   -> npz of a :class:`~scene.feature_table.FeatureTable` (per vertex in view / visible / in focus, per
   edge resolved, per facet oriented / inspected, counts for the utilities); with ``"fields": [names]``
   only ``positions`` and those arrays.
+- ``inspected``: JSON ``{"entry": e, "candidates": [ids]}`` -> npz of those candidates' actions'
+  inspected facets, in the layout that is smaller for the whole entry (the same for every batch):
+  ``packed`` bits as ``features`` has them, or compressed rows ``offsets`` and ``facets``
+  (scene/inspected_rows.py). All a coverage-mode agent needs: computed without the full tables.
 - ``focus``: JSON ``{"entry": e, "camera": [x, y, z], "look_at": [x, y, z], "points": [[x, y, z]]}``
   -> JSON depths and in-focus flags.
 - ``collision``: JSON ``{"positions": [[x, y, z]], "body_radius": r}`` -> JSON feasible flags (python-fcl).
@@ -57,6 +61,11 @@ class FeaturesRequest(_Request):
     """Only these arrays (and ``positions``): an agent holds two of the six bit arrays."""
 
 
+class InspectedRequest(_Request):
+    entry: int = 0
+    candidates: list[int] = Field(max_length=MAX_BATCH)
+
+
 class FocusRequest(_Request):
     entry: int = 0
     camera: Point3
@@ -72,7 +81,7 @@ class CollisionRequest(_Request):
 class SceneService:
     """The answers, independent of Zenoh (the queryables only move bytes)."""
 
-    QUERIES = ("targets", "candidates", "features", "focus", "collision", "signature", "neighbours")
+    QUERIES = ("targets", "candidates", "features", "inspected", "focus", "collision", "signature", "neighbours")
 
     def __init__(self, problem: Problem):
         self.problem = problem
@@ -98,10 +107,16 @@ class SceneService:
         names = None if request.fields is None else tuple(request.fields)
         if request.positions is not None:
             return self.problem.features_at(model, np.asarray(request.positions, dtype=np.float64)).to_bytes(names)
-        ids = np.asarray(request.candidates, dtype=np.int64)
-        if len(ids) and (ids.min() < 0 or ids.max() >= len(model.candidates)):
-            raise RequestError("bad_request", f"candidate ids must lie in [0, {len(model.candidates)})")
-        return self.problem.features(request.entry).subset(ids).to_bytes(names)
+        return self.problem.features(request.entry).subset(_candidate_ids(request.candidates, model)).to_bytes(names)
+
+    def inspected(self, payload: bytes) -> bytes:
+        request = InspectedRequest.model_validate_json(payload)
+        ids = _candidate_ids(request.candidates, self._model(request.entry))
+        rows = self.problem.inspected_rows(request.entry)
+        part = rows.subset(ids)
+        if rows.packs_smaller:
+            return arrays_to_npz(packed=part.packed())
+        return arrays_to_npz(offsets=part.offsets, facets=part.facets)
 
     def focus(self, payload: bytes) -> bytes:
         request = FocusRequest.model_validate_json(payload)
@@ -133,15 +148,23 @@ class SceneService:
         return json.dumps({"feasible": feasible.tolist()}).encode()
 
 
+def _candidate_ids(candidates: list[int], model) -> np.ndarray:
+    ids = np.asarray(candidates, dtype=np.int64)
+    if len(ids) and (ids.min() < 0 or ids.max() >= len(model.candidates)):
+        raise RequestError("bad_request", f"candidate ids must lie in [0, {len(model.candidates)})")
+    return ids
+
+
 def main(scenario_path: str, connect: str, session_id: str, agents: int | None = None,
          seed: int | None = None, mode: str | None = None, config_file: str | None = None) -> int:
-    """The scene server of an inspection scenario: its feature tables computed once, before anyone asks."""
+    """The scene server of an inspection scenario: what its agents fetch computed once, before anyone
+    asks: in coverage mode the inspected facets of every action (a 256-camera plant's: 7 s and 9 MB, its
+    full tables 80 s and 3.6 GB), in thesis mode the feature tables."""
     exit_on_sigterm()
     started = time.monotonic()
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)
-    for entry in problem.models:
-        problem.features(entry)
+    problem.agents_tables()
     return serve_forever(SceneService(problem), scenario, connect, session_id, config_file, started)
 
 

@@ -1,20 +1,30 @@
-"""Sparse bit rows: the same rows as the dense bools, and sums equal to the last bit to a CSR product's
-(the agents' utilities, hence placements and message counts, must not move)."""
+"""Bit rows in both layouts: the same rows as the dense bools, and sums equal to the last bit to a CSR
+product's (the agents' utilities, hence placements and message counts, must not move)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy import sparse
 
-from agents.bit_rows import BitRows
+from agents.bit_rows import PackedRows, SparseRows
 
 
+def sparse_rows(dense: np.ndarray) -> SparseRows:
+    rows, bits = np.nonzero(dense)
+    offsets = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=len(dense)))]).astype(np.int64)
+    return SparseRows(offsets, bits.astype(np.int32), dense.shape[1])
+
+
+LAYOUTS = {"packed": PackedRows.from_dense, "sparse": sparse_rows}
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
 @pytest.mark.parametrize("density", [0.0, 0.03, 0.5])
-def test_rows_and_sums_equal_the_dense_and_csr_forms(density):
+def test_rows_and_sums_equal_the_dense_and_csr_forms(density, layout):
     rng = np.random.default_rng(5)
     dense = rng.random((300, 77)) < density
     dense[[0, 17, 299]] = False  # empty rows, first and last included
-    rows = BitRows.from_dense(dense)
+    rows = LAYOUTS[layout](dense)
     assert len(rows) == 300 and all(np.array_equal(rows.row(k), dense[k]) for k in range(300))
     assert np.array_equal(rows.rows(np.array([5, 0, 299])), dense[[5, 0, 299]])
     assert all(np.array_equal(rows.ids(k), np.flatnonzero(dense[k])) for k in range(300))
@@ -24,25 +34,38 @@ def test_rows_and_sums_equal_the_dense_and_csr_forms(density):
     csr = sparse.csr_array(dense, dtype=np.float64)
     assert np.array_equal(rows.dot(weights), csr @ weights)  # bit for bit, not approximately
     assert np.array_equal(rows.dot(matrix), csr @ matrix)
-    mask = rng.random(77) < 0.4
-    assert np.array_equal(rows.count_common(mask), (dense & mask).sum(axis=1))
+    assert np.array_equal(rows.any_rows, dense.any(axis=0))
     # sums are floats even when no weight is set (density 0, or no free area left): they take -inf
     assert rows.dot(np.zeros(77)).dtype == rows.dot(np.zeros((77, 2))).dtype == np.float64
+
+
+def test_both_layouts_index_the_same_columns():
+    dense = np.random.default_rng(8).random((70_000, 9)) < 0.2  # row ids past 16 bits
+    packed, sparse = PackedRows.from_dense(dense), sparse_rows(dense)
+    assert packed.column_rows.dtype == sparse.column_rows.dtype == np.int32
+    assert np.array_equal(packed.column_offsets, sparse.column_offsets)
+    assert np.array_equal(packed.column_rows, sparse.column_rows)
+
+
+def test_counting_common_bits_equals_the_dense_count():
+    rng = np.random.default_rng(5)
+    dense, mask = rng.random((300, 77)) < 0.3, rng.random(77) < 0.4
+    assert np.array_equal(PackedRows.from_dense(dense).count_common(mask), (dense & mask).sum(axis=1))
 
 
 def test_counting_in_chunks_gives_the_same_counts(monkeypatch):
     rng = np.random.default_rng(7)
     dense, mask = rng.random((1000, 21)) < 0.3, rng.random(21) < 0.5
     monkeypatch.setattr("agents.bit_rows.COUNT_ROWS", 7)
-    assert np.array_equal(BitRows.from_dense(dense).count_common(mask), (dense & mask).sum(axis=1))
-    assert BitRows.from_dense(dense[:0]).count_common(mask).shape == (0,)
+    assert np.array_equal(PackedRows.from_dense(dense).count_common(mask), (dense & mask).sum(axis=1))
+    assert PackedRows.from_dense(dense[:0]).count_common(mask).shape == (0,)
 
 
 def test_unpacking_in_chunks_gives_the_same_rows(monkeypatch):
     rng = np.random.default_rng(6)
     dense = rng.random((1000, 20)) < 0.1
-    whole = BitRows.from_dense(dense)
+    whole = PackedRows.from_dense(dense)
     monkeypatch.setattr("agents.bit_rows.CHUNK_ROWS", 7)
-    chunked = BitRows.from_dense(dense)
+    chunked = PackedRows.from_dense(dense)
     assert np.array_equal(whole.column_offsets, chunked.column_offsets)
     assert np.array_equal(whole.column_rows, chunked.column_rows)

@@ -20,7 +20,7 @@ from launch.negotiation import build_result, report_outcome
 from launch.simulation import Latency, Simulation
 from scene.neighbours import neighbour_graph
 from scene.problem import build_problem
-from scene.resources import estimate_session, possible_neighbours
+from scene.resources import estimate_session
 from scene.scenario import load_scenario, scenario_files
 from test_negotiation import placement_and_counts
 
@@ -146,23 +146,26 @@ def test_the_access_list_of_a_secure_session_follows_the_neighbour_graph(row_pla
     assert rules["cell4-cam-2/listen"][1:] == [f"vantage/*/msg/near/{group}/*" for group in ("1", "2", "3", "any")]
 
 
-def test_the_memory_check_counts_the_tables_of_possible_neighbours_only(row_plant):
-    """Before any table: the entries that can be neighbours by geometry hold every real neighbour entry (a
-    superset: the estimate stays an upper bound) and leave cell 4 out of cell 1's; what the estimate gives
-    an agent bounds what its knowledge bases hold once built, and is less than under global."""
+def held_bytes(kb: KnowledgeBase) -> int:
+    """What a coverage-mode knowledge base holds once its column index is built (its first sum)."""
+    kb.inspected.dot(kb.targets.face_areas)
+    layout = [kb.inspected.packed] if hasattr(kb.inspected, "packed") else [kb.inspected.offsets, kb.inspected.bits]
+    return sum(a.nbytes for a in [*layout, kb.inspected.column_rows, kb.inspected.column_offsets, kb.positions,
+                                  kb.target, kb.candidates])
+
+
+def test_the_memory_check_counts_what_the_agents_of_a_plant_hold(row_plant):
+    """Coverage mode: an agent holds the inspected facets of its neighbours' entries only, in the smaller
+    layout (the plant's are sparse), no visibility table: the estimate is what its knowledge bases hold,
+    to the byte, and under global (every entry) it is more."""
     problem = build_problem(row_plant)
-    possible = possible_neighbours(row_plant, problem.scene.targets)
-    real = neighbour_graph(problem).entries
-    assert all(real[entry] <= possible[entry] for entry in real) and 3 not in possible[0]
-    local = estimate_session(row_plant, problem.scene.targets)
-    global_ = estimate_session(with_protocol(row_plant, "global"), problem.scene.targets)
-    targets, beta = problem.scene.targets, row_plant.utility.beta
-    held = [KnowledgeBase.from_table(targets, problem.features(entry), beta) for entry in real[0]]
-    real_bytes = sum(kb.visible.packed.nbytes + kb.inspected.packed.nbytes + kb.inspected.column_rows.nbytes
-                     + kb.inspected.column_offsets.nbytes + kb.positions.nbytes + kb.target.nbytes + kb.mu.nbytes
-                     for kb in held)
-    assert real_bytes <= local.held_bytes[0] < global_.held_bytes[0]
+    near = neighbour_graph(problem).entries
+    local, global_ = estimate_session(problem, near), estimate_session(problem)
+    held = [KnowledgeBase.of_entry(problem, entry) for entry in near[0]]
+    assert all(kb.visible is None and kb.mu is None and not hasattr(kb.inspected, "packed") for kb in held)
+    assert local.held_bytes[0] == sum(held_bytes(kb) for kb in held) < global_.held_bytes[0]
     assert local.agent_bytes < global_.agent_bytes
+    assert local.table_bytes[0] == problem.inspected_rows(0).nbytes
 
 
 def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
@@ -177,7 +180,7 @@ def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
         model = MentalModel(core.kb.targets.n_vertices, core.kb.targets.n_faces)
         for peer in graph.neighbours[camera.id]:  # where each neighbour ended, from its own table
             kb, action = simulation.agents[peer].core.kb, finals[peer]["action"]
-            model.intend(peer, kb.positions[action], kb.target_name(action), kb.visible.ids(action),
+            model.intend(peer, kb.positions[action], kb.target_name(action), kb.reported_vertices(action),
                          kb.inspected.ids(action))
         evaluation = evaluate_actions(core.kb, model, ActionHistory(), spec, camera.body_radius, radius,
                                       len(graph.neighbours[camera.id]) + 1)

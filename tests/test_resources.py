@@ -11,7 +11,7 @@ import launcher
 from conftest import ROOT, bundled, write_scenario
 from scene.candidates import voxel_centres
 from scene.problem import build_problem
-from scene.resources import axis_counts, estimate_session
+from scene.resources import axis_counts, estimate_session, table_bytes, voxel_counts
 from scene.scenario import load_scenario
 
 SCENARIO = ROOT / "scenarios" / "multi_target_3cams.yaml"
@@ -61,8 +61,16 @@ def test_the_voxel_count_is_the_candidate_grid():
 
 @pytest.mark.parametrize("name", ["multi_target_3cams", "cell_16cams"])
 def test_the_table_estimate_bounds_the_real_table(name):
-    problem = build_problem(load_scenario(ROOT / "scenarios" / f"{name}.yaml"))
-    estimate = estimate_session(problem.scenario, problem.scene.targets)
-    for entry in problem.models:
-        real = problem.features(entry).nbytes
+    """Thesis mode: the full table's estimate before candidates bounds it; coverage mode: the bound before
+    the inspected facets are computed (a bit per facet) bounds what they take in either layout."""
+    thesis = build_problem(load_scenario(ROOT / "scenarios" / f"{name}.yaml", mode="thesis"))
+    estimate = estimate_session(thesis)
+    coverage = build_problem(load_scenario(ROOT / "scenarios" / f"{name}.yaml", mode="coverage"))
+    targets = coverage.scene.targets
+    for entry, model in thesis.models.items():
+        real = thesis.features(entry).nbytes
         assert real <= estimate.table_bytes[entry] <= 3 * real  # an upper bound, not a wild one
+        voxels = voxel_counts(coverage.scenario)[entry]
+        bound = table_bytes(voxels, len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces, "coverage")
+        rows = coverage.inspected_rows(entry)
+        assert min(rows.nbytes, rows.n_actions * math.ceil(rows.n_faces / 8)) <= bound

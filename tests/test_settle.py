@@ -18,7 +18,7 @@ def three_alike(mode: str):
     """multi_target_3cams' three cameras of one entry: (spec, their table, ids, tables by id, radii)."""
     problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode=mode))
     spec = problem.scenario.utility
-    kb = KnowledgeBase.from_table(problem.scene.targets, problem.features(0), spec.beta)
+    kb = KnowledgeBase.of_entry(problem, 0)
     names = [camera.id for camera in problem.scenario.cameras]
     radius_of = {camera.id: camera.body_radius for camera in problem.scenario.cameras}
     return spec, kb, names, {name: kb for name in names}, radius_of
@@ -57,8 +57,9 @@ def test_a_recalled_arrangement_worth_less_than_round_0_is_not_used(mode):
     weights = {name: 1.0 for name in names}
     round_0 = selfish(tables, spec, radius_of)
     assert len(set(round_0.values())) == 1  # alike cameras: each alone picks the same best action
-    blind = int(np.argmin(kb.mu))  # an action that inspects nothing, for every camera: a case gone stale
+    value_of = kb.mu if mode == "thesis" else kb.inspected.dot(kb.targets.face_areas)  # an action alone
+    blind = int(np.argmin(value_of))  # an action that inspects nothing, for every camera: a case gone stale
     worth, value, unaided = worth_recalling({name: blind for name in names}, tables, spec, radius_of, weights)
     assert not worth and value < unaided == arrangement_value(round_0, tables, spec, weights)
-    good = settle({name: int(a) for name, a in zip(names, np.argsort(-kb.mu)[::7][:3])}, tables, spec, radius_of)
+    good = settle({name: int(a) for name, a in zip(names, np.argsort(-value_of)[::7][:3])}, tables, spec, radius_of)
     assert worth_recalling(good, tables, spec, radius_of, weights)[0]  # a settled spread beats three at one spot
