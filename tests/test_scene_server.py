@@ -59,6 +59,38 @@ def test_an_agent_gets_only_the_arrays_it_holds(scene_client, local_problem):
         np.testing.assert_array_equal(values, getattr(local, name), err_msg=name)
 
 
+def test_a_coverage_agent_gets_the_inspected_facets_over_the_bus(scene_client, local_problem):
+    rows = local_problem.inspected_rows(0)
+    assert rows.packs_smaller  # dxf_cell's actions inspect 27% of its facets
+    packed = scene_client.inspected(0, len(rows.positions), rows.n_targets)
+    np.testing.assert_array_equal(packed, rows.packed().reshape(rows.n_actions, -1))
+
+
+@pytest.mark.parametrize("name", ["dxf_cell", "plant_16"])
+def test_inspected_facets_come_in_the_smaller_layout_batch_by_batch(name, monkeypatch):
+    """The scene server's layout for an entry (packed at 27% of facets, rows at 2.5%), the same for every
+    batch, and what the agent builds of it equals what the simulator builds in process."""
+    from agents.knowledge import KnowledgeBase
+    from scene.queries import answer
+    from scene.server import SceneService
+
+    problem = build_problem(load_scenario(ROOT / "scenarios" / f"{name}.yaml", mode="coverage"))
+    service = SceneService(problem)
+    client = SceneClient(None, "in-process")
+    monkeypatch.setattr(client, "ask", lambda query, request=None: answer(service, query, json.dumps(request).encode())[1])
+    monkeypatch.setattr("scene.client.BATCH", 7)  # uneven batches
+    rows = problem.inspected_rows(0)
+    layout = client.inspected(0, len(rows.positions), rows.n_targets)
+    assert isinstance(layout, np.ndarray) == rows.packs_smaller == (name == "dxf_cell")
+    fetched, built = KnowledgeBase.fetch(client, 0, problem.scenario.utility), KnowledgeBase.of_entry(problem, 0)
+    assert type(fetched.inspected) is type(built.inspected)
+    np.testing.assert_array_equal(fetched.candidates, built.candidates)
+    every = np.arange(rows.n_actions)
+    np.testing.assert_array_equal(fetched.inspected.rows(every), built.inspected.rows(every))
+    np.testing.assert_array_equal(fetched.inspected.rows(every), np.unpackbits(
+        rows.packed().reshape(rows.n_actions, -1), axis=1, count=rows.n_faces).astype(bool))
+
+
 def test_collision_and_focus(scene_client, local_problem):
     inside = local_problem.scene.targets.centroids[0].tolist()
     assert scene_client.feasible([inside, [0.0, 0.0, 2.0]], 0.05) == [False, True]
@@ -74,6 +106,8 @@ def test_collision_and_focus(scene_client, local_problem):
     ("features", {"entry": 0, "candidates": [10**9]}, "bad_request"),
     ("features", {"entry": 0}, "bad_request"),
     ("features", {"entry": 0, "candidates": [0], "fields": ["mesh"]}, "bad_request"),
+    ("inspected", {"entry": 0, "candidates": [-1]}, "bad_request"),
+    ("inspected", {"entry": 3, "candidates": [0]}, "bad_request"),
     ("collision", {"positions": "nowhere"}, "bad_request"),
     ("focus", {"camera": [0, 0, 0], "look_at": [0, 0, 0], "points": []}, "bad_request"),
 ])
