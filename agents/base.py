@@ -174,11 +174,14 @@ class AgentBase:
         self._running = False
 
     def team_assembled(self, since: float, now: float) -> bool:
-        """Whether round 0 may begin: every expected camera is here, or those missing have been awaited
-        for ``start_timeout_s`` (since ``since``) and no launcher reports their processes as living. A
-        launcher starting 64 agents on 2 cores may take minutes; a camera someone forgot to start never comes."""
-        missing = self.expected - self.peers
-        return not missing or (now - since > self.start_timeout_s and not missing & self.launched.names())
+        """Whether round 0 may begin: every expected camera is here and every camera a launcher reports
+        as started is ready, or those missing have been awaited for ``start_timeout_s`` (since ``since``)
+        and no launcher reports their processes as living. A launcher starting 256 agents on 2 cores takes
+        minutes: a neighbourhood that began at once waited for the rest through its neighbours' rounds and
+        ran out of negotiation.timeout_s, and slowed the starts; a camera someone forgot to start never comes."""
+        launched = self.launched.names() - {self.agent_id}
+        missing = (self.expected | launched) - self.peers
+        return not missing or (now - since > self.start_timeout_s and not missing & launched)
 
     def begin_round(self, round_: int) -> None:
         """Enter ``round_``, before anything of it is sent."""

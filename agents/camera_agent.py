@@ -29,6 +29,7 @@ from scene.errors import InputError
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario, load_scenario
 from scene.signature import Signature
+from scene.target_set import TargetSet
 
 log = logging.getLogger(__name__)
 
@@ -70,8 +71,9 @@ class CameraAgent(AgentBase):
             neighbours = entries.get(self.camera.entry, frozenset({self.camera.entry}))
             self.expected &= {c.id for c in self.scenario.cameras if c.entry in neighbours}  # round 0 waits for them
             self.bus.listen_nearby(*keys.groups_of(self.camera.entry, entries))
-        self.kb = KnowledgeBase.fetch(client, self.camera.entry, self.spec)
-        self.tables = self._tables(client, neighbours)
+        targets = client.targets()
+        self.kb = KnowledgeBase.fetch(client, targets, self.camera.entry, self.spec)
+        self.tables = self._tables(client, targets, neighbours)
         if self.case_base is not None and self.signature is None:
             self.signature = client.signature()
         self.core = NegotiationCore(self.scenario, self.camera, self.kb, self.tables, self.new_msg_id,
@@ -161,7 +163,8 @@ class CameraAgent(AgentBase):
         self.cases["recalled"] = found.case.case_id
         return action
 
-    def _tables(self, client: SceneClient, neighbours: frozenset[int] | None) -> dict[str, KnowledgeBase]:
+    def _tables(self, client: SceneClient, targets: TargetSet,
+                neighbours: frozenset[int] | None) -> dict[str, KnowledgeBase]:
         """The action tables this agent knows, by camera (its own included): a camera of its entry has
         its own; in coverage mode, for pair moves, the other entries' are fetched too (under the local
         protocol, its neighbours' only)."""
@@ -169,7 +172,7 @@ class CameraAgent(AgentBase):
         for camera in self.scenario.cameras:
             wanted = neighbours is None or camera.entry in neighbours
             if camera.entry not in by_entry and self.spec.mode == "coverage" and wanted:
-                by_entry[camera.entry] = KnowledgeBase.fetch(client, camera.entry, self.spec)
+                by_entry[camera.entry] = KnowledgeBase.fetch(client, targets, camera.entry, self.spec)
         return {c.id: by_entry[c.entry] for c in self.scenario.cameras if c.entry in by_entry}
 
     def _learn(self, utility: float) -> None:

@@ -79,8 +79,9 @@ class KnowledgeBase:
         return cls.from_table(targets, problem.features(entry), problem.scenario.utility.beta)
 
     @classmethod
-    def fetch(cls, client: SceneClient, entry: int, spec: UtilitySpec) -> "KnowledgeBase":
-        targets = client.targets()
+    def fetch(cls, client: SceneClient, targets: TargetSet, entry: int, spec: UtilitySpec) -> "KnowledgeBase":
+        """Over the bus, from the scene server (``targets``: its target set, fetched once an agent: a
+        plant's is 2 MB, asked for each of 18 neighbour entries by 256 agents it timed the server out)."""
         candidates = client.candidates(entry)
         if spec.mode != "coverage":
             return cls.from_arrays(targets, client.feature_arrays(entry, len(candidates), FETCHED), spec.beta)

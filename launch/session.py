@@ -8,6 +8,7 @@ import os
 import signal
 import time
 import uuid
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +27,10 @@ from scene.errors import InputError
 log = logging.getLogger(__name__)
 
 STARTUP_S = 300.0
+STARTING_AT_ONCE = 2 * len(os.sched_getaffinity(0))
+"""Agents loading their tables at one time: each takes ~0.4 s of CPU to be ready, and 256 started at once
+on 2 cores left the scene server they ask a 1/100th share of the CPU (their queries timed out after 30 s);
+more at once than twice the cores only makes each take longer."""
 
 
 class InfrastructureError(Exception):
@@ -183,13 +188,17 @@ class Session:
         for camera in self.scenario.cameras:
             self.launched[camera.id] = liveliness.declare_token(keys.launched(self.session_id, camera.id))
         self.launched[""] = liveliness.declare_token(keys.launcher(self.session_id))
+        starting: deque[ChildProcess] = deque()
         for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
             time.sleep(start_delays.get(camera.id, 0.0))
+            if len(starting) >= STARTING_AT_ONCE:
+                _ready(starting.popleft(), STARTUP_S)
             command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
                                       self._agent_endpoint(camera.id), "--session", self.session_id,
                                       "--casebase", self.casebase, *self.extra, *self.transport)
             self.agents[camera.id] = self._start(command, camera.id, self.template)
-        for process in self.agents.values():
+            starting.append(self.agents[camera.id])
+        for process in starting:
             _ready(process, STARTUP_S)
         self.started = time.monotonic()
 

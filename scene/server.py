@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import time
+from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -93,6 +94,11 @@ class SceneService:
         return self.problem.models[entry]
 
     def targets(self, _: bytes) -> bytes:
+        return self._targets
+
+    @cached_property
+    def _targets(self) -> bytes:
+        """Serialised once: every agent asks (a 256-camera plant's target set is 2 MB of npz)."""
         return self.problem.scene.targets.to_bytes()
 
     def candidates(self, payload: bytes) -> bytes:

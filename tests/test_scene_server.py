@@ -82,7 +82,7 @@ def test_inspected_facets_come_in_the_smaller_layout_batch_by_batch(name, monkey
     rows = problem.inspected_rows(0)
     layout = client.inspected(0, len(rows.positions), rows.n_targets)
     assert isinstance(layout, np.ndarray) == rows.packs_smaller == (name == "dxf_cell")
-    fetched, built = KnowledgeBase.fetch(client, 0, problem.scenario.utility), KnowledgeBase.of_entry(problem, 0)
+    fetched, built = KnowledgeBase.fetch(client, problem.scene.targets, 0, problem.scenario.utility), KnowledgeBase.of_entry(problem, 0)
     assert type(fetched.inspected) is type(built.inspected)
     np.testing.assert_array_equal(fetched.candidates, built.candidates)
     every = np.arange(rows.n_actions)
