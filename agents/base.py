@@ -64,6 +64,10 @@ class AgentBase:
         self.sensor = sensor or {}
         self.liveness = LivenessMonitor(liveness_timeout_s)
         self.peers: set[str] = set()
+        """The live agents this one deals with (:meth:`concerns`)."""
+        self.alive: set[str] = set()
+        """Every agent of the session whose token is here, this one's peers or not."""
+        self._awaited: set[str] = set()
         self.unreachable: set[str] = set()
         """Peers whose token is gone but whose process a launcher reports as living."""
         self.expected: set[str] = set()
@@ -112,6 +116,12 @@ class AgentBase:
 
     def accepts_sender(self, sender: str) -> bool:
         """Whether a message from ``sender``, not (yet) seen as a live peer, is taken."""
+        return True
+
+    def concerns(self, agent_id: str) -> bool:
+        """Whether this agent deals with ``agent_id`` at all (its peers; under the local protocol, its
+        neighbours only): every other agent's joins and leaves only count as presence. Each of 256
+        agents watching the liveness of all the others was 1.3 cores of a 2-core machine."""
         return True
 
     def dropped(self) -> dict[str, int]:
@@ -180,7 +190,7 @@ class AgentBase:
         minutes: a neighbourhood that began at once waited for the rest through its neighbours' rounds and
         ran out of negotiation.timeout_s, and slowed the starts; a camera someone forgot to start never comes."""
         launched = self.launched.names() - {self.agent_id}
-        missing = (self.expected | launched) - self.peers
+        missing = (self.expected - self.peers) | (launched - self.alive)
         return not missing or (now - since > self.start_timeout_s and not missing & launched)
 
     def begin_round(self, round_: int) -> None:
@@ -241,12 +251,13 @@ class AgentBase:
         self._presence_events(presence, now)
         now = time.monotonic()
         awaited = self.awaited()
-        for peer in self.peers - awaited:
+        for peer in awaited - self._awaited:
             self.liveness.quiet_is_normal(peer, now)  # the clock starts when something is awaited
-        self._retransmit_if_stalled(now, awaited)
-        for peer in self.liveness.due(now) if self.router.connected() else []:
-            if peer in self.peers:
-                self.send(peer, PING())
+        progressed = bool(self._awaited - awaited)
+        self._awaited = awaited
+        self._retransmit_if_stalled(now, awaited, progressed)
+        for peer in self.liveness.due(now, awaited & self.peers) if self.router.connected() else []:
+            self.send(peer, PING())
         self.on_tick(now)
 
     def _presence_events(self, presence: PresenceWatcher, now: float) -> None:
@@ -270,6 +281,9 @@ class AgentBase:
             self._presence.pop(0)
             if event.agent_id == self.agent_id:
                 continue
+            (self.alive.add if event.joined else self.alive.discard)(event.agent_id)
+            if not self.concerns(event.agent_id):
+                continue
             rejoin = next((e for e in self._presence if e.agent_id == event.agent_id and e.joined), None)
             if not event.joined and rejoin is not None and event.agent_id in self.peers:
                 self._presence.remove(rejoin)
@@ -289,13 +303,16 @@ class AgentBase:
             self.unreachable.discard(peer)
             self._lose(peer, "liveliness token vanished")
 
-    def _retransmit_if_stalled(self, now: float, awaited: set[str]) -> None:
+    def _retransmit_if_stalled(self, now: float, awaited: set[str], progressed: bool) -> None:
         """A round that does not end may wait for a peer that lost a message of mine (it is a round
         behind because of it): send the recent ones again to each peer I wait for, once the round has
-        taken twice as long as rounds usually do here (at least retransmit_s, at most LATE_CAP_TIMEOUTS
-        liveness timeouts), then after twice as long each time. Copies go only to those peers, and only
-        when the round is late by this team's own pace: 64 agents on 2 cores take 5 s a round, and copies
-        every half second were most of the traffic. The pace is the lower median of the last rounds in
+        gone without progress (``progressed``: something awaited arrived since the last tick) for twice as
+        long as rounds usually take here (at least retransmit_s, at most LATE_CAP_TIMEOUTS liveness
+        timeouts), then after twice as long each time (up to that cap). A round whose statuses still
+        arrive is slow, not stalled: 256 cameras' round 0 takes a loaded router tens of seconds to deliver,
+        and copies by the clock from the round's start were 60 an original. Copies go only to those peers,
+        and only when the round is late by this team's own pace: 64 agents on 2 cores take 5 s a round, and
+        copies every half second were most of the traffic. The pace is the lower median of the last rounds in
         which no peer was unreachable: one that waited out a paused or cut-off peer says nothing of it
         (after a 19 s pause, each round waited 8-38 s for the repair of one lost message).
         What a peer sent and I lost I pull (a PING, answered with its recent messages) once there is
@@ -312,12 +329,16 @@ class AgentBase:
             self._ahead_since.clear()
             self._progress = (self.round, now, min(max(self.retransmit_s, 2 * self._usual_round()),
                                                    LATE_CAP_TIMEOUTS * self.liveness.timeout_s))
+        elif progressed:
+            self._progress = (round_, now, wait)
         elif now - since > wait:
             for peer in sorted(awaited & self.peers):
                 self.bus.resend_recent(to=peer)
                 if self.pull_when_late:
                     self.send(peer, PING())
-            self._progress = (self.round, now, max(min(2 * wait, self.liveness.timeout_s), wait))
+            # twice as long each time, up to the cap (copies every liveness timeout fed the router that
+            # was behind already)
+            self._progress = (self.round, now, max(min(2 * wait, LATE_CAP_TIMEOUTS * self.liveness.timeout_s), wait))
         if not self.pull_when_late:
             self._pull_from_ahead(awaited, now)
 
@@ -346,8 +367,9 @@ class AgentBase:
         if envelope.sender not in self.peers and not self.accepts_sender(envelope.sender):
             self.unknown_senders += 1  # well-formed, but from nobody in this negotiation
             return
-        if envelope.sender in self.peers:
+        if envelope.sender in self._awaited:  # of the others, nothing is expected: their silence is normal
             self.liveness.heard(envelope.sender, now)
+        if envelope.sender in self.peers:
             if envelope.receiver == BROADCAST:  # a unicast may overtake a broadcast sent before it (two subscribers)
                 self._latest_round[envelope.sender] = max(self._latest_round.get(envelope.sender, 0), envelope.round)
         self.on_message(envelope)

@@ -103,6 +103,9 @@ class CameraAgent(AgentBase):
     def accepts_sender(self, sender: str) -> bool:
         return sender in self.expected  # a peer whose token has not reached us yet
 
+    def concerns(self, agent_id: str) -> bool:
+        return self.core.is_neighbour(agent_id)
+
     def awaited(self) -> set[str]:
         return self.core.awaited()
 

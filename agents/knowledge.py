@@ -107,8 +107,8 @@ class KnowledgeBase:
 
     def reported_vertices(self, action: int) -> IntArray:
         """The vertex ids an FVL of ``action`` carries: its visible vertices in thesis mode (they count
-        for the others' overlap, V_int); in coverage mode, which has no use for the rest, the vertices of
-        the facets it inspects (all visible), so that no agent holds a visibility table."""
+        for the others' overlap, V_int); none in coverage mode, which has no use for them: no agent holds
+        a visibility table, and a plant's FVLs are half the bytes."""
         if self.visible is not None:
             return self.visible.ids(action)
-        return np.unique(self.targets.faces[self.inspected.ids(action)])
+        return np.zeros(0, dtype=np.int64)

@@ -66,10 +66,11 @@ class LivenessMonitor:
         mean = max(sum(known.gaps) / len(known.gaps), 1e-3) if known.gaps else self.timeout_s
         return (now - known.last_heard) / (mean * math.log(10))
 
-    def due(self, now: float) -> list[str]:
-        """Peers to PING now (sorted, for reproducible traces)."""
+    def due(self, now: float, awaited: set[str]) -> list[str]:
+        """Peers to PING now, of those ``awaited`` (sorted, for reproducible traces): the others are
+        expected to be quiet, and looking at them every tick made each agent's tick grow with the team."""
         ping = []
-        for name in sorted(self.peers):
+        for name in sorted(awaited & self.peers.keys()):
             peer = self.peers[name]
             if now - peer.last_heard < self.timeout_s or self.phi(name, now) < PHI_SUSPECT:
                 continue

@@ -31,7 +31,6 @@ class PeerState:
     contribution: float = 0.0
     gain: float = 0.0
     seniority: float | None = None
-    terminated: bool = False
     status: dict[int, str] = field(default_factory=dict)
     """round -> type of the status message (FVL, ALU or FP) the peer sent in that round."""
     quiet: dict[int, int] = field(default_factory=dict)
@@ -45,6 +44,9 @@ class MentalModel:
     n_vertices: int
     n_faces: int
     peers: dict[str, PeerState] = field(default_factory=dict)
+    terminated: set[str] = field(default_factory=set)
+    """The peers that sent TERM: a set, since every tick asks (the per-peer look-ups of 100 neighbours
+    were a fifth of a 256-camera simulation)."""
 
     def peer(self, agent_id: str) -> PeerState:
         known = self.peers.get(agent_id)
@@ -54,6 +56,7 @@ class MentalModel:
 
     def drop(self, agent_id: str) -> None:
         self.peers.pop(agent_id, None)
+        self.terminated.discard(agent_id)
 
     def intentions(self) -> dict[str, Intention]:
         return {name: p.intention for name, p in sorted(self.peers.items()) if p.intention is not None}

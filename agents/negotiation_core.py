@@ -223,10 +223,10 @@ class NegotiationCore:
 
     def message(self, envelope: Envelope, now: float) -> list:
         if self.phase == Phase.DONE:  # lingering: only a neighbour's end matters now
-            if envelope.type == "TERM" and self._neighbour(envelope.sender):
-                self.model.peer(envelope.sender).terminated = True
+            if envelope.type == "TERM" and self.is_neighbour(envelope.sender):
+                self.model.terminated.add(envelope.sender)
                 self._leave()
-        elif self._neighbour(envelope.sender):
+        elif self.is_neighbour(envelope.sender):
             self._on_message(envelope, now)
         else:
             self.ignored += 1
@@ -246,13 +246,13 @@ class NegotiationCore:
         return self.effects.drain()
 
     def peer_joined(self, peer: str, now: float) -> list:
-        if self._neighbour(peer) and self.phase != Phase.DONE:  # a finished camera waits for no newcomer
+        if self.is_neighbour(peer) and self.phase != Phase.DONE:  # a finished camera waits for no newcomer
             self.peers.add(peer)
             self._on_joined(peer)
         return self.effects.drain()
 
     def peer_lost(self, peer: str, reason: str, now: float) -> list:
-        if self._neighbour(peer):
+        if self.is_neighbour(peer):
             self.peers.discard(peer)
             if self.phase == Phase.DONE:
                 self._leave()
@@ -414,21 +414,21 @@ class NegotiationCore:
             awaited |= self.peers - self.rnd_from
         if self.phase == Phase.NEGOTIATING:
             arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
-            awaited |= {p for p in self.peers - arrived if not self.model.peer(p).terminated}
+            awaited |= self.peers - arrived - self.model.terminated
         elif self.phase == Phase.FINISHING:
             key = self._position_key()
             awaited |= {p for p in self.peers if self.answers.get((p, key)) != "ACK"}
         return awaited
 
     # ---- bookkeeping ---------------------------------------------------------------------
-    def _neighbour(self, peer: str) -> bool:
+    def is_neighbour(self, peer: str) -> bool:
         return not self.local or peer not in self.entry_of or self.entry_of[peer] in self.neighbours
 
     def _live(self) -> list[str]:
         return sorted(self.peers - self.lost)
 
     def _active(self) -> list[str]:
-        return [p for p in self._live() if not self.model.peer(p).terminated]
+        return sorted(self.peers - self.lost - self.model.terminated)
 
     def _position(self) -> tuple[float, float, float]:
         return tuple(map(float, self.kb.positions[self.action]))
@@ -438,7 +438,7 @@ class NegotiationCore:
 
     def _round_complete(self) -> bool:
         arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
-        arrived |= {p for p in self._live() if self.model.peer(p).terminated}
+        arrived |= (self.peers - self.lost) & self.model.terminated
         if not set(self._active()) <= arrived:
             return False
         return self.rnr_id is None or set(self._live()) <= self.rnd_from
@@ -465,7 +465,7 @@ class NegotiationCore:
             peer.gain = 0.0
             peer.quiet[envelope.round] = content.quiet or 0
         elif envelope.type == "TERM":
-            peer.terminated = True
+            self.model.terminated.add(envelope.sender)
         elif envelope.type == "NAK" and content.reason == "blocked":
             self.forced = True
 
@@ -546,7 +546,7 @@ class NegotiationCore:
         """Local protocol: every camera sent FP in one round, so none will move again (docs/protocol.md,
         "Termination"): the quiet count my FP would carry this round passes the graph's diameter, or a
         neighbour knew it first (it sent TERM)."""
-        return self._quiet() > self.diameter or any(self.model.peer(p).terminated for p in self._live())
+        return self._quiet() > self.diameter or bool((self.peers - self.lost) & self.model.terminated)
 
     def _quiet(self) -> int:
         """The quiet count of an FP of mine this round: 1 + the least of my and my active neighbours'
@@ -707,7 +707,7 @@ class NegotiationCore:
 
     def _ended(self, peer: str) -> bool:
         """``peer`` sent TERM: applied, or still buffered (of a round this camera has not played)."""
-        return self.model.peer(peer).terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer)
+        return peer in self.model.terminated or any(e.sender == peer and e.type == "TERM" for e in self.buffer)
 
     def _unfinished(self) -> list[str]:
         """The live neighbours a finished camera lingers for."""

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from agents.base import LEAVE_GRACE_S, TICK_S
+from agents.base import LATE_CAP_TIMEOUTS, LEAVE_GRACE_S, TICK_S
 from agents.knowledge import KnowledgeBase
 from agents.liveness import LivenessMonitor
 from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send
@@ -100,6 +100,8 @@ class _Agent:
     """When each awaited peer was first heard in a later round than this agent's."""
     liveness: LivenessMonitor | None = None
     """Suspicion of quiet peers it waits for (agents/liveness.py, the agents' own)."""
+    awaited: set = field(default_factory=set)
+    """The peers it waited for at its last tick: their silence counts, the others' does not."""
 
 
 class Simulation:
@@ -252,7 +254,8 @@ class Simulation:
             agent.duplicates += 1
             return
         seen.add(envelope.msg_id)
-        agent.liveness.heard(envelope.sender, self.now)
+        if envelope.sender in agent.awaited:
+            agent.liveness.heard(envelope.sender, self.now)
         if envelope.receiver == BROADCAST:
             agent.latest_round[envelope.sender] = max(agent.latest_round.get(envelope.sender, 0), envelope.round)
         if envelope.type == "PING":
@@ -341,20 +344,23 @@ class Simulation:
         PINGed as its liveness monitor says (agents/base.py's repairs, on the virtual clock)."""
         round_, since, wait = agent.stall
         awaited = agent.core.awaited() & agent.core.peers
-        for peer in agent.core.peers - awaited:
+        for peer in awaited - agent.awaited:
             agent.liveness.quiet_is_normal(peer, self.now)
-        for peer in agent.liveness.due(self.now):
-            if peer in agent.core.peers:
-                self._ping(name, agent, peer)
+        progressed = bool(agent.awaited - awaited)
+        agent.awaited = awaited
+        for peer in agent.liveness.due(self.now, awaited):
+            self._ping(name, agent, peer)
         if round_ != agent.core.round:
             agent.stall = (agent.core.round, self.now, self.liveness_s / 4)
             agent.pulled.clear()
             agent.ahead_since.clear()
             return
-        if awaited and self.now - since > wait:
+        if progressed:
+            agent.stall = (round_, self.now, wait)
+        elif awaited and self.now - since > wait:
             for peer in sorted(awaited):
                 self._resend(name, agent, to=peer)
-            agent.stall = (round_, self.now, min(2 * wait, self.liveness_s))
+            agent.stall = (round_, self.now, min(2 * wait, LATE_CAP_TIMEOUTS * self.liveness_s))
         for peer in sorted(awaited - agent.pulled):
             if agent.latest_round.get(peer, -1) <= agent.core.round:
                 agent.ahead_since.pop(peer, None)

@@ -134,8 +134,11 @@ class NegotiationSpec(StrictModel):
     """``global``: thesis 4.7, every camera hears every status and one camera moves a round; ``local``
     (SPEC 6a): statuses go to neighbours, every camera whose gain beats its neighbours' moves."""
     max_rounds: Annotated[int, Field(ge=1)] = 200
-    timeout_s: Positive = 60.0
-    liveness_timeout_s: Positive = 2.0
+    timeout_s: Positive | None = None
+    """The whole negotiation's wall-clock limit; unset, :func:`default_timeout` of the team (the loaded
+    scenario always has a number here)."""
+    liveness_timeout_s: Positive | None = None
+    """Silence before a PING; 3 of it are the Zenoh lease. Unset, :func:`default_liveness` of the team."""
     start_timeout_s: Positive = 30.0
     """How long round 0 waits for a camera that no launcher reports as starting (one started by hand)."""
 
@@ -317,7 +320,35 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     scene_path = (path.parent / spec.scene.file).resolve()
     if not scene_path.is_file():
         raise InputError(path, "scene.file", f"no such file: {scene_path}")
+    defaults = {"timeout_s": default_timeout(len(cameras)), "liveness_timeout_s": default_liveness(len(cameras))}
+    unset = {name: value for name, value in defaults.items() if getattr(spec.negotiation, name) is None}
+    if unset:
+        spec = spec.model_copy(update={"negotiation": spec.negotiation.model_copy(update=unset)})
     return Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
+
+
+TIMEOUT_S = 60.0
+TIMEOUT_PER_CAMERA_S = 1.0
+"""A negotiation's default limit grows with the team: each camera is a process whose rounds share the
+machine (a 256-camera plant on 2 cores takes ~10 s a round), and a fixed minute stopped it at round 4."""
+
+
+def default_timeout(cameras: int) -> float:
+    """negotiation.timeout_s of a scenario that does not set it: a minute, or a second a camera."""
+    return max(TIMEOUT_S, TIMEOUT_PER_CAMERA_S * cameras)
+
+
+LIVENESS_S = 2.0
+CAMERAS_PER_LIVENESS_S = 32
+"""The liveness timeout grows with the team past 64 cameras (256: 8 s, a 24 s Zenoh lease): at 256 agents
+on 2 cores a 6 s lease expired under the load of round 0 and every link flapped at once (rmw_zenoh's
+router takes 60 s for the same reason: 100+ nodes starting together); PINGs and copies come after a
+longer silence too, so a large team's slow rounds are not taken for lost messages."""
+
+
+def default_liveness(cameras: int) -> float:
+    """negotiation.liveness_timeout_s of a scenario that does not set it."""
+    return max(LIVENESS_S, cameras / CAMERAS_PER_LIVENESS_S)
 
 
 def _check_task(spec: ScenarioSpec, path: Path) -> None:

@@ -8,6 +8,9 @@ from agents.liveness import MAX_BACKOFF, PHI_SUSPECT, LivenessMonitor
 from protocol.transport import RouterWatch
 
 
+AWAITED = {"cam-2"}
+
+
 def monitor_with_pace(gap_s: float, timeout_s: float = 1.0) -> LivenessMonitor:
     monitor = LivenessMonitor(timeout_s)
     for k in range(20):
@@ -19,20 +22,25 @@ def test_a_regular_peer_is_suspected_after_phi_silence_and_not_before():
     monitor = monitor_with_pace(0.5)
     last = 19 * 0.5
     threshold = PHI_SUSPECT * 0.5 * math.log(10)  # phi = silence / (mean ln 10)
-    assert monitor.due(last + threshold - 0.01) == []
-    assert monitor.due(last + threshold + 0.01) == ["cam-2"]
+    assert monitor.due(last + threshold - 0.01, AWAITED) == []
+    assert monitor.due(last + threshold + 0.01, AWAITED) == ["cam-2"]
 
 
 def test_a_busy_peer_with_long_gaps_earns_a_longer_silence():
     fast, slow = monitor_with_pace(0.2), monitor_with_pace(2.0)
     for monitor, last in ((fast, 19 * 0.2), (slow, 19 * 2.0)):
-        assert monitor.due(last + 5.0) == (["cam-2"] if monitor is fast else [])
+        assert monitor.due(last + 5.0, AWAITED) == (["cam-2"] if monitor is fast else [])
 
 
 def test_never_before_the_timeout_even_for_a_chatty_peer():
     monitor = monitor_with_pace(0.11, timeout_s=3.0)  # phi reaches 8 after ~2.0 s of silence
     last = 19 * 0.11
-    assert monitor.due(last + 2.5) == [] and monitor.due(last + 3.01) == ["cam-2"]
+    assert monitor.due(last + 2.5, AWAITED) == [] and monitor.due(last + 3.01, AWAITED) == ["cam-2"]
+
+
+def test_a_peer_nothing_is_awaited_from_is_never_suspected():
+    monitor = monitor_with_pace(0.5)
+    assert monitor.due(1000.0, set()) == [] and monitor.due(1000.0, AWAITED) == ["cam-2"]
 
 
 def test_a_burst_is_one_arrival():
@@ -46,7 +54,7 @@ def test_pings_back_off_and_stop_on_any_message():
     monitor = monitor_with_pace(0.2, timeout_s=1.0)
     now, sent = 3.8 + 1.0, []
     while now < 60:
-        if monitor.due(now):
+        if monitor.due(now, AWAITED):
             sent.append(now)
         now += 0.05
     waits = [b - a for a, b in zip(sent, sent[1:])]
@@ -54,7 +62,7 @@ def test_pings_back_off_and_stop_on_any_message():
     assert max(waits) <= MAX_BACKOFF * 1.0 + 0.06 and len(sent) < 15
     assert "cam-2" in monitor.peers  # suspected, never dropped
     monitor.heard("cam-2", now)
-    assert monitor.due(now + 0.5) == []
+    assert monitor.due(now + 0.5, AWAITED) == []
 
 
 class _Session:
@@ -126,12 +134,43 @@ def test_what_a_peer_ahead_sent_is_pulled_once_a_round_and_a_merely_slow_peer_is
     agent._receive(_envelope("cam-2", 4), 10.0)  # cam-2 is in round 4: it has my round 3 done
     agent._receive(_envelope("cam-3", 3), 10.0)  # cam-3 is in my round, just slow
     for now in (10.1, 10.2):  # not at once: a reply it sent before may still be on its way
-        agent._retransmit_if_stalled(now, {"cam-2", "cam-3"})
+        agent._retransmit_if_stalled(now, {"cam-2", "cam-3"}, False)
     assert not [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"]
     for now in (11.2, 11.3, 12.0):
-        agent._retransmit_if_stalled(now, {"cam-2", "cam-3"})
+        agent._retransmit_if_stalled(now, {"cam-2", "cam-3"}, False)
     pings = [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"]
     assert [ping.receiver for ping in pings] == ["cam-2"]
     agent.round = 4  # a new round: cam-2 is no longer ahead, nobody is pulled
-    agent._retransmit_if_stalled(12.1, {"cam-2", "cam-3"})
+    agent._retransmit_if_stalled(12.1, {"cam-2", "cam-3"}, False)
     assert [e for e in agent.bus.sent if not isinstance(e, tuple) and e.type == "PING"] == pings
+
+
+def test_a_round_whose_statuses_still_arrive_sends_no_copies_and_a_stalled_one_does():
+    """Copies go when nothing awaited has arrived for the wait, not by the clock from the round's start:
+    a 256-camera round 0 whose statuses trickle in for seconds is slow, not stalled."""
+    from agents.base import AgentBase
+
+    agent = AgentBase("cam-1", "s", "tcp/127.0.0.1:1")  # liveness timeout 2 s: copies after 0.5 s of stall
+    agent.bus, agent.peers, agent.round = _Bus(), {"cam-2", "cam-3"}, 1
+    agent._retransmit_if_stalled(10.0, {"cam-2", "cam-3"}, False)  # the round begins
+    for k in range(1, 20):  # something awaited arrives every 0.4 s for 7.6 s
+        agent._retransmit_if_stalled(10.0 + 0.4 * k, {"cam-2", "cam-3"}, True)
+    assert agent.bus.sent == []
+    agent._retransmit_if_stalled(17.6 + 0.6, {"cam-3"}, False)  # then 0.6 s with nothing: cam-3 may lack mine
+    assert agent.bus.sent == [("copies", "cam-3")]
+
+
+def test_round_0_waits_for_every_camera_a_launcher_started_to_be_ready():
+    """Under local a camera expects its neighbours only, yet it begins round 0 once every camera a
+    launcher reports as started is ready: started alone, a neighbourhood negotiated on its timeout clock
+    while the rest of a 256-camera plant was still starting."""
+    from types import SimpleNamespace
+
+    from agents.base import AgentBase
+
+    agent = AgentBase("cam-1", "s", "tcp/127.0.0.1:1")
+    agent.expected, agent.peers, agent.alive = {"cam-2"}, {"cam-2"}, {"cam-2"}
+    agent.launched = SimpleNamespace(names=lambda: {"cam-1", "cam-2", "cam-9"})
+    assert not agent.team_assembled(0.0, 1000.0)  # cam-9's process lives: waited for however long
+    agent.alive.add("cam-9")  # ready (its token), though no neighbour of mine
+    assert agent.team_assembled(0.0, 0.1)

@@ -74,3 +74,18 @@ def test_the_table_estimate_bounds_the_real_table(name):
         bound = table_bytes(voxels, len(targets.names), targets.n_vertices, targets.n_edges, targets.n_faces, "coverage")
         rows = coverage.inspected_rows(entry)
         assert min(rows.nbytes, rows.n_actions * math.ceil(rows.n_faces / 8)) <= bound
+
+
+def test_unset_negotiation_limits_fit_the_team(tmp_path):
+    """A scenario without timeouts gets a minute and 2 s up to 64 cameras, then a second a camera and a
+    second of liveness per 32 (256 cameras: 256 s, 8 s: what converged here); its own numbers stand."""
+    from scene.scenario import default_liveness, default_timeout
+
+    assert [default_timeout(n) for n in (3, 64, 256)] == [60.0, 64.0, 256.0]
+    assert [default_liveness(n) for n in (3, 64, 256)] == [2.0, 2.0, 8.0]
+    negotiation = load_scenario(SCENARIO).spec.negotiation
+    assert (negotiation.timeout_s, negotiation.liveness_timeout_s) == (60.0, 2.0)
+    data = bundled(SCENARIO.stem)
+    data["negotiation"] = {"timeout_s": 5, "liveness_timeout_s": 0.5}
+    negotiation = load_scenario(write_scenario(tmp_path, data, "limits.yaml")).spec.negotiation
+    assert (negotiation.timeout_s, negotiation.liveness_timeout_s) == (5.0, 0.5)

@@ -291,7 +291,7 @@ def test_an_export_of_a_name_that_is_not_there_is_one_line(session_dir, tmp_path
 def test_a_hand_started_router_has_the_lease_a_run_gives_its_own():
     import launcher
     from protocol.transport import lease_for
-    from scene.scenario import NegotiationSpec
+    from scene.scenario import default_liveness
 
     bus = launcher.build_parser().parse_args(["bus"])
-    assert bus.lease_s == lease_for(NegotiationSpec().liveness_timeout_s)
+    assert bus.lease_s == lease_for(default_liveness(1))  # a team of up to 64 cameras
