@@ -113,7 +113,8 @@ class UtilitySpec(StrictModel):
     mode: Literal["thesis", "coverage"] = "thesis"
     beta: tuple[Finite, Finite, Finite, Finite, Finite] = (0.4, 0.15, 0.15, 0.15, 0.15)
     gamma: NonNegative = 1.0
-    phi: NonNegative = 0.5
+    phi: NonNegative | None = None
+    """The least worthwhile gain, utility points; unset, :func:`default_phi` of the team and mode."""
     epsilon: Annotated[float, Field(gt=0, lt=1)] = 0.1
     orientation_threshold_deg: Annotated[float, Field(ge=0, lt=90)] = 75.0
     min_separation: NonNegative = 0.3
@@ -324,6 +325,9 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     unset = {name: value for name, value in defaults.items() if getattr(spec.negotiation, name) is None}
     if unset:
         spec = spec.model_copy(update={"negotiation": spec.negotiation.model_copy(update=unset)})
+    if spec.utility.phi is None:
+        utility = spec.utility.model_copy(update={"phi": default_phi(spec.utility.mode, len(cameras))})
+        spec = spec.model_copy(update={"utility": utility})
     return Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
 
 
@@ -336,6 +340,21 @@ machine (a 256-camera plant on 2 cores takes ~10 s a round), and a fixed minute 
 def default_timeout(cameras: int) -> float:
     """negotiation.timeout_s of a scenario that does not set it: a minute, or a second a camera."""
     return max(TIMEOUT_S, TIMEOUT_PER_CAMERA_S * cameras)
+
+
+PHI = 0.5
+PHI_CAMERAS = 16
+"""Coverage points are shares of the whole target area, so a fixed least gain grows, relative to what
+one camera can add, with the floor: at a 256-camera plant a camera's whole share is ~0.3 points and 0.5
+stopped the negotiation at its selfish start (coverage 0.677 against a 0.743 bound). Past 16 cameras the
+default is 8 / N, the same twelfth of a camera's mean share that 0.5 is at 16 (the 256 plant, simulated:
+0.7432 = its bound, 32 rounds; at 16 / N 0.738)."""
+
+
+def default_phi(mode: str, cameras: int) -> float:
+    """utility.phi of a scenario that does not set it: 0.5 points, in coverage mode less past 16 cameras
+    (thesis-mode points are each camera's own: they do not thin out with the team)."""
+    return PHI * min(1.0, PHI_CAMERAS / cameras) if mode == "coverage" else PHI
 
 
 LIVENESS_S = 2.0

@@ -149,7 +149,10 @@ def agent_processes(launcher_pid: int) -> dict:
 
     agents = {}
     for child in psutil.Process(launcher_pid).children(recursive=True):
-        words = " ".join(child.cmdline()).split()
+        try:
+            words = " ".join(child.cmdline()).split()
+        except psutil.Error:  # exited meanwhile, or a zombie not yet reaped (a process that ran ensure_bytecode)
+            continue
         if "agent" in words and "--id" in words:
             agents[words[words.index("--id") + 1]] = child
     return agents

@@ -77,12 +77,15 @@ def test_the_table_estimate_bounds_the_real_table(name):
 
 
 def test_unset_negotiation_limits_fit_the_team(tmp_path):
-    """A scenario without timeouts gets a minute and 2 s up to 64 cameras, then a second a camera and a
+    """A scenario without timeouts (or phi) gets a minute and 2 s up to 64 cameras, then a second a camera and a
     second of liveness per 32 (256 cameras: 256 s, 8 s: what converged here); its own numbers stand."""
-    from scene.scenario import default_liveness, default_timeout
+    from scene.scenario import default_liveness, default_phi, default_timeout
 
     assert [default_timeout(n) for n in (3, 64, 256)] == [60.0, 64.0, 256.0]
     assert [default_liveness(n) for n in (3, 64, 256)] == [2.0, 2.0, 8.0]
+    # coverage points are shares of the whole floor: the least worthwhile gain thins out with the team
+    assert [default_phi("coverage", n) for n in (3, 16, 256)] == [0.5, 0.5, 0.03125]
+    assert default_phi("thesis", 256) == 0.5
     negotiation = load_scenario(SCENARIO).spec.negotiation
     assert (negotiation.timeout_s, negotiation.liveness_timeout_s) == (60.0, 2.0)
     data = bundled(SCENARIO.stem)
