@@ -90,19 +90,20 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     targets = problem.scene.targets
     utility_spec = problem.scenario.utility
     rows = _rows(problem, placements)
-    visible = [table.bits("visible", 0, t) for _, _, table, t in rows]
-    inspected = [table.bits("inspected", 0, t) for _, _, table, t in rows]
-    rows = [(camera, model, table.counts[0, t], t) for camera, model, table, t in rows]
+    visible = [table.bits("visible", i, t) for _, table, i, t in rows]
+    inspected = [table.bits("inspected", i, t) for _, table, i, t in rows]
     shared = shared_counts(np.array(visible)) if visible else np.zeros(0, dtype=int)
+    feasible = _feasible(problem, placements)
     agents, global_thesis = [], 0.0
-    for (camera, model, counts, t), shared_k, placement in zip(rows, shared, placements):
+    for (camera, table, i, t), shared_k, placement, ok in zip(rows, shared, placements, feasible):
+        counts = table.counts[i, t]
         mu = float(local_utility(counts, targets, utility_spec.beta))
         mu_adj = float(adjusted_utility(mu, int(shared_k), targets, utility_spec.gamma, 0.0))
         global_thesis += camera.weight * mu_adj
         agents.append({
             "id": camera.id, "position": list(map(float, placement.position)), "target": placement.target,
             "look_at": targets.centroids[t].tolist(), "utility": round(mu, 6), "adjusted_utility": round(mu_adj, 6),
-            "feasible": _feasible(problem, camera.body_radius, placement.position),
+            "feasible": bool(ok),
         })
     union = np.any(inspected, axis=0) if inspected else np.zeros(targets.n_faces, dtype=bool)
     cover = coverage(targets, union)
@@ -113,7 +114,7 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
 
 def inspected_by(problem: Problem, placements: list[Placement]) -> BoolArray:
     """(n, F) bool: the target facets each of the n placements inspects."""
-    rows = [table.bits("inspected", 0, t) for _, _, table, t in _rows(problem, placements)]
+    rows = [table.bits("inspected", i, t) for _, table, i, t in _rows(problem, placements)]
     return np.array(rows, dtype=bool).reshape(len(rows), problem.scene.targets.n_faces)
 
 
@@ -123,19 +124,32 @@ def inspected_union(problem: Problem, placements: list[Placement]) -> BoolArray:
 
 
 def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:
-    """(camera, its model, the one-row feature table at its position, target index) per placement."""
+    """(camera, a feature table, the row of it at the placement's position, target index) per placement.
+    The tables are computed one per camera entry, for all its new positions at once, and kept on the
+    problem: a run's result evaluates and certifies the same placements (at a 256-camera plant, 512
+    one-row tables took 9.8 of the 14 s from the last FINAL to result.json)."""
     targets = problem.scene.targets
     cameras = {camera.id: camera for camera in problem.scenario.cameras}
-    rows = []
     for index, placement in enumerate(placements):
         if placement.target not in targets.names:
             raise ValueError(f"placement {index}: no target {placement.target!r} in the scene")
-        camera = cameras[placement.camera_id]
-        model = problem.model_of(camera)
-        table = problem.features_at(model, np.asarray([placement.position], dtype=np.float64))
-        rows.append((camera, model, table, targets.target_index(placement.target)))
-    return rows
+    placed = [(cameras[p.camera_id], tuple(map(float, p.position))) for p in placements]
+    for entry in sorted({camera.entry for camera, _ in placed}):
+        new = sorted({position for camera, position in placed if camera.entry == entry} - problem.placed.get(entry, {}).keys())
+        if new:
+            table = problem.features_at(problem.models[entry], np.asarray(new, dtype=np.float64))
+            problem.placed.setdefault(entry, {}).update({position: (table, i) for i, position in enumerate(new)})
+    return [(camera, *problem.placed[camera.entry][position], targets.target_index(p.target))
+            for (camera, position), p in zip(placed, placements)]
 
 
-def _feasible(problem: Problem, body_radius: float, position) -> bool:
-    return bool(feasible_mask(problem.scene, problem.collisions, np.asarray([position], dtype=np.float64), body_radius)[0])
+def _feasible(problem: Problem, placements: list[Placement]) -> BoolArray:
+    """(n,) bool: each placement's body is clear of every object (one test per body radius: 256
+    one-point tests took 2.9 s, most of it setting up each object's containment test)."""
+    cameras = {camera.id: camera for camera in problem.scenario.cameras}
+    radii = np.array([cameras[p.camera_id].body_radius for p in placements], dtype=np.float64)
+    positions = np.asarray([p.position for p in placements], dtype=np.float64).reshape(-1, 3)
+    ok = np.zeros(len(placements), dtype=bool)
+    for radius in np.unique(radii):
+        ok[radii == radius] = feasible_mask(problem.scene, problem.collisions, positions[radii == radius], float(radius))
+    return ok
