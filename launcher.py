@@ -168,7 +168,7 @@ DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 def cmd_bus(args: argparse.Namespace) -> int:
     from protocol.bus import main as bus_main
 
-    return bus_main(_endpoint(args, "--listen"), args.lease_s, _zenoh_config(args, "router"))
+    return bus_main(_endpoint(args, "--listen"), args.lease_s, _zenoh_config(args, "router"), args.connect)
 
 
 def cmd_registry(args: argparse.Namespace) -> int:
@@ -233,7 +233,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=_endpoint(args, "--connect"),
                config_file=args.zenoh_config, secure=args.secure, mode=args.mode, protocol=args.protocol,
-               casebase=args.casebase, rerun=args.rerun, session_id=args.session)
+               casebase=args.casebase, rerun=args.rerun, session_id=args.session,
+               cameras=None if args.cameras is None else tuple(p.strip() for p in args.cameras.split(",") if p.strip()))
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -559,6 +560,10 @@ def _run_command(commands) -> None:
     run.add_argument("--connect", help="join this existing router instead of starting one")
     _transport(run)
     run.add_argument("--session", help="session id (default: a fresh one); cameras join it with vantage agent --join")
+    run.add_argument("--cameras", metavar="ID[,ID...]",
+                     help="start only these cameras' agents (ids or patterns such as 'cell1-*'); the scenario's others "
+                          "are started on other hosts (vantage agent --session S, each on its host's router) and "
+                          "reported from the bus; needs --session")
     run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
     _cache_flag(run)
@@ -677,6 +682,9 @@ def _service_commands(commands) -> None:
 
     bus = commands.add_parser("bus", help="run the Zenoh router that carries a session's messages")
     bus.add_argument("--listen", help=f"endpoint to listen on (default {DEFAULT_ENDPOINT}, tls/ with --secure)")
+    bus.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                     help="another router to join (repeatable): routers so joined form one bus, each host's "
+                          "processes attached to their own")
     bus.add_argument("--lease-s", type=_seconds, default=BUS_LEASE_S,
                      help=f"Zenoh link lease, seconds (default {BUS_LEASE_S:g}: 3 x the default liveness timeout, "
                           "the lease a run gives its own router)")

@@ -160,7 +160,9 @@ class AgentBase:
                 self.on_start()
                 # the token says "ready to negotiate": declared after on_start, so that nobody PINGs an
                 # agent still loading its knowledge base (it could not answer, and would be dropped)
-                record = new_record(self.agent_id, self.session_id, os.getpid(), self.sensor)
+                router = next(iter(session.info.routers_zid()), None)
+                record = new_record(self.agent_id, self.session_id, os.getpid(), self.sensor,
+                                    None if router is None else str(router))
                 registration = Registration(session, record)
                 self._running = True
                 # the CPU this process took to be ready (from its fork, for one forked from the agent template)
@@ -178,6 +180,13 @@ class AgentBase:
                 if registration is not None:
                     registration.close()
         return self.exit_code
+
+    def await_scene_server(self, client) -> None:
+        """Wait for the session's scene server if it is not up yet (an agent started by hand, on another
+        host, may come first); not under a Zenoh config of one's own: its access list may let this process
+        see nothing, and a camera left out of it is told so at once (its first question gets no answer)."""
+        if self.config_file is None:
+            client.wait_until_up()
 
     def stop(self, exit_code: int = 0) -> None:
         self.exit_code = exit_code

@@ -65,6 +65,7 @@ class CameraAgent(AgentBase):
     # ---- lifecycle hooks: events for the core ----------------------------------------------------
     def on_start(self) -> None:
         client = SceneClient(self.session, self.session_id)
+        self.await_scene_server(client)
         neighbours, diameter = None, 0
         if self.scenario.spec.negotiation.protocol == "local":
             entries, diameter = client.neighbours()

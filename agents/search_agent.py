@@ -70,6 +70,7 @@ class SearchAgent(AgentBase):
     # ---- hooks ---------------------------------------------------------------------------------
     def on_start(self) -> None:
         self.client = SceneClient(self.session, self.session_id)
+        self.await_scene_server(self.client)
         self._sense()
         self.waiting_since = time.monotonic()
 

@@ -16,7 +16,8 @@ from launch.recorder import write_trace
 from launch.session import InfrastructureError, RunOptions, Session
 from launch.status_line import ProgressLine, StatusLine
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
-from protocol.trace import counts, liveness_messages
+from protocol import keys
+from protocol.trace import between_routers, counts, liveness_messages
 from planning.bound import certify
 from scene.evaluation import Placement, evaluate
 from scene.invariants import agreement_violations, arrangement_violations, invariants
@@ -65,19 +66,20 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     out = Path(options.out)
     try:
         live_view = _live_view(problem, launch.session_id) if options.rerun == "spawn" else None
-        finals, messages, joiners = launch.run_session(Progress(problem), live_view)
+        finals, messages, roster = launch.run_session(Progress(problem), live_view)
     except InfrastructureError as error:
         log.error("infrastructure failure: %s", error)
         return EXIT_INFRA
     finally:
         launch.stop()
-    problem.scenario = scenario = scenario.model_copy(update={"cameras": joiners.cameras(scenario)})
-    pids = {name: p.pid for name, p in launch.agents.items()} | {j: r.pid for j, r in joiners.records.items()}
+    problem.scenario = scenario = scenario.model_copy(update={"cameras": roster.cameras(scenario)})
+    records = roster.records
+    pids = {name: r.pid for name, r in records.items()} | {name: p.pid for name, p in launch.agents.items()}
     # the survivors converged: every agent that did not fail reached its final position
     survivors = [f for f in finals.values() if f is not None]
     converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
     result = build_result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started,
-                          certified=not launch.router_lost)
+                          certified=not launch.router_lost, routers=roster.routers())
     converged = report_outcome(result, finals, converged, quiet=launch.router_lost)
     result["start_time_s"] = round(launch.started - launch.began, 3)  # spawn to every agent ready
     result["run"] = options.run_record(scenario_path)
@@ -142,9 +144,11 @@ def _why_stopped(finals: dict) -> str:
     return "; ".join(parts) + hint
 
 
-def build_result(problem, scenario, pids, finals, messages, converged, elapsed, certified: bool = True) -> dict:
+def build_result(problem, scenario, pids, finals, messages, converged, elapsed, certified: bool = True,
+                 routers: dict[str, str] | None = None) -> dict:
     """result.json of a negotiation: each camera's place and utility, coverage, invariants, messages, and in
-    coverage mode the certificate (a run's, or a simulation's)."""
+    coverage mode the certificate (a run's, or a simulation's). ``routers``: agent -> the router it was a
+    client of (a real run's: how many messages crossed between routers is counted)."""
     # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
     placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
@@ -160,8 +164,10 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
     agents = []
     for camera in scenario.cameras:
         final = finals.get(camera.id)
-        entry = {"id": camera.id, "pid": pids[camera.id],
+        entry = {"id": camera.id, "pid": pids.get(camera.id),
                  "status": final["status"] if final else "failed"}
+        if routers and camera.id in routers:
+            entry["router"] = routers[camera.id]
         if camera.id in evaluated:
             e = evaluated[camera.id]
             entry |= {"position": e["position"], "target": e["target"], "look_at": e["look_at"],
@@ -179,11 +185,29 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals),
                            "ignored": sum((final or {}).get("ignored", 0) for final in finals.values())}}
+    if routers:
+        result["routers"] = len(set(routers.values()))
+        result["messages"]["between_routers"] = between_routers(messages, routers, _hearers(scenario, graph, local))
     if scenario.utility.mode == "coverage" and not certified:  # the router died: exit 4 without seconds of LP
         result |= {"bound": None, "bound_method": "none: the router was lost", "gap": None}
     elif scenario.utility.mode == "coverage":
         result |= certify(problem, list(placements.values()), report["coverage"]["all"])
     return result
+
+
+def _hearers(scenario, graph, local: bool):
+    """sender -> the cameras its broadcasts reach: under the local protocol those subscribed to its
+    entry's group (protocol/keys.py), else every other camera."""
+    entry_of = {camera.id: camera.entry for camera in scenario.cameras}
+    groups = {entry: keys.groups_of(entry, graph.entries) for entry in set(entry_of.values())}
+
+    def hearers(sender: str) -> list[str]:
+        if sender not in entry_of:
+            return []
+        group = groups[entry_of[sender]][0]
+        return [name for name, entry in entry_of.items() if name != sender and (
+            not local or keys.ANY_GROUP in (group, groups[entry][0]) or group in groups[entry][1])]
+    return hearers
 
 
 def _dropped_totals(finals: dict) -> dict[str, int]:

@@ -6,6 +6,7 @@ import os
 from launch.negotiation import run_negotiation
 from launch.object_search import run_search
 from launch.session import RunOptions
+from scene.errors import InputError
 from scene.output import check_output_file, check_output_folder
 from scene.scenario import load_scenario
 
@@ -15,6 +16,8 @@ def run(scenario_path: str, **options) -> int:
     options = RunOptions(**options)
     scenario_path = os.path.abspath(scenario_path)  # relative to the caller; the children get it absolute
     check_outputs(options)
+    if options.cameras is not None and options.session_id is None:
+        raise InputError("vantage run", "--cameras", "give --session too: the cameras started elsewhere join it by its id")
     scenario = load_scenario(scenario_path, agents=options.agents, seed=options.seed, mode=options.mode,
                              protocol=options.protocol)
     if options.secure is not None:
@@ -22,6 +25,8 @@ def run(scenario_path: str, **options) -> int:
 
         check_session_dir(options.secure, [camera.id for camera in scenario.cameras], options.connect is None)
     if scenario.spec.task == "search":
+        if options.cameras is not None:
+            raise InputError(scenario_path, "--cameras", "an object search starts all its cameras itself")
         return run_search(scenario_path, scenario, options)
     return run_negotiation(scenario_path, scenario, options)
 

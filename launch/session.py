@@ -2,6 +2,7 @@
 stopped here whatever happens (exit 4 if one of them fails to come up), and what they report."""
 from __future__ import annotations
 
+import fnmatch
 import json
 import logging
 import os
@@ -14,11 +15,11 @@ from pathlib import Path
 
 import zenoh
 
-from launch.joiners import Joiners
 from launch.process import ChildProcess, ensure_bytecode, stop_all, vantage_command
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
 from launch.relay import Relay
+from launch.roster import Roster
 from launch.template import AgentTemplate
 from protocol import keys
 from protocol.transport import ROUTER_GONE, RouterWatch, any_port, client_config, lease_for, open_session
@@ -43,8 +44,10 @@ class RunOptions:
 
     ``agents``, ``seed``, ``mode`` and ``protocol`` override the file (every process gets the same overrides);
     ``connect`` names an existing router; ``rerun`` is off, save or spawn; ``session_id`` fixes the
-    session id (default: a fresh one), for cameras joining by hand. ``start_delays`` (seconds per camera)
-    and ``reverse`` start order exist to show that neither changes the outcome."""
+    session id (default: a fresh one), for cameras joining by hand. ``cameras``: the ids (or fnmatch
+    patterns) of the cameras whose agents this launcher starts, None: all; the scenario's others are
+    started elsewhere (other hosts, their own routers) and reported from the bus. ``start_delays``
+    (seconds per camera) and ``reverse`` start order exist to show that neither changes the outcome."""
 
     agents: int | None = None
     seed: int | None = None
@@ -57,6 +60,7 @@ class RunOptions:
     casebase: str | None = None
     rerun: str = "off"
     session_id: str | None = None
+    cameras: tuple[str, ...] | None = None
     start_delays: dict[str, float] = field(default_factory=dict)
     reverse: bool = False
 
@@ -108,6 +112,8 @@ class Session:
         self.casebase = options.casebase if options.casebase is not None else str(Path(options.out) / "casebase")
         self.logs = output_logs(options.out)
         self.negotiation = scenario.spec.negotiation
+        self.here = here(scenario, options.cameras)
+        """The cameras whose agents this launcher starts; the others are started elsewhere."""
         self.processes: list[ChildProcess] = []
         self.agents: dict[str, ChildProcess] = {}
         self.servers: list[ChildProcess] = []
@@ -185,11 +191,11 @@ class Session:
         to start them, and a peer that cannot be heard for a while is waited for, not dropped."""
         self._template_ready()
         liveliness = session.liveliness()
-        for camera in self.scenario.cameras:
+        for camera in self.here:
             self.launched[camera.id] = liveliness.declare_token(keys.launched(self.session_id, camera.id))
         self.launched[""] = liveliness.declare_token(keys.launcher(self.session_id))
         starting: deque[ChildProcess] = deque()
-        for camera in reversed(self.scenario.cameras) if reverse else self.scenario.cameras:
+        for camera in reversed(self.here) if reverse else self.here:
             time.sleep(start_delays.get(camera.id, 0.0))
             if len(starting) >= STARTING_AT_ONCE:
                 _ready(starting.popleft(), STARTUP_S)
@@ -219,17 +225,18 @@ class Session:
             return self.relays[agent_id].endpoint
         return self.connect
 
-    def watch(self, session: zenoh.Session, recorder: TraceRecorder, joiners: Joiners, live_view, progress) -> None:
-        """Until every agent has exited: progress, the viewer, joining cameras, injected faults, the router."""
+    def watch(self, session: zenoh.Session, recorder: TraceRecorder, roster: Roster, live_view, progress) -> None:
+        """Until every agent has ended (its process exited; started elsewhere: it sent TERM or left):
+        progress, the viewer, injected faults, the router."""
         router = RouterWatch(session, self.negotiation.liveness_timeout_s)
         faults = ProcessFaults(self.scenario.spec.faults, self.agents, self.restart_scene_server, self.relays)
         deadline = self.started + self.negotiation.timeout_s + 30.0
         try:
-            self._watch_until(deadline, router, faults, recorder, joiners, live_view, progress)
+            self._watch_until(deadline, router, faults, recorder, roster, live_view, progress)
         finally:
             faults.close()
 
-    def _watch_until(self, deadline, router, faults, recorder, joiners, live_view, progress) -> None:
+    def _watch_until(self, deadline, router, faults, recorder, roster, live_view, progress) -> None:
         while time.monotonic() < deadline:
             self._release_exited()
             live = [p for p in self.agents.values() if p.popen.poll() is None]
@@ -237,8 +244,7 @@ class Session:
             progress.update(messages, len(live))
             if live_view is not None:
                 live_view.feed(messages)
-            joiners.poll()
-            if not live:
+            if not live and roster.elsewhere_done(messages):
                 return
             faults.fire(max((m["round"] for m in messages), default=0), time.monotonic() - self.started)
             if not self.router_lost and router.lost(time.monotonic()):
@@ -251,20 +257,21 @@ class Session:
                 deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s / 2)
             time.sleep(0.05)
 
-    def run_session(self, progress, live_view=None) -> tuple[dict, list[dict], Joiners]:
+    def run_session(self, progress, live_view=None) -> tuple[dict, list[dict], Roster]:
         """The bus (unless the options name one), the scene server and the agents, watched to the end:
-        (each agent's final report, every message, the joiners); raises InfrastructureError."""
+        (each agent's final report, every message, the session's roster); raises InfrastructureError."""
         self.start_template()
         connect = self.options.connect or self.start_bus()
         config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.launcher_config())
         with open_session(config, connect) as session:
             recorder = TraceRecorder(session, self.session_id, {camera.id for camera in self.scenario.cameras})
-            joiners = Joiners(session, self.session_id, self.scenario, recorder)
+            elsewhere = frozenset(camera.id for camera in self.scenario.cameras) - {camera.id for camera in self.here}
+            roster = Roster(session, self.session_id, self.scenario, recorder, elsewhere)
             self.start_scene_server(connect)
             try:
                 self.start_agents(session, self.options.reverse, self.options.start_delays)
-                self.watch(session, recorder, joiners, live_view, progress)
-                finals = self.finals(recorder) | joiners.finals(recorder.snapshot())
+                self.watch(session, recorder, roster, live_view, progress)
+                finals = self.finals(recorder) | roster.finals(recorder.snapshot())
             finally:
                 if not self.router_lost:  # without a router an undeclaration waits for nothing; the session's end drops them
                     for token in self.launched.values():
@@ -273,11 +280,11 @@ class Session:
             messages = recorder.snapshot()
             progress.update(messages, 0, final=True)
             recorder.close()
-            joiners.close()
+            roster.close()
         if live_view is not None:
             live_view.feed(messages)
             live_view.finish()
-        return finals, messages, joiners
+        return finals, messages, roster
 
     def finals(self, recorder: TraceRecorder) -> dict[str, dict | None]:
         """Each agent's FINAL report (None: it failed), once the trace holds what they say they sent."""
@@ -294,6 +301,18 @@ class Session:
         stop_all([p for p in reversed(self.processes) if p not in self.agents.values()], timeout_s)
         for relay in self.relays.values():
             relay.close()
+
+
+def here(scenario, patterns: tuple[str, ...] | None) -> tuple:
+    """The scenario's cameras whose ids match one of ``patterns`` (fnmatch), all of them for None;
+    InputError for a pattern that matches none (a typo would leave a camera nobody starts)."""
+    if patterns is None:
+        return tuple(scenario.cameras)
+    for pattern in patterns:
+        if not any(fnmatch.fnmatchcase(camera.id, pattern) for camera in scenario.cameras):
+            raise InputError(scenario.path, "--cameras", f"{pattern!r} matches no camera of the scenario "
+                                                         f"(ids: {', '.join(c.id for c in scenario.cameras[:4])}, ...)")
+    return tuple(c for c in scenario.cameras if any(fnmatch.fnmatchcase(c.id, p) for p in patterns))
 
 
 def output_logs(out: str) -> Path:

@@ -23,11 +23,14 @@ from protocol.transport import Unreachable, exit_on_sigterm, wait_for_signal, ze
 READY = "READY"
 
 
-def main(listen: str, lease_s: float = 2.0, config_file: str | None = None) -> int:
+def main(listen: str, lease_s: float = 2.0, config_file: str | None = None, connect: list[str] = ()) -> int:
     """Run a Zenoh router on ``listen`` until SIGTERM or SIGINT; READY names the endpoint it listens on
-    (with port 0, the port the OS gave it: a port probed free and bound later may be taken between)."""
+    (with port 0, the port the OS gave it: a port probed free and bound later may be taken between).
+    ``connect``: other routers to join; Zenoh routers so joined route among themselves (link state), so
+    each host's processes are clients of their own router and a message crosses to another router only
+    where a subscriber of it is attached (docs/operations.md)."""
     exit_on_sigterm()
-    config = zenoh_config("router", listen=[listen], lease_s=lease_s, config_file=config_file)
+    config = zenoh_config("router", listen=[listen], connect=list(connect), lease_s=lease_s, config_file=config_file)
     try:
         router = zenoh.open(config)
     except zenoh.ZError as error:  # a port in use, an unreadable certificate: Zenoh's first line says which

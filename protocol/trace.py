@@ -3,6 +3,7 @@ a line in ``trace.jsonl``), in their canonical order, counted, and printed as th
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable, Iterable
 
 def ordered(messages: list[dict]) -> list[dict]:
     """Messages in (round, sender, msg_id) order: the same file for the same run, whatever the timing."""
@@ -28,6 +29,27 @@ def negotiation_messages(messages: list[dict]) -> list[dict]:
 def liveness_messages(messages: list[dict]) -> int:
     """PINGs and the ACKs answering them (see :func:`negotiation_messages`)."""
     return len(messages) - len(negotiation_messages(messages))
+
+
+def between_routers(messages: list[dict], router_of: dict[str, str], hearers: Callable[[str], Iterable[str]]) -> int:
+    """Deliveries that went from one router to another: per message, the routers other than its sender's
+    that a receiver of it is attached to (a router forwards a sample once to each router with a
+    subscriber to it). ``router_of``: agent -> its router; ``hearers(sender)``: who receives the
+    sender's broadcasts. A launcher's recording of every message comes on top, and is not counted."""
+    remote: dict[str, frozenset[str]] = {}
+    crossed = 0
+    for message in messages:
+        sender, receiver = message["sender"], message["receiver"]
+        home = router_of.get(sender)
+        if home is None:
+            continue
+        if receiver != "*":
+            crossed += receiver in router_of and router_of[receiver] != home
+            continue
+        if sender not in remote:
+            remote[sender] = frozenset(router_of[r] for r in hearers(sender) if r in router_of) - {home}
+        crossed += len(remote[sender])
+    return crossed
 
 
 def message_data(message: dict) -> str:

@@ -30,11 +30,13 @@ class AgentRecord(BaseModel):
     """Unix time, seconds."""
     sensor: dict
     """Summary of the sensor model: optics, range of motion, body radius, candidates."""
+    router: str | None = None
+    """The Zenoh id of the router this agent is a client of (several routers: the one of its host)."""
 
 
-def new_record(agent_id: str, session_id: str, pid: int, sensor: dict) -> AgentRecord:
+def new_record(agent_id: str, session_id: str, pid: int, sensor: dict, router: str | None = None) -> AgentRecord:
     return AgentRecord(id=agent_id, session=session_id, pid=pid, host=socket.gethostname(), started=time.time(),
-                       sensor=sensor)
+                       sensor=sensor, router=router)
 
 
 class Registration:

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import logging
+import threading
 import time
 
 import numpy as np
@@ -14,7 +16,12 @@ from scene.target_set import TargetSet
 from scene.npz import npz_arrays
 from scene.signature import Signature
 
+log = logging.getLogger(__name__)
+
 BATCH = 512
+SERVER_WAIT_S = 300.0
+"""How long a process waits for its session's scene server to come up: as long as a launcher gives any
+process it starts to be ready (an agent started by hand, on another host, may come before the server)."""
 
 
 class SceneError(ServiceError):
@@ -28,6 +35,24 @@ class SceneError(ServiceError):
 class SceneClient:
     def __init__(self, session: zenoh.Session, session_id: str, timeout_s: float = 30.0):
         self.session, self.session_id, self.timeout_s = session, session_id, timeout_s
+
+    def wait_until_up(self, timeout_s: float = SERVER_WAIT_S) -> bool:
+        """Whether the session's scene server is up (its liveliness token), waiting for it at most
+        ``timeout_s``; if it is not, the first question says so."""
+        up = threading.Event()
+
+        def on_token(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                up.set()
+
+        subscriber = self.session.liveliness().declare_subscriber(keys.scene_alive(self.session_id), on_token,
+                                                                  history=True)
+        try:
+            if not up.wait(0.5):
+                log.info("waiting for the scene server of session %s", self.session_id)
+            return up.wait(timeout_s)
+        finally:
+            subscriber.undeclare()
 
     def ask(self, name: str, request: dict | None = None) -> bytes:
         payload = json.dumps(request or {}).encode()

@@ -20,25 +20,27 @@ def _ip(*args: str) -> None:
 
 
 class Hosts:
-    """Namespaces ``<tag>r`` (router) and ``<tag>a``, ``<tag>b`` (agents), each agent host on its own link."""
+    """Network namespaces ``<tag><name>`` on one switch (a bridge in a namespace of its own), the k-th
+    of ``names`` at 10.77.0.k: hosts with nothing between them but the network."""
 
-    def __init__(self, tag: str):
-        self.router, self.hosts = f"{tag}r", {"a": f"{tag}a", "b": f"{tag}b"}
+    def __init__(self, tag: str, names: tuple[str, ...]):
+        self.switch = f"{tag}sw"
+        self.hosts = {name: f"{tag}{name}" for name in names}
         self.made: list[str] = []
 
     def __enter__(self) -> "Hosts":
         try:
-            for name in (self.router, *self.hosts.values()):
+            for name in (self.switch, *self.hosts.values()):
                 _ip("netns", "add", name)
                 self.made.append(name)
                 _ip("-n", name, "link", "set", "lo", "up")
-            for k, (side, host) in enumerate(self.hosts.items(), start=1):
-                near, far = f"v{side}r{os.getpid() % 10000}", f"v{side}h{os.getpid() % 10000}"
-                _ip("link", "add", near, "netns", self.router, "type", "veth", "peer", "name", far, "netns", host)
-                _ip("-n", self.router, "addr", "add", f"10.77.{k}.1/24", "dev", near)
-                _ip("-n", host, "addr", "add", f"10.77.{k}.2/24", "dev", far)
-                _ip("-n", self.router, "link", "set", near, "up")
-                _ip("-n", host, "link", "set", far, "up")
+            _ip("-n", self.switch, "link", "add", "br0", "type", "bridge")
+            _ip("-n", self.switch, "link", "set", "br0", "up")
+            for k, host in enumerate(self.hosts.values(), start=1):
+                _ip("link", "add", f"p{k}", "netns", self.switch, "type", "veth", "peer", "name", "eth0", "netns", host)
+                _ip("-n", self.switch, "link", "set", f"p{k}", "master", "br0", "up")
+                _ip("-n", host, "addr", "add", f"10.77.0.{k}/24", "dev", "eth0")
+                _ip("-n", host, "link", "set", "eth0", "up")
         except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired) as error:
             self.__exit__()
             detail = getattr(error, "stderr", b"") or b""
@@ -49,30 +51,29 @@ class Hosts:
         for name in reversed(self.made):  # deleting a namespace deletes its veth ends too
             subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=10)
 
-    def router_address(self, side: str) -> str:
-        return f"10.77.{list(self.hosts).index(side) + 1}.1"
+    def address(self, name: str) -> str:
+        return f"10.77.0.{list(self.hosts).index(name) + 1}"
 
-    def process(self, namespace: str, name: str, *args: str) -> ChildProcess:
-        return ChildProcess(["ip", "netns", "exec", namespace, *vantage_command(*args)], name)
+    def process(self, name: str, label: str, *args: str) -> ChildProcess:
+        return ChildProcess(["ip", "netns", "exec", self.hosts[name], *vantage_command(*args)], label)
 
 
 def test_agents_on_two_hosts_reach_the_single_host_placement(tmp_path):
     session = "two-hosts"
     processes: list[ChildProcess] = []
-    with Hosts(f"vt{os.getpid() % 10000}") as hosts:  # first: a machine without namespaces skips at once
+    with Hosts(f"vt{os.getpid() % 10000}", ("r", "a", "b")) as hosts:  # first: without namespaces it skips at once
         assert run(str(SCENARIO), out=str(tmp_path / "single"), casebase=str(tmp_path / "cb")) == 0
         single = {a["id"]: a["position"] for a in json.loads((tmp_path / "single" / "result.json").read_text())["agents"]}
         try:
-            bus = hosts.process(hosts.router, "bus", "bus", "--listen", "tcp/0.0.0.0:0")
+            bus = hosts.process("r", "bus", "bus", "--listen", "tcp/0.0.0.0:0")
             processes.append(bus)
-            port = bus.wait_ready(30).rsplit(":", 1)[1]
-            endpoint = {side: f"tcp/{hosts.router_address(side)}:{port}" for side in hosts.hosts}
-            server = hosts.process(hosts.hosts["a"], "scene-server", "scene-server", str(SCENARIO),
-                                   "--connect", endpoint["a"], "--session", session)
+            endpoint = f"tcp/{hosts.address('r')}:{bus.wait_ready(30).rsplit(':', 1)[1]}"
+            server = hosts.process("a", "scene-server", "scene-server", str(SCENARIO), "--connect", endpoint,
+                                   "--session", session)
             processes.append(server)
             server.wait_ready(120)
-            agents = {camera: hosts.process(hosts.hosts[side], camera, "agent", "--scenario", str(SCENARIO), "--id",
-                                            camera, "--connect", endpoint[side], "--session", session)
+            agents = {camera: hosts.process(side, camera, "agent", "--scenario", str(SCENARIO), "--id", camera,
+                                            "--connect", endpoint, "--session", session)
                       for camera, side in (("cam-1", "a"), ("cam-2", "b"))}
             processes += agents.values()
             finals = {camera: json.loads(process.wait_for("FINAL ", 120)[len("FINAL "):])
@@ -82,3 +83,54 @@ def test_agents_on_two_hosts_reach_the_single_host_placement(tmp_path):
                 process.stop()
     assert all(final["status"] == "final" for final in finals.values())
     assert {camera: final["position"] for camera, final in finals.items()} == single
+
+
+PLANT = ROOT / "scenarios" / "plant_16.yaml"
+CELLS = 4
+"""plant_16's work cells, a host each, with its router and its cell's four cameras."""
+
+
+def test_a_router_on_each_of_four_hosts_reaches_the_one_router_placement(tmp_path):
+    """Four hosts, each with its router (joined into one bus by ``vantage bus --connect``) and one work
+    cell's cameras attached to it; the launcher on the first starts the scene server and its own cell,
+    the others' agents are started by hand, in any order. Same placement and messages as on one router;
+    result.json says which router each camera used and counts the deliveries that crossed between them."""
+    session = "four-routers"
+    hosts_of = tuple(f"h{k}" for k in range(1, CELLS + 1))
+    processes: list[ChildProcess] = []
+    with Hosts(f"vm{os.getpid() % 10000}", hosts_of) as hosts:  # first: without namespaces it skips at once
+        assert run(str(PLANT), out=str(tmp_path / "single")) == 0
+        single = json.loads((tmp_path / "single" / "result.json").read_text())
+        try:
+            first = hosts.process("h1", "bus-h1", "bus", "--listen", "tcp/0.0.0.0:0")
+            processes.append(first)
+            ports = {"h1": first.wait_ready(30).rsplit(":", 1)[1]}
+            for host in hosts_of[1:]:
+                bus = hosts.process(host, f"bus-{host}", "bus", "--listen", "tcp/0.0.0.0:0",
+                                    "--connect", f"tcp/{hosts.address('h1')}:{ports['h1']}")
+                processes.append(bus)
+                ports[host] = bus.wait_ready(30).rsplit(":", 1)[1]
+            # the hand-started cameras first: they wait for the scene server the launcher starts
+            for k, host in enumerate(hosts_of[1:], start=2):
+                processes += [hosts.process(host, f"cell{k}-cam-{i}", "agent", "--scenario", str(PLANT),
+                                            "--id", f"cell{k}-cam-{i}", "--connect", f"tcp/127.0.0.1:{ports[host]}",
+                                            "--session", session) for i in range(1, 5)]
+            launcher = hosts.process("h1", "launcher", "run", str(PLANT), "--connect", f"tcp/127.0.0.1:{ports['h1']}",
+                                     "--session", session, "--cameras", "cell1-*", "--out", str(tmp_path / "mesh"))
+            processes.append(launcher)
+            assert launcher.popen.wait(timeout=300) == 0
+        finally:
+            for process in reversed(processes):
+                process.stop()
+    mesh = json.loads((tmp_path / "mesh" / "result.json").read_text())
+    assert mesh["converged"] and mesh["invariants"]["ok"]
+    assert [(a["id"], a["position"], a["target"]) for a in mesh["agents"]] == \
+        [(a["id"], a["position"], a["target"]) for a in single["agents"]]
+    assert (mesh["rounds"], mesh["messages"]["by_type"]) == (single["rounds"], single["messages"]["by_type"])
+    router_of = {a["id"]: a["router"] for a in mesh["agents"]}
+    cells = [{router_of[f"cell{k}-cam-{i}"] for i in range(1, 5)} for k in range(1, CELLS + 1)]
+    assert all(len(cell) == 1 for cell in cells) and len(set.union(*cells)) == CELLS == mesh["routers"]
+    # plant_16's cells all neighbour one another: each broadcast reaches the three other routers
+    broadcasts = sum(m["receiver"] == "*" for m in map(json.loads, (tmp_path / "mesh" / "trace.jsonl").open()))
+    assert 3 * broadcasts <= mesh["messages"]["between_routers"] <= 3 * mesh["messages"]["total"]
+    assert single["routers"] == 1 and single["messages"]["between_routers"] == 0
