@@ -133,7 +133,8 @@ class CameraAgent(AgentBase):
         """Report FINAL, then learn the arrangement: a case base that cannot be written (locked, a full
         disk) is a warning and a STORED line that never comes, not a lost report."""
         if final.report is not None:
-            print("FINAL " + json.dumps({**final.report, "sent": self.bus.sent, "dropped": self.dropped(),
+            print("FINAL " + json.dumps({**final.report, "sent": self.bus.sent, "received": self.bus.received,
+                                         "dropped": self.dropped(),
                                          "cases": self.cases}), flush=True)
             if final.code == EXIT_OK and self.case_base is not None and self.signature is not None:
                 self._learn(final.report["expected_utility"])

@@ -28,8 +28,6 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from simulate import SHAPES, make_plant  # noqa: E402
 
-SHAPES[1024] = (16, 16, 1.0)  # past what a full table of it fits here
-
 
 def measure(scenario: Path, kind: str) -> dict:
     """In this process (run as ``--one``): every entry's table of ``kind`` (full or coverage)."""

@@ -174,7 +174,9 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
                       "utility": e["utility"], "adjusted_utility": e["adjusted_utility"]}
         entry["messages_sent"] = dict(sorted(by_agent.get(camera.id, {}).items()))
         if final is not None:
+            entry["messages_received"] = final.get("received", 0)
             entry["messages_dropped"] = final.get("dropped", {})
+        entry["neighbours"] = len(graph.neighbours.get(camera.id, ()))
         agents.append(entry)
     rounds = max((m["round"] for m in messages), default=0)
     result = {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
@@ -184,7 +186,8 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
               "invariants": invariants(violations), "neighbours": graph.degree(),
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals),
-                           "ignored": sum((final or {}).get("ignored", 0) for final in finals.values())}}
+                           "ignored": sum((final or {}).get("ignored", 0) for final in finals.values()),
+                           "delivered": sum((final or {}).get("received", 0) for final in finals.values())}}
     if routers:
         result["routers"] = len(set(routers.values()))
         result["messages"]["between_routers"] = between_routers(messages, routers, _hearers(scenario, graph, local))

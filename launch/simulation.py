@@ -82,6 +82,7 @@ class _Agent:
     recent: list = field(default_factory=list)
     """(epoch, receiver, envelope) it sent in the last KEEP_ROUNDS rounds."""
     sent: int = 0
+    received: int = 0
     duplicates: int = 0
     alive: bool = True
     started: bool = False
@@ -254,6 +255,7 @@ class Simulation:
             agent.duplicates += 1
             return
         seen.add(envelope.msg_id)
+        agent.received += 1
         if envelope.sender in agent.awaited:
             agent.liveness.heard(envelope.sender, self.now)
         if envelope.receiver == BROADCAST:
@@ -279,7 +281,8 @@ class Simulation:
                 self._new_round(name, effect.round)
             elif isinstance(effect, Final):
                 agent.final = None if effect.report is None else {
-                    **effect.report, "sent": agent.sent, "dropped": {"duplicate": agent.duplicates},
+                    **effect.report, "sent": agent.sent, "received": agent.received,
+                    "dropped": {"duplicate": agent.duplicates},
                     "cases": {"recalled": None, "stored": None}}
                 self.final_at = self.now
             elif isinstance(effect, Resend):

@@ -77,6 +77,9 @@ class MessageBus:
         self.decoder = Decoder(session_id)
         self.inbox: queue.Queue[Envelope] = queue.Queue()
         self.sent = 0
+        self.received = 0
+        """Valid messages of the session from others that reached this agent, each once (a copy of one
+        already had is dropped as a duplicate)."""
         self.resent = 0
         self._faults = FaultyLink(self._put, faults, fault_seed) if faults and faults.any else None
         self._recent: list[tuple[int, str, bytes]] = []
@@ -91,7 +94,7 @@ class MessageBus:
         # they answer, seniority numbers never change).
         self.group: str | None = None
         """The group this agent's broadcasts go to (its neighbours listen to it), None: to all."""
-        self._subscribers = [session.declare_subscriber(expression, self._on_sample)
+        self._subscribers = [session.declare_subscriber(expression, self._handler())
                              for expression in (keys.inbox(session_id, agent_id), keys.broadcasts(session_id))]
 
     def listen_nearby(self, group: str, groups: list[str]) -> None:
@@ -101,14 +104,22 @@ class MessageBus:
         sends it a status before that."""
         wanted = ["*"] if group == keys.ANY_GROUP else sorted({*groups, keys.ANY_GROUP})
         self._subscribers.pop().undeclare()  # the broadcasts to all
-        self._subscribers += [self.session.declare_subscriber(keys.nearby(self.session_id, g), self._on_sample)
+        self._subscribers += [self.session.declare_subscriber(keys.nearby(self.session_id, g), self._handler())
                               for g in wanted]
         self.group = group
+
+    def _handler(self) -> zenoh.handlers.Callback:
+        """``_on_sample`` run on the Zenoh thread that received the sample: a Python callback gets a Python
+        thread of its own per subscriber otherwise, and a camera of a plant subscribes to ~20 groups
+        (the decoding is short, and only what it shares with the agent's thread is locked)."""
+        return zenoh.handlers.Callback(self._on_sample, indirect=False)
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         with self._lock:
             envelope = self.decoder.decode(sample.payload.to_bytes(), str(sample.key_expr))
-        if envelope is not None and envelope.sender != self.agent_id:
+            mine = envelope is not None and envelope.sender != self.agent_id
+            self.received += mine
+        if mine:
             if envelope.type == "PING" and self.on_ping is not None:
                 self.on_ping(envelope)
             self.inbox.put(envelope)
