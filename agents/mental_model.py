@@ -30,6 +30,8 @@ class PeerState:
     intention: Intention | None = None
     contribution: float = 0.0
     gain: float = 0.0
+    proposal: int | None = None
+    """The row of its entry's action table its last ALU proposed (local protocol, coverage mode)."""
     seniority: float | None = None
     status: dict[int, str] = field(default_factory=dict)
     """round -> type of the status message (FVL, ALU or FP) the peer sent in that round."""

@@ -44,6 +44,7 @@ from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, TERM, TERM_COPIES, Envelope
 from scene.conflict import conflict
 from scene.scenario import Camera, Scenario
+from scene.types import FloatArray, IntArray
 
 log = logging.getLogger(__name__)
 
@@ -66,6 +67,7 @@ class Phase(Enum):
 class Status:
     kind: str
     gain: float = 0.0
+    proposal: int | None = None
 
 
 @dataclass(frozen=True)
@@ -152,6 +154,9 @@ class NegotiationCore:
         negotiation = scenario.spec.negotiation
         ids = [c.id for c in scenario.cameras]
         self.local = negotiation.protocol == "local"
+        self.simultaneous = self.local and scenario.utility.mode == "coverage"
+        """Neighbours whose moves touch no common facet move in the same round (coverage points add up
+        over facets, so such moves' gains are exact together; thesis points do not)."""
         if self.local and neighbours is None:
             raise ValueError("the local protocol needs the camera's neighbours (scene/neighbours.py)")
         self.neighbours, self.diameter = neighbours, diameter
@@ -460,9 +465,9 @@ class NegotiationCore:
         if envelope.type == "FVL":
             self._set_intention(envelope.sender, content)
         elif envelope.type == "ALU":
-            peer.contribution, peer.gain = content.contribution, content.gain
+            peer.contribution, peer.gain, peer.proposal = content.contribution, content.gain, content.proposal
         elif envelope.type == "FP":
-            peer.gain = 0.0
+            peer.gain, peer.proposal = 0.0, None
             peer.quiet[envelope.round] = content.quiet or 0
         elif envelope.type == "TERM":
             self.model.terminated.add(envelope.sender)
@@ -472,7 +477,7 @@ class NegotiationCore:
     def _set_intention(self, sender: str, content: FVL) -> None:
         peer = self.model.peer(sender)
         self.model.intend(sender, content.position, content.target, content.visible, content.inspected)
-        peer.contribution, peer.gain = content.utility, 0.0
+        peer.contribution, peer.gain, peer.proposal = content.utility, 0.0, None
         if content.seniority is not None:
             peer.seniority = content.seniority
 
@@ -536,7 +541,43 @@ class NegotiationCore:
             return None
         if not self.local:
             return min(bids, key=lambda bid: (-bid[0], bid[2]))[2]
-        return min(bids, key=lambda bid: (-bid[0], -(bid[1] if bid[1] is not None else -1.0), bid[2]))[2]
+        return min(bids, key=lambda bid: self._bid_rank(*bid))[2]
+
+    def _wins(self) -> bool:
+        """Several movers a round: whether my bid of last round beats every neighbour's bid whose move
+        would touch a facet mine touches (the facets of its current and proposed actions against mine) or
+        come within conflict distance of mine (ties as :meth:`_designated_mover`). Two bids so entangled
+        never both win, and the winners' moves touch disjoint facets: each one's gain is exact."""
+        mine = self.status.get(self.round - 1)
+        if mine is None or mine.kind != "ALU" or mine.proposal is None or mine.gain <= self.spec.phi:
+            return False
+        rank = self._bid_rank(mine.gain, self.seniority, self.agent_id)
+        facets = np.union1d(self.kb.inspected.ids(self.action), self.kb.inspected.ids(mine.proposal))
+        position = self.kb.positions[mine.proposal]
+        for p in self._active():
+            peer = self.model.peer(p)
+            if peer.status.get(self.round - 1) != "ALU" or peer.gain <= self.spec.phi:
+                continue
+            if self._bid_rank(peer.gain, peer.seniority, p) < rank and self._entangled(p, peer, facets, position):
+                return False
+        return True
+
+    @staticmethod
+    def _bid_rank(gain: float, seniority: float | None, agent_id: str) -> tuple:
+        """The order of bids under the local protocol: the largest gain, then the most senior, then the id."""
+        return -gain, -(seniority if seniority is not None else -1.0), agent_id
+
+    def _entangled(self, peer_id: str, peer, facets: IntArray, position: FloatArray) -> bool:
+        """Whether the peer's bid and mine (``facets`` touched, ``position`` proposed) may not both move:
+        unknown counts as entangled (its proposal, or its entry's table, or its intention is not known)."""
+        table = self.tables.get(peer_id)
+        if peer.proposal is None or table is None or peer.intention is None or peer.proposal >= len(table.positions):
+            return True
+        if conflict(table.positions[peer.proposal], position, self.camera.body_radius, self.radius_of.get(peer_id, 0.0),
+                    self.spec.min_separation):
+            return True
+        theirs = np.union1d(peer.intention.inspected, table.inspected.ids(peer.proposal))
+        return bool(np.intersect1d(facets, theirs, assume_unique=True).size)
 
     def _all_final(self) -> bool:
         """Every active agent sent FP last round, and the team has not changed since those FPs were decided."""
@@ -586,10 +627,16 @@ class NegotiationCore:
         mover = self._designated_mover()
         # pair moves only where no agent alone can gain: at a (unilateral) equilibrium, or when mine was the
         # bid; never in a round after everyone (under local: every neighbour) sent FP, where the global
-        # protocol ends
+        # protocol ends. A pair bid names no proposal: with several movers a round it is entangled with
+        # every bid, so it moves only as the neighbourhood's designated mover, alone
         settled = mover is None and (not self.local or not self._calm())
         pair = self._pair_move() if not conflicts and gain <= self.spec.phi and (settled or mover == self.agent_id) else None
-        if not conflicts and (self.forced or mover == self.agent_id) and best is not None:
+        if self.simultaneous and not conflicts and not self.forced and self._wins():
+            # the move I bid, not a fresh best: that one's facets were not weighed against my neighbours' bids
+            proposal = self.status[self.round - 1].proposal
+            if float(evaluation.utility[proposal]) - current > self.spec.phi:
+                move = proposal
+        elif not conflicts and (self.forced or mover == self.agent_id) and best is not None:
             if self.forced or gain > self.spec.phi:
                 move = best
             elif pair is not None:
@@ -604,8 +651,10 @@ class NegotiationCore:
         if move is not None and move != self.action:
             self._move(move, float(evaluation.utility[move]))
         elif conflicts or gain > self.spec.phi:
+            proposal = best if self.simultaneous and best is not None and pair is None else None
             self._status(ALU(position=self._position(), adjusted_utility=current,
-                             contribution=self._contribution(current), gain=gain), Status("ALU", gain))
+                             contribution=self._contribution(current), gain=gain, proposal=proposal),
+                         Status("ALU", gain, proposal))
         elif self.local:
             self.quiet[self.round] = self._quiet()
             self._status(FP(position=self._position(), quiet=self.quiet[self.round]), Status("FP"))

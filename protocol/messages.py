@@ -46,6 +46,10 @@ class ALU(_Content):
     contribution: Coordinate
     gain: Coordinate = 0.0
     """Expected improvement of the sender's best alternative (eq 4.7); decides the round's mover."""
+    proposal: Annotated[int, Field(ge=0)] | None = None
+    """That alternative, as a row of the sender's entry's action table (local protocol, coverage mode):
+    a neighbour whose own move touches none of its facets and comes nowhere near it moves in the same
+    round (docs/protocol.md, "Several movers a round")."""
 
 
 class FP(_Content):
