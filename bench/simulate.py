@@ -13,7 +13,7 @@ of the goal of deliveries a round (a camera's messages received / rounds over 2 
 <= 1 meets it); for the real run the same, side by side, with the seconds from the end of the
 negotiation to result.json (``after s``), the liveness share of all its messages, the messages its
 cameras set aside as not their neighbours' (``ignored``), the largest and median PSS of an agent
-process (sampled every second), whether rounds, messages by type and placement equal the simulation's
+process while the whole team is alive (sampled every second: see AgentPss), whether rounds, messages by type and placement equal the simulation's
 (``same``) and the ratio simulated / real wall time (the goal: <= 0.2). ``core KiB/cam`` is the
 simulator's memory beyond the feature tables, per camera: the peak RSS of the simulation less the
 RSS once the tables are loaded, over N (goal <= 1024).
@@ -116,12 +116,12 @@ def simulated(scenario: Path, time_limit: float, env: dict) -> dict | None:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def real(scenario: Path, out: Path, env: dict) -> dict:
+def real(scenario: Path, out: Path, env: dict, cameras: int) -> dict:
     """A real ``vantage run``: wall time to its result.json, the run's figures, the agents' PSS."""
     started = time.perf_counter()
     launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", str(scenario), "--out", str(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    pss = AgentPss(launcher.pid)
+    pss = AgentPss(launcher.pid, cameras)
     launcher.wait()
     wall = time.perf_counter() - started
     agents_pss = pss.stop()
@@ -134,12 +134,16 @@ def real(scenario: Path, out: Path, env: dict) -> dict:
 
 
 class AgentPss:
-    """The peak PSS of every agent process under ``root``, sampled every ``every_s`` until stopped."""
+    """The peak PSS of every agent process under ``root`` while all ``team`` of them live, sampled every
+    ``every_s`` until stopped. PSS splits each page among the processes that share it: the agents share
+    the pages of the template they were forked from, so with fewer of them alive (starting, or leaving
+    after TERM) each one's share is larger. At the 256-camera plant that was 35-38 MB an agent with all
+    of them alive and 50 MB for the last one left."""
 
-    def __init__(self, root: int, every_s: float = 1.0):
+    def __init__(self, root: int, team: int, every_s: float = 1.0):
         import threading
 
-        self.root, self.peak = root, {}
+        self.root, self.team, self.peak = root, team, {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._sample, args=(every_s,), daemon=True)
         self._thread.start()
@@ -152,12 +156,16 @@ class AgentPss:
                 children = psutil.Process(self.root).children(recursive=True)
             except psutil.Error:
                 return
+            agents = []
             for child in children:
                 try:
                     if " agent " in " ".join(child.cmdline()):
-                        self.peak[child.pid] = max(self.peak.get(child.pid, 0), _pss_bytes(child.pid))
+                        agents.append((child.pid, _pss_bytes(child.pid)))
                 except (psutil.Error, OSError):
                     continue
+            if len(agents) >= self.team:
+                for pid, pss in agents:
+                    self.peak[pid] = max(self.peak.get(pid, 0), pss)
 
     def stop(self) -> tuple[float, float]:
         """(largest, median) peak PSS of an agent, MB."""
@@ -204,7 +212,7 @@ def main(plants: list[int], reals: list[int], time_limit: float, protocol: str) 
                          f"{sim['rounds']:>6} {sum(sim['by_type'].values()) / cameras:>7.1f} {sim['coverage']:>6.1%} "
                          f"{sim['gap']:>6.2%} {sim['deliveries']:>6.2f} | ")
             if cameras in reals:
-                got = real(scenario, folder / f"real-{cameras}", env)
+                got = real(scenario, folder / f"real-{cameras}", env, cameras)
                 same = sim is not None and all(sim[k] == got[k] for k in ("rounds", "by_type", "placement"))
                 ratio = f"{sim['wall_s'] / got['wall_s']:.2f}" if sim is not None else "-"
                 line += (f"{got['wall_s']:>11.1f} {got['after_s']:>7.1f} {got['rounds']:>6} "

@@ -7,6 +7,7 @@ dropped and counted by its :class:`~protocol.codec.Decoder`.
 """
 from __future__ import annotations
 
+import json
 import queue
 import threading
 from collections.abc import Callable
@@ -21,6 +22,13 @@ from protocol.messages import BROADCAST, Envelope
 from protocol.transport import Unreachable, exit_on_sigterm, wait_for_signal, zenoh_config
 
 READY = "READY"
+MAX_SESSIONS = 10_000
+"""Clients a router takes: Zenoh's default is 1,000, fewer than a region of a large floor has (every
+camera, and its launcher's and scene server's sessions, is one); 256 agents here used 258."""
+ACCEPT_PENDING = 1_000
+"""Connections a router lets wait in their handshake: Zenoh's default is 100, and cameras started by hand
+all at once (a host of a floor restarting) come faster than a loaded router shakes hands; a run starts
+at most twice the cores of agents at a time (launch/session.py)."""
 
 
 def main(listen: str, lease_s: float = 2.0, config_file: str | None = None, connect: list[str] = ()) -> int:
@@ -31,6 +39,8 @@ def main(listen: str, lease_s: float = 2.0, config_file: str | None = None, conn
     where a subscriber of it is attached (docs/operations.md)."""
     exit_on_sigterm()
     config = zenoh_config("router", listen=[listen], connect=list(connect), lease_s=lease_s, config_file=config_file)
+    config.insert_json5("transport/unicast/max_sessions", json.dumps(MAX_SESSIONS))
+    config.insert_json5("transport/unicast/accept_pending", json.dumps(ACCEPT_PENDING))
     try:
         router = zenoh.open(config)
     except zenoh.ZError as error:  # a port in use, an unreadable certificate: Zenoh's first line says which
