@@ -84,8 +84,9 @@ def test_flood_changes_nothing_but_the_counters(router, tmp_path):
     flooder.start()
     assert ready.wait(30)  # subscribed before the run starts its scene server
     try:
-        # cam-3 starts 3 s late: the live agents wait for it under the flood, however busy the machine
-        assert run(SCENARIO, out=str(tmp_path / "flooded"), connect=router, start_delays={"cam-3": 3.0}) == 0
+        # cam-3 starts 5 s late: the live agents wait for it under the flood, however busy the machine (at 3 s
+        # a loaded machine's flooder had sent 9,927 of its 10,000 by the end of the run)
+        assert run(SCENARIO, out=str(tmp_path / "flooded"), connect=router, start_delays={"cam-3": 5.0}) == 0
     finally:
         stop.set()
         flooder.join(30)
