@@ -44,11 +44,7 @@ def _compute_tables(problem, coverage: bool) -> None:
     coverage planner, the full feature table of a thesis one."""
     from launch.status_line import ProgressLine
 
-    for entry in problem.models:
-        if coverage:
-            problem.inspected_rows(entry, progress=ProgressLine(f"inspected facets, camera entry {entry}"))
-        else:
-            problem.features(entry, progress=ProgressLine(f"features, camera entry {entry}"))
+    problem.tables(coverage, ProgressLine)
 
 
 def cmd_features(args: argparse.Namespace) -> int:

@@ -20,6 +20,7 @@ from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
 from launch.relay import Relay
 from launch.roster import Roster
+from launch.status_line import ProgressLine
 from launch.template import AgentTemplate
 from protocol import keys
 from protocol.transport import ROUTER_GONE, RouterWatch, any_port, client_config, lease_for, open_session
@@ -195,10 +196,13 @@ class Session:
             self.launched[camera.id] = liveliness.declare_token(keys.launched(self.session_id, camera.id))
         self.launched[""] = liveliness.declare_token(keys.launcher(self.session_id))
         starting: deque[ChildProcess] = deque()
+        progress, ready = ProgressLine(f"starting {len(self.here)} agents"), 0
         for camera in reversed(self.here) if reverse else self.here:
             time.sleep(start_delays.get(camera.id, 0.0))
             if len(starting) >= STARTING_AT_ONCE:
                 _ready(starting.popleft(), STARTUP_S)
+                ready += 1
+                progress(ready, len(self.here))
             command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
                                       self._agent_endpoint(camera.id), "--session", self.session_id,
                                       "--casebase", self.casebase, *self.extra, *self.transport)
@@ -206,6 +210,8 @@ class Session:
             starting.append(self.agents[camera.id])
         for process in starting:
             _ready(process, STARTUP_S)
+            ready += 1
+            progress(ready, len(self.here))
         self.started = time.monotonic()
 
     def _release_exited(self) -> None:

@@ -1,6 +1,7 @@
 """Status on stderr during long work: one line rewritten in place on a terminal."""
 from __future__ import annotations
 
+import shutil
 import sys
 import time
 
@@ -31,15 +32,34 @@ class StatusLine:
         self.stream.flush()
 
 
-class ProgressLine(StatusLine):
-    """``done/total`` of a long step (a feature table, a sweep), with the time taken; shown on a terminal
-    only: a pipe or a log gets the command's own output, not its progress."""
+class ProgressLine:
+    """``done/total`` of a long step (feature tables, a sweep, a large run's start) with the time taken
+    and the time left (tqdm), on a terminal only: a pipe or a log gets the command's own output, not its
+    progress. ``done`` may be fractional (a step of several parts, each reporting its own progress)."""
 
     def __init__(self, label: str, stream=None):
-        super().__init__(stream, every_s=0.2, final_elsewhere=False)
-        self.label, self.started = label, time.monotonic()
+        # sys.stderr as it is now, not as it was at import (a test's captured stream, closed since)
+        self.label, self.stream = label, stream or sys.stderr
+        self._bar = None
 
-    def __call__(self, done: int, total: int) -> None:
-        if self.due(done >= total):
-            self.show(f"{self.label}: {done}/{total} ({100.0 * done / max(total, 1):.0f}%) "
-                      f"{time.monotonic() - self.started:.1f}s", done >= total)
+    def __call__(self, done: float, total: float) -> None:
+        from tqdm import tqdm  # on the first report only: a process that reports nothing never imports it
+
+        if self._bar is None:
+            # the size shutil gives (80 x 24 where a bare pty says 0 x 0, and tqdm then drew nothing)
+            self._bar = tqdm(total=total, desc=self.label, file=self.stream, disable=not self._tty(), mininterval=0.2,
+                             ncols=shutil.get_terminal_size().columns, nrows=shutil.get_terminal_size().lines, bar_format=BAR)
+        self._bar.total = total
+        self._bar.update(done - self._bar.n)
+        if done >= total:
+            self._bar.close()
+
+    def _tty(self) -> bool:
+        try:
+            return self.stream.isatty()
+        except (AttributeError, ValueError):
+            return False
+
+
+BAR = "{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} [{elapsed}<{remaining}]"
+"""tqdm's line with the counts as numbers, not rates: a part done is a fraction of a camera entry."""

@@ -5,6 +5,7 @@ one candidate set and one feature table per entry.
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -89,16 +90,23 @@ class Problem:
 
     def agents_tables(self, progress_of: Callable[[str], Progress] | None = None) -> None:
         """Compute (or read from the cache) every entry's tables its agents read: in coverage mode the
-        inspected facets only, in thesis mode the full feature tables. ``progress_of`` makes a progress
-        callback from a label."""
-        coverage = self.scenario.utility.mode == "coverage"
-        for entry in self.models:
-            label = f"{'inspected facets' if coverage else 'features'}, camera entry {entry}"
-            progress = None if progress_of is None else progress_of(label)
+        inspected facets only, in thesis mode the full feature tables."""
+        self.tables(self.scenario.utility.mode == "coverage", progress_of)
+
+    def tables(self, coverage: bool, progress_of: Callable[[str], Progress] | None = None) -> None:
+        """Every entry's inspected facets (``coverage``) or full feature table, with one progress over
+        all entries: ``progress_of`` makes it from a label."""
+        entries = list(self.models)
+        label = f"{'inspected facets' if coverage else 'feature tables'}, {len(entries)} camera entries"
+        overall = None if progress_of is None else progress_of(label)
+        for k, entry in enumerate(entries):
+            part = None if overall is None else functools.partial(_part_of, overall, k, len(entries))
             if coverage:
-                self.inspected_rows(entry, progress)
+                self.inspected_rows(entry, part)
             else:
-                self.features(entry, progress)
+                self.features(entry, part)
+            if overall is not None:
+                overall(k + 1, len(entries))
 
     def inspected_rows(self, entry: int, progress: Progress | None = None) -> InspectedRows:
         """The facets each action of a camera entry inspects (scene/coverage_table.py), all a planner of
@@ -137,6 +145,11 @@ class Problem:
 
         theta = self.scenario.utility.orientation_threshold_deg
         return compute_features(self.scene.targets, model.optics, self.occluder, positions, theta, progress=progress)
+
+
+def _part_of(overall: Progress, k: int, parts: int, done: int, total: int) -> None:
+    """Progress ``done/total`` of part ``k`` of ``parts`` as the whole's."""
+    overall(k + done / max(total, 1), parts)
 
 
 def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | None = None) -> Problem:
