@@ -88,12 +88,13 @@ def cmd_export(args: argparse.Namespace) -> int:
     from scene.output import check_output_file
     from viewer.export import load_arrangement, write_cameras_json, write_coverage_ply
     from viewer.gltf import write_gltf
+    from viewer.ros2 import write_mcap
 
     writers = [(path, option, write) for path, option, write in (
         (args.gltf, "--gltf", write_gltf), (args.json, "--json", write_cameras_json),
-        (args.ply, "--ply", write_coverage_ply)) if path]
+        (args.ply, "--ply", write_coverage_ply), (args.mcap, "--mcap", write_mcap)) if path]
     if not writers:
-        raise InputError("vantage export", "(options)", "nothing to write: give --gltf, --json or --ply")
+        raise InputError("vantage export", "(options)", "nothing to write: give --gltf, --json, --ply or --mcap")
     for path, option, _ in writers:
         check_output_file(path, option)
     arrangement = load_arrangement(args.result, args.scenario, args.agents)
@@ -607,11 +608,13 @@ def _result_commands(commands) -> None:
     _cache_flag(evaluate)
     evaluate.set_defaults(handler=cmd_evaluate)
 
-    export = commands.add_parser("export", help="a result's cameras as glTF, camera JSON (OpenCV poses, K) or PLY")
+    export = commands.add_parser("export", help="a result's cameras as glTF, camera JSON (OpenCV poses, K), PLY or ROS 2 MCAP")
     export.add_argument("result", help="result.json of vantage run (or of greedy/optimum, with --scenario)")
     export.add_argument("--gltf", help="write the scene, cameras, frusta and coverage colours as .glb")
     export.add_argument("--json", help="write each camera's world_from_camera, K, image size and facets")
     export.add_argument("--ply", help="write the target facets with their camera counts as .ply")
+    export.add_argument("--mcap", help="write ROS 2 messages (poses, camera infos, scene markers, /tf_static) as .mcap "
+                                       "(Foxglove, ros2 bag)")
     export.add_argument("--scenario", help="the scenario, if the result does not name one (default: the run's)")
     export.add_argument("--agents", type=int, help="with --scenario: override the count of the first camera entry")
     _cache_flag(export)

@@ -25,9 +25,10 @@ def exported(tmp_path_factory, shared_bus):
     """A coverage run of three cameras and its three exports."""
     folder = tmp_path_factory.mktemp("export")
     assert run(str(SCENARIO), out=str(folder / "out"), mode="coverage", connect=shared_bus) == 0
-    files = {"gltf": folder / "scene.glb", "json": folder / "cameras.json", "ply": folder / "coverage.ply"}
+    files = {"gltf": folder / "scene.glb", "json": folder / "cameras.json", "ply": folder / "coverage.ply",
+             "mcap": folder / "cameras.mcap"}
     assert launcher.main(["export", str(folder / "out" / "result.json"), "--gltf", str(files["gltf"]),
-                          "--json", str(files["json"]), "--ply", str(files["ply"])]) == 0
+                          "--json", str(files["json"]), "--ply", str(files["ply"]), "--mcap", str(files["mcap"])]) == 0
     result = json.loads((folder / "out" / "result.json").read_text())
     return result, files
 
@@ -119,4 +120,69 @@ def test_export_of_a_greedy_result_needs_its_scenario(tmp_path, capsys):
 def test_export_with_nothing_to_write_is_refused(tmp_path, capsys):
     assert launcher.main(["export", str(tmp_path / "result.json")]) == 2
     error = capsys.readouterr().err.strip().splitlines()
-    assert len(error) == 1 and "--gltf, --json or --ply" in error[0]
+    assert len(error) == 1 and "--gltf, --json, --ply or --mcap" in error[0]
+
+
+def _mcap_messages(path) -> dict[str, tuple[str, bytes]]:
+    """topic -> (schema name, CDR payload) of an MCAP file, read with the mcap library alone."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as stream:
+        return {channel.topic: (schema.name, message.data)
+                for schema, channel, message in make_reader(stream).iter_messages()}
+
+
+def test_the_mcap_holds_ros2_messages_that_rclpy_decodes_to_the_cameras(exported):
+    """Decoded by real ROS 2 (rclpy's deserialize_message over the message packages' wheels), the poses and
+    camera infos are the result's cameras: positions, the OpenCV optical axis towards the look-at, K, the
+    image size; compared as messages, not bytes."""
+    from geometry_msgs.msg import PoseArray, PoseStamped
+    from rclpy.serialization import deserialize_message
+    from scipy.spatial.transform import Rotation
+    from sensor_msgs.msg import CameraInfo
+    from visualization_msgs.msg import MarkerArray
+
+    result, files = exported
+    agents = _final_agents(result)
+    cameras = {c["id"]: c for c in json.loads(files["json"].read_text())["cameras"]}
+    topics = _mcap_messages(files["mcap"])
+    poses = deserialize_message(topics["/vantage/camera_poses"][1], PoseArray)
+    assert topics["/vantage/camera_poses"][0] == "geometry_msgs/msg/PoseArray" and poses.header.frame_id == "world"
+    assert len(poses.poses) == len(agents)
+    for agent, in_array in zip(agents, poses.poses):
+        name = agent["id"].replace("-", "_")
+        stamped = deserialize_message(topics[f"/vantage/{name}/pose"][1], PoseStamped)
+        assert stamped.pose == in_array
+        q = stamped.pose.orientation
+        rotation = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
+        position = np.array([stamped.pose.position.x, stamped.pose.position.y, stamped.pose.position.z])
+        assert np.allclose(position, agent["position"])
+        towards = np.array(agent["look_at"]) - position
+        assert np.allclose(rotation[:, 2], towards / np.linalg.norm(towards))  # the optical axis is z
+        assert rotation[:, 1] @ np.array([0.0, 0.0, 1.0]) <= 0.0  # image y is down: world up is up in the image
+        info = deserialize_message(topics[f"/vantage/{name}/camera_info"][1], CameraInfo)
+        assert info.header.frame_id == f"{name}_optical_frame"
+        assert np.allclose(np.reshape(info.k, (3, 3)), cameras[agent["id"]]["K"])
+        assert (info.width, info.height) == (cameras[agent["id"]]["width_px"], cameras[agent["id"]]["height_px"])
+    markers = deserialize_message(topics["/vantage/scene"][1], MarkerArray)
+    targets = [m for m in markers.markers if m.ns.startswith("target/")]
+    assert sorted(m.ns for m in targets) == ["target/Target1", "target/Target2"]
+    assert all(len(m.points) == len(m.colors) and len(m.points) % 3 == 0 and m.type == 11 for m in markers.markers)
+
+
+def test_the_mcap_tf_static_frames_are_the_poses(exported):
+    """/tf_static (tf2_msgs/TFMessage: no wheel of it here, decoded by mcap-ros2-support from the file's own
+    schema) names each camera's optical frame under world, at its pose."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    result, files = exported
+    with open(files["mcap"], "rb") as stream:
+        decoded = {channel.topic: message for _, channel, _, message in
+                   make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages()}
+    frames = {t.child_frame_id: t for t in decoded["/tf_static"].transforms}
+    for agent in _final_agents(result):
+        transform = frames[agent["id"].replace("-", "_") + "_optical_frame"]
+        assert transform.header.frame_id == "world"
+        assert np.allclose([transform.transform.translation.x, transform.transform.translation.y,
+                            transform.transform.translation.z], agent["position"])
