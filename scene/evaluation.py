@@ -90,19 +90,18 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     targets = problem.scene.targets
     utility_spec = problem.scenario.utility
     rows = _rows(problem, placements)
-    visible = [table.bits("visible", i, t) for _, table, i, t in rows]
-    inspected = [table.bits("inspected", i, t) for _, table, i, t in rows]
+    visible = [row[1] for row in rows]
+    inspected = [row[2] for row in rows]
     shared = shared_counts(np.array(visible)) if visible else np.zeros(0, dtype=int)
     feasible = _feasible(problem, placements)
     agents, global_thesis = [], 0.0
-    for (camera, table, i, t), shared_k, placement, ok in zip(rows, shared, placements, feasible):
-        counts = table.counts[i, t]
+    for (camera, _, _, counts), shared_k, placement, ok in zip(rows, shared, placements, feasible):
         mu = float(local_utility(counts, targets, utility_spec.beta))
         mu_adj = float(adjusted_utility(mu, int(shared_k), targets, utility_spec.gamma, 0.0))
         global_thesis += camera.weight * mu_adj
         agents.append({
             "id": camera.id, "position": list(map(float, placement.position)), "target": placement.target,
-            "look_at": targets.centroids[t].tolist(), "utility": round(mu, 6), "adjusted_utility": round(mu_adj, 6),
+            "look_at": targets.centroids[targets.target_index(placement.target)].tolist(), "utility": round(mu, 6), "adjusted_utility": round(mu_adj, 6),
             "feasible": bool(ok),
         })
     union = np.any(inspected, axis=0) if inspected else np.zeros(targets.n_faces, dtype=bool)
@@ -114,7 +113,7 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
 
 def inspected_by(problem: Problem, placements: list[Placement]) -> BoolArray:
     """(n, F) bool: the target facets each of the n placements inspects."""
-    rows = [table.bits("inspected", i, t) for _, table, i, t in _rows(problem, placements)]
+    rows = [row[2] for row in _rows(problem, placements)]
     return np.array(rows, dtype=bool).reshape(len(rows), problem.scene.targets.n_faces)
 
 
@@ -124,23 +123,28 @@ def inspected_union(problem: Problem, placements: list[Placement]) -> BoolArray:
 
 
 def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:
-    """(camera, a feature table, the row of it at the placement's position, target index) per placement.
-    The tables are computed one per camera entry, for all its new positions at once, and kept on the
-    problem: a run's result evaluates and certifies the same placements (at a 256-camera plant, 512
-    one-row tables took 9.8 of the 14 s from the last FINAL to result.json)."""
+    """(camera, visible (V,) bool, inspected (F,) bool, counts (5,) int) of each placement: its feature row
+    at its position and target. The rows are computed one table per camera entry, for all its new
+    places at once (at a 256-camera plant 512 one-row tables took 9.8 of the 14 s from the last FINAL to
+    result.json), and only each placement's own row is kept on the problem (the whole table of a
+    1,024-camera plant's place is 30 MB), for the next evaluation of the same places (the certificate's)."""
     targets = problem.scene.targets
     cameras = {camera.id: camera for camera in problem.scenario.cameras}
     for index, placement in enumerate(placements):
         if placement.target not in targets.names:
             raise ValueError(f"placement {index}: no target {placement.target!r} in the scene")
-    placed = [(cameras[p.camera_id], tuple(map(float, p.position))) for p in placements]
-    for entry in sorted({camera.entry for camera, _ in placed}):
-        new = sorted({position for camera, position in placed if camera.entry == entry} - problem.placed.get(entry, {}).keys())
-        if new:
-            table = problem.features_at(problem.models[entry], np.asarray(new, dtype=np.float64))
-            problem.placed.setdefault(entry, {}).update({position: (table, i) for i, position in enumerate(new)})
-    return [(camera, *problem.placed[camera.entry][position], targets.target_index(p.target))
-            for (camera, position), p in zip(placed, placements)]
+    keys = [(cameras[p.camera_id], (tuple(map(float, p.position)), targets.target_index(p.target))) for p in placements]
+    for entry in sorted({camera.entry for camera, _ in keys}):
+        new = sorted({key for camera, key in keys if camera.entry == entry} - problem.placed.get(entry, {}).keys())
+        if not new:
+            continue
+        positions = sorted({position for position, _ in new})
+        table = problem.features_at(problem.models[entry], np.asarray(positions, dtype=np.float64))
+        row = {position: i for i, position in enumerate(positions)}
+        problem.placed.setdefault(entry, {}).update({
+            (position, t): (table.bits("visible", row[position], t), table.bits("inspected", row[position], t),
+                            table.counts[row[position], t].copy()) for position, t in new})
+    return [(camera, *problem.placed[camera.entry][key]) for camera, key in keys]
 
 
 def _feasible(problem: Problem, placements: list[Placement]) -> BoolArray:

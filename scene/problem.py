@@ -49,8 +49,8 @@ class Problem:
     models: dict[int, CameraModel]
     _features: dict[int, FeatureTable]
     _rows: dict[int, InspectedRows] = field(default_factory=dict)
-    placed: dict[int, dict[tuple[float, float, float], tuple[FeatureTable, int]]] = field(default_factory=dict)
-    """entry -> position -> (a feature table, its row there): the tables of evaluated placements
+    placed: dict[int, dict[tuple, tuple]] = field(default_factory=dict)
+    """entry -> (position, target index) -> (visible, inspected, counts) of an evaluated placement
     (scene/evaluation.py), kept for the next evaluation of the same places."""
 
     @cached_property
