@@ -124,26 +124,26 @@ def inspected_union(problem: Problem, placements: list[Placement]) -> BoolArray:
 
 def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:
     """(camera, visible (V,) bool, inspected (F,) bool, counts (5,) int) of each placement: its feature row
-    at its position and target. The rows are computed one table per camera entry, for all its new
-    places at once (at a 256-camera plant 512 one-row tables took 9.8 of the 14 s from the last FINAL to
-    result.json), and only each placement's own row is kept on the problem (the whole table of a
-    1,024-camera plant's place is 30 MB), for the next evaluation of the same places (the certificate's)."""
+    at its position and target. The rows are computed one table per camera entry and target, for all its
+    new places at once and for that aim only (at a 256-camera plant 512 one-row tables of every aim took
+    9.8 of the 14 s from the last FINAL to result.json), and kept on the problem (each placement's own
+    row: a 1,024-camera plant's whole table is 30 MB a place) for the next evaluation of the same places
+    (the certificate's)."""
     targets = problem.scene.targets
     cameras = {camera.id: camera for camera in problem.scenario.cameras}
     for index, placement in enumerate(placements):
         if placement.target not in targets.names:
             raise ValueError(f"placement {index}: no target {placement.target!r} in the scene")
     keys = [(cameras[p.camera_id], (tuple(map(float, p.position)), targets.target_index(p.target))) for p in placements]
-    for entry in sorted({camera.entry for camera, _ in keys}):
-        new = sorted({key for camera, key in keys if camera.entry == entry} - problem.placed.get(entry, {}).keys())
-        if not new:
-            continue
-        positions = sorted({position for position, _ in new})
-        table = problem.features_at(problem.models[entry], np.asarray(positions, dtype=np.float64))
-        row = {position: i for i, position in enumerate(positions)}
-        problem.placed.setdefault(entry, {}).update({
-            (position, t): (table.bits("visible", row[position], t), table.bits("inspected", row[position], t),
-                            table.counts[row[position], t].copy()) for position, t in new})
+    wanted = {(camera.entry, t) for camera, (_, t) in keys}
+    for entry, t in sorted(wanted):
+        known = problem.placed.setdefault(entry, {})
+        positions = sorted({position for camera, (position, aim) in keys
+                            if camera.entry == entry and aim == t and (position, t) not in known})
+        if positions:
+            table = problem.features_at(problem.models[entry], np.asarray(positions, dtype=np.float64), aim=t)
+            known.update({(position, t): (table.bits("visible", i, 0), table.bits("inspected", i, 0),
+                                          table.counts[i, 0].copy()) for i, position in enumerate(positions)})
     return [(camera, *problem.placed[camera.entry][key]) for camera, key in keys]
 
 

@@ -5,6 +5,7 @@ one candidate set and one feature table per entry.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -139,12 +140,19 @@ class Problem:
                 [(obj.name, obj.is_target) for obj in self.scene.objects],
                 model.optics, model.candidates, self.scenario.utility.orientation_threshold_deg]
 
-    def features_at(self, model: CameraModel, positions: FloatArray, progress: Progress | None = None) -> FeatureTable:
-        """Feature table of arbitrary positions (n, 3) for a camera model."""
+    def features_at(self, model: CameraModel, positions: FloatArray, progress: Progress | None = None,
+                    aim: int | None = None) -> FeatureTable:
+        """Feature table of arbitrary positions (n, 3) for a camera model; with ``aim`` (a target index),
+        of the actions aimed at that target only (its one target column; the rows still cover every
+        target's vertices and facets, bit for bit the full table's: an action's arithmetic depends on its
+        own target's centroid alone)."""
         from scene.features import compute_features  # numba: not imported by a process reading cached tables
 
+        targets = self.scene.targets
+        if aim is not None:
+            targets = dataclasses.replace(targets, names=(targets.names[aim],), centroids=targets.centroids[[aim]])
         theta = self.scenario.utility.orientation_threshold_deg
-        return compute_features(self.scene.targets, model.optics, self.occluder, positions, theta, progress=progress)
+        return compute_features(targets, model.optics, self.occluder, positions, theta, progress=progress)
 
 
 def _part_of(overall: Progress, k: int, parts: int, done: int, total: int) -> None:
