@@ -231,7 +231,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     code = run(args.scenario, agents=args.agents, seed=args.seed, out=args.out, connect=_endpoint(args, "--connect"),
                config_file=args.zenoh_config, secure=args.secure, mode=args.mode, protocol=args.protocol,
                casebase=args.casebase, rerun=args.rerun, session_id=args.session,
-               cameras=None if args.cameras is None else tuple(p.strip() for p in args.cameras.split(",") if p.strip()))
+               cameras=None if args.cameras is None else tuple(p.strip() for p in args.cameras.split(",") if p.strip()),
+               ros2=args.ros2)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -561,6 +562,9 @@ def _run_command(commands) -> None:
                      help="start only these cameras' agents (ids or patterns such as 'cell1-*'); the scenario's others "
                           "are started on other hosts (vantage agent --session S, each on its host's router) and "
                           "reported from the bus; needs --session")
+    run.add_argument("--ros2", action="store_true",
+                     help="publish the final arrangement as ROS 2 messages (CDR) on the --connect router, on the keys "
+                          "zenoh-bridge-ros2dds maps ROS 2 topics to (docs/operations.md)")
     run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
                      help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
     _cache_flag(run)

@@ -85,6 +85,8 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     result["run"] = options.run_record(scenario_path)
     write_trace(out / "trace.jsonl", messages)
     write_json(out / "result.json", result)
+    if options.ros2:
+        _publish_ros2(problem, result, options)
     record_run(launch.casebase, finals, result["coverage"]["all"],
                result["messages"]["total"] - result["messages"]["liveness"])
     if launch.router_lost:
@@ -97,6 +99,22 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def _publish_ros2(problem, result: dict, options: RunOptions) -> None:
+    """The final arrangement as ROS 2 messages on the router (viewer/ros2.py); a failure is a warning: the
+    result is written."""
+    from protocol.transport import client_config, open_session
+    from viewer.export import arrangement_of
+    from viewer.ros2 import publish
+
+    placements = [Placement(a["id"], tuple(a["position"]), a["target"]) for a in result["agents"] if "position" in a]
+    try:
+        with open_session(client_config(options.connect, config_file=options.launcher_config()), options.connect) as session:
+            count = publish(session, arrangement_of(problem, placements))
+        log.info("published %d ROS 2 messages on %s", count, options.connect)
+    except Exception as error:  # noqa: BLE001 - the run's result stands whatever the publication does
+        warn(error)
 
 
 def _live_view(problem, session_id: str):

@@ -16,6 +16,9 @@ def run(scenario_path: str, **options) -> int:
     options = RunOptions(**options)
     scenario_path = os.path.abspath(scenario_path)  # relative to the caller; the children get it absolute
     check_outputs(options)
+    if options.ros2 and options.connect is None:
+        raise InputError("vantage run", "--ros2", "give --connect too: the messages go on the router a ROS 2 bridge "
+                                                 "is attached to (a run's own router ends with the run)")
     if options.cameras is not None and options.session_id is None:
         raise InputError("vantage run", "--cameras", "give --session too: the cameras started elsewhere join it by its id")
     scenario = load_scenario(scenario_path, agents=options.agents, seed=options.seed, mode=options.mode,
@@ -25,8 +28,9 @@ def run(scenario_path: str, **options) -> int:
 
         check_session_dir(options.secure, [camera.id for camera in scenario.cameras], options.connect is None)
     if scenario.spec.task == "search":
-        if options.cameras is not None:
-            raise InputError(scenario_path, "--cameras", "an object search starts all its cameras itself")
+        if options.cameras is not None or options.ros2:
+            raise InputError(scenario_path, "--cameras" if options.cameras is not None else "--ros2",
+                             "not for an object search")
         return run_search(scenario_path, scenario, options)
     return run_negotiation(scenario_path, scenario, options)
 

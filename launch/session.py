@@ -62,6 +62,8 @@ class RunOptions:
     rerun: str = "off"
     session_id: str | None = None
     cameras: tuple[str, ...] | None = None
+    ros2: bool = False
+    """Publish the final arrangement as ROS 2 messages on the router (``connect``) once result.json is written."""
     start_delays: dict[str, float] = field(default_factory=dict)
     reverse: bool = False
 

@@ -58,9 +58,12 @@ def load_arrangement(result_path: str | Path, scenario_path: str | None = None,
     else:
         scenario = load_scenario(scenario_path, agents=agents)
     problem = build_problem(scenario)
-    targets = problem.scene.targets
-    placements = read_placements(result_path, scenario, targets.names)
-    cameras = {camera.id: camera for camera in scenario.cameras}
+    return arrangement_of(problem, read_placements(result_path, scenario, problem.scene.targets.names))
+
+
+def arrangement_of(problem: Problem, placements: list[Placement]) -> Arrangement:
+    """The cameras of ``placements``, posed in the problem's scene."""
+    cameras = {camera.id: camera for camera in problem.scenario.cameras}
     inspected = inspected_by(problem, placements)
     return Arrangement(problem, tuple(
         _exported(problem, placement, cameras[placement.camera_id], row)

@@ -10,7 +10,9 @@ y down, z forward, scene/camera_frame.py), ids with the characters ROS 2 names d
 by ``_``. Topics: ``/vantage/camera_poses`` (PoseArray, every camera), ``/vantage/<id>/pose``
 (PoseStamped), ``/vantage/<id>/camera_info`` (CameraInfo), ``/vantage/scene`` (MarkerArray: the
 target facets coloured by how many cameras inspect them, as the glTF export does, and the other
-objects in grey) and ``/tf_static`` (TFMessage: world to each camera's frame).
+objects in grey) and ``/tf_static`` (TFMessage: world to each camera's frame). Live (``vantage run
+--ros2``), the same payloads go on Zenoh keys named as zenoh-bridge-ros2dds names a topic's
+(``vantage/camera_poses``, ``tf_static``), for the bridge to hand to ROS 2 nodes unchanged.
 """
 from __future__ import annotations
 
@@ -150,6 +152,32 @@ def messages(arrangement: Arrangement) -> list[tuple[str, str, dict]]:
         out += [(f"/vantage/{name}/pose", "geometry_msgs/msg/PoseStamped", pose_stamped(camera)),
                 (f"/vantage/{name}/camera_info", "sensor_msgs/msg/CameraInfo", camera_info(camera))]
     return out
+
+
+def encoded(arrangement: Arrangement) -> list[tuple[str, bytes]]:
+    """(topic, CDR payload with its encapsulation header, as rclpy serialises it) of each message."""
+    from mcap_ros2._dynamic import serialize_dynamic  # the encoder mcap-ros2-support's own writer uses
+
+    encoders, out = {}, []
+    for topic, message_type, message in messages(arrangement):
+        if message_type not in encoders:
+            encoders[message_type] = serialize_dynamic(message_type, definition(message_type))[message_type]
+        out.append((topic, encoders[message_type](message)))
+    return out
+
+
+def zenoh_key(topic: str) -> str:
+    """The Zenoh key zenoh-bridge-ros2dds maps a ROS 2 topic to: the topic without its leading slash."""
+    return topic.lstrip("/")
+
+
+def publish(session, arrangement: Arrangement) -> int:
+    """Put every message of the arrangement on its topic's Zenoh key (``session``: a zenoh.Session on the
+    router a bridge to ROS 2 is attached to); how many were put."""
+    payloads = encoded(arrangement)
+    for topic, payload in payloads:
+        session.put(zenoh_key(topic), payload)
+    return len(payloads)
 
 
 def write_mcap(path: str | Path, arrangement: Arrangement) -> None:
