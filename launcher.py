@@ -441,6 +441,7 @@ def cmd_optimum(args: argparse.Namespace) -> int:
     from scene.evaluation import evaluate
     from planning.exhaustive import solve_thesis
     from planning.instance import actions_in_file, instance_of, placements_of
+    from launch.status_line import Countdown
     from planning.optimum import solve_coverage
 
     problem = _problem(args.scenario, args.agents)
@@ -452,7 +453,8 @@ def cmd_optimum(args: argparse.Namespace) -> int:
                                                   "solve_time_s": round(solution.seconds, 3),
                                                   "evaluated": solution.evaluated, "enumeration": solution.enumeration}
     else:
-        solution = solve_coverage(instance_of(problem), time_limit_s=args.time_limit, starts=starts, gap=args.gap)
+        with Countdown(f"optimum (HiGHS, at most {args.time_limit:g} s)", args.time_limit):
+            solution = solve_coverage(instance_of(problem), time_limit_s=args.time_limit, starts=starts, gap=args.gap)
         placements = placements_of(problem, solution.actions)
         extra = {"objective": "coverage", "optimal": solution.optimal, "gap": solution.gap, "bound": solution.bound,
                  "facet_groups": solution.groups, "actions_kept": solution.actions_kept,

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import shutil
 import sys
+import threading
 import time
 
 
@@ -63,3 +64,28 @@ class ProgressLine:
 
 BAR = "{desc}: {percentage:3.0f}%|{bar}| {n:.4g}/{total:.4g} [{elapsed}<{remaining}]"
 """tqdm's line with the counts as numbers, not rates: a part done is a fraction of a camera entry."""
+
+
+class Countdown:
+    """A step bounded by a time limit, not by a count (a solver's): its progress is the time spent out of
+    the limit, shown by a thread every ``every_s`` while the ``with`` block runs; the time left is at most
+    what it shows."""
+
+    def __init__(self, label: str, limit_s: float, stream=None, every_s: float = 0.5):
+        self.progress, self.limit_s, self.every_s = ProgressLine(label, stream), max(limit_s, 1e-3), every_s
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._tick, name="countdown", daemon=True)
+
+    def _tick(self) -> None:
+        started = time.monotonic()
+        while not self._done.wait(self.every_s):
+            self.progress(min(time.monotonic() - started, self.limit_s * 0.999), self.limit_s)
+
+    def __enter__(self) -> "Countdown":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._done.set()
+        self._thread.join()
+        self.progress(self.limit_s, self.limit_s)

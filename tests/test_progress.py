@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 
 from conftest import ROOT
-from launch.status_line import ProgressLine
+from launch.status_line import Countdown, ProgressLine
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 
@@ -36,3 +36,14 @@ def test_the_tables_of_every_entry_report_as_one_progress(tmp_path, monkeypatch)
     done = [d for _, d, _ in reports]
     assert done == sorted(done) and done[-1] == len(problem.models) == reports[-1][2]
     assert any(d != int(d) for d in done)  # an entry's own chunks move it between entries
+
+
+def test_a_time_limited_step_counts_down_on_a_terminal_only():
+    terminal, pipe = Terminal(), io.StringIO()
+    for stream in (terminal, pipe):
+        with Countdown("optimum (HiGHS, at most 60 s)", 60.0, stream, every_s=0.01) as countdown:
+            while countdown.progress._bar is None:  # its first tick has been drawn
+                countdown._done.wait(0.01)
+    assert pipe.getvalue() == ""
+    last = terminal.getvalue().replace("\r", "\n").strip().splitlines()[-1]
+    assert last.startswith("optimum (HiGHS, at most 60 s): 100%") and "60/60" in last
