@@ -135,3 +135,32 @@ def test_spawn_without_a_display_is_a_warning(tmp_path, capsys, monkeypatch):
     assert run(str(ROOT / "scenarios" / "cube_two_cameras.yaml"), out=str(tmp_path), rerun="spawn") == 0
     warnings = [line for line in capsys.readouterr().err.splitlines() if "warning" in line]
     assert len(warnings) == 1 and "no display" in warnings[0]
+
+
+def _blueprint_views(path) -> dict[str, tuple[str, str]]:
+    """display name -> (view class, origin) of the views of a recording's blueprint."""
+    reader = RrdReader(path)
+    views = {}
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            columns = {name.split(":")[-1]: batch.column(name).to_pylist() for name in batch.schema.names
+                       if name.split(":")[-1] in ("class_identifier", "display_name", "space_origin")}
+            if "class_identifier" in columns:
+                views[columns["display_name"][0][0]] = (columns["class_identifier"][0][0], columns["space_origin"][0][0])
+    return views
+
+
+def test_the_recording_carries_a_layout_with_one_world_view_and_a_tab_per_camera(saved):
+    """rerun's automatic layout gave each camera panels of its own; the blueprint sent with the recording
+    has the 3D world, the cameras' utilities in one plot, coverage and global utility in another, the
+    messages, and one 2D tab per camera on its view."""
+    result = json.loads((saved / "result.json").read_text())
+    views = _blueprint_views(saved / "negotiation.rrd")
+    assert views["World"] == ("3D", "world")
+    assert views["Utility of each camera"] == ("TimeSeries", "utility")
+    assert views["Coverage and global utility"][0] == "TimeSeries"
+    assert views["Messages"] == ("TextLog", "messages")
+    cameras = {a["id"] for a in result["agents"]}
+    assert {name for name, (kind, _) in views.items() if kind == "2D"} == cameras
+    assert len(views) == 4 + len(cameras)

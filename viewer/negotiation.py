@@ -23,6 +23,7 @@ from scene.evaluation import Placement, evaluate
 from scene.problem import Problem
 from scene.render import PinholeView, SceneRenderer, colour_image
 from viewer import palette
+from viewer.layout import negotiation_layout
 
 ROUND = "round"
 VIEW_SIZE = (320, 240)
@@ -57,6 +58,7 @@ class NegotiationLog:
     # -- static content -------------------------------------------------------------------------
     def log_scene(self) -> None:
         stream, scene = self.stream, self.problem.scene
+        stream.send_blueprint(negotiation_layout([agent_path(camera_id) for camera_id in self.cameras]))
         stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         stream.set_time(ROUND, sequence=0)
         for k, name in enumerate(scene.targets.names):

@@ -21,6 +21,7 @@ from search.sphere import Tessellation
 from search.team import DetectionCurve, starts_of
 from search.world import SearchWorld, load_meshes, load_triangles
 from viewer import palette
+from viewer.layout import search_layout
 
 LOOK = "look"
 BELIEF_CUBES = 3000
@@ -47,6 +48,7 @@ class SearchLog:
 
     def log_room(self) -> None:
         stream = self.stream
+        stream.send_blueprint(search_layout([searcher_path(searcher) for searcher in self.ids]))
         stream.set_time(LOOK, sequence=0)
         for name, mesh in self.meshes.items():
             stream.log(f"world/room/{rr.escape_entity_path_part(name)}",
