@@ -232,7 +232,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                config_file=args.zenoh_config, secure=args.secure, mode=args.mode, protocol=args.protocol,
                casebase=args.casebase, rerun=args.rerun, session_id=args.session,
                cameras=None if args.cameras is None else tuple(p.strip() for p in args.cameras.split(",") if p.strip()),
-               ros2=args.ros2)
+               ros2=args.ros2, bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -510,6 +510,17 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _port(text: str) -> int:
+    """A TCP port, 0 for a free one."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number (0 to 65535)")
+    return value
+
+
 def _share_below_one(text: str) -> float:
     """A relative gap or a probability of loss: a share in [0, 1)."""
     value = _number(text)
@@ -567,8 +578,13 @@ def _run_command(commands) -> None:
     run.add_argument("--ros2", action="store_true",
                      help="publish the final arrangement as ROS 2 messages (CDR) on the --connect router, on the keys "
                           "zenoh-bridge-ros2dds maps ROS 2 topics to (docs/operations.md)")
-    run.add_argument("--rerun", choices=("off", "save", "spawn"), default="off",
-                     help="save OUT/negotiation.rrd, or spawn a live rerun viewer (default off)")
+    run.add_argument("--rerun", choices=("off", "save", "spawn", "serve"), default="off",
+                     help="save OUT/negotiation.rrd, spawn a live rerun viewer, or serve one to a browser for as long "
+                          "as the run lasts (its URL is printed; default off)")
+    run.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                     help="with --rerun serve: the address its servers listen on (default 127.0.0.1)")
+    run.add_argument("--web-port", type=_port, default=0, help="with --rerun serve: the web viewer's port (default: a free one)")
+    run.add_argument("--grpc-port", type=_port, default=0, help="with --rerun serve: the gRPC proxy's port (default: a free one)")
     _cache_flag(run)
     run.set_defaults(handler=cmd_run)
 

@@ -54,7 +54,8 @@ class Progress(StatusLine):
 
 
 def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
-    """Run one negotiation; ``options.rerun`` save writes OUT/negotiation.rrd, spawn opens a live viewer."""
+    """Run one negotiation; ``options.rerun`` save writes OUT/negotiation.rrd, spawn opens a live viewer,
+    serve serves one to a browser for as long as the run lasts."""
     problem = build_problem(scenario)  # every input problem surfaces here, before any process starts
     check_processes(scenario)
     near = None
@@ -64,14 +65,19 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     check_session(problem, near)
     launch = Session(scenario_path, scenario, options)
     out = Path(options.out)
+    served = _served_viewer(options, launch.logs) if options.rerun == "serve" else None
     try:
-        live_view = _live_view(problem, launch.session_id) if options.rerun == "spawn" else None
+        live_view = None
+        if options.rerun == "spawn" or served is not None:
+            live_view = _live_view(problem, launch.session_id, served and served.endpoints.grpc_url)
         finals, messages, roster = launch.run_session(Progress(problem), live_view)
     except InfrastructureError as error:
         log.error("infrastructure failure: %s", error)
         return EXIT_INFRA
     finally:
         launch.stop()
+        if served is not None:
+            served.stop()
     problem.scenario = scenario = scenario.model_copy(update={"cameras": roster.cameras(scenario)})
     records = roster.records
     pids = {name: r.pid for name, r in records.items()} | {name: p.pid for name, p in launch.agents.items()}
@@ -117,14 +123,29 @@ def _publish_ros2(problem, result: dict, options: RunOptions) -> None:
         warn(error)
 
 
-def _live_view(problem, session_id: str):
-    """The live viewer of ``--rerun spawn``, or None with a warning if rerun cannot even be imported."""
+def _live_view(problem, session_id: str, grpc_url: str | None = None):
+    """The live viewer of ``--rerun spawn`` (or of a served one), or None with a warning if rerun cannot
+    even be imported."""
     try:
         from viewer.recording import LiveView  # rerun's import (0.6 s) only in a run that draws
     except Exception as error:
         warn(error)
         return None
-    return LiveView(problem, session_id)
+    return LiveView(problem, session_id, grpc_url)
+
+
+def _served_viewer(options: RunOptions, logs: Path):
+    """The web viewer of ``--rerun serve``, its URL said on stderr; None with a warning if it cannot start
+    (the run goes on without it)."""
+    from viewer.serve import ServedViewer
+
+    try:
+        served = ServedViewer(options.bind, options.web_port, options.grpc_port, log=logs / "rerun-serve.log")
+    except Exception as error:  # noqa: BLE001 - a viewer problem is a warning, never the run's end
+        warn(error)
+        return None
+    print(f"vantage: the negotiation is served at {served.endpoints.browser_url}", file=sys.stderr, flush=True)
+    return served
 
 
 def report_outcome(result: dict, finals: dict, converged: bool, quiet: bool = False) -> bool:

@@ -109,11 +109,15 @@ class ChildProcess:
 
     def wait_for(self, prefix: str, timeout_s: float) -> str:
         """The first stdout line starting with ``prefix``; raises TimeoutError or RuntimeError."""
+        return self.wait_until(lambda line: line.startswith(prefix), repr(prefix), timeout_s)
+
+    def wait_until(self, wanted, what: str, timeout_s: float) -> str:
+        """The first stdout line for which ``wanted(line)`` holds (``what``: its description, for the errors)."""
         deadline = time.monotonic() + timeout_s
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                raise TimeoutError(f"{self.name} printed no {prefix!r} line within {timeout_s:.0f} s")
+                raise TimeoutError(f"{self.name} printed no {what} line within {timeout_s:.0f} s")
             try:
                 line = self.lines.get(timeout=remaining)
             except queue.Empty:
@@ -121,8 +125,8 @@ class ChildProcess:
             if line is None:
                 code, last = self.popen.wait(), self.last_log_line()
                 said = f"; its log ({self.log}) ends: {last}" if last else ""
-                raise RuntimeError(f"{self.name} exited (code {code}) before printing {prefix!r}{said}")
-            if line.startswith(prefix):
+                raise RuntimeError(f"{self.name} exited (code {code}) before printing {what}{said}")
+            if wanted(line):
                 return line
 
     def wait_ready(self, timeout_s: float = 60.0) -> str:

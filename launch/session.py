@@ -44,7 +44,8 @@ class RunOptions:
     """What ``vantage run`` was asked for beside the scenario file.
 
     ``agents``, ``seed``, ``mode`` and ``protocol`` override the file (every process gets the same overrides);
-    ``connect`` names an existing router; ``rerun`` is off, save or spawn; ``session_id`` fixes the
+    ``connect`` names an existing router; ``rerun`` is off, save, spawn or serve (on ``bind``,
+    ``web_port`` and ``grpc_port``, 0: free ones); ``session_id`` fixes the
     session id (default: a fresh one), for cameras joining by hand. ``cameras``: the ids (or fnmatch
     patterns) of the cameras whose agents this launcher starts, None: all; the scenario's others are
     started elsewhere (other hosts, their own routers) and reported from the bus. ``start_delays``
@@ -60,6 +61,10 @@ class RunOptions:
     secure: str | None = None
     casebase: str | None = None
     rerun: str = "off"
+    bind: str = "127.0.0.1"
+    """Where ``rerun`` serve's web viewer and gRPC proxy listen."""
+    web_port: int = 0
+    grpc_port: int = 0
     session_id: str | None = None
     cameras: tuple[str, ...] | None = None
     ros2: bool = False

@@ -100,16 +100,20 @@ def _check_display() -> None:
 
 
 class LiveView:
-    """Streams a running negotiation to a spawned rerun viewer, messages in arrival order."""
+    """Streams a running negotiation to a spawned rerun viewer, or to a served one (``grpc_url``: its
+    gRPC proxy, viewer/serve.py), messages in arrival order."""
 
-    def __init__(self, problem: Problem, recording_id: str):
+    def __init__(self, problem: Problem, recording_id: str, grpc_url: str | None = None):
         self._log: NegotiationLog | None = None
         self._fed = 0
         try:
-            _check_display()
             stream = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id)
-            _viewer_on_path()
-            stream.spawn()
+            if grpc_url is not None:
+                stream.connect_grpc(grpc_url)
+            else:
+                _check_display()
+                _viewer_on_path()
+                stream.spawn()
             self._log = NegotiationLog(problem, stream)
             self._log.log_scene()
         except Exception as error:  # a viewer problem must never stop the run
