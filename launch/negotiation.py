@@ -137,7 +137,7 @@ def _live_view(problem, session_id: str, grpc_url: str | None = None):
 def _served_viewer(options: RunOptions, logs: Path):
     """The web viewer of ``--rerun serve``, its URL said on stderr; None with a warning if it cannot start
     (the run goes on without it)."""
-    from viewer.serve import ServedViewer
+    from launch.served_viewer import ServedViewer
 
     try:
         served = ServedViewer(options.bind, options.web_port, options.grpc_port, log=logs / "rerun-serve.log")

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import ROOT
 from launch.run import run
-from viewer.serve import ServedViewer
+from launch.served_viewer import ServedViewer
 
 SCENARIO = ROOT / "scenarios" / "multi_target_3cams.yaml"
 

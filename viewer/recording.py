@@ -101,7 +101,7 @@ def _check_display() -> None:
 
 class LiveView:
     """Streams a running negotiation to a spawned rerun viewer, or to a served one (``grpc_url``: its
-    gRPC proxy, viewer/serve.py), messages in arrival order."""
+    gRPC proxy, launch/served_viewer.py), messages in arrival order."""
 
     def __init__(self, problem: Problem, recording_id: str, grpc_url: str | None = None):
         self._log: NegotiationLog | None = None
