@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 SCENARIO ?= scenarios/multi_target_2cams.yaml
 
-.PHONY: run test bench scenes picture clean
+.PHONY: run test browser bench scenes picture clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,8 +21,16 @@ run: $(STAMP)
 	$(BIN)/vantage run $(SCENARIO) --out out
 	$(BIN)/vantage trace out/trace.jsonl
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q -n auto --dist loadgroup
+
+# Debian's chromium for tests/test_browser.py, installed as root where it is missing (the test skips,
+# saying why, where it cannot be)
+browser:
+	@command -v chromium > /dev/null || [ "$$(id -u)" != 0 ] || \
+	  (export DEBIAN_FRONTEND=noninteractive; apt-get install -y -q chromium > /dev/null 2>&1 || \
+	   (apt-get update -q > /dev/null 2>&1 && apt-get install -y -q chromium > /dev/null 2>&1)) || \
+	  echo "make: could not install chromium; tests/test_browser.py will skip"
 
 bench: $(STAMP)
 	$(BIN)/python bench/visibility.py

@@ -368,10 +368,15 @@ def cmd_trace(args: argparse.Namespace) -> int:
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from launch.recorder import read_trace
+    from scene.errors import InputError
     from scene.output import check_output_file
     from viewer.replay import replay
     from viewer.snapshot import write_png
 
+    if args.rrd is None and args.rerun != "serve":
+        raise InputError("vantage replay", "--rrd", "give --rrd FILE to write, or --rerun serve to serve it")
+    if args.rerun == "serve":
+        return _serve_replay(args)
     check_output_file(args.rrd, "--rrd")
     if args.png:
         check_output_file(args.png, "--png")
@@ -381,6 +386,38 @@ def cmd_replay(args: argparse.Namespace) -> int:
         write_png(log, args.png)
         print(f"wrote {args.png}")
     return EXIT_OK
+
+
+def _serve_replay(args: argparse.Namespace) -> int:
+    """vantage replay --rerun serve: the recording of a past run served to a browser until SIGINT/SIGTERM."""
+    from launch.recorder import read_trace
+    from launch.served_viewer import ServedViewer
+    from protocol.transport import exit_on_sigterm, wait_for_signal
+    from viewer.recording import LiveView
+    from viewer.replay import replayed_problem
+
+    messages = read_trace(args.trace)
+    problem, session = replayed_problem(messages, args.trace, args.scenario, args.agents, args.seed, args.mode)
+    exit_on_sigterm()
+    served = ServedViewer(args.bind, args.web_port, args.grpc_port)
+    try:
+        view = LiveView(problem, session, served.endpoints.grpc_url)
+        view.feed(messages)
+        view.finish()  # the proxy keeps it for every browser that connects
+        print(f"SERVING {served.endpoints.browser_url} (Ctrl-C to stop)", flush=True)
+        wait_for_signal()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        served.stop()
+    return EXIT_OK
+
+
+def _serve_flags(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                        help="with --rerun serve: the address its servers listen on (default 127.0.0.1)")
+    parser.add_argument("--web-port", type=_port, default=0, help="with --rerun serve: the web viewer's port (default: a free one)")
+    parser.add_argument("--grpc-port", type=_port, default=0, help="with --rerun serve: the gRPC proxy's port (default: a free one)")
 
 
 def _overrides(parser: argparse.ArgumentParser) -> None:
@@ -581,10 +618,7 @@ def _run_command(commands) -> None:
     run.add_argument("--rerun", choices=("off", "save", "spawn", "serve"), default="off",
                      help="save OUT/negotiation.rrd, spawn a live rerun viewer, or serve one to a browser for as long "
                           "as the run lasts (its URL is printed; default off)")
-    run.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
-                     help="with --rerun serve: the address its servers listen on (default 127.0.0.1)")
-    run.add_argument("--web-port", type=_port, default=0, help="with --rerun serve: the web viewer's port (default: a free one)")
-    run.add_argument("--grpc-port", type=_port, default=0, help="with --rerun serve: the gRPC proxy's port (default: a free one)")
+    _serve_flags(run)
     _cache_flag(run)
     run.set_defaults(handler=cmd_run)
 
@@ -617,7 +651,9 @@ def _result_commands(commands) -> None:
 
     replay = commands.add_parser("replay", help="rebuild the rerun recording of a past run from its trace")
     replay.add_argument("trace", help="trace.jsonl of the run (its result.json beside it names the scenario)")
-    replay.add_argument("--rrd", required=True, help="recording to write")
+    replay.add_argument("--rrd", help="recording to write")
+    replay.add_argument("--rerun", choices=("serve",), help="serve the recording to a browser until Ctrl-C (prints SERVING URL)")
+    _serve_flags(replay)
     replay.add_argument("--scenario", help="the run's scenario, if no result.json is beside the trace")
     _overrides(replay)
     replay.add_argument("--png", help="also write the overview and final camera views as one PNG")

@@ -26,6 +26,13 @@ def replay(messages: list[dict], trace: str, rrd: str, scenario: str | None = No
            seed: int | None = None, mode: str | None = None) -> NegotiationLog:
     """Write ``rrd`` from the ``messages`` read from the trace file ``trace``; the run's settings come from
     the result file beside it unless a scenario is given."""
+    problem, session = replayed_problem(messages, trace, scenario, agents, seed, mode)
+    return save_recording(problem, messages, rrd, session)
+
+
+def replayed_problem(messages: list[dict], trace: str, scenario: str | None = None, agents: int | None = None,
+                     seed: int | None = None, mode: str | None = None):
+    """(the problem of the run that wrote the trace file ``trace``, its session id)."""
     trace_path = Path(trace)
     if scenario is None:
         run = _run_of(trace_path)
@@ -35,5 +42,4 @@ def replay(messages: list[dict], trace: str, rrd: str, scenario: str | None = No
     unknown = sorted({m["sender"] for m in messages} - {camera.id for camera in problem.scenario.cameras})
     if unknown:
         raise InputError(trace_path, "sender", f"camera {unknown[0]!r} is not in {scenario}")
-    session = messages[0]["session"] if messages else "replay"
-    return save_recording(problem, messages, rrd, session)
+    return problem, messages[0]["session"] if messages else "replay"
