@@ -9,7 +9,7 @@ Entities (rerun's log_time timeline comes with every row):
   with the camera's real field of view; ``world/agents/<id>/view``: the final view, ray cast
 - ``world/conflicts``: red segments between conflicting intentions, each round
 - ``messages``: one text row per message (type, from, to, position, utility)
-- ``utility/<id>``, ``utility/global``, ``coverage/all``: scalar plots, each round
+- ``utility/<id>``, ``utility/global``, ``coverage/percent``: scalar plots, each round
 """
 from __future__ import annotations
 
@@ -122,7 +122,8 @@ class NegotiationLog:
         for agent in report["agents"]:
             stream.log(f"utility/{rr.escape_entity_path_part(agent['id'])}", rr.Scalars(agent["utility"]))
         stream.log("utility/global", rr.Scalars(report["global_utility"]))
-        stream.log("coverage/all", rr.Scalars(report["coverage"]["all"]))
+        # in percent, as the global utility of coverage mode is: one scale for the two lines of their plot
+        stream.log("coverage/percent", rr.Scalars(100.0 * report["coverage"]["all"]))
 
     def _conflicting_segments(self, placements: list[Placement]) -> list[np.ndarray]:
         min_separation = self.problem.scenario.utility.min_separation
