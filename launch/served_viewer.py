@@ -3,8 +3,9 @@ ships inside the wheel: no internet needed).
 
 rerun 0.41's ``serve_grpc`` listens on every interface, and the SDK takes no address; its viewer binary
 does (``rerun --serve-web --bind``), so the served viewer is that binary as a child process, bound where
-asked (127.0.0.1 unless told otherwise), on free ports unless given, stopped with the run. The run's
-recording stream connects to its gRPC proxy like any logging SDK.
+asked (127.0.0.1 unless told otherwise), on free ports unless given, stopped with the run and tied to
+the launcher (launch/tied.py: it ends with it, SIGKILL included). The run's recording stream connects
+to its gRPC proxy like any logging SDK.
 """
 from __future__ import annotations
 
@@ -50,8 +51,8 @@ class ServedViewer:
     """``rerun --serve-web`` bound to ``bind``; its endpoints once both servers listen."""
 
     def __init__(self, bind: str = "127.0.0.1", web_port: int = 0, grpc_port: int = 0, log: Path | None = None):
-        command = [_rerun_binary(), "--serve-web", "--bind", bind, "--port", str(grpc_port),
-                   "--web-viewer-port", str(web_port), "--hide-welcome-screen"]
+        command = [sys.executable, "-m", "launch.tied", _rerun_binary(), "--serve-web", "--bind", bind,
+                   "--port", str(grpc_port), "--web-viewer-port", str(web_port), "--hide-welcome-screen"]
         self.process = ChildProcess(command, "rerun-serve", stderr=subprocess.STDOUT, log=log,
                                     env={"NO_COLOR": "1", "RUST_LOG_STYLE": "never"})
         found: dict[str, int] = {}
@@ -70,8 +71,7 @@ class ServedViewer:
         self.endpoints = Endpoints(bind, found["grpc"], found["web"])
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        """Stop its process group and wait until every process of it is gone (the SDK's ``rerun`` script
-        runs the viewer binary as a child, which outlived the script by a moment)."""
+        """Stop its process group and wait until every process of it is gone."""
         try:
             children = psutil.Process(self.process.pid).children(recursive=True)
         except psutil.Error:
@@ -83,6 +83,8 @@ class ServedViewer:
 
 
 def _rerun_binary() -> str:
-    """The viewer binary of the rerun-sdk this interpreter has (beside it in the venv's bin)."""
-    beside = Path(sys.executable).with_name("rerun")
-    return str(beside) if beside.exists() else "rerun"
+    """The viewer binary of the rerun-sdk installed (the ``rerun`` script runs it as a child, which a
+    launcher's end would not reach)."""
+    import rerun_cli
+
+    return str(Path(rerun_cli.__file__).with_name("rerun"))

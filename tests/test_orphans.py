@@ -9,22 +9,27 @@ import sys
 import time
 
 import psutil
+import pytest
 
 from conftest import ROOT, logs_ready, slow_scenario
 
 LIVENESS_S = 2.0
 
 
-def test_a_sigkilled_launcher_leaves_no_process_behind(tmp_path):
+@pytest.mark.parametrize("extra", [[], ["--rerun", "serve"]], ids=["plain", "served"])
+def test_a_sigkilled_launcher_leaves_no_process_behind(tmp_path, extra):
+    """Served: the rerun viewer binary too (not a Vantage process: launch/tied.py ties it)."""
     out = tmp_path / "out"
     launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", str(slow_scenario(tmp_path, liveness_timeout_s=LIVENESS_S)),
-                                 "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 "--out", str(out), *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 start_new_session=True)
     children: list[psutil.Process] = []
     try:
         assert logs_ready(out / "logs", ["scene-server", "cam-1", "cam-2", "cam-3"], time.monotonic() + 120)
         children = psutil.Process(launcher.pid).children(recursive=True)
         assert len(children) >= 5 and launcher.poll() is None  # bus, scene server, 3 agents, mid-run
+        if extra:
+            assert any("--serve-web" in " ".join(child.cmdline()) for child in children)
         os.kill(launcher.pid, signal.SIGKILL)
         launcher.wait(10)
         gone, alive = psutil.wait_procs(children, timeout=3 * LIVENESS_S)
