@@ -552,15 +552,19 @@ class NegotiationCore:
         if mine is None or mine.kind != "ALU" or mine.proposal is None or mine.gain <= self.spec.phi:
             return False
         rank = self._bid_rank(mine.gain, self.seniority, self.agent_id)
-        facets = np.union1d(self.kb.inspected.ids(self.action), self.kb.inspected.ids(mine.proposal))
-        position = self.kb.positions[mine.proposal]
-        for p in self._active():
-            peer = self.model.peer(p)
-            if peer.status.get(self.round - 1) != "ALU" or peer.gain <= self.spec.phi:
-                continue
-            if self._bid_rank(peer.gain, peer.seniority, p) < rank and self._entangled(p, peer, facets, position):
-                return False
-        return True
+        return not any(self._bid_rank(peer.gain, peer.seniority, p) < rank
+                       for p, peer in self._entangled_bids(mine.proposal))
+
+    def _neighbour_bids(self) -> list[tuple[str, object]]:
+        """(peer, its state) of each neighbour that bid last round (an ALU above phi)."""
+        bids = [(p, self.model.peer(p)) for p in self._active()]
+        return [(p, peer) for p, peer in bids if peer.status.get(self.round - 1) == "ALU" and peer.gain > self.spec.phi]
+
+    def _entangled_bids(self, action: int) -> list[tuple[str, object]]:
+        """The neighbours' bids of last round entangled with a move of mine to ``action``."""
+        facets = np.union1d(self.kb.inspected.ids(self.action), self.kb.inspected.ids(action))
+        position = self.kb.positions[action]
+        return [(p, peer) for p, peer in self._neighbour_bids() if self._entangled(p, peer, facets, position)]
 
     @staticmethod
     def _bid_rank(gain: float, seniority: float | None, agent_id: str) -> tuple:
@@ -632,9 +636,13 @@ class NegotiationCore:
         settled = mover is None and (not self.local or not self._calm())
         pair = self._pair_move() if not conflicts and gain <= self.spec.phi and (settled or mover == self.agent_id) else None
         if self.simultaneous and not conflicts and not self.forced and self._wins():
-            # the move I bid, not a fresh best: that one's facets were not weighed against my neighbours' bids
+            # the move I bid; a fresh best only where no neighbour bid (then none moves with me): another
+            # winner's move was weighed against my bid, not against my fresh best (a stale bid that no
+            # longer gained cost small teams a round)
             proposal = self.status[self.round - 1].proposal
-            if float(evaluation.utility[proposal]) - current > self.spec.phi:
+            if best is not None and best != proposal and gain > self.spec.phi and not self._neighbour_bids():
+                move = best
+            elif float(evaluation.utility[proposal]) - current > self.spec.phi:
                 move = proposal
         elif not conflicts and (self.forced or mover == self.agent_id) and best is not None:
             if self.forced or gain > self.spec.phi:
