@@ -14,6 +14,7 @@ so that placements and message counts do not move.
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -31,24 +32,25 @@ ENTRIES_PER_PASS = 1 << 16
 """Set bits a sum takes at a time (~3 MB of temporaries)."""
 
 
-class BitRows:
-    """A rows x ``width`` bit matrix; subclasses hold the bits and build the column index."""
+class BitRows(ABC):
+    """A rows x ``width`` bit matrix; the layouts (below) hold the bits and build the column index."""
 
     width: int
 
-    def __len__(self) -> int:
-        raise NotImplementedError
+    @abstractmethod
+    def __len__(self) -> int: ...
 
+    @abstractmethod
     def rows(self, rows: IntArray) -> BoolArray:
         """(len(rows), N) bool."""
-        raise NotImplementedError
 
+    @abstractmethod
     def ids(self, row: int) -> IntArray:
         """The set bits of one row, increasing."""
-        raise NotImplementedError
 
+    @abstractmethod
     def _build_column_index(self) -> tuple[IntArray, IntArray]:
-        raise NotImplementedError
+        """(column offsets, column rows): see :attr:`column_offsets`, :attr:`column_rows`."""
 
     def row(self, row: int) -> BoolArray:
         """(N,) bool."""
