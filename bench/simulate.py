@@ -27,8 +27,11 @@ import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+
+import psutil
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -141,16 +144,12 @@ class AgentPss:
     of them alive and 50 MB for the last one left."""
 
     def __init__(self, root: int, team: int, every_s: float = 1.0):
-        import threading
-
         self.root, self.team, self.peak = root, team, {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._sample, args=(every_s,), daemon=True)
         self._thread.start()
 
     def _sample(self, every_s: float) -> None:
-        import psutil
-
         while not self._stop.wait(every_s):
             try:
                 children = psutil.Process(self.root).children(recursive=True)

@@ -89,14 +89,13 @@ class Roster:
     def finals(self, messages: list[dict]) -> dict[str, dict | None]:
         """The final report of each camera the launcher did not start, from its messages: its TERM
         position and last announced target (None: it never ended)."""
-        finals: dict[str, dict | None] = {}
-        for name in sorted(self.elsewhere | set(self.joiners)):
-            mine = [m for m in messages if m["sender"] == name]
-            term = [m for m in mine if m["type"] == "TERM"]
-            target = [m["content"]["target"] for m in mine if m["type"] == "FVL"]
-            finals[name] = ({"status": "final", "position": term[-1]["content"]["position"], "target": target[-1]}
-                            if term and target else None)
-        return finals
+        names = self.elsewhere | set(self.joiners)
+        terms, targets = {}, {}
+        for m in messages:  # one pass: the last TERM and FVL of each
+            if m["sender"] in names and m["type"] in ("TERM", "FVL"):
+                (terms if m["type"] == "TERM" else targets)[m["sender"]] = m["content"]
+        return {name: {"status": "final", "position": terms[name]["position"], "target": targets[name]["target"]}
+                if name in terms and name in targets else None for name in sorted(names)}
 
     def close(self) -> None:
         self._watcher.close()

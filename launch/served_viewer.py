@@ -16,8 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import quote
 
-import psutil
-
 from launch.process import ChildProcess
 
 GRPC_LINE = re.compile(r"Listening for gRPC connections on (?P<address>\S+?):(?P<port>\d+)")
@@ -71,15 +69,9 @@ class ServedViewer:
         self.endpoints = Endpoints(bind, found["grpc"], found["web"])
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        """Stop its process group and wait until every process of it is gone."""
-        try:
-            children = psutil.Process(self.process.pid).children(recursive=True)
-        except psutil.Error:
-            children = []
+        """SIGTERM, then SIGKILL after ``timeout_s``; returns once it has exited (the binary itself: no
+        child of it is left)."""
         self.process.stop(timeout_s)
-        _, alive = psutil.wait_procs(children, timeout=timeout_s)
-        for child in alive:
-            child.kill()
 
 
 def _rerun_binary() -> str:

@@ -48,8 +48,9 @@ class ProgressLine:
 
         if self._bar is None:
             # the size shutil gives (80 x 24 where a bare pty says 0 x 0, and tqdm then drew nothing)
+            columns, lines = shutil.get_terminal_size()
             self._bar = tqdm(total=total, desc=self.label, file=self.stream, disable=not self._tty(), mininterval=0.2,
-                             ncols=shutil.get_terminal_size().columns, nrows=shutil.get_terminal_size().lines, bar_format=BAR)
+                             ncols=columns, nrows=lines, bar_format=BAR)
         self._bar.total = total
         self._bar.update(done - self._bar.n)
         if done >= total:

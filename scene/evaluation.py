@@ -135,15 +135,16 @@ def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:
         if placement.target not in targets.names:
             raise ValueError(f"placement {index}: no target {placement.target!r} in the scene")
     keys = [(cameras[p.camera_id], (tuple(map(float, p.position)), targets.target_index(p.target))) for p in placements]
-    wanted = {(camera.entry, t) for camera, (_, t) in keys}
-    for entry, t in sorted(wanted):
-        known = problem.placed.setdefault(entry, {})
-        positions = sorted({position for camera, (position, aim) in keys
-                            if camera.entry == entry and aim == t and (position, t) not in known})
-        if positions:
-            table = problem.features_at(problem.models[entry], np.asarray(positions, dtype=np.float64), aim=t)
-            known.update({(position, t): (table.bits("visible", i, 0), table.bits("inspected", i, 0),
-                                          table.counts[i, 0].copy()) for i, position in enumerate(positions)})
+    new: dict[tuple[int, int], set] = {}
+    for camera, (position, t) in keys:
+        if (position, t) not in problem.placed.get(camera.entry, {}):
+            new.setdefault((camera.entry, t), set()).add(position)
+    for (entry, t), places in sorted(new.items()):
+        positions = sorted(places)
+        table = problem.features_at(problem.models[entry], np.asarray(positions, dtype=np.float64), aim=t)
+        problem.placed.setdefault(entry, {}).update({
+            (position, t): (table.bits("visible", i, 0), table.bits("inspected", i, 0), table.counts[i, 0].copy())
+            for i, position in enumerate(positions)})
     return [(camera, *problem.placed[camera.entry][key]) for camera, key in keys]
 
 
