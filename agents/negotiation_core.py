@@ -97,10 +97,13 @@ class Moved:
 
 @dataclass(frozen=True)
 class Final:
-    """The end: exit ``code``, what stopped it, and the report (FINAL's fields the core knows)."""
+    """The end: exit ``code``, what stopped it, and the report (FINAL's fields the core knows).
+    ``refresh``: a lingering camera's report again, its view of the others changed (a living session);
+    nothing new to learn."""
 
     code: int
     report: dict
+    refresh: bool = False
 
 
 @dataclass(frozen=True)
@@ -150,7 +153,7 @@ class NegotiationCore:
     def __init__(self, scenario: Scenario, camera: Camera, kb: KnowledgeBase, tables: dict[str, KnowledgeBase],
                  new_msg_id: Callable[[], int], assembled: Callable[[float, float], bool],
                  initial_action: int | None = None, join: bool = False, lease_s: float = 6.0,
-                 neighbours: frozenset[int] | None = None, diameter: int = 0):
+                 neighbours: frozenset[int] | None = None, diameter: int = 0, stay: bool = False):
         negotiation = scenario.spec.negotiation
         ids = [c.id for c in scenario.cameras]
         self.local = negotiation.protocol == "local"
@@ -164,6 +167,22 @@ class NegotiationCore:
         entry it does not know, started by hand elsewhere, counts as a neighbour), and the hops its
         termination waits for (an upper bound on the neighbour graph's diameter)."""
         self.entry_of = {c.id: c.entry for c in scenario.cameras}
+        self.stay = stay
+        """A living session: once finished, this camera lingers until it is stopped, not until its
+        neighbours have finished."""
+        self.living = stay and self.local
+        """Under the local protocol a lingering camera also follows the session: it welcomes newcomers and
+        returners with its final pose, and re-enters the negotiation when what it hears leaves it in
+        conflict, or able to gain (docs/protocol.md, "A living session")."""
+        self.reopened_at = 0
+        """The round this camera last re-entered the negotiation at (0: it never left it)."""
+        self.reopenings = 0
+        self.final_code = EXIT_OK
+        self.intention_round: dict[str, int] = {}
+        """peer -> the round of the newest of its intentions this camera has taken (a living session)."""
+        self.term_round: dict[str, int] = {}
+        """peer -> the round of the TERM that made it terminated (a living session: a later status of
+        its means it re-entered)."""
         self.ignored = 0
         """Messages from cameras that are not neighbours, set aside (local protocol)."""
         self.done_at: float | None = None
@@ -217,6 +236,9 @@ class NegotiationCore:
         """The round in which a camera last joined or was lost (-1: never)."""
         self.reported = 0.0
         """The contribution this agent last told the others (FVL utility or ALU contribution)."""
+        self.stopped_by = ""
+        self.now = 0.0
+        """The time of the event being handled."""
         self.fp_positions: dict[int, tuple] = {}
         """msg_id of each FP this agent sent -> the position it proposed."""
 
@@ -227,7 +249,11 @@ class NegotiationCore:
         return self.effects.drain()
 
     def message(self, envelope: Envelope, now: float) -> list:
-        if self.phase == Phase.DONE:  # lingering: only a neighbour's end matters now
+        self.now = now
+        if self.phase == Phase.DONE and self.living:
+            if self.is_neighbour(envelope.sender):
+                self._while_finished(envelope, now)
+        elif self.phase == Phase.DONE:  # lingering: only a neighbour's end matters now
             if envelope.type == "TERM" and self.is_neighbour(envelope.sender):
                 self.model.terminated.add(envelope.sender)
                 self._leave()
@@ -238,12 +264,14 @@ class NegotiationCore:
         return self.effects.drain()
 
     def tick(self, now: float) -> list:
+        self.now = now
         if self.phase == Phase.DONE:
             if self.done_at is None:
                 self.done_at = self.resent_at = now
-            if now - self.done_at > LINGER_LEASES * self.lease_s:
+            expired = now - self.done_at > LINGER_LEASES * self.lease_s
+            if expired and not self.stay:
                 self._leave(force=True)
-            elif not self.left and now - self.resent_at >= self.lease_s / 2:
+            elif not expired and not self.left and now - self.resent_at >= self.lease_s / 2:
                 self.resent_at = now
                 self.effects.items.extend(Resend(peer) for peer in self._unfinished())
         else:
@@ -251,15 +279,22 @@ class NegotiationCore:
         return self.effects.drain()
 
     def peer_joined(self, peer: str, now: float) -> list:
-        if self.is_neighbour(peer) and self.phase != Phase.DONE:  # a finished camera waits for no newcomer
+        self.now = now
+        if self.is_neighbour(peer) and self.phase == Phase.DONE and self.living:
+            self._greet(peer)
+        elif self.is_neighbour(peer) and self.phase != Phase.DONE:  # a finished camera waits for no newcomer
             self.peers.add(peer)
             self._on_joined(peer)
         return self.effects.drain()
 
     def peer_lost(self, peer: str, reason: str, now: float) -> list:
+        self.now = now
         if self.is_neighbour(peer):
             self.peers.discard(peer)
-            if self.phase == Phase.DONE:
+            if self.phase == Phase.DONE and self.living:
+                self._on_lost(peer, reason)
+                self._reconsider(now, f"{peer} was lost")
+            elif self.phase == Phase.DONE:
                 self._leave()
             else:
                 self._on_lost(peer, reason)
@@ -267,10 +302,9 @@ class NegotiationCore:
 
     def router_lost(self, now: float) -> list:
         """Nothing can be negotiated any more: the best arrangement so far, for the launcher."""
-        if self.phase == Phase.DONE:
-            self._leave(force=True)
-        else:
+        if self.phase != Phase.DONE:
             self._finish(EXIT_INFRA, "the router was lost")
+        self._leave(force=True)
         return self.effects.drain()
 
     # ---- what the carrier sends ------------------------------------------------------------
@@ -310,10 +344,11 @@ class NegotiationCore:
         self._team_changed()
 
     def _on_lost(self, peer: str, reason: str) -> None:
-        if self._ended(peer):
+        if self._ended(peer) and not self.living:
             return  # it left after its TERM: its final position stands, and it answers nothing any more
-        self.lost.add(peer)
+        self.lost.add(peer)  # in a living session a camera leaves when stopped: what it inspected is free
         self.model.drop(peer)
+        self.term_round.pop(peer, None)
         log.info("LOST %s %s", peer, reason)
         if self.local and not any(self.entry_of.get(p) == self.entry_of.get(peer) for p in self._live()):
             # the last camera of its entry I know of: the graph may have lost a node, and its diameter
@@ -329,6 +364,8 @@ class NegotiationCore:
             self._play_round()
 
     def _on_message(self, envelope: Envelope, now: float) -> None:
+        if self.living and self._finished_news(envelope):
+            return
         if envelope.type == "RNR":  # the answer is fixed: reply at once
             self._send(envelope.sender, RND(in_reply_to=envelope.msg_id, value=self.seniority), envelope.round)
         elif envelope.type == "RND":  # seniority numbers never change: no need to wait for the round
@@ -357,6 +394,91 @@ class NegotiationCore:
                 self.welcomes[envelope.sender] = envelope  # an intention, not that peer's status of its round
             else:
                 self.buffer.append(envelope)
+
+    def _finished_news(self, envelope: Envelope) -> bool:
+        """A living session: news of a finished neighbour, taken at once (True), not at a round: its welcome
+        (its final pose, given), or a TERM of a round this camera has passed (it re-entered the negotiation
+        after that neighbour had finished, and waits for no status of it)."""
+        if envelope.type == "FVL" and envelope.receiver == self.agent_id and envelope.content.final:
+            if self.joining and self.phase == Phase.WAITING:
+                self.welcomes[envelope.sender] = envelope
+            else:
+                self._take_welcome(envelope)
+            return True
+        if envelope.type == "TERM" and envelope.round < self.round:
+            self._apply(envelope)
+            return True
+        return False
+
+    def _take_welcome(self, welcome: Envelope) -> None:
+        """A peer's intention sent to me alone (a welcome); one that says final also says its sender waits
+        for nothing (it lingers, finished)."""
+        if self._newest(welcome):
+            self._set_intention(welcome.sender, welcome.content)
+        if welcome.content.final:
+            self.model.terminated.add(welcome.sender)
+            self.term_round[welcome.sender] = welcome.round
+
+    # ---- a living session: a finished camera follows what changes -------------------------------
+    def _while_finished(self, envelope: Envelope, now: float) -> None:
+        """A neighbour's message to a finished, lingering camera: taken at once (no round of mine is
+        waiting for it). An intention heard (a neighbour moved, came back, or joined), or a neighbour's
+        plea to make room (NAK blocked), is reconsidered."""
+        if envelope.type == "RNR":
+            self._send(envelope.sender, RND(in_reply_to=envelope.msg_id, value=self.seniority), envelope.round)
+        elif envelope.type == "RND":
+            self.model.peer(envelope.sender).seniority = envelope.content.value
+        elif envelope.type == "FVL" and envelope.receiver == self.agent_id:
+            self._take_welcome(envelope)
+            self._reconsider(now, f"{envelope.sender} is at {list(envelope.content.position)}")
+        elif envelope.type in STATUS_TYPES:
+            self._apply(envelope)
+            if envelope.type == "FVL":
+                self._reconsider(now, f"{envelope.sender} moved")
+        elif envelope.type == "NAK" and envelope.receiver == self.agent_id and envelope.content.reason == "blocked":
+            self.forced = True
+            self._reconsider(now, f"{envelope.sender} is blocked by me")
+
+    def _greet(self, peer: str) -> None:
+        """A neighbour appeared while I linger, finished (a newcomer, or one back from a partition or a
+        pause): it gets my final pose, which it plans around."""
+        returning = peer in self.lost
+        self.peers.add(peer)
+        self.lost.discard(peer)
+        self._forget_answers(peer)
+        log.info("%s %s while finished, at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
+        self._send(peer, self._intention(self.reported_utility(), final=True), self.round)
+
+    def reported_utility(self) -> float:
+        return float(self._evaluate().utility[self.action])
+
+    def _reconsider(self, now: float, why: str) -> None:
+        """Re-enter the negotiation if what this finished camera now knows leaves it in conflict, forced
+        to make room, or able to gain more than phi; else say its changed view (a refreshed report)."""
+        if self.action is None:
+            return
+        evaluation = self._evaluate()
+        best = evaluation.best()
+        gain = float(evaluation.utility[best] - evaluation.utility[self.action]) if best is not None else 0.0
+        conflicts = self._conflicts()
+        if conflicts or self.forced or gain > self.spec.phi:
+            cause = (f"in conflict with {', '.join(sorted(conflicts))}" if conflicts
+                     else "asked to make room" if self.forced else f"could gain {gain:.4f}")
+            self._reopen(now, f"{why}: {cause}")
+        else:
+            self.effects.items.append(Final(self.final_code, self._report(self.final_code), refresh=True))
+
+    def _reopen(self, now: float, why: str) -> None:
+        """Back into the negotiation, at a round past every round heard: those behind do not wait for me
+        (I had finished, for them) and reach it on their own; I wait for the neighbours still negotiating,
+        whose statuses of the rounds between I have. Quiet counts start over."""
+        at = max([self.round] + [e.round for e in self.buffer]
+                 + [max(self.model.peer(p).status, default=0) for p in self._live()]) + 1
+        log.info("REOPENED at round %d (finished at round %d): %s", at, self.round, why)
+        self.phase, self.reopened_at, self.started, self.team_round = Phase.NEGOTIATING, at, now, at
+        self.reopenings += 1
+        self._begin_round(at)
+        self._play_round()
 
     def _welcomed_back(self, welcome: Envelope) -> None:
         """A peer took me in (back) at my round or an earlier one: it holds no intention of mine (it never
@@ -392,8 +514,7 @@ class NegotiationCore:
             if self.joining:
                 if (self.peers and self.peers <= set(self.welcomes)) or now - self.waiting_since > self.join_wait_s:
                     self.started = self.started if self.started is not None else now
-                    # the earliest round among the others: those ahead take my status as a past one
-                    self._round_zero(min((e.round for e in self.welcomes.values()), default=0))
+                    self._round_zero(self._joining_round())
             elif self.assembled(self.waiting_since, now):
                 self.started = now
                 self._round_zero()
@@ -401,7 +522,7 @@ class NegotiationCore:
             negotiation = self.scenario.spec.negotiation
             if now - self.started > negotiation.timeout_s:
                 self._finish(EXIT_UNCONVERGED, f"negotiation.timeout_s ({negotiation.timeout_s:g} s)")
-            elif self.round >= negotiation.max_rounds:
+            elif self.round - self.reopened_at >= negotiation.max_rounds:
                 self._finish(EXIT_UNCONVERGED, f"negotiation.max_rounds ({negotiation.max_rounds})")
             elif self._round_complete():
                 self._begin_round(self.round + 1)
@@ -411,6 +532,15 @@ class NegotiationCore:
             self._send(BROADCAST, TERM(position=self._position()), copies=TERM_COPIES - 1)
             self._finish(EXIT_OK)
 
+    def _joining_round(self) -> int:
+        """The round a late joiner starts at: the earliest among the others' (those ahead take my status as
+        a past one); in a living session whose welcomes all say final, past them all (nobody waits for me,
+        as for a camera that re-enters)."""
+        rounds = [e.round for e in self.welcomes.values()]
+        if self.living and rounds and all(e.content.final for e in self.welcomes.values()):
+            return max(rounds) + 1
+        return min(rounds, default=0)
+
     def awaited(self) -> set[str]:
         """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
         current round, seniority number, or ACK of my final position, has not arrived."""
@@ -418,8 +548,7 @@ class NegotiationCore:
         if self.rnr_id is not None and self.phase in (Phase.NEGOTIATING, Phase.FINISHING):
             awaited |= self.peers - self.rnd_from
         if self.phase == Phase.NEGOTIATING:
-            arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
-            awaited |= self.peers - arrived - self.model.terminated
+            awaited |= self.peers - self._arrived() - self.model.terminated
         elif self.phase == Phase.FINISHING:
             key = self._position_key()
             awaited |= {p for p in self.peers if self.answers.get((p, key)) != "ACK"}
@@ -441,9 +570,16 @@ class NegotiationCore:
     def _position_key(self) -> tuple:
         return tuple(round(v, 9) for v in self._position())
 
-    def _round_complete(self) -> bool:
+    def _arrived(self) -> set[str]:
+        """The peers whose status of this round is here: buffered, or (a living session) taken while I was
+        finished, before I re-entered at this round."""
         arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
-        arrived |= (self.peers - self.lost) & self.model.terminated
+        if self.reopened_at:
+            arrived |= {p for p in self.peers if self.round in self.model.peer(p).status}
+        return arrived
+
+    def _round_complete(self) -> bool:
+        arrived = self._arrived() | ((self.peers - self.lost) & self.model.terminated)
         if not set(self._active()) <= arrived:
             return False
         return self.rnr_id is None or set(self._live()) <= self.rnd_from
@@ -462,7 +598,12 @@ class NegotiationCore:
         if envelope.type in STATUS_TYPES:
             peer.status[envelope.round] = envelope.type
             peer.last_status_id = envelope.msg_id
-        if envelope.type == "FVL":
+        if (self.living and envelope.type != "TERM" and envelope.sender in self.model.terminated
+                and envelope.round > self.term_round.get(envelope.sender, 0)):
+            # it re-entered the negotiation after its TERM: it counts again, and the quiet counts start over
+            self.model.terminated.discard(envelope.sender)
+            self.team_round = self.round
+        if envelope.type == "FVL" and self._newest(envelope):
             self._set_intention(envelope.sender, content)
         elif envelope.type == "ALU":
             peer.contribution, peer.gain, peer.proposal = content.contribution, content.gain, content.proposal
@@ -471,8 +612,18 @@ class NegotiationCore:
             peer.quiet[envelope.round] = content.quiet or 0
         elif envelope.type == "TERM":
             self.model.terminated.add(envelope.sender)
+            self.term_round[envelope.sender] = envelope.round
         elif envelope.type == "NAK" and content.reason == "blocked":
             self.forced = True
+
+    def _newest(self, envelope: Envelope) -> bool:
+        """Whether a status is its sender's newest yet (always, but in a living session: there a finished
+        camera takes what it hears at once, and an older one may come after, on another path)."""
+        if not self.living:
+            return True
+        newest = self.intention_round.get(envelope.sender, -1)
+        self.intention_round[envelope.sender] = max(newest, envelope.round)
+        return envelope.round >= newest
 
     def _set_intention(self, sender: str, content: FVL) -> None:
         peer = self.model.peer(sender)
@@ -515,7 +666,7 @@ class NegotiationCore:
         self.phase = Phase.NEGOTIATING
         self.round = at_round
         for welcome in self.welcomes.values():  # a late joiner starts from the others' intentions
-            self._set_intention(welcome.sender, welcome.content)
+            self._take_welcome(welcome)
         evaluation = self._evaluate()
         start = self.initial_action if self.initial_action is not None else evaluation.best()
         if start is None:
@@ -591,7 +742,12 @@ class NegotiationCore:
         """Local protocol: every camera sent FP in one round, so none will move again (docs/protocol.md,
         "Termination"): the quiet count my FP would carry this round passes the graph's diameter, or a
         neighbour knew it first (it sent TERM)."""
-        return self._quiet() > self.diameter or bool((self.peers - self.lost) & self.model.terminated)
+        if self.living:  # never from a neighbour's TERM alone: it may have ended before I re-entered
+            mine = self.status.get(self.round - 1)
+            if mine is None or mine.kind != "FP" or self._conflicts():
+                return False
+        ended = (self.peers - self.lost) & self.model.terminated
+        return self._quiet() > self.diameter or any(self.term_round.get(p, 0) >= self.reopened_at for p in ended)
 
     def _quiet(self) -> int:
         """The quiet count of an FP of mine this round: 1 + the least of my and my active neighbours'
@@ -732,12 +888,12 @@ class NegotiationCore:
         """My current action as an FVL, at its utility given what I know now (a welcome's content)."""
         return self._intention(float(self._evaluate().utility[self.action]))
 
-    def _intention(self, utility: float) -> FVL:
-        """My current action as an FVL."""
+    def _intention(self, utility: float, final: bool = False) -> FVL:
+        """My current action as an FVL (``final``: a finished camera's welcome)."""
         return FVL(position=self._position(), target=self.kb.target_name(self.action),
                    visible=self.kb.reported_vertices(self.action).tolist(),
                    inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility,
-                   seniority=self.seniority if self.local else None)
+                   seniority=self.seniority if self.local else None, final=True if final else None)
 
     def _status(self, content, status: Status) -> None:
         self.status[self.round] = status
@@ -750,17 +906,33 @@ class NegotiationCore:
             self.fp_positions[envelope.msg_id] = self._position_key()
 
     def _finish(self, code: int, stopped_by: str = "") -> None:
-        self.phase = Phase.DONE
-        report = None
-        if self.action is not None:
-            evaluation = self._evaluate()
-            report = {"id": self.agent_id, "status": "final" if code == EXIT_OK else "stopped",
-                      "stopped_by": stopped_by, "round": self.round, "position": list(self._position()),
-                      "target": self.kb.target_name(self.action), "look_at": self.kb.look_at(self.action).tolist(),
-                      "action": int(self.action), "expected_utility": float(evaluation.utility[self.action]),
-                      "view": self._view(), "ignored": self.ignored}
-        self.effects.items.append(Final(code, report))
-        self._leave(force=code != EXIT_OK)
+        self.phase, self.final_code, self.done_at = Phase.DONE, code, None
+        self.stopped_by = stopped_by
+        self.effects.items.append(Final(code, self._report(code)))
+        if not self.stay:  # a lingering camera leaves only when stopped
+            self._leave(force=code != EXIT_OK)
+        elif self.living:
+            # statuses of rounds not played yet, of neighbours that re-entered after their TERM (nobody
+            # waits for those): taken now, as a finished camera takes what it hears
+            leftover, self.buffer = sorted(self.buffer, key=lambda e: (e.round, e.sender, e.msg_id)), []
+            for envelope in leftover:
+                if self.phase == Phase.DONE:
+                    self._while_finished(envelope, self.now)
+                else:
+                    self.buffer.append(envelope)
+
+    def _report(self, code: int) -> dict | None:
+        """FINAL's fields the core knows (None: it never took an action)."""
+        if self.action is None:
+            return None
+        report = {"id": self.agent_id, "status": "final" if code == EXIT_OK else "stopped",
+                  "stopped_by": self.stopped_by, "round": self.round, "position": list(self._position()),
+                  "target": self.kb.target_name(self.action), "look_at": self.kb.look_at(self.action).tolist(),
+                  "action": int(self.action), "expected_utility": self.reported_utility(),
+                  "view": self._view(), "ignored": self.ignored}
+        if self.stay:
+            report |= {"reopenings": self.reopenings, "inspected": self.kb.inspected.ids(self.action).tolist()}
+        return report
 
     def _ended(self, peer: str) -> bool:
         """``peer`` sent TERM: applied, or still buffered (of a round this camera has not played)."""

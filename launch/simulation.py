@@ -21,7 +21,11 @@ What it models of a real run, and how:
   (a slow peer is not a dead one); agents started by hand (``launched=False``) lose it LEAVE_GRACE_S
   later and take it back (READMITTED) when its token returns at the hold's end;
 - late joiners: cameras of the scenario that start at a given virtual time as ``vantage agent --join``
-  does, unknown to the others until their token appears.
+  does, unknown to the others until their token appears;
+- a living session (``stay``): finished cameras linger (agents/negotiation_core.py) and the simulation
+  ends once every camera is finished and nothing is on the way; a ``cut`` parts one side of the team
+  from the other for a while (a host's link down): what crosses it is lost, and the tokens across it
+  vanish after a lease and come back at its end.
 
 Same scenario and seed, same trace to the byte: every draw comes from one seeded generator, in the
 order of a priority queue keyed by (virtual time, sequence).
@@ -54,6 +58,19 @@ SIM_STREAM = 2 << 20
 KEEP_ROUNDS = 2
 """Rounds of sent messages an agent keeps to send again (as protocol/bus.py's MessageBus)."""
 SESSION = "simulated"
+
+
+@dataclass(frozen=True)
+class Cut:
+    """The link between ``side`` (camera ids) and the rest of the team down from ``start_s`` for ``seconds``
+    (virtual)."""
+
+    side: frozenset[str]
+    start_s: float
+    seconds: float
+
+    def parts(self, a: str, b: str, now: float) -> bool:
+        return self.start_s <= now < self.start_s + self.seconds and (a in self.side) != (b in self.side)
 
 
 @dataclass(frozen=True)
@@ -109,14 +126,17 @@ class Simulation:
     """The cores of every camera of ``problem`` on one virtual clock."""
 
     def __init__(self, problem: Problem, latency: Latency = Latency(), drop_p: float = 0.0, seed: int = 0,
-                 joiners: dict[str, float] | None = None, launched: bool = True):
+                 joiners: dict[str, float] | None = None, launched: bool = True, stay: bool = False,
+                 cut: Cut | None = None):
         self.problem, self.scenario = problem, problem.scenario
         self.joiners = dict(joiners or {})
         """camera id -> the virtual time it joins the running negotiation at."""
         unknown = sorted(set(self.joiners) - {c.id for c in self.scenario.cameras})
         if unknown:
             raise ValueError(f"joiners {unknown} are not cameras of {self.scenario.path}")
-        self.launched = launched
+        self.launched, self.stay, self.cut = launched, stay, cut
+        self._pending = 0
+        """Events on the queue other than ticks: none, with every camera finished, is a settled session."""
         self.graph = neighbour_graph(problem) if problem.scenario.spec.negotiation.protocol == "local" else None
         """Local protocol: who hears whom (a broadcast reaches the sender's neighbours only)."""
         spec = self.scenario.spec
@@ -155,7 +175,8 @@ class Simulation:
             agent.core = NegotiationCore(self.scenario, camera, tables_by_entry[camera.entry], tables,
                                          lambda a=agent: next(a.ids), self._assembled(agent, camera.id),
                                          join=camera.id in self.joiners, lease_s=lease_for(self.liveness_s),
-                                         neighbours=neighbours, diameter=0 if self.graph is None else self.graph.diameter)
+                                         neighbours=neighbours, diameter=0 if self.graph is None else self.graph.diameter,
+                                         stay=self.stay)
             agents[camera.id] = agent
         return agents
 
@@ -173,7 +194,17 @@ class Simulation:
 
     # ---- the clock ---------------------------------------------------------------------------
     def _at(self, when: float, kind: str, agent: str, payload=None) -> None:
+        self._pending += kind != "tick"
         heapq.heappush(self.queue, (when, next(self._order), kind, agent, payload))
+
+    def stop_at(self, name: str, when: float) -> None:
+        """Stop camera ``name`` at virtual time ``when`` (a living session's camera taken away)."""
+        self._at(when, "stop", name)
+
+    def _settled(self) -> bool:
+        """A living session at rest: every camera alive has finished, and nothing is on the way."""
+        return not self._pending and all(a.final is not None and a.core.phase.name == "DONE"
+                                         for a in self.agents.values() if a.alive and a.started)
 
     def run(self, progress=None, deadline_s: float | None = None) -> dict[str, dict | None]:
         """Until every agent has ended; each one's FINAL report (None: it was killed)."""
@@ -193,12 +224,17 @@ class Simulation:
         for fault in self._faults:
             if fault.after_s is not None:
                 self._at(fault.after_s, "fault", fault.agent, fault)
-        events = 0
+        if self.cut is not None:
+            self._schedule_cut(self.cut)
+        events, first = 0, next(iter(self.agents))
         while self.queue and any(a.alive and not a.left for a in self.agents.values()):
             when, _, kind, name, payload = heapq.heappop(self.queue)
             if when > limit:
                 break
             self.now = when
+            self._pending -= kind != "tick"
+            if self.stay and kind == "tick" and name == first and self._settled():
+                break
             self._handle(kind, name, payload)
             events += 1
             if progress is not None and events % 5000 == 0:
@@ -212,6 +248,9 @@ class Simulation:
         if kind == "fault":
             self._fault(name, payload)
             return
+        if kind == "stop":
+            self._kill(name)
+            return
         if self.now < agent.held_until:  # paused or cut off: it all waits until then
             self._at(agent.held_until, kind, name, payload)
             return
@@ -224,7 +263,8 @@ class Simulation:
             self._token(name, payload)
         elif kind == "lost":
             agent.liveness.forget(payload)
-            self._carry(name, agent.core.peer_lost(payload, "liveliness token vanished", self.now))
+            if payload in agent.core.peers:
+                self._carry(name, agent.core.peer_lost(payload, "liveliness token vanished", self.now))
         if not agent.left:
             self._timers(name, agent)
             self._carry(name, agent.core.tick(self.now))
@@ -310,6 +350,8 @@ class Simulation:
             self._peers_of(name) if envelope.receiver == BROADCAST else [envelope.receiver])
         for receiver in receivers:
             if receiver not in self.agents or self.rng.random() < self.drop_p:
+                continue
+            if self.cut is not None and self.cut.parts(name, receiver, self.now):
                 continue
             copies = 1 + int(self.rng.random() < self.duplicate_p)
             for _ in range(copies):
@@ -400,6 +442,18 @@ class Simulation:
                 self._leave(name, lease + LEAVE_GRACE_S)
                 for peer in self._peers_of(name):
                     self._at(agent.held_until + self._hop_s, "joined", peer, name)
+
+    def _schedule_cut(self, cut: Cut) -> None:
+        """Across the cut, the tokens vanish a lease (and the grace) after it begins, if no launcher vouches
+        for the cameras, and come back as it ends."""
+        if self.launched or cut.seconds <= lease_for(self.liveness_s) + LEAVE_GRACE_S:
+            return
+        gone, back = cut.start_s + lease_for(self.liveness_s) + LEAVE_GRACE_S, cut.start_s + cut.seconds + self._hop_s
+        for name in self.agents:
+            for peer in self._peers_of(name):
+                if (name in cut.side) != (peer in cut.side):
+                    self._at(gone, "lost", name, peer)
+                    self._at(back, "joined", name, peer)
 
     def _kill(self, name: str) -> None:
         agent = self.agents[name]

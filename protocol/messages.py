@@ -35,6 +35,9 @@ class FVL(_Content):
     seniority: Coordinate | None = None
     """Local protocol only: the sender's seniority number, so that its neighbours need not ask for it
     (RNR/RND: a reply from every neighbour, 48 per camera on a 64-camera plant)."""
+    final: bool | None = None
+    """A living session's welcome from a camera that has finished (it lingers): its pose is given, and it
+    waits for no one, until something makes it move again."""
 
 
 class ALU(_Content):
