@@ -168,22 +168,69 @@ def cmd_bus(args: argparse.Namespace) -> int:
     return bus_main(_endpoint(args, "--listen"), args.lease_s, _zenoh_config(args, "router"), args.connect)
 
 
-def cmd_registry(args: argparse.Namespace) -> int:
+def _bus_session(args: argparse.Namespace):
+    """A session on the router of ``--connect``, as the launcher's identity (``--secure``)."""
     from protocol.transport import client_config, open_session
-    from registry.registry import list_agents
 
     connect = _endpoint(args, "--connect")
-    with open_session(client_config(connect, config_file=_zenoh_config(args, "launcher")), connect) as session:
+    return open_session(client_config(connect, config_file=_zenoh_config(args, "launcher")), connect)
+
+
+def cmd_registry(args: argparse.Namespace) -> int:
+    from registry.arrangement import read_arrangement
+    from registry.registry import list_agents
+
+    with _bus_session(args) as session:
         records = list_agents(session, args.session, timeout_s=args.timeout)
+        poses = {(pose.session, pose.id): pose for pose in read_arrangement(session, args.session, args.timeout)}
     if args.json:
-        print(json.dumps([record.model_dump() for record in records], indent=2))
+        print(json.dumps([record.model_dump() | ({"pose": poses[(record.session, record.id)].model_dump()}
+                                                 if (record.session, record.id) in poses else {})
+                          for record in records], indent=2))
         return EXIT_OK
-    print(f"{'session':<14}{'agent':<12}{'pid':>8}  {'host':<16}{'up':>8}  sensor")
+    print(f"{'session':<14}{'agent':<12}{'pid':>8}  {'host':<16}{'up':>8}  {'status':<12}{'round':>5}  pose")
     for record in records:
-        sensor = ", ".join(f"{key}={value}" for key, value in record.sensor.items())
+        pose = poses.get((record.session, record.id))
+        where = "-" if pose is None or pose.position is None else (
+            f"{[round(v, 3) for v in pose.position]} looking at {pose.target}")
         print(f"{record.session:<14}{record.id:<12}{record.pid:>8}  {record.host:<16}"
-              f"{time.time() - record.started:>7.1f}s  {sensor}")
+              f"{time.time() - record.started:>7.1f}s  {pose.status if pose else '-':<12}"
+              f"{pose.round if pose else '-':>5}  {where}")
     print(f"{len(records)} live agent(s)")
+    return EXIT_OK
+
+
+def cmd_stop(args: argparse.Namespace) -> int:
+    from registry.arrangement import request_stop
+    from registry.registry import list_agents
+
+    with _bus_session(args) as session:
+        live = list_agents(session, args.session, timeout_s=args.timeout)
+        if not live:
+            print(f"vantage: error: --session: no live agent in session {args.session!r} on {_endpoint(args, '--connect')}",
+                  file=sys.stderr)
+            return EXIT_INPUT
+        request_stop(session, args.session)
+    print(f"asked the {len(live)} agent(s) of session {args.session} to stop")
+    return EXIT_OK
+
+
+def cmd_result(args: argparse.Namespace) -> int:
+    from registry.arrangement import read_arrangement
+    from scene.output import check_output_file, write_json
+
+    check_output_file(Path(args.out), "--out")
+    with _bus_session(args) as session:
+        poses = read_arrangement(session, args.session, args.timeout)
+    if not poses:
+        print(f"vantage: error: --session: no camera of session {args.session!r} answers on "
+              f"{_endpoint(args, '--connect')}", file=sys.stderr)
+        return EXIT_INPUT
+    agents = [pose.model_dump(exclude={"session"}) for pose in poses]
+    write_json(Path(args.out), {"session": args.session, "converged": all(p.status == "final" for p in poses),
+                                "agents": agents})
+    final = sum(pose.status == "final" for pose in poses)
+    print(f"wrote {args.out}: {len(poses)} camera(s) of session {args.session}, {final} final")
     return EXIT_OK
 
 
@@ -216,7 +263,8 @@ def cmd_agent(args: argparse.Namespace) -> int:
     from agents.camera_agent import main as agent_main
 
     return agent_main(args.scenario, args.id, _endpoint(args, "--connect"), args.session, args.agents, args.seed,
-                      args.mode, _zenoh_config(args, args.id), args.casebase, args.join, args.protocol)
+                      args.mode, _zenoh_config(args, args.id), args.casebase, args.join, args.protocol,
+                      stay=not args.exit_when_final)
 
 
 def cmd_agent_template(args: argparse.Namespace) -> int:
@@ -232,7 +280,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                config_file=args.zenoh_config, secure=args.secure, mode=args.mode, protocol=args.protocol,
                casebase=args.casebase, rerun=args.rerun, session_id=args.session,
                cameras=None if args.cameras is None else tuple(p.strip() for p in args.cameras.split(",") if p.strip()),
-               ros2=args.ros2, bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port)
+               ros2=args.ros2, bind=args.bind, web_port=args.web_port, grpc_port=args.grpc_port, stay=args.stay)
     result = Path(args.out) / "result.json"
     if result.exists() and code in (EXIT_OK, EXIT_UNCONVERGED):
         summary = json.loads(result.read_text())
@@ -618,6 +666,9 @@ def _run_command(commands) -> None:
     run.add_argument("--rerun", choices=("off", "save", "spawn", "serve"), default="off",
                      help="save OUT/negotiation.rrd, spawn a live rerun viewer, or serve one to a browser for as long "
                           "as the run lasts (its URL is printed; default off)")
+    run.add_argument("--stay", action="store_true",
+                     help="a living session: the agents stay after convergence and follow the session; result.json "
+                          "is written again at every new arrangement, until vantage stop --session, SIGINT or SIGTERM")
     _serve_flags(run)
     _cache_flag(run)
     run.set_defaults(handler=cmd_run)
@@ -755,6 +806,20 @@ def _service_commands(commands) -> None:
     registry.add_argument("--json", action="store_true", help="print the records as JSON")
     registry.set_defaults(handler=cmd_registry)
 
+    stop = commands.add_parser("stop", help="end a living session (vantage run --stay, hand-started agents)")
+    _bus_client(stop, session=False)
+    stop.add_argument("--session", required=True, help="the session to stop")
+    stop.add_argument("--timeout", type=_seconds, default=2.0, help="seconds to wait for the agents' answers")
+    stop.set_defaults(handler=cmd_stop)
+
+    result = commands.add_parser("result", help="write a live session's arrangement, as its cameras answer for it")
+    _bus_client(result, session=False)
+    result.add_argument("--session", required=True, help="the session whose arrangement to write")
+    result.add_argument("--out", required=True, help="JSON file to write (agents[].id/position/target, as vantage "
+                                                     "evaluate and export read)")
+    result.add_argument("--timeout", type=_seconds, default=2.0, help="seconds to wait for the cameras' answers")
+    result.set_defaults(handler=cmd_result)
+
     server = commands.add_parser("scene-server", help="answer visibility, focus and collision queries for a scene")
     server.add_argument("scenario")
     _bus_client(server)
@@ -767,6 +832,9 @@ def _service_commands(commands) -> None:
     agent.add_argument("--id", required=True, help="camera id, e.g. cam-2")
     agent.add_argument("--casebase", help="folder of case bases; this agent learns in <id>.sqlite there")
     agent.add_argument("--join", action="store_true", help="join a negotiation that is already running")
+    agent.add_argument("--exit-when-final", action="store_true",
+                       help="end once the negotiation has (default: linger, answering for its pose and following "
+                            "the session, until vantage stop, SIGINT or SIGTERM)")
     _bus_client(agent)
     _overrides(agent)
     agent.set_defaults(handler=cmd_agent)

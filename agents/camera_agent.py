@@ -2,7 +2,10 @@
 
 The process fetches its camera's action tables from the scene server, recalls a case if its case base
 has one, then feeds the core what happens (messages, presence, the real clock) and does what the core
-asks: sends its messages, moves the camera, reports FINAL on stdout and learns the arrangement.
+asks: sends its messages, moves the camera, reports FINAL on stdout and learns the arrangement. It
+answers for its pose on the bus (registry/arrangement.py) for as long as it lives; with ``stay`` (a
+living session, the default of an agent started by hand) that is until ``vantage stop``, SIGINT or
+SIGTERM.
 """
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from protocol import keys
 from protocol.exits import EXIT_OK
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import Envelope
+from registry.arrangement import Pose, PoseAnswer, StopWatch
 from scene.client import SceneClient
 from scene.errors import InputError
 from scene.optics import OpticsModel
@@ -39,7 +43,8 @@ FAULT_STREAM = 1
 class CameraAgent(AgentBase):
     def __init__(self, scenario: Scenario, camera: Camera, session_id: str, connect: str,
                  mechanism: ActionMechanism | None = None, config_file: str | None = None,
-                 case_base: CaseBase | None = None, signature: Signature | None = None, join: bool = False):
+                 case_base: CaseBase | None = None, signature: Signature | None = None, join: bool = False,
+                 stay: bool = False):
         negotiation = scenario.spec.negotiation
         optics = OpticsModel.from_spec(camera.optics)
         sensor = {"entry": camera.entry, "fov_deg": round(math.degrees(optics.fov_full_angle), 3),
@@ -52,7 +57,9 @@ class CameraAgent(AgentBase):
                          fault_seed=(scenario.seed, ids.index(camera.id), FAULT_STREAM),
                          start_timeout_s=negotiation.start_timeout_s,
                          kill_round=kill_round(scenario.spec.faults, camera.id))
-        self.scenario, self.camera, self.spec, self.join = scenario, camera, scenario.utility, join
+        self.scenario, self.camera, self.spec, self.join, self.stay = scenario, camera, scenario.utility, join, stay
+        self.pose: PoseAnswer | None = None
+        self.stop_watch: StopWatch | None = None
         self.expected = set(ids) - {camera.id}
         self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
         self.mechanism = mechanism or SimulatedMechanism()
@@ -64,6 +71,9 @@ class CameraAgent(AgentBase):
 
     # ---- lifecycle hooks: events for the core ----------------------------------------------------
     def on_start(self) -> None:
+        self.pose = PoseAnswer(self.session, Pose(id=self.agent_id, session=self.session_id, status="negotiating",
+                                                  round=0))
+        self.stop_watch = StopWatch(self.session, self.session_id, then=lambda: self.stop(self.exit_code))
         client = SceneClient(self.session, self.session_id)
         self.await_scene_server(client)
         neighbours, diameter = None, 0
@@ -79,7 +89,7 @@ class CameraAgent(AgentBase):
             self.signature = client.signature()
         self.core = NegotiationCore(self.scenario, self.camera, self.kb, self.tables, self.new_msg_id,
                                     self.team_assembled, self._recall(), self.join, self.lease_s,
-                                    neighbours, diameter)
+                                    neighbours, diameter, self.stay)
         self._carry(self.core.start(time.monotonic()))
 
     def on_message(self, envelope: Envelope) -> None:
@@ -100,6 +110,9 @@ class CameraAgent(AgentBase):
     def on_stop(self) -> None:
         if self.core is not None and self.core.action is not None:
             self.mechanism.finish(self.agent_id)
+        for held in (self.stop_watch, self.pose):
+            if held is not None:
+                held.close()
 
     def accepts_sender(self, sender: str) -> bool:
         return sender in self.expected  # a peer whose token has not reached us yet
@@ -121,6 +134,10 @@ class CameraAgent(AgentBase):
                 self.begin_round(effect.round)
             elif isinstance(effect, Moved):
                 self.mechanism.move_to(effect.position, effect.look_at)
+                self.pose.update(Pose(id=self.agent_id, session=self.session_id, status="negotiating",
+                                      round=self.core.round, position=effect.position, look_at=effect.look_at,
+                                      target=self.kb.target_name(self.core.action),
+                                      reopenings=self.core.reopenings))
             elif isinstance(effect, Final):
                 self._finish(effect)
             elif isinstance(effect, Resend):
@@ -133,11 +150,17 @@ class CameraAgent(AgentBase):
         """Report FINAL, then learn the arrangement: a case base that cannot be written (locked, a full
         disk) is a warning and a STORED line that never comes, not a lost report."""
         if final.report is not None:
-            print("FINAL " + json.dumps({**final.report, "sent": self.bus.sent, "received": self.bus.received,
+            report = final.report
+            print("FINAL " + json.dumps({**report, "sent": self.bus.sent, "received": self.bus.received,
                                          "dropped": self.dropped(),
                                          "cases": self.cases}), flush=True)
-            if final.code == EXIT_OK and self.case_base is not None and self.signature is not None:
-                self._learn(final.report["expected_utility"])
+            self.pose.update(Pose(id=self.agent_id, session=self.session_id, status=report["status"],
+                                  round=report["round"], position=report["position"], look_at=report["look_at"],
+                                  target=report["target"], inspected=self.kb.inspected.ids(report["action"]).tolist(),
+                                  reopenings=self.core.reopenings))
+            learn = final.code == EXIT_OK and not final.refresh
+            if learn and self.case_base is not None and self.signature is not None:
+                self._learn(report["expected_utility"])
         self.exit_code = final.code  # the process ends at the core's Leave
 
     def _recall(self) -> int | None:
@@ -195,7 +218,7 @@ class CameraAgent(AgentBase):
 
 def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
          seed: int | None = None, mode: str | None = None, config_file: str | None = None,
-         casebase: str | None = None, join: bool = False, protocol: str | None = None) -> int:
+         casebase: str | None = None, join: bool = False, protocol: str | None = None, stay: bool = True) -> int:
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode, protocol=protocol)
     cameras = {camera.id: camera for camera in scenario.cameras}
     if agent_id not in cameras:
@@ -205,7 +228,7 @@ def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agent
         case_base = CaseBase(Path(casebase) / f"{agent_id}.sqlite")  # one file per agent: no shared writer
     try:
         return CameraAgent(scenario, cameras[agent_id], session_id, connect, config_file=config_file,
-                           case_base=case_base, join=join).start()
+                           case_base=case_base, join=join, stay=stay).start()
     finally:
         if case_base is not None:
             case_base.close()

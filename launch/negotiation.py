@@ -66,11 +66,40 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     launch = Session(scenario_path, scenario, options)
     out = Path(options.out)
     served = _served_viewer(options, launch.logs) if options.rerun == "serve" else None
+    revisions: list[dict] = []
+    latest: dict = {}
+    """The result last written, whether it converged, and of which reports."""
+
+    def write(finals: dict, messages: list[dict], roster) -> bool:
+        """result.json and trace.jsonl of the arrangement the agents report now (a living session: of each
+        new one, the earlier ones kept in ``revisions``); whether it converged, checked."""
+        problem.scenario = scenario.model_copy(update={"cameras": roster.cameras(scenario)})
+        records = roster.records
+        pids = {name: r.pid for name, r in records.items()} | {name: p.pid for name, p in launch.agents.items()}
+        # the survivors converged: every agent that did not fail reached its final position
+        survivors = [f for f in finals.values() if f is not None]
+        converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
+        result = build_result(problem, problem.scenario, pids, finals, messages, converged,
+                              time.monotonic() - launch.started, certified=not launch.router_lost,
+                              routers=roster.routers())
+        converged = report_outcome(result, finals, converged, quiet=launch.router_lost)
+        result["start_time_s"] = round(launch.started - launch.began, 3)  # spawn to every agent ready
+        result["run"] = options.run_record(scenario_path)
+        if options.stay:
+            revisions.append(_revision(result, len(revisions) + 1))
+            result["revisions"] = revisions
+        write_trace(out / "trace.jsonl", messages)
+        write_json(out / "result.json", result)
+        if options.ros2:
+            _publish_ros2(problem, result, options)
+        latest.update(result=result, converged=converged, finals=finals)
+        return converged
+
     try:
         live_view = None
         if options.rerun == "spawn" or served is not None:
             live_view = _live_view(problem, launch.session_id, served and served.endpoints.grpc_url)
-        finals, messages, roster = launch.run_session(Progress(problem), live_view)
+        finals, messages, roster = launch.run_session(Progress(problem), live_view, write if options.stay else None)
     except InfrastructureError as error:
         log.error("infrastructure failure: %s", error)
         return EXIT_INFRA
@@ -78,21 +107,9 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         launch.stop()
         if served is not None:
             served.stop()
-    problem.scenario = scenario = scenario.model_copy(update={"cameras": roster.cameras(scenario)})
-    records = roster.records
-    pids = {name: r.pid for name, r in records.items()} | {name: p.pid for name, p in launch.agents.items()}
-    # the survivors converged: every agent that did not fail reached its final position
-    survivors = [f for f in finals.values() if f is not None]
-    converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
-    result = build_result(problem, scenario, pids, finals, messages, converged, time.monotonic() - launch.started,
-                          certified=not launch.router_lost, routers=roster.routers())
-    converged = report_outcome(result, finals, converged, quiet=launch.router_lost)
-    result["start_time_s"] = round(launch.started - launch.began, 3)  # spawn to every agent ready
-    result["run"] = options.run_record(scenario_path)
-    write_trace(out / "trace.jsonl", messages)
-    write_json(out / "result.json", result)
-    if options.ros2:
-        _publish_ros2(problem, result, options)
+    if latest.get("finals") != finals:  # a living session writes each arrangement as it comes
+        write(finals, messages, roster)
+    result, converged = latest["result"], latest["converged"]
     record_run(launch.casebase, finals, result["coverage"]["all"],
                result["messages"]["total"] - result["messages"]["liveness"])
     if launch.router_lost:
@@ -105,6 +122,16 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
+
+
+def _revision(result: dict, number: int) -> dict:
+    """One arrangement of a living session, as result.json's ``revisions`` keeps it: checked as the whole
+    result is (its invariants), with every camera's place."""
+    return {"revision": number, "converged": result["converged"], "invariants": result["invariants"],
+            "rounds": result["rounds"], "messages": result["messages"]["total"], "coverage": result["coverage"]["all"],
+            "global_utility": result["global_utility"],
+            "agents": [{key: agent[key] for key in ("id", "status", "position", "target") if key in agent}
+                       for agent in result["agents"]]}
 
 
 def _publish_ros2(problem, result: dict, options: RunOptions) -> None:

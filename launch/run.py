@@ -28,9 +28,9 @@ def run(scenario_path: str, **options) -> int:
 
         check_session_dir(options.secure, [camera.id for camera in scenario.cameras], options.connect is None)
     if scenario.spec.task == "search":
-        if options.cameras is not None or options.ros2:
-            raise InputError(scenario_path, "--cameras" if options.cameras is not None else "--ros2",
-                             "not for an object search")
+        if options.cameras is not None or options.ros2 or options.stay:
+            flag = "--cameras" if options.cameras is not None else "--ros2" if options.ros2 else "--stay"
+            raise InputError(scenario_path, flag, "not for an object search")
         return run_search(scenario_path, scenario, options)
     return run_negotiation(scenario_path, scenario, options)
 

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import zenoh
 
+from launch.living import LatestReports, follow, say_staying
 from launch.process import ChildProcess, ensure_bytecode, stop_all, vantage_command
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
@@ -69,6 +70,9 @@ class RunOptions:
     cameras: tuple[str, ...] | None = None
     ros2: bool = False
     """Publish the final arrangement as ROS 2 messages on the router (``connect``) once result.json is written."""
+    stay: bool = False
+    """A living session: the agents linger after convergence, following the session, and result.json is
+    written again at every new arrangement, until ``vantage stop``, SIGINT or SIGTERM."""
     start_delays: dict[str, float] = field(default_factory=dict)
     reverse: bool = False
 
@@ -132,6 +136,8 @@ class Session:
         """agent -> the token saying its process lives (held until the process has exited); "" -> the
         launcher's own token, held as long as it holds any."""
         """agent -> the relay its link to the router goes through (partition faults)."""
+        self.reports: LatestReports | None = None
+        """A living session's agents' latest reports (``stay``), read as they come."""
         self.router_lost = False
         self.began = time.monotonic()
         self.started = self.began
@@ -212,7 +218,8 @@ class Session:
                 progress(ready, len(self.here))
             command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
                                       self._agent_endpoint(camera.id), "--session", self.session_id,
-                                      "--casebase", self.casebase, *self.extra, *self.transport)
+                                      "--casebase", self.casebase, *self.extra, *self.transport,
+                                      *(() if self.options.stay else ("--exit-when-final",)))
             self.agents[camera.id] = self._start(command, camera.id, self.template)
             starting.append(self.agents[camera.id])
         for process in starting:
@@ -220,6 +227,8 @@ class Session:
             ready += 1
             progress(ready, len(self.here))
         self.started = time.monotonic()
+        if self.options.stay:
+            self.reports = LatestReports(self.agents)
 
     def _release_exited(self) -> None:
         """Undeclare the ``launched`` token of every agent whose process has exited: it is gone for good."""
@@ -259,6 +268,10 @@ class Session:
                 live_view.feed(messages)
             if not live and roster.elsewhere_done(messages):
                 return
+            if self.reports is not None:
+                self.reports.poll()
+                if self.reports.all_in() and roster.elsewhere_done(messages):
+                    return  # a living session's first arrangement: its agents linger
             faults.fire(max((m["round"] for m in messages), default=0), time.monotonic() - self.started)
             if not self.router_lost and router.lost(time.monotonic()):
                 self.router_lost = True
@@ -270,9 +283,11 @@ class Session:
                 deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s / 2)
             time.sleep(0.05)
 
-    def run_session(self, progress, live_view=None) -> tuple[dict, list[dict], Roster]:
+    def run_session(self, progress, live_view=None, on_arrangement=None) -> tuple[dict, list[dict], Roster]:
         """The bus (unless the options name one), the scene server and the agents, watched to the end:
-        (each agent's final report, every message, the session's roster); raises InfrastructureError."""
+        (each agent's final report, every message, the session's roster); raises InfrastructureError. A
+        living session (``stay``) calls ``on_arrangement(finals, messages, roster)`` at its first arrangement
+        and at every new one, and ends when it is stopped."""
         self.start_template()
         connect = self.options.connect or self.start_bus()
         config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.launcher_config())
@@ -285,6 +300,9 @@ class Session:
                 self.start_agents(session, self.options.reverse, self.options.start_delays)
                 self.watch(session, recorder, roster, live_view, progress)
                 finals = self.finals(recorder) | roster.finals(recorder.snapshot())
+                if self.reports is not None and on_arrangement is not None and not self.router_lost:
+                    on_arrangement(finals, recorder.snapshot(), roster)
+                    finals = self._follow(session, recorder, roster, on_arrangement)
             finally:
                 if not self.router_lost:  # without a router an undeclaration waits for nothing; the session's end drops them
                     for token in self.launched.values():
@@ -299,8 +317,34 @@ class Session:
             live_view.finish()
         return finals, messages, roster
 
+    def _follow(self, session: zenoh.Session, recorder: TraceRecorder, roster: Roster, on_arrangement) -> dict:
+        """A living session after its first arrangement: every new one to ``on_arrangement``, until
+        ``vantage stop`` (the agents hear it too and end), every agent gone, or the router lost; the
+        latest reports."""
+        from registry.arrangement import StopWatch
+
+        stop = StopWatch(session, self.session_id)
+        router = RouterWatch(session, self.negotiation.liveness_timeout_s)
+        say_staying(self.session_id, self.connect)
+
+        def arrangement() -> None:
+            on_arrangement(self.reports.finals() | roster.finals(recorder.snapshot()), recorder.snapshot(), roster)
+
+        def ended() -> bool:
+            self.router_lost = self.router_lost or router.lost(time.monotonic())
+            return self.router_lost or all(p.popen.poll() is not None for p in self.agents.values())
+        try:
+            follow(self.reports, recorder.snapshot, stop.asked.is_set, ended, arrangement)
+        finally:
+            stop.close()
+        return self.reports.finals() | roster.finals(recorder.snapshot())
+
     def finals(self, recorder: TraceRecorder) -> dict[str, dict | None]:
         """Each agent's FINAL report (None: it failed), once the trace holds what they say they sent."""
+        if self.reports is not None:
+            finals = self.reports.finals()
+            _await_trace(recorder, finals)
+            return finals
         finals = {name: _final_line(process, 0.2 if self.router_lost else 5.0) for name, process in self.agents.items()}
         if not self.router_lost:
             _await_trace(recorder, finals)

@@ -6,9 +6,10 @@ the scene and the registry; what it may *send* is its role's alone:
 
 - a camera puts only under message keys whose sender part is its id, subscribes only to its inbox and
   the broadcasts (to all; under the local protocol its neighbour entries' groups alone, protocol/keys.py),
-  and declares only its own liveliness token and registry queryable;
+  and declares only its own liveliness token, registry and pose queryables; it may hear ``vantage stop``;
 - the scene server declares and answers only the scene queryables and holds its own token;
-- the launcher subscribes to every message (its recorder) and holds the launcher/launched tokens.
+- the launcher subscribes to every message (its recorder), holds the launcher/launched tokens, and
+  alone may stop a living session (``vantage stop`` with the launcher's certificate).
 
 Zenoh matches a rule only when the rule's key expression includes the message's whole key
 expression, so the wildcards below sit where a session id or a peer id goes (``vantage/*/...``).
@@ -40,11 +41,13 @@ def camera_rules(camera_id: str, groups: tuple[str, list[str]] | None = None) ->
         own, heard = groups
         send = [f"vantage/*/msg/*/{camera_id}", f"vantage/*/msg/near/{own}/{camera_id}"]
         listen = [f"vantage/*/msg/{camera_id}/*"] + [f"vantage/*/msg/near/{g}/*" for g in sorted({*heard, ANY_GROUP})]
+    listen = listen + ["vantage/*/control/stop"]
     return [
         _rule(f"{camera_id}/send", ["put"], "ingress", send),
         _rule(f"{camera_id}/listen", ["declare_subscriber"], "ingress", listen),
         _rule(f"{camera_id}/token", ["liveliness_token"], "ingress", [f"vantage/*/alive/{camera_id}"]),
-        _rule(f"{camera_id}/record", ["declare_queryable", "reply"], "ingress", [f"vantage/*/registry/{camera_id}"]),
+        _rule(f"{camera_id}/record", ["declare_queryable", "reply"], "ingress",
+              [f"vantage/*/registry/{camera_id}", f"vantage/*/pose/{camera_id}"]),
     ]
 
 
@@ -53,7 +56,8 @@ def service_rules(name: str) -> list[dict]:
         return [_rule(f"{name}/answer", ["declare_queryable", "reply"], "ingress", ["vantage/*/scene/*"]),
                 _rule(f"{name}/token", ["liveliness_token"], "ingress", ["vantage/*/scene-server"])]
     if name == LAUNCHER:
-        return [_rule(f"{name}/record", ["declare_subscriber"], "ingress", ["vantage/*/msg/**"]),
+        return [_rule(f"{name}/record", ["declare_subscriber"], "ingress", ["vantage/*/msg/**", "vantage/*/control/stop"]),
+                _rule(f"{name}/stop", ["put"], "ingress", ["vantage/*/control/stop"]),
                 _rule(f"{name}/token", ["liveliness_token"], "ingress", ["vantage/*/launched/*", "vantage/*/launcher"])]
     raise ValueError(f"no access rules for {name!r}")
 

@@ -89,3 +89,15 @@ def scene_alive(session: str) -> str:
 def session_of(key: str) -> str | None:
     parts = key.split("/")
     return parts[1] if len(parts) > 2 and parts[0] == ROOT else None
+
+
+def pose(session: str, agent_id: str = "*") -> str:
+    """Queryable answering with a camera's pose in the session's arrangement (registry/arrangement.py):
+    what a lingering camera answers for after the negotiation has ended."""
+    return f"{ROOT}/{session}/pose/{agent_id}"
+
+
+def stop(session: str) -> str:
+    """Put by ``vantage stop``: every process of a living session ends (agents, and the launcher of
+    ``vantage run --stay``)."""
+    return f"{ROOT}/{session}/control/stop"

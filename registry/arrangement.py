@@ -1,0 +1,100 @@
+"""A session's arrangement, readable on the bus for as long as its cameras live: each camera answers
+``vantage/<session>/pose/<id>`` with its latest pose (a living session's lingering cameras long after
+the negotiation ended), and ``vantage stop`` ends a living session with one put."""
+from __future__ import annotations
+
+import threading
+from typing import Literal
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from protocol import keys
+from registry.registry import agent_of
+
+
+class Pose(BaseModel):
+    """One camera's place in the arrangement, as it last reported it."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    id: str
+    session: str
+    status: Literal["negotiating", "final", "stopped"]
+    round: int
+    position: tuple[float, float, float] | None = None
+    """Metres, world frame; None before the camera has taken an action."""
+    look_at: tuple[float, float, float] | None = None
+    target: str | None = None
+    inspected: list[int] = []
+    """Ids of the target facets it inspects from there."""
+    revision: int = 0
+    """The scene revision the pose was planned for."""
+    reopenings: int = 0
+    """How often it re-entered the negotiation after finishing."""
+
+
+class PoseAnswer:
+    """A camera's pose queryable: answers with the latest pose it was given (``update``, from the agent's
+    loop; answered on Zenoh's threads)."""
+
+    def __init__(self, session: zenoh.Session, pose: Pose):
+        self._lock = threading.Lock()
+        self._key = keys.pose(pose.session, pose.id)
+        self._payload = pose.model_dump_json().encode()
+        self._queryable = session.declare_queryable(self._key, self._answer)
+
+    def update(self, pose: Pose) -> None:
+        payload = pose.model_dump_json().encode()
+        with self._lock:
+            self._payload = payload
+
+    def _answer(self, query: zenoh.Query) -> None:
+        with self._lock:
+            payload = self._payload
+        query.reply(self._key, payload)
+
+    def close(self) -> None:
+        self._queryable.undeclare()
+
+
+def read_arrangement(session: zenoh.Session, session_id: str = "*", timeout_s: float = 2.0) -> list[Pose]:
+    """The poses of a session's live cameras (``*``: of every session), sorted by session and id; a foreign
+    or broken answer is skipped."""
+    live = set()
+    for reply in session.liveliness().get(keys.alive(session_id), timeout=timeout_s):
+        if reply.ok is not None:
+            key = str(reply.ok.key_expr)
+            live.add((keys.session_of(key), agent_of(key)))
+    poses = {}
+    for reply in session.get(keys.pose(session_id), timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            pose = Pose.model_validate_json(reply.ok.payload.to_bytes())
+        except ValidationError:
+            continue
+        if (pose.session, pose.id) in live:
+            poses[(pose.session, pose.id)] = pose
+    return [poses[key] for key in sorted(poses)]
+
+
+def request_stop(session: zenoh.Session, session_id: str) -> None:
+    session.put(keys.stop(session_id), b"stop")
+
+
+class StopWatch:
+    """Whether ``vantage stop`` was asked for this session (set on Zenoh's thread, read on the owner's)."""
+
+    def __init__(self, session: zenoh.Session, session_id: str, then=None):
+        self.asked = threading.Event()
+        self._then = then
+        self._subscriber = session.declare_subscriber(keys.stop(session_id), self._on_stop)
+
+    def _on_stop(self, _sample: zenoh.Sample) -> None:
+        self.asked.set()
+        if self._then is not None:
+            self._then()
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
