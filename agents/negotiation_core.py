@@ -178,11 +178,16 @@ class NegotiationCore:
         """The round this camera last re-entered the negotiation at (0: it never left it)."""
         self.reopenings = 0
         self.final_code = EXIT_OK
-        self.intention_round: dict[str, int] = {}
-        """peer -> the round of the newest of its intentions this camera has taken (a living session)."""
+        self.entered_at: dict[str, int] = {}
+        """peer -> the latest round it (re-)entered the negotiation at (a living session)."""
+        self.intention_msg: dict[str, int] = {}
+        """peer -> the msg_id of the newest of its intentions this camera has taken (a living session)."""
         self.term_round: dict[str, int] = {}
-        """peer -> the round of the TERM that made it terminated (a living session: a later status of
-        its means it re-entered)."""
+        """peer -> the round of the TERM that made it terminated (-1: a final welcome, of a negotiation
+        that was not mine)."""
+        self.term_msg: dict[str, int] = {}
+        """peer -> the msg_id of that TERM or welcome (a living session: a status of its sent after it
+        means it re-entered)."""
         self.ignored = 0
         """Messages from cameras that are not neighbours, set aside (local protocol)."""
         self.done_at: float | None = None
@@ -250,6 +255,8 @@ class NegotiationCore:
 
     def message(self, envelope: Envelope, now: float) -> list:
         self.now = now
+        if self.living and envelope.type == "FVL" and envelope.content.entered:
+            self.entered_at[envelope.sender] = max(self.entered_at.get(envelope.sender, -1), envelope.round)
         if self.phase == Phase.DONE and self.living:
             if self.is_neighbour(envelope.sender):
                 self._while_finished(envelope, now)
@@ -349,6 +356,7 @@ class NegotiationCore:
         self.lost.add(peer)  # in a living session a camera leaves when stopped: what it inspected is free
         self.model.drop(peer)
         self.term_round.pop(peer, None)
+        self.term_msg.pop(peer, None)
         log.info("LOST %s %s", peer, reason)
         if self.local and not any(self.entry_of.get(p) == self.entry_of.get(peer) for p in self._live()):
             # the last camera of its entry I know of: the graph may have lost a node, and its diameter
@@ -399,16 +407,41 @@ class NegotiationCore:
         """A living session: news of a finished neighbour, taken at once (True), not at a round: its welcome
         (its final pose, given), or a TERM of a round this camera has passed (it re-entered the negotiation
         after that neighbour had finished, and waits for no status of it)."""
-        if envelope.type == "FVL" and envelope.receiver == self.agent_id and envelope.content.final:
+        if envelope.type == "FVL" and envelope.receiver == self.agent_id:
+            content = envelope.content
             if self.joining and self.phase == Phase.WAITING:
                 self.welcomes[envelope.sender] = envelope
-            else:
-                self._take_welcome(envelope)
+                return True
+            if not (content.final or content.reply) and envelope.round > self.round:
+                return False  # welcomed back by peers that went on without me: I rejoin at their round
+            self._take_intention(envelope)
             return True
-        if envelope.type == "TERM" and envelope.round < self.round:
+        if envelope.type == "TERM" and not self.round <= envelope.round <= self.round + 1:
+            # a neighbour in lockstep ends at my round or the next: this one ended in a negotiation I was
+            # not in step with (I came back behind it, or it re-entered ahead of me); it waits for nobody
             self._apply(envelope)
+            self._check_intention(envelope.sender, envelope.content.position)
             return True
         return False
+
+    def _check_intention(self, peer: str, position) -> None:
+        """A finished peer's pose, as its TERM says: if it is not the intention I hold of it, I missed its
+        last move, and ask for it (my intention, which a finished camera answers with its final one)."""
+        intention = self.model.peer(peer).intention
+        if self.action is not None and (intention is None or not np.allclose(intention.position, position)):
+            self._send(peer, self._current_intention(), self.round)
+            self.welcomed.add(peer)
+
+    def _take_intention(self, envelope: Envelope) -> None:
+        """A living session: a peer's intention sent to me alone, taken; answered with mine (final, if I
+        have finished) unless it is itself an answer. Only events send the first (a camera appearing, a
+        TERM at a pose I do not hold): no two cameras answer each other for ever."""
+        self._take_welcome(envelope)
+        self.welcomed.discard(envelope.sender)
+        if not envelope.content.reply and self.action is not None:
+            done = self.phase == Phase.DONE
+            self._send(envelope.sender, self._intention(self.reported_utility(), final=done, reply=True),
+                       envelope.round)
 
     def _take_welcome(self, welcome: Envelope) -> None:
         """A peer's intention sent to me alone (a welcome); one that says final also says its sender waits
@@ -416,8 +449,10 @@ class NegotiationCore:
         if self._newest(welcome):
             self._set_intention(welcome.sender, welcome.content)
         if welcome.content.final:
+            # finished in a negotiation of its own, not of mine: no sign that mine has ended
             self.model.terminated.add(welcome.sender)
-            self.term_round[welcome.sender] = welcome.round
+            self.term_round[welcome.sender] = -1
+            self.term_msg[welcome.sender] = welcome.msg_id
 
     # ---- a living session: a finished camera follows what changes -------------------------------
     def _while_finished(self, envelope: Envelope, now: float) -> None:
@@ -429,7 +464,7 @@ class NegotiationCore:
         elif envelope.type == "RND":
             self.model.peer(envelope.sender).seniority = envelope.content.value
         elif envelope.type == "FVL" and envelope.receiver == self.agent_id:
-            self._take_welcome(envelope)
+            self._take_intention(envelope)
             self._reconsider(now, f"{envelope.sender} is at {list(envelope.content.position)}")
         elif envelope.type in STATUS_TYPES:
             self._apply(envelope)
@@ -469,16 +504,18 @@ class NegotiationCore:
             self.effects.items.append(Final(self.final_code, self._report(self.final_code), refresh=True))
 
     def _reopen(self, now: float, why: str) -> None:
-        """Back into the negotiation, at a round past every round heard: those behind do not wait for me
-        (I had finished, for them) and reach it on their own; I wait for the neighbours still negotiating,
-        whose statuses of the rounds between I have. Quiet counts start over."""
+        """Back into the negotiation, at a round past every round heard, with my intention marked
+        ``entered``: those behind know I skipped their rounds (:meth:`_arrived`) and reach mine on their
+        own; I wait for the neighbours still negotiating, whose statuses of the rounds between I have.
+        Quiet counts start over; my first decision is the next round's."""
         at = max([self.round] + [e.round for e in self.buffer]
                  + [max(self.model.peer(p).status, default=0) for p in self._live()]) + 1
         log.info("REOPENED at round %d (finished at round %d): %s", at, self.round, why)
         self.phase, self.reopened_at, self.started, self.team_round = Phase.NEGOTIATING, at, now, at
         self.reopenings += 1
         self._begin_round(at)
-        self._play_round()
+        self._apply_buffer(at - 1)
+        self._status(self._intention(self.reported_utility(), entered=True), Status("FVL"))
 
     def _welcomed_back(self, welcome: Envelope) -> None:
         """A peer took me in (back) at my round or an earlier one: it holds no intention of mine (it never
@@ -537,8 +574,9 @@ class NegotiationCore:
         a past one); in a living session whose welcomes all say final, past them all (nobody waits for me,
         as for a camera that re-enters)."""
         rounds = [e.round for e in self.welcomes.values()]
-        if self.living and rounds and all(e.content.final for e in self.welcomes.values()):
-            return max(rounds) + 1
+        if self.living and rounds:
+            negotiating = [e.round for e in self.welcomes.values() if not e.content.final]
+            return min(negotiating) if negotiating else max(rounds) + 1
         return min(rounds, default=0)
 
     def awaited(self) -> set[str]:
@@ -572,10 +610,12 @@ class NegotiationCore:
 
     def _arrived(self) -> set[str]:
         """The peers whose status of this round is here: buffered, or (a living session) taken while I was
-        finished, before I re-entered at this round."""
+        finished, before I re-entered at this round; or that (re-)entered the negotiation at a later round,
+        sending nothing of this one."""
         arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
-        if self.reopened_at:
-            arrived |= {p for p in self.peers if self.round in self.model.peer(p).status}
+        if self.living:
+            arrived |= {p for p in self.peers
+                        if self.round in self.model.peer(p).status or self.entered_at.get(p, -1) > self.round}
         return arrived
 
     def _round_complete(self) -> bool:
@@ -599,7 +639,7 @@ class NegotiationCore:
             peer.status[envelope.round] = envelope.type
             peer.last_status_id = envelope.msg_id
         if (self.living and envelope.type != "TERM" and envelope.sender in self.model.terminated
-                and envelope.round > self.term_round.get(envelope.sender, 0)):
+                and envelope.msg_id > self.term_msg.get(envelope.sender, -1)):
             # it re-entered the negotiation after its TERM: it counts again, and the quiet counts start over
             self.model.terminated.discard(envelope.sender)
             self.team_round = self.round
@@ -613,17 +653,19 @@ class NegotiationCore:
         elif envelope.type == "TERM":
             self.model.terminated.add(envelope.sender)
             self.term_round[envelope.sender] = envelope.round
+            self.term_msg[envelope.sender] = envelope.msg_id
         elif envelope.type == "NAK" and content.reason == "blocked":
             self.forced = True
 
     def _newest(self, envelope: Envelope) -> bool:
-        """Whether a status is its sender's newest yet (always, but in a living session: there a finished
-        camera takes what it hears at once, and an older one may come after, on another path)."""
+        """Whether an intention is its sender's newest yet, by msg_id (its sender's own order; a welcome
+        carries the round of what it answers): always, but in a living session, where a finished camera
+        takes what it hears at once, and an older one may come after it, on another path."""
         if not self.living:
             return True
-        newest = self.intention_round.get(envelope.sender, -1)
-        self.intention_round[envelope.sender] = max(newest, envelope.round)
-        return envelope.round >= newest
+        newest = self.intention_msg.get(envelope.sender, -1)
+        self.intention_msg[envelope.sender] = max(newest, envelope.msg_id)
+        return envelope.msg_id >= newest
 
     def _set_intention(self, sender: str, content: FVL) -> None:
         peer = self.model.peer(sender)
@@ -672,7 +714,7 @@ class NegotiationCore:
         if start is None:
             self._finish(EXIT_UNCONVERGED, "no candidate action of any utility")
             return
-        self._move(start, float(evaluation.utility[start]))
+        self._move(start, float(evaluation.utility[start]), entered=self.living and self.joining)
 
     def _contribution(self, utility: float) -> float:
         return utility * (self.camera.weight if self.spec.mode == "thesis" else 1.0)
@@ -877,23 +919,25 @@ class NegotiationCore:
         self._send(senior, NAK(in_reply_to=self.model.peer(senior).last_status_id, reason="blocked"))
         return None
 
-    def _move(self, action: int, utility: float) -> None:
+    def _move(self, action: int, utility: float, entered: bool = False) -> None:
         self.action = action
         self.history.record(self.round, action, self.kb.positions[action], utility)
         self.effects.items.append(Moved(tuple(map(float, self.kb.positions[action])),
                                         tuple(map(float, self.kb.look_at(action)))))
-        self._status(self._intention(utility), Status("FVL"))
+        self._status(self._intention(utility, entered=entered), Status("FVL"))
 
     def _current_intention(self) -> FVL:
         """My current action as an FVL, at its utility given what I know now (a welcome's content)."""
         return self._intention(float(self._evaluate().utility[self.action]))
 
-    def _intention(self, utility: float, final: bool = False) -> FVL:
-        """My current action as an FVL (``final``: a finished camera's welcome)."""
+    def _intention(self, utility: float, final: bool = False, reply: bool = False, entered: bool = False) -> FVL:
+        """My current action as an FVL (``final``: a finished camera's; ``reply``: an answer; ``entered``:
+        my first status since I (re-)entered the negotiation)."""
         return FVL(position=self._position(), target=self.kb.target_name(self.action),
                    visible=self.kb.reported_vertices(self.action).tolist(),
                    inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility,
-                   seniority=self.seniority if self.local else None, final=True if final else None)
+                   seniority=self.seniority if self.local else None, final=True if final else None,
+                   reply=True if reply else None, entered=True if entered else None)
 
     def _status(self, content, status: Status) -> None:
         self.status[self.round] = status

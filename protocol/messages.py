@@ -38,6 +38,12 @@ class FVL(_Content):
     final: bool | None = None
     """A living session's welcome from a camera that has finished (it lingers): its pose is given, and it
     waits for no one, until something makes it move again."""
+    entered: bool | None = None
+    """A living session: the sender (re-)entered the negotiation at this round, past every round it had
+    heard: it sent no status of the rounds before, and nobody waits for those."""
+    reply: bool | None = None
+    """A living session: this intention answers one sent to the sender alone (a welcome, or a request
+    for its pose), and is not answered in turn."""
 
 
 class ALU(_Content):

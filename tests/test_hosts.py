@@ -4,58 +4,13 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-
-import pytest
 
 from launch.run import run
-from launch.process import ChildProcess, vantage_command
+from launch.process import ChildProcess
 from conftest import ROOT
+from netns import Hosts
 
 SCENARIO = ROOT / "scenarios" / "multi_target_2cams.yaml"
-
-
-def _ip(*args: str) -> None:
-    subprocess.run(["ip", *args], check=True, capture_output=True, timeout=10)
-
-
-class Hosts:
-    """Network namespaces ``<tag><name>`` on one switch (a bridge in a namespace of its own), the k-th
-    of ``names`` at 10.77.0.k: hosts with nothing between them but the network."""
-
-    def __init__(self, tag: str, names: tuple[str, ...]):
-        self.switch = f"{tag}sw"
-        self.hosts = {name: f"{tag}{name}" for name in names}
-        self.made: list[str] = []
-
-    def __enter__(self) -> "Hosts":
-        try:
-            for name in (self.switch, *self.hosts.values()):
-                _ip("netns", "add", name)
-                self.made.append(name)
-                _ip("-n", name, "link", "set", "lo", "up")
-            _ip("-n", self.switch, "link", "add", "br0", "type", "bridge")
-            _ip("-n", self.switch, "link", "set", "br0", "up")
-            for k, host in enumerate(self.hosts.values(), start=1):
-                _ip("link", "add", f"p{k}", "netns", self.switch, "type", "veth", "peer", "name", "eth0", "netns", host)
-                _ip("-n", self.switch, "link", "set", f"p{k}", "master", "br0", "up")
-                _ip("-n", host, "addr", "add", f"10.77.0.{k}/24", "dev", "eth0")
-                _ip("-n", host, "link", "set", "eth0", "up")
-        except (OSError, subprocess.CalledProcessError, subprocess.TimeoutExpired) as error:
-            self.__exit__()
-            detail = getattr(error, "stderr", b"") or b""
-            pytest.skip(f"cannot create network namespaces here: {error} {detail.decode(errors='replace').strip()}")
-        return self
-
-    def __exit__(self, *exc) -> None:
-        for name in reversed(self.made):  # deleting a namespace deletes its veth ends too
-            subprocess.run(["ip", "netns", "del", name], capture_output=True, timeout=10)
-
-    def address(self, name: str) -> str:
-        return f"10.77.0.{list(self.hosts).index(name) + 1}"
-
-    def process(self, name: str, label: str, *args: str) -> ChildProcess:
-        return ChildProcess(["ip", "netns", "exec", self.hosts[name], *vantage_command(*args)], label)
 
 
 def test_agents_on_two_hosts_reach_the_single_host_placement(tmp_path):
