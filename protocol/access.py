@@ -41,10 +41,10 @@ def camera_rules(camera_id: str, groups: tuple[str, list[str]] | None = None) ->
         own, heard = groups
         send = [f"vantage/*/msg/*/{camera_id}", f"vantage/*/msg/near/{own}/{camera_id}"]
         listen = [f"vantage/*/msg/{camera_id}/*"] + [f"vantage/*/msg/near/{g}/*" for g in sorted({*heard, ANY_GROUP})]
-    listen = listen + ["vantage/*/control/stop"]
     return [
         _rule(f"{camera_id}/send", ["put"], "ingress", send),
         _rule(f"{camera_id}/listen", ["declare_subscriber"], "ingress", listen),
+        _rule(f"{camera_id}/hear-stop", ["declare_subscriber"], "ingress", ["vantage/*/control/stop"]),
         _rule(f"{camera_id}/token", ["liveliness_token"], "ingress", [f"vantage/*/alive/{camera_id}"]),
         _rule(f"{camera_id}/record", ["declare_queryable", "reply"], "ingress",
               [f"vantage/*/registry/{camera_id}", f"vantage/*/pose/{camera_id}"]),

@@ -7,10 +7,10 @@ import threading
 from typing import Literal
 
 import zenoh
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict
 
 from protocol import keys
-from registry.registry import agent_of
+from registry.registry import answers, live_agents
 
 
 class Pose(BaseModel):
@@ -59,23 +59,10 @@ class PoseAnswer:
 
 
 def read_arrangement(session: zenoh.Session, session_id: str = "*", timeout_s: float = 2.0) -> list[Pose]:
-    """The poses of a session's live cameras (``*``: of every session), sorted by session and id; a foreign
-    or broken answer is skipped."""
-    live = set()
-    for reply in session.liveliness().get(keys.alive(session_id), timeout=timeout_s):
-        if reply.ok is not None:
-            key = str(reply.ok.key_expr)
-            live.add((keys.session_of(key), agent_of(key)))
-    poses = {}
-    for reply in session.get(keys.pose(session_id), timeout=timeout_s):
-        if reply.ok is None:
-            continue
-        try:
-            pose = Pose.model_validate_json(reply.ok.payload.to_bytes())
-        except ValidationError:
-            continue
-        if (pose.session, pose.id) in live:
-            poses[(pose.session, pose.id)] = pose
+    """The poses of a session's live cameras (``*``: of every session), sorted by session and id."""
+    live = live_agents(session, session_id, timeout_s)
+    poses = {(p.session, p.id): p for p in answers(session, keys.pose(session_id), Pose, timeout_s)
+             if (p.session, p.id) in live}
     return [poses[key] for key in sorted(poses)]
 
 

@@ -67,23 +67,34 @@ def agent_of(key: str) -> str:
     return key.rsplit("/", 1)[-1]
 
 
-def list_agents(session: zenoh.Session, session_id: str = "*", timeout_s: float = 2.0) -> list[AgentRecord]:
-    """Records of the live agents of one session (``*``: all sessions), sorted by session and id."""
+def live_agents(session: zenoh.Session, session_id: str = "*", timeout_s: float = 2.0) -> set[tuple[str, str]]:
+    """(session, agent id) of every agent whose liveliness token is there (``*``: of every session)."""
     live = set()
     for reply in session.liveliness().get(keys.alive(session_id), timeout=timeout_s):
         if reply.ok is not None:
             key = str(reply.ok.key_expr)
             live.add((keys.session_of(key), agent_of(key)))
-    records = {}
-    for reply in session.get(keys.record(session_id), timeout=timeout_s):
+    return live
+
+
+def answers(session: zenoh.Session, key: str, model: type[BaseModel], timeout_s: float = 2.0) -> list:
+    """Every answer to a query of ``key`` that is a valid ``model`` (a foreign or broken one is skipped)."""
+    valid = []
+    for reply in session.get(key, timeout=timeout_s):
         if reply.ok is None:
             continue
         try:
-            record = AgentRecord.model_validate_json(reply.ok.payload.to_bytes())
+            valid.append(model.model_validate_json(reply.ok.payload.to_bytes()))
         except ValidationError:
-            continue  # a foreign or broken record is not an agent of ours
-        if (record.session, record.id) in live:
-            records[(record.session, record.id)] = record
+            continue
+    return valid
+
+
+def list_agents(session: zenoh.Session, session_id: str = "*", timeout_s: float = 2.0) -> list[AgentRecord]:
+    """Records of the live agents of one session (``*``: all sessions), sorted by session and id."""
+    live = live_agents(session, session_id, timeout_s)
+    records = {(r.session, r.id): r for r in answers(session, keys.record(session_id), AgentRecord, timeout_s)
+               if (r.session, r.id) in live}
     return [records[key] for key in sorted(records)]
 
 

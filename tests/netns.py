@@ -52,6 +52,18 @@ class Hosts:
         """``vantage args`` on host ``name`` (its stdout and stderr to ``log``, if given)."""
         return ChildProcess(["ip", "netns", "exec", self.hosts[name], *vantage_command(*args)], label, log=log)
 
+    def services(self, router: str, server: str, scenario, session: str, processes: list) -> str:
+        """A router on host ``router`` and the session's scene server on host ``server`` (both put in
+        ``processes``, to be stopped), ready; the router's endpoint."""
+        bus = self.process(router, "bus", "bus", "--listen", "tcp/0.0.0.0:0")
+        processes.append(bus)
+        endpoint = f"tcp/{self.address(router)}:{bus.wait_ready(30).rsplit(':', 1)[1]}"
+        scene_server = self.process(server, "scene-server", "scene-server", str(scenario), "--connect", endpoint,
+                                    "--session", session)
+        processes.append(scene_server)
+        scene_server.wait_ready(120)
+        return endpoint
+
     def link(self, name: str, up: bool) -> None:
         """Take host ``name``'s link to the switch down, or bring it back."""
         _ip("-n", self.switch, "link", "set", f"p{list(self.hosts).index(name) + 1}", "up" if up else "down")

@@ -20,13 +20,7 @@ def test_agents_on_two_hosts_reach_the_single_host_placement(tmp_path):
         assert run(str(SCENARIO), out=str(tmp_path / "single"), casebase=str(tmp_path / "cb")) == 0
         single = {a["id"]: a["position"] for a in json.loads((tmp_path / "single" / "result.json").read_text())["agents"]}
         try:
-            bus = hosts.process("r", "bus", "bus", "--listen", "tcp/0.0.0.0:0")
-            processes.append(bus)
-            endpoint = f"tcp/{hosts.address('r')}:{bus.wait_ready(30).rsplit(':', 1)[1]}"
-            server = hosts.process("a", "scene-server", "scene-server", str(SCENARIO), "--connect", endpoint,
-                                   "--session", session)
-            processes.append(server)
-            server.wait_ready(120)
+            endpoint = hosts.services("r", "a", SCENARIO, session, processes)
             agents = {camera: hosts.process(side, camera, "agent", "--scenario", str(SCENARIO), "--id", camera,
                                             "--connect", endpoint, "--session", session)
                       for camera, side in (("cam-1", "a"), ("cam-2", "b"))}

@@ -10,7 +10,6 @@ import time
 from conftest import ROOT
 from launch.living import LatestReports
 from launch.negotiation import build_result
-from launch.process import ChildProcess
 from netns import Hosts
 from protocol.transport import lease_for
 from scene.problem import build_problem
@@ -49,13 +48,7 @@ def test_a_host_cut_off_for_longer_than_a_lease_ends_in_one_arrangement(tmp_path
     session, processes = "partition", []
     with Hosts(f"vp{os.getpid() % 10000}", ("r", "a", "b")) as hosts:  # without namespaces it skips at once
         try:
-            bus = hosts.process("r", "bus", "bus", "--listen", "tcp/0.0.0.0:0")
-            processes.append(bus)
-            endpoint = f"tcp/{hosts.address('r')}:{bus.wait_ready(30).rsplit(':', 1)[1]}"
-            server = hosts.process("a", "scene-server", "scene-server", str(PLANT), "--connect", endpoint,
-                                   "--session", session)
-            processes.append(server)
-            server.wait_ready(120)
+            endpoint = hosts.services("r", "a", PLANT, session, processes)
             agents = {name: hosts.process("b" if name in on_b else "a", name, "agent", "--scenario", str(PLANT),
                                           "--id", name, "--connect", endpoint, "--session", session,
                                           log=tmp_path / f"{name}.log")
