@@ -104,6 +104,32 @@ def cmd_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_publish(args: argparse.Namespace) -> int:
+    from registry.arrangement import read_arrangement
+    from scene.errors import InputError
+    from scene.evaluation import Placement
+    from scene.problem import build_problem
+    from scene.scenario import load_scenario
+    from viewer.export import arrangement_of
+    from viewer.ros2 import publish
+
+    scenario = load_scenario(args.scenario, agents=args.agents)
+    known = {camera.id for camera in scenario.cameras}
+    with _bus_session(args) as session:
+        poses = [pose for pose in read_arrangement(session, args.session, args.timeout) if pose.position is not None]
+        if not poses:
+            raise InputError("vantage publish", "--session", f"no camera of session {args.session!r} answers "
+                                                            f"with a pose on {_endpoint(args, '--connect')}")
+        strangers = sorted({pose.id for pose in poses} - known)
+        if strangers:
+            raise InputError(args.scenario, "cameras", f"no camera {strangers[0]!r} (a camera of the session); "
+                                                      "give the session's --agents")
+        problem = build_problem(scenario)
+        count = publish(session, arrangement_of(problem, [Placement(p.id, p.position, p.target) for p in poses]))
+    print(f"published {count} ROS 2 messages of {len(poses)} cameras of session {args.session}")
+    return EXIT_OK
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from launch.status_line import ProgressLine
     from launch.sweep import METHODS, parse_counts, sweep
@@ -819,6 +845,15 @@ def _service_commands(commands) -> None:
                                                      "evaluate and export read)")
     result.add_argument("--timeout", type=_seconds, default=2.0, help="seconds to wait for the cameras' answers")
     result.set_defaults(handler=cmd_result)
+
+    publish = commands.add_parser("publish", help="publish a live session's arrangement as ROS 2 messages (CDR) on "
+                                                  "the router, as vantage run --ros2 does")
+    publish.add_argument("scenario", help="the session's scenario (the scene of the markers, the cameras' optics)")
+    publish.add_argument("--agents", type=int, help="the session's override of the first camera entry's count")
+    _bus_client(publish, session=False)
+    publish.add_argument("--session", required=True, help="the session whose arrangement to publish")
+    publish.add_argument("--timeout", type=_seconds, default=2.0, help="seconds to wait for the cameras' answers")
+    publish.set_defaults(handler=cmd_publish)
 
     server = commands.add_parser("scene-server", help="answer visibility, focus and collision queries for a scene")
     server.add_argument("scenario")

@@ -77,3 +77,39 @@ def test_ros2_needs_a_router_to_publish_on(tmp_path, capsys):
     assert len(error) == 1 and "--ros2" in error[0] and "--connect" in error[0]
     assert not (tmp_path / "out" / "result.json").exists()
 
+
+
+def test_vantage_publish_puts_a_living_sessions_arrangement_as_ros2_messages(tmp_path, router):
+    """vantage publish --session: the poses the lingering cameras answer for, as the same CDR messages,
+    decoded by rclpy to the arrangement of the session's result.json."""
+    import subprocess
+
+    from geometry_msgs.msg import PoseArray
+    from launch.process import ChildProcess, vantage_command
+    from rclpy.serialization import deserialize_message
+
+    out, stderr, session_id = tmp_path / "out", tmp_path / "stderr", "publish-test"
+    launcher = ChildProcess(vantage_command("run", str(SCENARIO), "--stay", "--connect", router, "--session", session_id,
+                                            "--out", str(out)), "run", stderr=stderr.open("w"))
+    payloads = []
+    try:
+        deadline = time.monotonic() + 120
+        while "the session stays" not in stderr.read_text():
+            assert time.monotonic() < deadline and launcher.popen.poll() is None, stderr.read_text()
+            time.sleep(0.1)
+        with open_session(client_config(router), router) as session:
+            subscriber = session.declare_subscriber("vantage/camera_poses", lambda s: payloads.append(s.payload.to_bytes()))
+            done = subprocess.run(vantage_command("publish", str(SCENARIO), "--session", session_id, "--connect", router),
+                                  capture_output=True, text=True, timeout=60)
+            deadline = time.monotonic() + 10
+            while not payloads and time.monotonic() < deadline:
+                time.sleep(0.05)
+            subscriber.undeclare()
+        subprocess.run(vantage_command("stop", "--session", session_id, "--connect", router), timeout=60, check=True)
+        assert launcher.popen.wait(60) == 0
+    finally:
+        launcher.stop()
+    assert done.returncode == 0, done.stderr
+    agents = json.loads((out / "result.json").read_text())["agents"]
+    poses = deserialize_message(payloads[-1], PoseArray).poses
+    assert np.allclose([[p.position.x, p.position.y, p.position.z] for p in poses], [a["position"] for a in agents])
