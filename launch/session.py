@@ -302,7 +302,7 @@ class Session:
                 finals = self.finals(recorder) | roster.finals(recorder.snapshot())
                 if self.reports is not None and on_arrangement is not None and not self.router_lost:
                     on_arrangement(finals, recorder.snapshot(), roster)
-                    finals = self._follow(session, recorder, roster, on_arrangement)
+                    finals = self._follow(session, recorder, roster, on_arrangement, live_view)
             finally:
                 if not self.router_lost:  # without a router an undeclaration waits for nothing; the session's end drops them
                     for token in self.launched.values():
@@ -317,10 +317,11 @@ class Session:
             live_view.finish()
         return finals, messages, roster
 
-    def _follow(self, session: zenoh.Session, recorder: TraceRecorder, roster: Roster, on_arrangement) -> dict:
-        """A living session after its first arrangement: every new one to ``on_arrangement``, until
-        ``vantage stop`` (the agents hear it too and end), every agent gone, or the router lost; the
-        latest reports."""
+    def _follow(self, session: zenoh.Session, recorder: TraceRecorder, roster: Roster, on_arrangement,
+                live_view=None) -> dict:
+        """A living session after its first arrangement: every new one to ``on_arrangement`` (and the
+        viewer), until ``vantage stop`` (the agents hear it too and end), every agent gone, or the router
+        lost; the latest reports."""
         from registry.arrangement import StopWatch
 
         stop = StopWatch(session, self.session_id)
@@ -328,7 +329,10 @@ class Session:
         say_staying(self.session_id, self.connect)
 
         def arrangement() -> None:
-            on_arrangement(self.reports.finals() | roster.finals(recorder.snapshot()), recorder.snapshot(), roster)
+            messages = recorder.snapshot()
+            if live_view is not None:
+                live_view.feed(messages)
+            on_arrangement(self.reports.finals() | roster.finals(messages), messages, roster)
 
         def ended() -> bool:
             self.router_lost = self.router_lost or router.lost(time.monotonic())
