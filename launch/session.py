@@ -339,6 +339,8 @@ class Session:
             return self.router_lost or all(p.popen.poll() is not None for p in self.agents.values())
         try:
             follow(self.reports, recorder.snapshot, stop.asked.is_set, ended, arrangement)
+        except (KeyboardInterrupt, SystemExit):  # SIGINT, or SIGTERM (exit_on_sigterm): the session's end
+            log.info("the living session %s ends: the launcher was signalled", self.session_id)
         finally:
             stop.close()
         return self.reports.finals() | roster.finals(recorder.snapshot())

@@ -4,6 +4,7 @@ new arrangement as a revision, and ``vantage stop`` ends every process of the se
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import time
 
@@ -80,3 +81,21 @@ def test_stop_and_result_of_a_session_nobody_answers_for_say_so_in_one_line(tmp_
         assert done.returncode == 2
         assert done.stderr.count("\n") == 1 and "nobody-here" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "r.json").exists()
+
+
+def test_a_signal_ends_a_living_session_as_stop_does(tmp_path, router):
+    """SIGINT or SIGTERM to the launcher of ``vantage run --stay``: its agents stop, it exits 0, and
+    result.json holds the session's last arrangement."""
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        out, stderr = tmp_path / signum.name / "out", tmp_path / f"{signum.name}.err"
+        launcher = ChildProcess(vantage_command("run", str(SCENARIO), "--stay", "--connect", router, "--session",
+                                                f"{SESSION}-{signum.name}", "--out", str(out)), "run",
+                                stderr=stderr.open("w"))
+        try:
+            _wait_for(lambda: "the session stays" in stderr.read_text(), "staying line", 120)
+            launcher.popen.send_signal(signum)
+            assert launcher.popen.wait(60) == 0, stderr.read_text()
+        finally:
+            launcher.stop()
+        revisions = _revisions(out)
+        assert revisions and revisions[-1]["converged"] and revisions[-1]["invariants"]["ok"]
