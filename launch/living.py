@@ -21,9 +21,11 @@ class LatestReports:
     def __init__(self, processes: dict[str, ChildProcess]):
         self.processes = processes
         self.latest: dict[str, dict] = {}
+        self.ended: set[str] = set()
+        """Agents whose stdout has ended: their processes are gone, and their poses with them."""
 
     def poll(self) -> bool:
-        """Take every line that has arrived; whether some agent reported anew."""
+        """Take every line that has arrived; whether some agent reported anew or ended."""
         changed = False
         for name, process in self.processes.items():
             while True:
@@ -33,6 +35,8 @@ class LatestReports:
                     break
                 if line is None:  # its stdout ended: nothing more from it, and the None stays for others to see
                     process.lines.put(None)
+                    changed |= name not in self.ended
+                    self.ended.add(name)
                     break
                 if line.startswith("FINAL "):
                     try:
@@ -46,8 +50,10 @@ class LatestReports:
         """Whether every agent has reported at least once (or its process has ended without)."""
         return all(name in self.latest or process.popen.poll() is not None for name, process in self.processes.items())
 
-    def finals(self) -> dict[str, dict | None]:
-        return {name: self.latest.get(name) for name in self.processes}
+    def finals(self, living: bool = False) -> dict[str, dict | None]:
+        """Each agent's latest report (None: none yet; ``living``: also for an agent that has ended, whose
+        camera holds no place in the session any more)."""
+        return {name: None if living and name in self.ended else self.latest.get(name) for name in self.processes}
 
 
 def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Callable[[], bool],

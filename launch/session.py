@@ -328,13 +328,20 @@ class Session:
         router = RouterWatch(session, self.negotiation.liveness_timeout_s)
         say_staying(self.session_id, self.connect)
 
+        last = self.reports.finals() | roster.finals(recorder.snapshot())
+
         def arrangement() -> None:
+            nonlocal last
             messages = recorder.snapshot()
             if live_view is not None:
                 live_view.feed(messages)
-            on_arrangement(self.reports.finals() | roster.finals(messages), messages, roster)
+            last = self.reports.finals(living=True) | roster.finals(messages)
+            on_arrangement(last, messages, roster)
 
         def ended() -> bool:
+            # an agent that has ended is gone for good: its neighbours drop it (and cover what it inspected)
+            # once its launched token goes, as in the negotiation
+            self._release_exited()
             self.router_lost = self.router_lost or router.lost(time.monotonic())
             return self.router_lost or all(p.popen.poll() is not None for p in self.agents.values())
         try:
@@ -343,7 +350,7 @@ class Session:
             log.info("the living session %s ends: the launcher was signalled", self.session_id)
         finally:
             stop.close()
-        return self.reports.finals() | roster.finals(recorder.snapshot())
+        return last
 
     def finals(self, recorder: TraceRecorder) -> dict[str, dict | None]:
         """Each agent's FINAL report (None: it failed), once the trace holds what they say they sent."""

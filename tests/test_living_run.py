@@ -1,9 +1,11 @@
 """``vantage run --stay`` as real processes: the arrangement stays readable on the bus (``vantage
 registry``, ``vantage result``), a camera started later plans around it and the launcher writes the
-new arrangement as a revision, and ``vantage stop`` ends every process of the session."""
+new arrangement as a revision, as it does when a camera is taken away, and ``vantage stop`` ends every
+process of the session."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import time
@@ -62,6 +64,15 @@ def test_a_living_session_answers_for_its_arrangement_takes_a_joiner_and_stops(t
         assert set(agents) == {"cam-1", "cam-2", "cam-3"} and all(a["status"] == "final" for a in agents.values())
         assert latest["invariants"]["ok"], latest["invariants"]["violations"]
         assert agents["cam-3"]["position"] == final["position"]
+
+        # a camera taken away (its process ends): the arrangement is written without it, still checked
+        pid = next(record["pid"] for record in json.loads(
+            _vantage("registry", "--session", SESSION, "--connect", router, "--json").stdout) if record["id"] == "cam-2")
+        os.kill(pid, signal.SIGTERM)
+        latest = _wait_for(lambda: (r := _revisions(out)) and len(r) >= 3 and r[-1], "third revision", 60)
+        statuses = {a["id"]: a["status"] for a in latest["agents"]}
+        assert statuses["cam-2"] != "final" and statuses["cam-1"] == statuses["cam-3"] == "final"
+        assert latest["invariants"]["ok"], latest["invariants"]["violations"]
 
         stopped = _vantage("stop", "--session", SESSION, "--connect", router)
         assert stopped.returncode == 0, stopped.stderr
