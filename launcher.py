@@ -203,12 +203,13 @@ def _bus_session(args: argparse.Namespace):
 
 
 def cmd_registry(args: argparse.Namespace) -> int:
-    from registry.arrangement import read_arrangement
-    from registry.registry import list_agents
+    from protocol import keys
+    from registry.arrangement import Pose
+    from registry.registry import answers, list_agents
 
     with _bus_session(args) as session:
-        records = list_agents(session, args.session, timeout_s=args.timeout)
-        poses = {(pose.session, pose.id): pose for pose in read_arrangement(session, args.session, args.timeout)}
+        records = list_agents(session, args.session, timeout_s=args.timeout)  # the live ones: their poses count
+        poses = {(pose.session, pose.id): pose for pose in answers(session, keys.pose(args.session), Pose, args.timeout)}
     if args.json:
         print(json.dumps([record.model_dump() | ({"pose": poses[(record.session, record.id)].model_dump()}
                                                  if (record.session, record.id) in poses else {})
@@ -229,13 +230,13 @@ def cmd_registry(args: argparse.Namespace) -> int:
 def cmd_stop(args: argparse.Namespace) -> int:
     from registry.arrangement import request_stop
     from registry.registry import list_agents
+    from scene.errors import InputError
 
     with _bus_session(args) as session:
         live = list_agents(session, args.session, timeout_s=args.timeout)
         if not live:
-            print(f"vantage: error: --session: no live agent in session {args.session!r} on {_endpoint(args, '--connect')}",
-                  file=sys.stderr)
-            return EXIT_INPUT
+            raise InputError("vantage stop", "--session",
+                             f"no live agent in session {args.session!r} on {_endpoint(args, '--connect')}")
         request_stop(session, args.session)
     print(f"asked the {len(live)} agent(s) of session {args.session} to stop")
     return EXIT_OK
@@ -243,15 +244,15 @@ def cmd_stop(args: argparse.Namespace) -> int:
 
 def cmd_result(args: argparse.Namespace) -> int:
     from registry.arrangement import read_arrangement
+    from scene.errors import InputError
     from scene.output import check_output_file, write_json
 
     check_output_file(Path(args.out), "--out")
     with _bus_session(args) as session:
         poses = read_arrangement(session, args.session, args.timeout)
     if not poses:
-        print(f"vantage: error: --session: no camera of session {args.session!r} answers on "
-              f"{_endpoint(args, '--connect')}", file=sys.stderr)
-        return EXIT_INPUT
+        raise InputError("vantage result", "--session",
+                         f"no camera of session {args.session!r} answers on {_endpoint(args, '--connect')}")
     agents = [pose.model_dump(exclude={"session"}) for pose in poses]
     write_json(Path(args.out), {"session": args.session, "converged": all(p.status == "final" for p in poses),
                                 "agents": agents})

@@ -71,8 +71,7 @@ class CameraAgent(AgentBase):
 
     # ---- lifecycle hooks: events for the core ----------------------------------------------------
     def on_start(self) -> None:
-        self.pose = PoseAnswer(self.session, Pose(id=self.agent_id, session=self.session_id, status="negotiating",
-                                                  round=0))
+        self.pose = PoseAnswer(self.session, self._pose("negotiating", 0))
         self.stop_watch = StopWatch(self.session, self.session_id, then=lambda: self.stop(self.exit_code))
         client = SceneClient(self.session, self.session_id)
         self.await_scene_server(client)
@@ -134,10 +133,8 @@ class CameraAgent(AgentBase):
                 self.begin_round(effect.round)
             elif isinstance(effect, Moved):
                 self.mechanism.move_to(effect.position, effect.look_at)
-                self.pose.update(Pose(id=self.agent_id, session=self.session_id, status="negotiating",
-                                      round=self.core.round, position=effect.position, look_at=effect.look_at,
-                                      target=self.kb.target_name(self.core.action),
-                                      reopenings=self.core.reopenings))
+                self.pose.update(self._pose("negotiating", self.core.round, position=effect.position,
+                                            look_at=effect.look_at, target=self.kb.target_name(self.core.action)))
             elif isinstance(effect, Final):
                 self._finish(effect)
             elif isinstance(effect, Resend):
@@ -154,14 +151,18 @@ class CameraAgent(AgentBase):
             print("FINAL " + json.dumps({**report, "sent": self.bus.sent, "received": self.bus.received,
                                          "dropped": self.dropped(),
                                          "cases": self.cases}), flush=True)
-            self.pose.update(Pose(id=self.agent_id, session=self.session_id, status=report["status"],
-                                  round=report["round"], position=report["position"], look_at=report["look_at"],
-                                  target=report["target"], inspected=self.kb.inspected.ids(report["action"]).tolist(),
-                                  reopenings=self.core.reopenings))
+            self.pose.update(self._pose(report["status"], report["round"], position=report["position"],
+                                        look_at=report["look_at"], target=report["target"],
+                                        inspected=self.kb.inspected.ids(report["action"]).tolist()))
             learn = final.code == EXIT_OK and not final.refresh
             if learn and self.case_base is not None and self.signature is not None:
                 self._learn(report["expected_utility"])
         self.exit_code = final.code  # the process ends at the core's Leave
+
+    def _pose(self, status: str, round_: int, **where) -> Pose:
+        """What this camera answers for on the bus (``where``: position, look-at, target, inspected)."""
+        return Pose(id=self.agent_id, session=self.session_id, status=status, round=round_,
+                    reopenings=0 if self.core is None else self.core.reopenings, **where)
 
     def _recall(self) -> int | None:
         """The case base's initial estimate: the stored arrangement carried into this scene, snapped to the

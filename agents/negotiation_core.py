@@ -259,7 +259,7 @@ class NegotiationCore:
             self.entered_at[envelope.sender] = max(self.entered_at.get(envelope.sender, -1), envelope.round)
         if self.phase == Phase.DONE and self.living:
             if self.is_neighbour(envelope.sender):
-                self._while_finished(envelope, now)
+                self._while_finished(envelope)
         elif self.phase == Phase.DONE:  # lingering: only a neighbour's end matters now
             if envelope.type == "TERM" and self.is_neighbour(envelope.sender):
                 self.model.terminated.add(envelope.sender)
@@ -300,7 +300,7 @@ class NegotiationCore:
             self.peers.discard(peer)
             if self.phase == Phase.DONE and self.living:
                 self._on_lost(peer, reason)
-                self._reconsider(now, f"{peer} was lost")
+                self._reconsider(f"{peer} was lost")
             elif self.phase == Phase.DONE:
                 self._leave()
             else:
@@ -430,17 +430,14 @@ class NegotiationCore:
         intention = self.model.peer(peer).intention
         if self.action is not None and (intention is None or not np.allclose(intention.position, position)):
             self._send(peer, self._current_intention(), self.round)
-            self.welcomed.add(peer)
 
     def _take_intention(self, envelope: Envelope) -> None:
         """A living session: a peer's intention sent to me alone, taken; answered with mine (final, if I
         have finished) unless it is itself an answer. Only events send the first (a camera appearing, a
         TERM at a pose I do not hold): no two cameras answer each other for ever."""
         self._take_welcome(envelope)
-        self.welcomed.discard(envelope.sender)
         if not envelope.content.reply and self.action is not None:
-            done = self.phase == Phase.DONE
-            self._send(envelope.sender, self._intention(self.reported_utility(), final=done, reply=True),
+            self._send(envelope.sender, self._current_intention(final=self.phase == Phase.DONE, reply=True),
                        envelope.round)
 
     def _take_welcome(self, welcome: Envelope) -> None:
@@ -455,7 +452,7 @@ class NegotiationCore:
             self.term_msg[welcome.sender] = welcome.msg_id
 
     # ---- a living session: a finished camera follows what changes -------------------------------
-    def _while_finished(self, envelope: Envelope, now: float) -> None:
+    def _while_finished(self, envelope: Envelope) -> None:
         """A neighbour's message to a finished, lingering camera: taken at once (no round of mine is
         waiting for it). An intention heard (a neighbour moved, came back, or joined), or a neighbour's
         plea to make room (NAK blocked), is reconsidered."""
@@ -465,14 +462,14 @@ class NegotiationCore:
             self.model.peer(envelope.sender).seniority = envelope.content.value
         elif envelope.type == "FVL" and envelope.receiver == self.agent_id:
             self._take_intention(envelope)
-            self._reconsider(now, f"{envelope.sender} is at {list(envelope.content.position)}")
+            self._reconsider(f"{envelope.sender} is at {list(envelope.content.position)}")
         elif envelope.type in STATUS_TYPES:
             self._apply(envelope)
             if envelope.type == "FVL":
-                self._reconsider(now, f"{envelope.sender} moved")
+                self._reconsider(f"{envelope.sender} moved")
         elif envelope.type == "NAK" and envelope.receiver == self.agent_id and envelope.content.reason == "blocked":
             self.forced = True
-            self._reconsider(now, f"{envelope.sender} is blocked by me")
+            self._reconsider(f"{envelope.sender} is blocked by me")
 
     def _greet(self, peer: str) -> None:
         """A neighbour appeared while I linger, finished (a newcomer, or one back from a partition or a
@@ -482,28 +479,25 @@ class NegotiationCore:
         self.lost.discard(peer)
         self._forget_answers(peer)
         log.info("%s %s while finished, at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
-        self._send(peer, self._intention(self.reported_utility(), final=True), self.round)
+        self._send(peer, self._current_intention(final=True), self.round)
 
-    def reported_utility(self) -> float:
-        return float(self._evaluate().utility[self.action])
-
-    def _reconsider(self, now: float, why: str) -> None:
+    def _reconsider(self, why: str) -> None:
         """Re-enter the negotiation if what this finished camera now knows leaves it in conflict, forced
         to make room, or able to gain more than phi; else say its changed view (a refreshed report)."""
         if self.action is None:
             return
         evaluation = self._evaluate()
-        best = evaluation.best()
-        gain = float(evaluation.utility[best] - evaluation.utility[self.action]) if best is not None else 0.0
+        best, utility = evaluation.best(), float(evaluation.utility[self.action])
+        gain = float(evaluation.utility[best]) - utility if best is not None else 0.0
         conflicts = self._conflicts()
         if conflicts or self.forced or gain > self.spec.phi:
             cause = (f"in conflict with {', '.join(sorted(conflicts))}" if conflicts
                      else "asked to make room" if self.forced else f"could gain {gain:.4f}")
-            self._reopen(now, f"{why}: {cause}")
+            self._reopen(f"{why}: {cause}", utility)
         else:
-            self.effects.items.append(Final(self.final_code, self._report(self.final_code), refresh=True))
+            self.effects.items.append(Final(self.final_code, self._report(self.final_code, utility), refresh=True))
 
-    def _reopen(self, now: float, why: str) -> None:
+    def _reopen(self, why: str, utility: float) -> None:
         """Back into the negotiation, at a round past every round heard, with my intention marked
         ``entered``: those behind know I skipped their rounds (:meth:`_arrived`) and reach mine on their
         own; I wait for the neighbours still negotiating, whose statuses of the rounds between I have.
@@ -511,11 +505,11 @@ class NegotiationCore:
         at = max([self.round] + [e.round for e in self.buffer]
                  + [max(self.model.peer(p).status, default=0) for p in self._live()]) + 1
         log.info("REOPENED at round %d (finished at round %d): %s", at, self.round, why)
-        self.phase, self.reopened_at, self.started, self.team_round = Phase.NEGOTIATING, at, now, at
+        self.phase, self.reopened_at, self.started, self.team_round = Phase.NEGOTIATING, at, self.now, at
         self.reopenings += 1
         self._begin_round(at)
         self._apply_buffer(at - 1)
-        self._status(self._intention(self.reported_utility(), entered=True), Status("FVL"))
+        self._status(self._intention(utility, entered=True), Status("FVL"))
 
     def _welcomed_back(self, welcome: Envelope) -> None:
         """A peer took me in (back) at my round or an earlier one: it holds no intention of mine (it never
@@ -926,9 +920,10 @@ class NegotiationCore:
                                         tuple(map(float, self.kb.look_at(action)))))
         self._status(self._intention(utility, entered=entered), Status("FVL"))
 
-    def _current_intention(self) -> FVL:
-        """My current action as an FVL, at its utility given what I know now (a welcome's content)."""
-        return self._intention(float(self._evaluate().utility[self.action]))
+    def _current_intention(self, **flags) -> FVL:
+        """My current action as an FVL, at its utility given what I know now (a welcome's content;
+        ``flags``: :meth:`_intention`'s)."""
+        return self._intention(float(self._evaluate().utility[self.action]), **flags)
 
     def _intention(self, utility: float, final: bool = False, reply: bool = False, entered: bool = False) -> FVL:
         """My current action as an FVL (``final``: a finished camera's; ``reply``: an answer; ``entered``:
@@ -961,18 +956,21 @@ class NegotiationCore:
             leftover, self.buffer = sorted(self.buffer, key=lambda e: (e.round, e.sender, e.msg_id)), []
             for envelope in leftover:
                 if self.phase == Phase.DONE:
-                    self._while_finished(envelope, self.now)
+                    self._while_finished(envelope)
                 else:
                     self.buffer.append(envelope)
 
-    def _report(self, code: int) -> dict | None:
-        """FINAL's fields the core knows (None: it never took an action)."""
+    def _report(self, code: int, utility: float | None = None) -> dict | None:
+        """FINAL's fields the core knows (None: it never took an action); ``utility``: my action's, if
+        just evaluated."""
         if self.action is None:
             return None
+        if utility is None:
+            utility = float(self._evaluate().utility[self.action])
         report = {"id": self.agent_id, "status": "final" if code == EXIT_OK else "stopped",
                   "stopped_by": self.stopped_by, "round": self.round, "position": list(self._position()),
                   "target": self.kb.target_name(self.action), "look_at": self.kb.look_at(self.action).tolist(),
-                  "action": int(self.action), "expected_utility": self.reported_utility(),
+                  "action": int(self.action), "expected_utility": utility,
                   "view": self._view(), "ignored": self.ignored}
         if self.stay:
             report |= {"reopenings": self.reopenings, "inspected": self.kb.inspected.ids(self.action).tolist()}

@@ -43,7 +43,7 @@ import numpy as np
 from agents.base import LATE_CAP_TIMEOUTS, LEAVE_GRACE_S, TICK_S
 from agents.knowledge import KnowledgeBase
 from agents.liveness import LivenessMonitor
-from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send
+from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Phase, Resend, Send
 from protocol.codec import to_wire
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, BROADCAST, PING, Envelope
@@ -203,7 +203,7 @@ class Simulation:
 
     def _settled(self) -> bool:
         """A living session at rest: every camera alive has finished, and nothing is on the way."""
-        return not self._pending and all(a.final is not None and a.core.phase.name == "DONE"
+        return not self._pending and all(a.final is not None and a.core.phase == Phase.DONE
                                          for a in self.agents.values() if a.alive and a.started)
 
     def run(self, progress=None, deadline_s: float | None = None) -> dict[str, dict | None]:
