@@ -374,6 +374,10 @@ class NegotiationCore:
     def _on_message(self, envelope: Envelope, now: float) -> None:
         if self.living and self._finished_news(envelope):
             return
+        if self.living and self._behind(envelope):
+            self.buffer.append(envelope)
+            self._catch_up(envelope)
+            return
         if envelope.type == "RNR":  # the answer is fixed: reply at once
             self._send(envelope.sender, RND(in_reply_to=envelope.msg_id, value=self.seniority), envelope.round)
         elif envelope.type == "RND":  # seniority numbers never change: no need to wait for the round
@@ -402,6 +406,11 @@ class NegotiationCore:
                 self.welcomes[envelope.sender] = envelope  # an intention, not that peer's status of its round
             else:
                 self.buffer.append(envelope)
+
+    def _behind(self, envelope: Envelope) -> bool:
+        """Whether ``envelope`` shows a neighbour two rounds or more ahead of my negotiation."""
+        return (self.phase == Phase.NEGOTIATING and self.action is not None and envelope.receiver == BROADCAST
+                and envelope.type in ("FVL", "ALU", "FP") and envelope.round >= self.round + 2)
 
     def _finished_news(self, envelope: Envelope) -> bool:
         """A living session: news of a finished neighbour, taken at once (True), not at a round: its welcome
@@ -505,11 +514,23 @@ class NegotiationCore:
         at = max([self.round] + [e.round for e in self.buffer]
                  + [max(self.model.peer(p).status, default=0) for p in self._live()]) + 1
         log.info("REOPENED at round %d (finished at round %d): %s", at, self.round, why)
-        self.phase, self.reopened_at, self.started, self.team_round = Phase.NEGOTIATING, at, self.now, at
+        self.phase, self.reopened_at, self.started = Phase.NEGOTIATING, at, self.now
         self.reopenings += 1
+        self._enter(at, utility)
+
+    def _enter(self, at: int, utility: float) -> None:
+        """Take round ``at``, announcing my intention marked ``entered``; quiet counts start over."""
+        self.team_round = at
         self._begin_round(at)
         self._apply_buffer(at - 1)
         self._status(self._intention(utility, entered=True), Status("FVL"))
+
+    def _catch_up(self, heard: Envelope) -> None:
+        """A living session: a neighbour is two rounds or more ahead of me, which no neighbour in lockstep
+        is: it went on without me while I could not hear it (its welcome back may be lost with my link's
+        return). I enter at its round, as a camera that re-enters does."""
+        log.info("CAUGHT UP from round %d to round %d: %s is there", self.round, heard.round, heard.sender)
+        self._enter(heard.round, float(self._evaluate().utility[self.action]))
 
     def _welcomed_back(self, welcome: Envelope) -> None:
         """A peer took me in (back) at my round or an earlier one: it holds no intention of mine (it never
