@@ -111,11 +111,16 @@ def _aims(targets: TargetSet, patch: _Patch, r0: FloatArray, half_angle: float) 
 
 
 def _group_rows(targets: TargetSet, optics: OpticsModel, occluder: SegmentOccluder, patch: _Patch,
-                r0: FloatArray, min_cosine: float) -> tuple[IntArray, IntArray, IntArray]:
+                r0: FloatArray, min_cosine: float, only: IntArray | None) -> tuple[IntArray, IntArray, IntArray]:
     """(candidate in group, target, facet id) of every inspected facet of a group's candidates r0 (m, 3),
     as scene/features.py's _chunk_features decides them (a look's arithmetic depends on its own target's
-    centroid only: computed for the aims that can see the patch, it is the same)."""
+    centroid only: computed for the aims that can see the patch, it is the same); ``only``: of these
+    aims alone."""
     aims = _aims(targets, patch, r0, optics.fov_full_angle / 2.0)
+    if only is not None:
+        aims = np.intersect1d(aims, only)
+    if not len(aims):
+        return (np.zeros(0, np.int64),) * 3
     look, depth, in_view, in_focus = facet_kernels.view_geometry(
         patch.vertices, targets.centroids[aims], r0, math.cos(optics.fov_full_angle / 2.0), optics.near, optics.far)
     good = in_view & in_focus
@@ -141,12 +146,13 @@ def _groups(positions: FloatArray) -> list[IntArray]:
 
 def compute_inspected(targets: TargetSet, optics: OpticsModel, occluder: SegmentOccluder, positions: FloatArray,
                       theta_deg: float, progress: Progress | None = None,
-                      index: ReachIndex | None = None) -> InspectedRows:
+                      index: ReachIndex | None = None, aims: IntArray | None = None) -> InspectedRows:
     """The inspected facets of every (candidate, target) action, the full table's to the bit.
 
     positions : (C, 3) float, metres, feasible candidate viewpoints
     theta_deg : orientation threshold, degrees
     index : the target set's :class:`ReachIndex`, if built already
+    aims : (k,) int, target indices: the rows of actions aimed at these only (the others' empty)
     """
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     index, limit = index if index is not None else ReachIndex.of(targets), reach(optics)
@@ -162,7 +168,7 @@ def compute_inspected(targets: TargetSet, optics: OpticsModel, occluder: Segment
             radius = float(np.linalg.norm(r0 - centre, axis=1).max()) + limit + SLACK
             patch = _patch(targets, index, centre, radius)
             if len(patch.face_ids):
-                c, t, f = _group_rows(targets, optics, occluder, patch, r0, min_cosine)
+                c, t, f = _group_rows(targets, optics, occluder, patch, r0, min_cosine, aims)
                 found.append((members[c], t, f))
         return found
 

@@ -53,6 +53,10 @@ class Problem:
     placed: dict[int, dict[tuple, tuple]] = field(default_factory=dict)
     """entry -> (position, target index) -> (visible, inspected, counts) of an evaluated placement
     (scene/evaluation.py), kept for the next evaluation of the same places."""
+    frame: tuple[FloatArray, float] | None = None
+    """The float32 frame of the ray casts (origin, diagonal: scene/visibility.py); a revision keeps the
+    first one's: a fixture moved past the floor's edge would shift every ray's rounding, and change rows
+    it never touched."""
 
     @cached_property
     def occluder(self) -> SegmentOccluder:
@@ -60,7 +64,7 @@ class Problem:
         from the cache never casts a ray (its Embree scene and convex-vertex planes took 0.2 s a process)."""
         from scene.visibility import SegmentOccluder  # numba and Embree: 0.25 s of imports a process
 
-        return SegmentOccluder(self.scene)
+        return SegmentOccluder(self.scene, self.frame)
 
     @cached_property
     def reach_index(self):

@@ -74,10 +74,13 @@ class RayScene:
 class SegmentOccluder:
     """Answers "is the segment camera -> target vertex blocked?" in batches."""
 
-    def __init__(self, scene: SceneModel):
-        self._rays = RayScene.of(scene)
+    def __init__(self, scene: SceneModel, frame: tuple[FloatArray, float] | None = None):
+        """``frame``: the float32 frame's origin (3,) and the diagonal tolerances scale with, metres;
+        default the scene's centre and diagonal (scene/revision.py keeps the first revision's)."""
+        origin, diagonal = frame if frame is not None else (scene.centre, scene.diagonal)
+        self._rays = RayScene(scene.triangles, origin)
         self._embree, self.origin = self._rays.embree, self._rays.origin
-        self.tolerance = RELATIVE_TOLERANCE * max(scene.diagonal, 1e-9)
+        self.tolerance = RELATIVE_TOLERANCE * max(diagonal, 1e-9)
         self._corner_targets = _corner_targets(scene)
         self._vertices32 = (scene.targets.vertices - self.origin).astype(np.float32)
         self._self_occlusion = SelfOcclusion(scene)

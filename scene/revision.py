@@ -1,0 +1,205 @@
+"""A scene revision: a planning problem after an event (scene/events.py) moved, added or removed an object,
+with only the table rows the event can change computed again.
+
+Which rows can change: a candidate's inspected facets depend on the scene within its *reach* (no target
+point farther is in view and in focus, scene/coverage_table.py), so a candidate whose reach ball misses the
+event's region (the object's bounds before and after) keeps its rows, renumbered if the target set was; an
+action aimed at a moved or new target looks another way, and is computed again for every candidate. The
+rows are the full computation's, bit for bit (tests/test_revision.py compares them). Candidates are
+recomputed for the camera entries whose range of motion comes within a body radius of the region.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from scene.candidates import CollisionWorld, candidate_positions
+from scene.coverage_table import reach
+from scene.errors import InputError
+from scene.events import AddEvent, MoveEvent, RemoveEvent, SceneEvent, describe_event
+from scene.inspected_rows import InspectedRows
+from scene.loading import read_scene_file
+from scene.model import SceneObject, build_scene, clean_mesh, world_from_scene
+from scene.problem import CameraModel, Problem
+from scene.scenario import Transform
+from scene.target_set import TargetSet
+from scene.types import FloatArray, IntArray
+from scene.units import metres_per_file_unit
+
+
+@dataclass(frozen=True)
+class Revision:
+    """What an event made of a problem: ``changed`` the camera entries whose tables changed (their cameras
+    and those holding their tables fetch them again), ``targets_changed`` whether the target set did."""
+
+    number: int
+    event: str
+    problem: Problem
+    changed: frozenset[int]
+    targets_changed: bool
+    recomputed: int
+    """Candidates whose rows were computed again (the others' were kept)."""
+    seconds: float
+
+
+def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event") -> Revision:
+    """Apply ``event`` as revision ``number``; InputError (``field`` names the event) if it cannot be."""
+    started = time.monotonic()
+    objects, region = _edited(problem.scene.objects, event, Path(problem.scenario.path), field)
+    if not any(obj.is_target for obj in objects):
+        raise InputError(problem.scenario.path, field, "the scene would have no target object left")
+    scene = build_scene(objects)
+    frame = problem.frame or (problem.scene.centre, problem.scene.diagonal)
+    revised = Problem(problem.scenario, scene, CollisionWorld.from_scene(scene), {}, {}, frame=frame)
+    moved_targets = _moved_targets(problem.scene.targets, scene.targets, event)
+    renumbered = problem.scene.targets.names != scene.targets.names
+    changed, recomputed = set(), 0
+    for entry, model in problem.models.items():
+        candidates = _candidates(problem, revised, model, region)
+        revised.models[entry] = dataclasses.replace(model, candidates=candidates)
+        if entry in problem._rows:
+            rows, count = _revised_rows(problem, revised, entry, region, moved_targets)
+            revised._rows[entry] = rows
+            recomputed += count
+            if renumbered or not _same_rows(problem._rows[entry], rows):
+                changed.add(entry)
+        elif entry in problem._features:
+            # a thesis-mode table holds vertex and edge bits too: computed again whole where anything can change
+            if not (renumbered or len(moved_targets) or _reaches(model.candidates, model, region).any()
+                    or len(candidates) != len(model.candidates)):
+                revised._features[entry] = problem._features[entry]
+            else:
+                changed.add(entry)
+                recomputed += len(candidates)
+    targets_changed = renumbered or len(moved_targets) > 0
+    return Revision(number, describe_event(event), revised, frozenset(changed), targets_changed, recomputed,
+                    time.monotonic() - started)
+
+
+def _edited(objects: tuple[SceneObject, ...], event: SceneEvent, scenario_path: Path,
+            field: str) -> tuple[list[SceneObject], FloatArray]:
+    """The objects after the event (targets first, as build_scene wants them) and the event's region:
+    (2, 3) float, metres, the bounds of what it touched, before and after."""
+    by_name = {obj.name: obj for obj in objects}
+    if isinstance(event, AddEvent):
+        if event.object in by_name:
+            raise InputError(scenario_path, f"{field}.object", f"an object named {event.object!r} exists already")
+        added = SceneObject(event.object, _mesh_of(event, scenario_path, field), event.target)
+        last_target = max((k for k, obj in enumerate(objects) if obj.is_target), default=-1)
+        at = last_target + 1 if added.is_target else len(objects)
+        return [*objects[:at], added, *objects[at:]], added.mesh.bounds
+    if event.object not in by_name:
+        raise InputError(scenario_path, f"{field}.object",
+                         f"no object {event.object!r}; objects are {', '.join(sorted(by_name))}")
+    before = by_name[event.object]
+    if isinstance(event, RemoveEvent):
+        return [obj for obj in objects if obj.name != event.object], before.mesh.bounds
+    mesh = before.mesh.copy()
+    mesh.apply_transform(_moved_about_centre(mesh.bounds.mean(axis=0), event))
+    after = SceneObject(before.name, mesh, before.is_target)
+    region = np.stack([np.minimum(before.mesh.bounds[0], mesh.bounds[0]), np.maximum(before.mesh.bounds[1], mesh.bounds[1])])
+    return [after if obj.name == event.object else obj for obj in objects], region
+
+
+def _moved_about_centre(centre: FloatArray, event: MoveEvent) -> FloatArray:
+    """(4, 4): turn about ``centre`` (x, y, z order), then translate."""
+    to_origin, back = np.eye(4), np.eye(4)
+    to_origin[:3, 3], back[:3, 3] = -centre, centre + np.asarray(event.translate)
+    return back @ world_from_scene(Transform(rotate_deg=event.rotate_deg)) @ to_origin
+
+
+def _mesh_of(event: AddEvent, scenario_path: Path, field: str) -> trimesh.Trimesh:
+    """Every object of the event's mesh file as one mesh, in metres, placed by the event's transform."""
+    path = Path(event.mesh) if Path(event.mesh).is_absolute() else scenario_path.parent / event.mesh
+    if not path.is_file():
+        raise InputError(scenario_path, f"{field}.mesh", f"no such file: {path}")
+    scale = metres_per_file_unit(path, event.units, (scenario_path, f"{field}.units"))
+    world_from_file = world_from_scene(Transform(translate=event.translate, rotate_deg=event.rotate_deg)) @ \
+        np.diag([scale, scale, scale, 1.0])
+    meshes = [clean_mesh(raw, world_from_file) for raw in read_scene_file(path)]
+    meshes = [mesh for mesh in meshes if len(mesh.faces)]
+    if not meshes:
+        raise InputError(path, "objects", "the file holds no facet of non-zero area")
+    return meshes[0] if len(meshes) == 1 else trimesh.util.concatenate(meshes)
+
+
+def _moved_targets(before: TargetSet, after: TargetSet, event: SceneEvent) -> IntArray:
+    """Indices (in ``after``) of the targets whose actions look elsewhere: the moved or added one."""
+    if isinstance(event, RemoveEvent) or event.object not in after.names:
+        return np.zeros(0, dtype=np.int64)
+    return np.array([after.names.index(event.object)], dtype=np.int64)
+
+
+def _reaches(positions: FloatArray, model: CameraModel, region: FloatArray) -> np.ndarray:
+    """(n,) bool: the candidates at ``positions`` (n, 3) whose reach comes to the region's box."""
+    outside = np.maximum(np.maximum(region[0] - positions, positions - region[1]), 0.0)
+    return np.linalg.norm(outside, axis=1) <= reach(model.optics)
+
+
+def _candidates(before: Problem, after: Problem, model: CameraModel, region: FloatArray) -> FloatArray:
+    """The entry's feasible candidates in the revised scene: those before, unless its range of motion comes
+    within a body radius of the region (only there can feasibility change)."""
+    camera = next(c for c in before.scenario.cameras if c.entry == model.entry)
+    low, high = np.asarray(camera.range_of_motion.min), np.asarray(camera.range_of_motion.max)
+    if np.any(low - model.body_radius > region[1]) or np.any(high + model.body_radius < region[0]):
+        return model.candidates
+    return candidate_positions(after.scene, after.collisions, camera.range_of_motion, camera.voxel_size,
+                               model.body_radius)
+
+
+def _revised_rows(before: Problem, after: Problem, entry: int, region: FloatArray,
+                  moved_targets: IntArray) -> tuple[InspectedRows, int]:
+    """The entry's rows in the revised scene, and how many candidates were computed again whole."""
+    from scene.coverage_table import compute_inspected  # numba: where rows are computed
+
+    old, model = before._rows[entry], after.models[entry]
+    positions, targets = model.candidates, after.scene.targets
+    was = {tuple(p): k for k, p in enumerate(old.positions)}
+    old_id = np.array([was.get(tuple(p), -1) for p in positions], dtype=np.int64)
+    again = np.flatnonzero((old_id < 0) | _reaches(positions, model, region))
+    kept = np.setdiff1d(np.arange(len(positions)), again)
+    theta = after.scenario.utility.orientation_threshold_deg
+    compute = lambda ids, aims=None: compute_inspected(  # noqa: E731
+        targets, model.optics, after.occluder, positions[ids], theta, index=after.reach_index, aims=aims)
+    parts = [_pairs(compute(again), again, len(targets.names))]
+    if len(moved_targets) and len(kept):
+        parts.append(_pairs(compute(kept, moved_targets), kept, len(targets.names)))
+    parts.append(_renumbered(old, old_id[kept], kept, before.scene.targets, targets, moved_targets))
+    action, facet = (np.concatenate(column) for column in zip(*parts))
+    order = np.lexsort((facet, action))
+    return InspectedRows.from_pairs(positions, len(targets.names), targets.n_faces, action[order], facet[order]), len(again)
+
+
+def _pairs(rows: InspectedRows, candidates: IntArray, n_targets: int) -> tuple[IntArray, IntArray]:
+    """(action, facet) pairs of ``rows`` (computed for ``candidates``, ids of the revised entry)."""
+    local = np.repeat(np.arange(rows.n_actions), np.diff(rows.offsets))
+    return candidates[local // n_targets] * n_targets + local % n_targets, rows.facets.astype(np.int64)
+
+
+def _renumbered(old: InspectedRows, old_ids: IntArray, new_ids: IntArray, before: TargetSet, after: TargetSet,
+                moved_targets: IntArray) -> tuple[IntArray, IntArray]:
+    """(action, facet) pairs of the kept candidates' old rows in the revised numbering: candidate
+    ``old_ids[k]`` is ``new_ids[k]`` now; rows of removed targets, facets of removed targets and actions
+    aimed at ``moved_targets`` (computed again) dropped."""
+    target_of = np.array([after.names.index(n) if n in after.names else -1 for n in before.names], dtype=np.int64)
+    facet_of = np.full(before.n_faces, -1, dtype=np.int64)
+    for k, name in enumerate(before.names):
+        if target_of[k] >= 0:
+            facet_of[before.face_target == k] = np.flatnonzero(after.face_target == target_of[k])
+    part = old.subset(old_ids)
+    local = np.repeat(np.arange(part.n_actions), np.diff(part.offsets))
+    target = target_of[local % old.n_targets]
+    facet = facet_of[part.facets]
+    keep = (target >= 0) & (facet >= 0) & ~np.isin(target, moved_targets)
+    n_targets = len(after.names)
+    return new_ids[local[keep] // old.n_targets] * n_targets + target[keep], facet[keep]
+
+
+def _same_rows(before: InspectedRows, after: InspectedRows) -> bool:
+    return (before.positions.shape == after.positions.shape and np.array_equal(before.positions, after.positions)
+            and np.array_equal(before.offsets, after.offsets) and np.array_equal(before.facets, after.facets))

@@ -1,0 +1,123 @@
+"""Scene revisions (scene/revision.py): an event's rows, computed only where they can change, are bit for bit
+those of the revised scene computed from scratch; the entries said to have changed are those that did."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from scene.candidates import CollisionWorld, candidate_positions
+from scene.errors import InputError
+from scene.events import AddEvent, MoveEvent, RemoveEvent
+from scene.problem import Problem, build_problem
+from scene.revision import revise
+from scene.scenario import load_scenario
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scenarios"))
+from generate import write_plant  # noqa: E402
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def plant() -> Problem:
+    problem = build_problem(load_scenario(SCENARIOS / "plant_16.yaml"))
+    problem.agents_tables()
+    return problem
+
+
+def from_scratch(revised: Problem) -> Problem:
+    """The revised scene planned afresh: every entry's candidates and rows computed whole."""
+    scenario, scene = revised.scenario, revised.scene
+    fresh = Problem(scenario, scene, CollisionWorld.from_scene(scene), {}, {}, frame=revised.frame)
+    for camera in scenario.cameras:
+        model = revised.models[camera.entry]
+        positions = candidate_positions(scene, fresh.collisions, camera.range_of_motion, camera.voxel_size,
+                                        camera.body_radius)
+        fresh.models[camera.entry] = type(model)(model.entry, model.optics, model.body_radius, model.weight, positions)
+    return fresh
+
+
+def assert_same_tables(revised: Problem, before: Problem, changed: frozenset[int]) -> None:
+    fresh = from_scratch(revised)
+    for entry in before.models:
+        ours, theirs = revised.inspected_rows(entry), fresh.inspected_rows(entry)
+        np.testing.assert_array_equal(ours.positions, theirs.positions)
+        np.testing.assert_array_equal(ours.offsets, theirs.offsets)
+        np.testing.assert_array_equal(ours.facets, theirs.facets)
+        old = before.inspected_rows(entry)
+        same = (old.n_targets == ours.n_targets and np.array_equal(old.offsets, ours.offsets)
+                and np.array_equal(old.facets, ours.facets) and np.array_equal(old.positions, ours.positions))
+        assert (entry not in changed) == same, entry
+
+
+@pytest.mark.parametrize("event", [
+    MoveEvent(kind="move", object="Fixture1", translate=(0.4, -0.3, 0.0), rotate_deg=(0.0, 0.0, 25.0)),
+    MoveEvent(kind="move", object="Target2", translate=(0.2, 0.1, 0.0)),
+    RemoveEvent(kind="remove", object="Column3"),
+    RemoveEvent(kind="remove", object="Target4"),
+], ids=["fixture moved", "target moved", "column removed", "target removed"])
+def test_revised_rows_are_those_of_a_fresh_computation(plant, event):
+    revision = revise(plant, event, 1)
+    assert_same_tables(revision.problem, plant, revision.changed)
+    if event.object.startswith("Fixture"):
+        assert revision.changed and not revision.targets_changed
+    if event.object.startswith("Target"):
+        assert revision.targets_changed
+
+
+def test_a_fixture_moved_changes_the_tables_of_its_cell_and_those_beside_it(tmp_path):
+    """A 64-camera plant of 16 cells: a moved fixture's rows are computed again for the candidates that reach
+    it only, and the entries of far cells are not said to change."""
+    (tmp_path / "scenes").mkdir()
+    name = write_plant(tmp_path, tmp_path / "scenes", 4, 4)
+    problem = build_problem(load_scenario(tmp_path / f"{name}.yaml"))
+    problem.agents_tables()
+    revision = revise(problem, MoveEvent(kind="move", object="Fixture6", translate=(0.3, -0.2, 0.0),
+                                         rotate_deg=(0.0, 0.0, 20.0)), 1)
+    assert_same_tables(revision.problem, problem, revision.changed)
+    assert 0 < len(revision.changed) <= len(problem.models) / 2
+    assert revision.recomputed <= sum(len(m.candidates) for m in problem.models.values()) / 3
+
+
+def test_a_moved_object_is_turned_about_its_centre_then_translated(plant):
+    revision = revise(plant, MoveEvent(kind="move", object="Fixture1", translate=(1.0, 0.0, 0.0),
+                                       rotate_deg=(0.0, 0.0, 90.0)), 1)
+    before = next(o for o in plant.scene.objects if o.name == "Fixture1").mesh
+    after = next(o for o in revision.problem.scene.objects if o.name == "Fixture1").mesh
+    np.testing.assert_allclose(after.bounds.mean(axis=0), before.bounds.mean(axis=0) + [1.0, 0.0, 0.0], atol=1e-9)
+    extent_before, extent_after = np.ptp(before.bounds, axis=0), np.ptp(after.bounds, axis=0)
+    np.testing.assert_allclose(extent_after[[1, 0, 2]], extent_before, atol=1e-9)  # x and y swapped by 90 deg
+
+
+@pytest.mark.parametrize("target", [False, True], ids=["obstacle", "target"])
+def test_an_added_object_is_planned_for(plant, tmp_path, target):
+    box = trimesh.creation.box((0.4, 0.4, 0.4))
+    box.export(tmp_path / "crate.stl")
+    event = AddEvent(kind="add", object="Crate", mesh=str(tmp_path / "crate.stl"), target=target,
+                     translate=(1.0, 1.0, 0.2))
+    revision = revise(plant, event, 1)
+    names = revision.problem.scene.targets.names
+    assert ("Crate" in names) == target
+    assert_same_tables(revision.problem, plant, revision.changed)
+
+
+@pytest.mark.parametrize("event, wrong", [
+    (MoveEvent(kind="move", object="Fixture9"), "no object 'Fixture9'"),
+    (RemoveEvent(kind="remove", object="Nothing"), "no object 'Nothing'"),
+    (AddEvent(kind="add", object="Table1", mesh="x.stl"), "exists already"),
+    (AddEvent(kind="add", object="Crate", mesh="/nonexistent/crate.stl"), "no such file"),
+])
+def test_a_bad_event_is_one_line(plant, event, wrong):
+    with pytest.raises(InputError, match=wrong):
+        revise(plant, event, 1)
+
+
+def test_the_last_target_cannot_be_removed(tmp_path):
+    problem = build_problem(load_scenario(SCENARIOS / "cube_two_cameras.yaml"))
+    target = problem.scene.targets.names[0]
+    with pytest.raises(InputError, match="no target object left"):
+        revise(problem, RemoveEvent(kind="remove", object=target), 1)
