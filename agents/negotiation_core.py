@@ -40,8 +40,11 @@ from agents.action_history import ActionHistory
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
+from agents.scene_change import action_at, reread
+from agents.settle import snap
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, TERM, TERM_COPIES, Envelope
+from scene.camera_ids import camera_entry
 from scene.conflict import conflict
 from scene.scenario import Camera, Scenario
 from scene.types import FloatArray, IntArray
@@ -123,9 +126,22 @@ class Resend:
     receiver: str
 
 
+@dataclass(frozen=True)
+class Wake:
+    """Tick the core at ``at`` (the carrier's clock, seconds), not only at its usual pace: a deferred
+    re-entry's moment (a living session)."""
+
+    at: float
+
+
 LINGER_LEASES = 10
 """The longest a finished camera lingers, in leases: a neighbour that never finishes nor goes (a bug, a
 stuck process the launcher still reports as living) does not keep it for ever."""
+
+
+REENTRY_S = 0.5
+"""Seconds: the scale of a deferred re-entry's wait (:meth:`NegotiationCore._defer_reentry`), far above a
+message's way across a cell's network, far below a negotiation's."""
 
 
 @dataclass
@@ -244,6 +260,13 @@ class NegotiationCore:
         self.stopped_by = ""
         self.now = 0.0
         """The time of the event being handled."""
+        self.reentry_at: float | None = None
+        """When a deferred re-entry is due (a living session: :meth:`_defer_reentry`)."""
+        self.reentry_held = False
+        """A deferred re-entry waits for a negotiating neighbour to finish."""
+        self.reentry_why = ""
+        self.revision = 0
+        """The scene revision my tables are of (scene/revision.py)."""
         self.fp_positions: dict[int, tuple] = {}
         """msg_id of each FP this agent sent -> the position it proposed."""
 
@@ -281,9 +304,15 @@ class NegotiationCore:
             elif not expired and not self.left and now - self.resent_at >= self.lease_s / 2:
                 self.resent_at = now
                 self.effects.items.extend(Resend(peer) for peer in self._unfinished())
+            if self.living:
+                self._reentry_due()
         else:
             self._on_tick(now)
         return self.effects.drain()
+
+    def at_rest(self) -> bool:
+        """Finished, and no re-entry deferred or held: what a living session at rest is made of."""
+        return self.phase == Phase.DONE and self.reentry_at is None and not self.reentry_held
 
     def peer_joined(self, peer: str, now: float) -> list:
         self.now = now
@@ -305,6 +334,30 @@ class NegotiationCore:
                 self._leave()
             else:
                 self._on_lost(peer, reason)
+        return self.effects.drain()
+
+    def scene_changed(self, revision: int, kb: KnowledgeBase, tables: dict[str, KnowledgeBase],
+                      neighbours: frozenset[int] | None, diameter: int, now: float) -> list:
+        """A new scene revision (scene/revision.py): ``kb``, ``tables`` (by camera, mine included) and the
+        local protocol's ``neighbours`` and ``diameter`` are the revised ones, and what I hold is read again
+        in them: my action at the same place, my neighbours' intentions from their tables. A finished
+        camera of a living session reconsiders where it stands (the cameras whose view did not change find
+        nothing to gain, and send nothing); a negotiating one plays on with the new tables."""
+        self.now = now
+        held = None if self.action is None else (self.kb.positions[self.action], self.kb.target_name(self.action))
+        had = None if self.action is None else self.kb.inspected.ids(self.action)
+        self.kb, self.tables, self.revision = kb, tables, revision
+        if neighbours is not None:
+            self.neighbours, self.diameter = neighbours, max(self.diameter, diameter)
+        self.model = reread(self.model, tables, kb)
+        if held is not None:
+            self.action = action_at(kb, *held)
+            if self.action is None:  # an object stands where I do now, or my target is gone: I must move
+                self.action, self.forced = self._displaced(*held), True
+            if self.action is not None and not np.array_equal(had, kb.inspected.ids(self.action)):
+                self._tell_changed_view()
+        if self.phase == Phase.DONE and self.living:
+            self._reconsider(f"scene revision {revision}")
         return self.effects.drain()
 
     def router_lost(self, now: float) -> list:
@@ -403,7 +456,7 @@ class NegotiationCore:
             elif welcome and negotiating:
                 self._welcomed_back(envelope)
             elif self.joining and self.phase == Phase.WAITING and welcome:
-                self.welcomes[envelope.sender] = envelope  # an intention, not that peer's status of its round
+                self._keep_welcome(envelope)  # an intention, not that peer's status of its round
             else:
                 self.buffer.append(envelope)
 
@@ -419,7 +472,7 @@ class NegotiationCore:
         if envelope.type == "FVL" and envelope.receiver == self.agent_id:
             content = envelope.content
             if self.joining and self.phase == Phase.WAITING:
-                self.welcomes[envelope.sender] = envelope
+                self._keep_welcome(envelope)
                 return True
             if not (content.final or content.reply) and envelope.round > self.round:
                 return False  # welcomed back by peers that went on without me: I rejoin at their round
@@ -449,6 +502,16 @@ class NegotiationCore:
             self._send(envelope.sender, self._current_intention(final=self.phase == Phase.DONE, reply=True),
                        envelope.round)
 
+    def _keep_welcome(self, welcome: Envelope) -> None:
+        """A joiner's welcome from a peer: its newest intention, at the latest round the peer was heard at.
+        An answer carries the round of what it answers, not its sender's: it took the place of a welcome of
+        round 63, the joiner started at round 58, and waited for statuses sent while it was cut off (a
+        simulated cut, plant_16)."""
+        known = self.welcomes.get(welcome.sender)
+        if known is not None and known.round > welcome.round:
+            welcome = welcome.model_copy(update={"round": known.round}) if welcome.msg_id > known.msg_id else known
+        self.welcomes[welcome.sender] = welcome
+
     def _take_welcome(self, welcome: Envelope) -> None:
         """A peer's intention sent to me alone (a welcome); one that says final also says its sender waits
         for nothing (it lingers, finished)."""
@@ -461,6 +524,22 @@ class NegotiationCore:
             self.term_msg[welcome.sender] = welcome.msg_id
 
     # ---- a living session: a finished camera follows what changes -------------------------------
+    def _displaced(self, position, target: str) -> int | None:
+        """Where a camera whose viewpoint is gone stands now: its nearest candidate looking at the same
+        target, or, if its target is gone, its best action."""
+        if target in self.kb.targets.names:
+            return snap(self.kb, position, target)
+        return self._evaluate().best()
+
+    def _tell_changed_view(self) -> None:
+        """What I inspect from where I stand changed with the scene: the neighbours that do not hold my table
+        (thesis mode: the others' entries) hear my intention anew, as an answer (answered by nobody)."""
+        if self.spec.mode == "coverage":
+            return  # every neighbour holds my table, and has read my intention again in it
+        for peer in self._live():
+            if self.entry_of.get(peer) != self.camera.entry:
+                self._send(peer, self._current_intention(final=self.phase == Phase.DONE, reply=True), self.round)
+
     def _while_finished(self, envelope: Envelope) -> None:
         """A neighbour's message to a finished, lingering camera: taken at once (no round of mine is
         waiting for it). An intention heard (a neighbour moved, came back, or joined), or a neighbour's
@@ -499,12 +578,41 @@ class NegotiationCore:
         best, utility = evaluation.best(), float(evaluation.utility[self.action])
         gain = float(evaluation.utility[best]) - utility if best is not None else 0.0
         conflicts = self._conflicts()
-        if conflicts or self.forced or gain > self.spec.phi:
-            cause = (f"in conflict with {', '.join(sorted(conflicts))}" if conflicts
-                     else "asked to make room" if self.forced else f"could gain {gain:.4f}")
+        self.reentry_at, self.reentry_held = None, False
+        if conflicts or self.forced:
+            cause = f"in conflict with {', '.join(sorted(conflicts))}" if conflicts else "asked to make room"
             self._reopen(f"{why}: {cause}", utility)
+        elif gain > self.spec.phi:
+            self._defer_reentry(gain, why)
         else:
             self.effects.items.append(Final(self.final_code, self._report(self.final_code, utility), refresh=True))
+
+    def _defer_reentry(self, gain: float, why: str) -> None:
+        """A gain alone is no hurry: re-enter after REENTRY_S x (phi / gain + seniority), the larger gain
+        first, equal ones spread by seniority. Every neighbour an event lets gain the same facets would
+        re-enter at once and negotiate who takes them (19 cameras of a 64-camera plant for one moved
+        fixture); deferred, the first one's entry holds the others (:meth:`_reentry_due`) until it has
+        finished, and most then find the gain taken."""
+        delay = REENTRY_S * (self.spec.phi / gain + self.seniority)
+        self.reentry_at, self.reentry_why = self.now + delay, f"{why}: could gain {gain:.4f}"
+        self.effects.items.append(Wake(self.reentry_at))
+
+    def _reentry_due(self) -> None:
+        """A deferred re-entry, held while a neighbour negotiates (it may take the gain), reconsidered from
+        scratch once none does, and taken when its moment comes if the gain is still there."""
+        negotiating = bool(set(self._live()) - self.model.terminated)
+        if negotiating and (self.reentry_at is not None or self.reentry_held):
+            self.reentry_at, self.reentry_held = None, True
+        elif self.reentry_held:
+            self._reconsider("a neighbour finished")
+        elif self.reentry_at is not None and self.now >= self.reentry_at:
+            self.reentry_at = None
+            evaluation = self._evaluate()
+            best, utility = evaluation.best(), float(evaluation.utility[self.action])
+            if best is not None and float(evaluation.utility[best]) - utility > self.spec.phi:
+                self._reopen(self.reentry_why, utility)
+            else:
+                self.effects.items.append(Final(self.final_code, self._report(self.final_code, utility), refresh=True))
 
     def _reopen(self, why: str, utility: float) -> None:
         """Back into the negotiation, at a round past every round heard, with my intention marked
@@ -609,7 +717,21 @@ class NegotiationCore:
 
     # ---- bookkeeping ---------------------------------------------------------------------
     def is_neighbour(self, peer: str) -> bool:
+        if peer not in self.entry_of:
+            self._meet(peer)
         return not self.local or peer not in self.entry_of or self.entry_of[peer] in self.neighbours
+
+    def _meet(self, peer: str) -> None:
+        """A camera the scenario does not list (one added to the running session): its id names its entry
+        (scene/camera_ids.py), which gives its body, its table and whether it is my neighbour."""
+        entry = camera_entry(self.scenario, peer)
+        if entry is None:
+            return
+        self.entry_of[peer] = entry
+        like = next(c for c in self.scenario.cameras if c.entry == entry)
+        self.radius_of[peer] = like.body_radius
+        if like.id in self.tables:
+            self.tables[peer] = self.tables[like.id]
 
     def _live(self) -> list[str]:
         return sorted(self.peers - self.lost)

@@ -32,6 +32,7 @@ order of a priority queue keyed by (virtual time, sequence).
 """
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import logging
@@ -43,13 +44,17 @@ import numpy as np
 from agents.base import LATE_CAP_TIMEOUTS, LEAVE_GRACE_S, TICK_S
 from agents.knowledge import KnowledgeBase
 from agents.liveness import LivenessMonitor
-from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Phase, Resend, Send
+from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send, Wake
 from protocol.codec import to_wire
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, BROADCAST, PING, Envelope
 from protocol.transport import lease_for
 from scene.neighbours import neighbour_graph
+from scene.camera_ids import next_camera_id, with_camera
+from scene.events import AddCameraEvent, StopCameraEvent, describe_event
 from scene.problem import Problem
+from scene.revision import revise
+from scene.scenario import Camera
 
 log = logging.getLogger(__name__)
 
@@ -156,29 +161,38 @@ class Simulation:
         self._last_arrival: dict[tuple[str, str], float] = {}
         """(sender, receiver) -> when the last message on that link arrives: a leaver's token goes after it."""
         self.agents = self._agents()
+        self._watched: str | None = None
+        self.revision = 0
+        """The scene revision (scene/revision.py); every event makes one."""
         self._faults = [f for f in spec.faults if f.kind in ("kill", "pause", "partition")]
         self._fired: set[int] = set()
         """Indices in _faults of the faults done."""
 
     def _agents(self) -> dict[str, _Agent]:
+        self.tables_by_entry = {entry: KnowledgeBase.of_entry(self.problem, entry) for entry in self.problem.models}
+        return {camera.id: self._agent(camera, join=camera.id in self.joiners) for camera in self.scenario.cameras}
+
+    def _agent(self, camera: Camera, join: bool) -> _Agent:
+        agent = _Agent(core=None, liveness=LivenessMonitor(self.liveness_s))
+        neighbours, diameter = self._neighbourhood(camera)
+        agent.core = NegotiationCore(self.scenario, camera, self.tables_by_entry[camera.entry], self._tables_of(camera),
+                                     lambda a=agent: next(a.ids), self._assembled(agent, camera.id), join=join,
+                                     lease_s=lease_for(self.liveness_s), neighbours=neighbours, diameter=diameter,
+                                     stay=self.stay)
+        return agent
+
+    def _neighbourhood(self, camera: Camera) -> tuple[frozenset[int] | None, int]:
+        """The local protocol's neighbour entries and diameter of ``camera`` (None, 0: the global protocol)."""
+        if self.graph is None:
+            return None, 0
+        return self.graph.entries[camera.entry], self.graph.diameter
+
+    def _tables_of(self, camera: Camera) -> dict[str, KnowledgeBase]:
+        """As an agent fetches them: its own entry's table, its peers' only in coverage mode (pair moves)."""
         coverage = self.scenario.utility.mode == "coverage"
-        tables_by_entry = {entry: KnowledgeBase.of_entry(self.problem, entry) for entry in self.problem.models}
-        cameras = self.scenario.cameras
-        agents = {}
-        for camera in cameras:
-            # as an agent fetches them: its own entry's table, its peers' only in coverage mode (pair moves)
-            peers = set(self._peers_of(camera.id))
-            tables = {c.id: tables_by_entry[c.entry] for c in cameras
-                      if c.id == camera.id or (coverage and c.id in peers)}
-            agent = _Agent(core=None, liveness=LivenessMonitor(self.liveness_s))
-            neighbours = None if self.graph is None else self.graph.entries[camera.entry]
-            agent.core = NegotiationCore(self.scenario, camera, tables_by_entry[camera.entry], tables,
-                                         lambda a=agent: next(a.ids), self._assembled(agent, camera.id),
-                                         join=camera.id in self.joiners, lease_s=lease_for(self.liveness_s),
-                                         neighbours=neighbours, diameter=0 if self.graph is None else self.graph.diameter,
-                                         stay=self.stay)
-            agents[camera.id] = agent
-        return agents
+        peers = set(self._peers_of(camera.id))
+        return {c.id: self.tables_by_entry[c.entry] for c in self.scenario.cameras
+                if c.id == camera.id or (coverage and c.id in peers)}
 
     def _peers_of(self, name: str):
         """The cameras ``name`` hears and is heard by: its neighbours (local protocol) or everyone."""
@@ -203,11 +217,12 @@ class Simulation:
 
     def _settled(self) -> bool:
         """A living session at rest: every camera alive has finished, and nothing is on the way."""
-        return not self._pending and all(a.final is not None and a.core.phase == Phase.DONE
+        return not self._pending and all(a.final is not None and a.core.at_rest()
                                          for a in self.agents.values() if a.alive and a.started)
 
     def run(self, progress=None, deadline_s: float | None = None) -> dict[str, dict | None]:
-        """Until every agent has ended; each one's FINAL report (None: it was killed)."""
+        """Until every agent has ended (a living session: until it is at rest); each one's FINAL report
+        (None: it was killed)."""
         limit = self.scenario.spec.negotiation.timeout_s + 30.0 if deadline_s is None else deadline_s
         starting = [name for name in self.agents if name not in self.joiners]
         for name in starting:
@@ -226,20 +241,98 @@ class Simulation:
                 self._at(fault.after_s, "fault", fault.agent, fault)
         if self.cut is not None:
             self._schedule_cut(self.cut)
-        events, first = 0, next(iter(self.agents))
+        return self._loop(limit, progress)
+
+    def resume(self, progress=None) -> dict[str, dict | None]:
+        """A living session after an event (:meth:`apply`): on until it is at rest again."""
+        return self._loop(self.now + self.scenario.spec.negotiation.timeout_s + 30.0, progress)
+
+    def _loop(self, limit: float, progress) -> dict[str, dict | None]:
+        events = 0
         while self.queue and any(a.alive and not a.left for a in self.agents.values()):
-            when, _, kind, name, payload = heapq.heappop(self.queue)
+            item = heapq.heappop(self.queue)
+            when, _, kind, name, payload = item
             if when > limit:
+                heapq.heappush(self.queue, item)
                 break
             self.now = when
-            self._pending -= kind != "tick"
-            if self.stay and kind == "tick" and name == first and self._settled():
+            if self.stay and kind == "tick" and name == self._watch() and self._settled():
+                heapq.heappush(self.queue, item)  # its ticks go on after the next event
                 break
+            self._pending -= kind != "tick"
             self._handle(kind, name, payload)
             events += 1
             if progress is not None and events % 5000 == 0:
                 progress(self)
         return {name: agent.final for name, agent in self.agents.items()}
+
+    def _watch(self) -> str | None:
+        """The camera on whose ticks the session is checked for rest: the first one alive (one check a tick
+        of the team, not one a camera's tick)."""
+        if self._watched is None or not self.agents[self._watched].alive or self.agents[self._watched].left:
+            self._watched = next((n for n, a in self.agents.items() if a.alive and not a.left and a.started), None)
+        return self._watched
+
+    # ---- events of a living session ------------------------------------------------------------
+    def apply(self, event) -> dict:
+        """Apply ``event`` (scene/events.py) now, to a session at rest; then :meth:`resume`. What it did:
+        the revision, its line, the cameras told of it (a scene event) or stopped or added. InputError for
+        a scene event that cannot be, ValueError for an unknown camera (the session unharmed)."""
+        record = {"revision": self.revision + 1, "event": describe_event(event), "at_s": round(self.now, 3)}
+        if isinstance(event, StopCameraEvent):
+            agent = self.agents.get(event.camera)
+            if agent is None or not agent.alive or agent.left:
+                raise ValueError(f"no running camera {event.camera!r}")
+            self._kill(event.camera)
+            record["cameras"] = [event.camera]
+        elif isinstance(event, AddCameraEvent):
+            record["cameras"] = [self._add_camera(event.like)]
+        else:
+            revision = revise(self.problem, event, self.revision + 1)
+            record |= {"changed_entries": sorted(revision.changed), "recomputed_candidates": revision.recomputed,
+                       "cameras": self._revise(revision)}
+        self.revision += 1
+        return record
+
+    def _revise(self, revision) -> list[str]:
+        """The scene server's revision, taken by the cameras that hold a changed table (all, if the target
+        set changed) or whose neighbourhood changed; the cameras told."""
+        self.problem = revision.problem
+        before = self.graph
+        if before is not None:
+            self.graph = neighbour_graph(self.problem)
+        changed = set(self.problem.models) if revision.targets_changed else set(revision.changed)
+        for entry in changed:
+            self.tables_by_entry[entry] = KnowledgeBase.of_entry(self.problem, entry)
+        entry_of = {c.id: c.entry for c in self.scenario.cameras}
+        told = []
+        for camera in self.scenario.cameras:
+            agent = self.agents[camera.id]
+            if not agent.alive or agent.left or not agent.started:
+                continue
+            regrouped = before is not None and before.neighbours[camera.id] != self.graph.neighbours[camera.id]
+            if not (regrouped or {entry_of[n] for n in agent.core.tables} & changed):
+                continue
+            told.append(camera.id)
+            neighbours, diameter = self._neighbourhood(camera)
+            self._carry(camera.id, agent.core.scene_changed(revision.number, self.tables_by_entry[camera.entry],
+                                                            self._tables_of(camera), neighbours, diameter, self.now))
+            for peer in self._peers_of(camera.id) if regrouped else ():  # new neighbours: their tokens are heard now
+                if self.agents[peer].started:
+                    self._token(camera.id, peer)
+        return told
+
+    def _add_camera(self, like: str) -> str:
+        """One more camera of ``like``'s entry, joining now as ``vantage agent --join`` does; its id."""
+        name = next_camera_id(self.scenario, like, set(self.agents))
+        self.scenario = with_camera(self.scenario, name)
+        self.problem = dataclasses.replace(self.problem, scenario=self.scenario)
+        if self.graph is not None:
+            self.graph = neighbour_graph(self.problem)
+        self.joiners[name] = self.now
+        self.agents[name] = self._agent(self.scenario.cameras[-1], join=True)
+        self._at(self.now, "start", name)
+        return name
 
     def _handle(self, kind: str, name: str, payload) -> None:
         agent = self.agents[name]
@@ -327,6 +420,8 @@ class Simulation:
                 self.final_at = self.now
             elif isinstance(effect, Resend):
                 self._resend(name, agent, to=effect.receiver)
+            elif isinstance(effect, Wake):
+                self._at(effect.at, "wake", name)
             elif isinstance(effect, Leave):
                 agent.left = True
                 self._leave(name, LEAVE_GRACE_S)  # its process ends: its token goes
