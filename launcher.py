@@ -242,6 +242,15 @@ def cmd_stop(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_event(args: argparse.Namespace) -> int:
+    from launch.event_command import event_of, send_event
+
+    event = event_of(args)
+    with _bus_session(args) as session:
+        print(send_event(session, args.session, event, args.timeout))
+    return EXIT_OK
+
+
 def cmd_result(args: argparse.Namespace) -> int:
     from registry.arrangement import read_arrangement
     from scene.errors import InputError
@@ -622,6 +631,14 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _triple(text: str) -> tuple[float, float, float]:
+    """``x,y,z``: three finite numbers."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z (three numbers, comma-separated)")
+    return tuple(_number(part) for part in parts)
+
+
 def _port(text: str) -> int:
     """A TCP port, 0 for a free one."""
     try:
@@ -838,6 +855,16 @@ def _service_commands(commands) -> None:
     stop.add_argument("--session", required=True, help="the session to stop")
     stop.add_argument("--timeout", type=_seconds, default=2.0, help="seconds to wait for the agents' answers")
     stop.set_defaults(handler=cmd_stop)
+
+    event = commands.add_parser("event", help="change a living session: move, add or remove an object, stop or add "
+                                              "a camera (the cameras it touches renegotiate, the rest stay)")
+    _bus_client(event, session=False)
+    event.add_argument("--session", required=True, help="the session to change")
+    event.add_argument("--timeout", type=_seconds, default=60.0, help="seconds to wait for the outcome")
+    from launch.event_command import add_event_kinds
+
+    add_event_kinds(event, _triple)
+    event.set_defaults(handler=cmd_event)
 
     result = commands.add_parser("result", help="write a live session's arrangement, as its cameras answer for it")
     _bus_client(result, session=False)

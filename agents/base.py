@@ -100,6 +100,8 @@ class AgentBase:
         """Peers PINGed in this round for what they sent and I lost."""
         self._ahead_since: dict[str, float] = {}
         """When each awaited peer was first seen ahead of this round."""
+        self.wake_at: float | None = None
+        """When the owner wants its next tick (monotonic seconds), if sooner than TICK_S from now."""
 
     # ---- hooks ---------------------------------------------------------------------------
     def on_start(self) -> None: ...
@@ -251,7 +253,7 @@ class AgentBase:
             return
         # everything that has arrived is taken at once: a message left queued would look like silence
         try:
-            envelope = self.bus.inbox.get(block=False) if self.can_act() else self.bus.inbox.get(timeout=TICK_S)
+            envelope = self.bus.inbox.get(block=False) if self.can_act() else self.bus.inbox.get(timeout=self._wait_s(now))
             while True:
                 self._receive(envelope, time.monotonic())
                 envelope = self.bus.inbox.get_nowait()
@@ -268,6 +270,13 @@ class AgentBase:
         for peer in self.liveness.due(now, awaited & self.peers) if self.router.connected() else []:
             self.send(peer, PING())
         self.on_tick(now)
+
+    def _wait_s(self, now: float) -> float:
+        """How long the loop waits for a message: TICK_S, or less if the owner asked to be woken sooner."""
+        if self.wake_at is None or self.wake_at <= now:
+            self.wake_at = None
+            return TICK_S
+        return min(TICK_S, self.wake_at - now)
 
     def _presence_events(self, presence: PresenceWatcher, now: float) -> None:
         """Joins at once; a leave only after LEAVE_GRACE_S, since a peer's last messages and its token's

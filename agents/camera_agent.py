@@ -19,7 +19,7 @@ from pathlib import Path
 from agents.action import ActionMechanism, SimulatedMechanism
 from agents.base import AgentBase
 from agents.knowledge import KnowledgeBase
-from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send, describe
+from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send, Wake, describe
 from agents.settle import settle, snap, worth_recalling
 from casebase.matching import recall
 from casebase.store import Case, CaseBase
@@ -28,8 +28,9 @@ from protocol.exits import EXIT_OK
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import Envelope
 from registry.arrangement import Pose, PoseAnswer, StopWatch
-from scene.client import SceneClient
-from scene.errors import InputError
+from scene.camera_ids import with_camera
+from scene.client import SceneClient, SceneError
+from scene.event_feed import RevisionWatch
 from scene.optics import OpticsModel
 from scene.scenario import Camera, Scenario, load_scenario
 from scene.signature import Signature
@@ -60,6 +61,7 @@ class CameraAgent(AgentBase):
         self.scenario, self.camera, self.spec, self.join, self.stay = scenario, camera, scenario.utility, join, stay
         self.pose: PoseAnswer | None = None
         self.stop_watch: StopWatch | None = None
+        self.revisions: RevisionWatch | None = None
         self.expected = set(ids) - {camera.id}
         self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
         self.mechanism = mechanism or SimulatedMechanism()
@@ -72,29 +74,63 @@ class CameraAgent(AgentBase):
     # ---- lifecycle hooks: events for the core ----------------------------------------------------
     def on_start(self) -> None:
         self.pose = PoseAnswer(self.session, self._pose("negotiating", 0))
-        self.stop_watch = StopWatch(self.session, self.session_id, then=lambda: self.stop(self.exit_code))
+        self.stop_watch = StopWatch(self.session, self.session_id, then=lambda: self.stop(self.exit_code),
+                                    camera_id=self.agent_id)
+        self.revisions = RevisionWatch(self.session, self.session_id)  # before the tables: none is missed
         client = SceneClient(self.session, self.session_id)
         self.await_scene_server(client)
+        revision = client.revision()
         neighbours, diameter = None, 0
         if self.scenario.spec.negotiation.protocol == "local":
-            entries, diameter = client.neighbours()
-            neighbours = entries.get(self.camera.entry, frozenset({self.camera.entry}))
+            neighbours, diameter = self._neighbourhood(client)
             self.expected &= {c.id for c in self.scenario.cameras if c.entry in neighbours}  # round 0 waits for them
-            self.bus.listen_nearby(*keys.groups_of(self.camera.entry, entries))
         targets = client.targets()
         self.kb = KnowledgeBase.fetch(client, targets, self.camera.entry, self.spec)
-        self.tables = self._tables(client, targets, neighbours)
+        self.tables = self._tables(client, targets, neighbours, {self.camera.entry: self.kb})
         if self.case_base is not None and self.signature is None:
             self.signature = client.signature()
         self.core = NegotiationCore(self.scenario, self.camera, self.kb, self.tables, self.new_msg_id,
                                     self.team_assembled, self._recall(), self.join, self.lease_s,
                                     neighbours, diameter, self.stay)
+        self.core.revision = revision
         self._carry(self.core.start(time.monotonic()))
+
+    def _neighbourhood(self, client: SceneClient) -> tuple[frozenset[int], int]:
+        """The local protocol's neighbour entries and diameter, as the scene server has them now; the
+        broadcasts of their groups heard from here on."""
+        entries, diameter = client.neighbours()
+        self.bus.listen_nearby(*keys.groups_of(self.camera.entry, entries))
+        return entries.get(self.camera.entry, frozenset({self.camera.entry})), diameter
+
+    def _follow_scene(self) -> None:
+        """A new scene revision (or several): the tables it changed among those this camera holds fetched
+        again (all, if the target set changed), and given to the core. A scene server that cannot answer
+        now is asked again at the next tick."""
+        notice = self.revisions.newer_than(self.core.revision)
+        if notice is None:
+            return
+        client = SceneClient(self.session, self.session_id)
+        try:
+            neighbours, diameter = self.core.neighbours, self.core.diameter
+            if neighbours is not None:
+                neighbours, diameter = self._neighbourhood(client)
+            targets = client.targets() if notice.targets_changed else self.kb.targets
+            held = {c.entry: self.tables[c.id] for c in self.scenario.cameras if c.id in self.tables}
+            kept = {} if notice.targets_changed else {
+                entry: kb for entry, kb in held.items() if entry not in notice.changed_entries}
+            tables = self._tables(client, targets, neighbours, kept)
+        except SceneError as error:
+            log.warning("scene revision %d not taken yet: %s", notice.revision, error)
+            return
+        log.info("REVISION %d taken: %s", notice.revision, notice.event)
+        self.kb, self.tables = tables[self.agent_id], tables
+        self._carry(self.core.scene_changed(notice.revision, self.kb, tables, neighbours, diameter, time.monotonic()))
 
     def on_message(self, envelope: Envelope) -> None:
         self._carry(self.core.message(envelope, time.monotonic()))
 
     def on_tick(self, now: float) -> None:
+        self._follow_scene()
         self._carry(self.core.tick(now))
 
     def on_peer_joined(self, peer: str) -> None:
@@ -109,7 +145,7 @@ class CameraAgent(AgentBase):
     def on_stop(self) -> None:
         if self.core is not None and self.core.action is not None:
             self.mechanism.finish(self.agent_id)
-        for held in (self.stop_watch, self.pose):
+        for held in (self.stop_watch, self.revisions, self.pose):
             if held is not None:
                 held.close()
 
@@ -139,6 +175,10 @@ class CameraAgent(AgentBase):
                 self._finish(effect)
             elif isinstance(effect, Resend):
                 self.bus.resend_recent(to=effect.receiver)
+            elif isinstance(effect, Wake):
+                self.wake_at = effect.at
+                print(f"BUSY {json.dumps({'id': self.agent_id, 'until_s': round(effect.at - time.monotonic(), 3)})}",
+                      flush=True)
             elif isinstance(effect, Leave):
                 self.stop(self.exit_code)
         self.round = self.core.round
@@ -162,7 +202,8 @@ class CameraAgent(AgentBase):
     def _pose(self, status: str, round_: int, **where) -> Pose:
         """What this camera answers for on the bus (``where``: position, look-at, target, inspected)."""
         return Pose(id=self.agent_id, session=self.session_id, status=status, round=round_,
-                    reopenings=0 if self.core is None else self.core.reopenings, **where)
+                    reopenings=0 if self.core is None else self.core.reopenings,
+                    revision=0 if self.core is None else self.core.revision, **where)
 
     def _recall(self) -> int | None:
         """The case base's initial estimate: the stored arrangement carried into this scene, snapped to the
@@ -192,12 +233,14 @@ class CameraAgent(AgentBase):
         self.cases["recalled"] = found.case.case_id
         return action
 
-    def _tables(self, client: SceneClient, targets: TargetSet,
-                neighbours: frozenset[int] | None) -> dict[str, KnowledgeBase]:
+    def _tables(self, client: SceneClient, targets: TargetSet, neighbours: frozenset[int] | None,
+                known: dict[int, KnowledgeBase]) -> dict[str, KnowledgeBase]:
         """The action tables this agent knows, by camera (its own included): a camera of its entry has
         its own; in coverage mode, for pair moves, the other entries' are fetched too (under the local
-        protocol, its neighbours' only)."""
-        by_entry = {self.camera.entry: self.kb}
+        protocol, its neighbours' only). ``known``: tables by entry that need no fetching."""
+        by_entry = dict(known)
+        if self.camera.entry not in by_entry:
+            by_entry[self.camera.entry] = KnowledgeBase.fetch(client, targets, self.camera.entry, self.spec)
         for camera in self.scenario.cameras:
             wanted = neighbours is None or camera.entry in neighbours
             if camera.entry not in by_entry and self.spec.mode == "coverage" and wanted:
@@ -220,10 +263,10 @@ class CameraAgent(AgentBase):
 def main(scenario_path: str, agent_id: str, connect: str, session_id: str, agents: int | None = None,
          seed: int | None = None, mode: str | None = None, config_file: str | None = None,
          casebase: str | None = None, join: bool = False, protocol: str | None = None, stay: bool = True) -> int:
-    scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode, protocol=protocol)
+    # a camera added to the running session has an id past its entry's (scene/camera_ids.py)
+    scenario = with_camera(load_scenario(scenario_path, agents=agents, seed=seed, mode=mode, protocol=protocol),
+                           agent_id)
     cameras = {camera.id: camera for camera in scenario.cameras}
-    if agent_id not in cameras:
-        raise InputError(scenario_path, "cameras", f"no camera {agent_id!r}; cameras are {', '.join(cameras)}")
     case_base = None
     if casebase is not None:
         case_base = CaseBase(Path(casebase) / f"{agent_id}.sqlite")  # one file per agent: no shared writer

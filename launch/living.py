@@ -4,12 +4,15 @@ for every new arrangement, once the session is at rest, until ``vantage stop``, 
 from __future__ import annotations
 
 import json
+import logging
 import queue
 import sys
 import time
 from collections.abc import Callable
 
 from launch.process import ChildProcess
+
+log = logging.getLogger(__name__)
 
 SETTLE_S = 1.0
 """Seconds without a new report or message after which a changed arrangement counts as the new one."""
@@ -23,10 +26,13 @@ class LatestReports:
         self.latest: dict[str, dict] = {}
         self.ended: set[str] = set()
         """Agents whose stdout has ended: their processes are gone, and their poses with them."""
+        self.stirred = False
+        """Some agent said it is busy (a BUSY line: a re-entry it deferred) since :meth:`poll` last said."""
 
     def poll(self) -> bool:
         """Take every line that has arrived; whether some agent reported anew or ended."""
         changed = False
+        self.stirred = False
         for name, process in self.processes.items():
             while True:
                 try:
@@ -38,6 +44,7 @@ class LatestReports:
                     changed |= name not in self.ended
                     self.ended.add(name)
                     break
+                self.stirred |= line.startswith("BUSY ")
                 if line.startswith("FINAL "):
                     try:
                         self.latest[name] = json.loads(line[len("FINAL "):])
@@ -57,23 +64,93 @@ class LatestReports:
 
 
 def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Callable[[], bool],
-           ended: Callable[[], bool], on_arrangement: Callable[[], None]) -> None:
+           ended: Callable[[], bool], on_arrangement: Callable[[], bool], every: Callable[[], bool],
+           pending: bool = False) -> None:
     """Until a stop is asked for or ``ended()`` (the agents are gone, the router lost): whenever agents
-    report anew, wait until the session is at rest (SETTLE_S without a new report or message) and call
-    ``on_arrangement``."""
-    changed, since, count = False, time.monotonic(), len(messages())
+    report anew, wait until the session is at rest (SETTLE_S without a new report, message or BUSY line)
+    and call ``on_arrangement``. ``every()`` runs each turn (requests to the launcher). ``every`` and
+    ``on_arrangement`` return whether they changed the session (an event sent): its next arrangement is
+    then awaited, whatever the agents say; ``pending``: so it is from the start."""
+    changed, since, count = pending, time.monotonic(), len(messages())
     while not stop_asked() and not ended():
         now = time.monotonic()
         if reports.poll():
             changed, since = True, now
-        if len(messages()) != count:
+        if reports.stirred or len(messages()) != count:
             count, since = len(messages()), now
+        if every():
+            changed, since = True, now
         if changed and now - since >= SETTLE_S:
-            changed = False
-            on_arrangement()
+            changed = on_arrangement()
+            since = time.monotonic()
         time.sleep(0.05)
 
 
 def say_staying(session_id: str, endpoint: str) -> None:
     print(f"vantage: the session stays; `vantage stop --session {session_id} --connect {endpoint}` "
           f"(or Ctrl-C) ends it", file=sys.stderr, flush=True)
+
+
+class SessionEvents:
+    """What changes a living session from its launcher: the scenario's ``events:``, the next one each time
+    the session is at rest (reproducible: no clock in a scenario), and ``add-camera`` requests from
+    ``vantage event``; ``start_camera(like)`` starts one more camera and says its id."""
+
+    def __init__(self, session, session_id: str, events: list, start_camera: Callable[[str], str],
+                 timeout_s: float = 120.0):
+        from launch.added_cameras import CameraRequests
+
+        self.session, self.session_id, self.timeout_s = session, session_id, timeout_s
+        self.pending = list(events)
+        self.start_camera = start_camera
+        self.requests = CameraRequests(session, session_id)
+        self.since_last: list[str] = []
+        """What happened since the last arrangement was written (result.json's ``revisions[].events``)."""
+
+    def next_scenario_event(self) -> bool:
+        """At rest: fire the scenario's next event, if any is left; whether one was."""
+        if not self.pending:
+            return False
+        self.fire(self.pending.pop(0))
+        return True
+
+    def fire(self, event) -> None:
+        from registry.arrangement import request_stop
+        from scene.event_feed import request_event
+        from scene.events import AddCameraEvent, StopCameraEvent, describe_event
+
+        log.info("EVENT %s", describe_event(event))
+        if isinstance(event, StopCameraEvent):
+            request_stop(self.session, self.session_id, event.camera)
+            self.since_last.append(describe_event(event))
+        elif isinstance(event, AddCameraEvent):
+            self.since_last.append(f"add camera {self.start_camera(event.like)} like {event.like}")
+        else:  # its revision's notice says it, for the launcher's result as for any other
+            notice = request_event(self.session, self.session_id, event, self.timeout_s)
+            if notice is None or notice.problem is not None:
+                log.error("event %s not applied: %s", describe_event(event),
+                          "no answer from the scene server" if notice is None else notice.problem)
+
+    def every(self) -> bool:
+        """Serve an add-camera request, if one came; whether a camera was started."""
+        from scene.errors import InputError
+
+        request = self.requests.take()
+        if request is None:
+            return False
+        try:
+            camera = self.start_camera(request.like)
+        except InputError as error:
+            self.requests.answer(request, problem=error.problem)
+            return False
+        self.since_last.append(f"add camera {camera} like {request.like}")
+        self.requests.answer(request, camera=camera)
+        return True
+
+    def taken(self) -> list[str]:
+        """What happened since the last arrangement, and from now on nothing."""
+        taken, self.since_last = self.since_last, []
+        return taken
+
+    def close(self) -> None:
+        self.requests.close()

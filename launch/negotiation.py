@@ -4,6 +4,7 @@
 Bad input is found before anything starts (exit 2)."""
 from __future__ import annotations
 
+import dataclasses
 import logging
 import sys
 import time
@@ -25,6 +26,7 @@ from scene.neighbours import neighbour_graph
 from scene.output import write_json
 from scene.problem import build_problem
 from scene.resources import check_processes, check_session
+from scene.revision import check_scene_events
 from viewer.failure import warn
 
 log = logging.getLogger(__name__)
@@ -63,6 +65,9 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         problem.agents_tables(ProgressLine)  # from the table cache, and by the launcher's certificate
         near = neighbour_graph(problem).entries if scenario.spec.negotiation.protocol == "local" else None
     check_session(problem, near)
+    check_scene_events(problem, scenario.spec.events)
+    if scenario.spec.events and not options.stay:  # lives until the arrangement after its last event
+        options = dataclasses.replace(options, stay=True, end_after_events=True)
     launch = Session(scenario_path, scenario, options)
     out = Path(options.out)
     served = _served_viewer(options, launch.logs) if options.rerun == "serve" else None
@@ -72,7 +77,13 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
 
     def write(finals: dict, messages: list[dict], roster) -> bool:
         """result.json and trace.jsonl of the arrangement the agents report now (a living session: of each
-        new one, the earlier ones kept in ``revisions``); whether it converged, checked."""
+        new one, the earlier ones kept in ``revisions``, checked in the scene revision they were planned
+        for); whether it converged, checked."""
+        nonlocal problem
+        events = launch.events.taken() if launch.events is not None else []
+        if launch.revisions is not None:
+            problem, made = followed(problem, launch.revisions)
+            events += [f"scene revision {n.revision}: {n.event}" for n in made]
         problem.scenario = scenario.model_copy(update={"cameras": roster.cameras(scenario)})
         records = roster.records
         pids = {name: r.pid for name, r in records.items()} | {name: p.pid for name, p in launch.agents.items()}
@@ -81,12 +92,12 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         converged = bool(survivors) and all(f["status"] == "final" for f in survivors)
         result = build_result(problem, problem.scenario, pids, finals, messages, converged,
                               time.monotonic() - launch.started, certified=not launch.router_lost,
-                              routers=roster.routers())
+                              routers=roster.routers(), stopped=launch.stopped())
         converged = report_outcome(result, finals, converged, quiet=launch.router_lost)
         result["start_time_s"] = round(launch.started - launch.began, 3)  # spawn to every agent ready
         result["run"] = options.run_record(scenario_path)
         if options.stay:
-            revisions.append(_revision(result, len(revisions) + 1))
+            revisions.append(_revision(result, len(revisions) + 1, problem.revision, events))
             result["revisions"] = revisions
         write_trace(out / "trace.jsonl", messages)
         write_json(out / "result.json", result)
@@ -124,10 +135,23 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     return EXIT_OK if converged else EXIT_UNCONVERGED
 
 
-def _revision(result: dict, number: int) -> dict:
+def followed(problem, revisions) -> tuple:
+    """``problem`` in the scene server's latest revision, and the revisions' notices: the launcher makes
+    those announced since (their events, applied in order, give the same scene and tables)."""
+    from scene.revision import revise
+
+    made = revisions.after(problem.revision)
+    for notice in made:
+        problem = revise(problem, notice.applied, notice.revision).problem
+    return problem, made
+
+
+def _revision(result: dict, number: int, scene_revision: int, events: list[str]) -> dict:
     """One arrangement of a living session, as result.json's ``revisions`` keeps it: checked as the whole
-    result is (its invariants), with every camera's place."""
-    return {"revision": number, "converged": result["converged"], "invariants": result["invariants"],
+    result is (its invariants), with every camera's place, the scene revision it was checked in and the
+    events since the arrangement before it."""
+    return {"revision": number, "scene_revision": scene_revision, "events": events,
+            "converged": result["converged"], "invariants": result["invariants"],
             "rounds": result["rounds"], "messages": result["messages"]["total"], "coverage": result["coverage"]["all"],
             "global_utility": result["global_utility"],
             "agents": [{key: agent[key] for key in ("id", "status", "position", "target") if key in agent}
@@ -211,10 +235,11 @@ def _why_stopped(finals: dict) -> str:
 
 
 def build_result(problem, scenario, pids, finals, messages, converged, elapsed, certified: bool = True,
-                 routers: dict[str, str] | None = None) -> dict:
+                 routers: dict[str, str] | None = None, stopped: frozenset[str] = frozenset()) -> dict:
     """result.json of a negotiation: each camera's place and utility, coverage, invariants, messages, and in
     coverage mode the certificate (a run's, or a simulation's). ``routers``: agent -> the router it was a
-    client of (a real run's: how many messages crossed between routers is counted)."""
+    client of (a real run's: how many messages crossed between routers is counted); ``stopped``: cameras
+    that left a living session on request (a stop event), whose status says so instead of failed."""
     # a camera that failed (no final report: killed, hung) inspects nothing: it counts for no coverage
     placements = {camera.id: Placement(camera.id, tuple(final["position"]), final["target"])
                   for camera in scenario.cameras if (final := finals.get(camera.id)) is not None}
@@ -231,7 +256,7 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
     for camera in scenario.cameras:
         final = finals.get(camera.id)
         entry = {"id": camera.id, "pid": pids.get(camera.id),
-                 "status": final["status"] if final else "failed"}
+                 "status": final["status"] if final else "stopped" if camera.id in stopped else "failed"}
         if routers and camera.id in routers:
             entry["router"] = routers[camera.id]
         if camera.id in evaluated:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from launch.living import LatestReports, follow, say_staying
+from launch.living import LatestReports, SessionEvents, follow, say_staying
 from launch.process import ChildProcess, ensure_bytecode, stop_all, vantage_command
 from launch.process_faults import ProcessFaults
 from launch.recorder import TraceRecorder
@@ -26,6 +26,7 @@ from launch.template import AgentTemplate
 from protocol import keys
 from protocol.transport import ROUTER_GONE, RouterWatch, any_port, client_config, lease_for, open_session
 from scene.errors import InputError
+from scene.event_feed import RevisionWatch
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +74,8 @@ class RunOptions:
     stay: bool = False
     """A living session: the agents linger after convergence, following the session, and result.json is
     written again at every new arrangement, until ``vantage stop``, SIGINT or SIGTERM."""
+    end_after_events: bool = False
+    """A scenario's ``events:`` without ``--stay``: living until the arrangement after its last event."""
     start_delays: dict[str, float] = field(default_factory=dict)
     reverse: bool = False
 
@@ -138,6 +141,9 @@ class Session:
         """agent -> the relay its link to the router goes through (partition faults)."""
         self.reports: LatestReports | None = None
         """A living session's agents' latest reports (``stay``), read as they come."""
+        self.revisions: RevisionWatch | None = None
+        """A living session's scene revisions, as the scene server announces them."""
+        self.events: SessionEvents | None = None
         self.router_lost = False
         self.began = time.monotonic()
         self.started = self.began
@@ -216,11 +222,7 @@ class Session:
                 _ready(starting.popleft(), STARTUP_S)
                 ready += 1
                 progress(ready, len(self.here))
-            command = vantage_command("agent", "--scenario", self.scenario_path, "--id", camera.id, "--connect",
-                                      self._agent_endpoint(camera.id), "--session", self.session_id,
-                                      "--casebase", self.casebase, *self.extra, *self.transport,
-                                      *(() if self.options.stay else ("--exit-when-final",)))
-            self.agents[camera.id] = self._start(command, camera.id, self.template)
+            self.agents[camera.id] = self._start(self._agent_command(camera.id), camera.id, self.template)
             starting.append(self.agents[camera.id])
         for process in starting:
             _ready(process, STARTUP_S)
@@ -229,6 +231,30 @@ class Session:
         self.started = time.monotonic()
         if self.options.stay:
             self.reports = LatestReports(self.agents)
+
+    def _agent_command(self, camera_id: str, join: bool = False) -> list[str]:
+        return vantage_command("agent", "--scenario", self.scenario_path, "--id", camera_id, "--connect",
+                               self._agent_endpoint(camera_id), "--session", self.session_id,
+                               "--casebase", self.casebase, *self.extra, *self.transport,
+                               *(() if self.options.stay else ("--exit-when-final",)), *(("--join",) if join else ()))
+
+    def add_camera(self, like: str) -> str:
+        """One more camera of ``like``'s entry, started into the running session (an add-camera event, not
+        waited for: it reports like the others); its id. InputError if ``like`` is no camera."""
+        from scene.camera_ids import next_camera_id
+
+        name = next_camera_id(self.scenario, like, set(self.agents))
+        self.launched[name] = self.bus.liveliness().declare_token(keys.launched(self.session_id, name))
+        self.agents[name] = self._start(self._agent_command(name, join=True), name, self.template)
+        self.recorder.admit(name)
+        log.info("ADDED camera %s like %s", name, like)
+        return name
+
+    def stopped(self) -> frozenset[str]:
+        """The agents of a living session whose processes ended well (exit 0): stopped on request."""
+        if self.reports is None:
+            return frozenset()
+        return frozenset(name for name, p in self.agents.items() if p.popen.poll() == 0)
 
     def _release_exited(self) -> None:
         """Undeclare the ``launched`` token of every agent whose process has exited: it is gone for good."""
@@ -292,7 +318,10 @@ class Session:
         connect = self.options.connect or self.start_bus()
         config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.launcher_config())
         with open_session(config, connect) as session:
-            recorder = TraceRecorder(session, self.session_id, {camera.id for camera in self.scenario.cameras})
+            self.bus = session
+            self.revisions = RevisionWatch(session, self.session_id) if self.options.stay else None
+            recorder = self.recorder = TraceRecorder(session, self.session_id,
+                                                     {camera.id for camera in self.scenario.cameras})
             elsewhere = frozenset(camera.id for camera in self.scenario.cameras) - {camera.id for camera in self.here}
             roster = Roster(session, self.session_id, self.scenario, recorder, elsewhere)
             self.start_scene_server(connect)
@@ -312,6 +341,8 @@ class Session:
             progress.update(messages, 0, final=True)
             recorder.close()
             roster.close()
+            if self.revisions is not None:
+                self.revisions.close()
         if live_view is not None:
             live_view.feed(messages)
             live_view.finish()
@@ -326,17 +357,26 @@ class Session:
 
         stop = StopWatch(session, self.session_id)
         router = RouterWatch(session, self.negotiation.liveness_timeout_s)
-        say_staying(self.session_id, self.connect)
+        if not self.options.end_after_events:
+            say_staying(self.session_id, self.connect)
+        done, told_ended = False, set()
 
-        last = self.reports.finals() | roster.finals(recorder.snapshot())
+        last = roster.finals(recorder.snapshot()) | self.reports.finals()
 
-        def arrangement() -> None:
-            nonlocal last
+        def arrangement() -> bool:
+            nonlocal last, done
             messages = recorder.snapshot()
             if live_view is not None:
                 live_view.feed(messages)
-            last = self.reports.finals(living=True) | roster.finals(messages)
+            # the launcher's own agents' reports win: a camera it added is a joiner to the roster too
+            last = roster.finals(messages) | self.reports.finals(living=True)
+            for name in sorted(self.reports.ended - told_ended):
+                self.events.since_last.append(f"camera {name} left (exit {self.agents[name].popen.poll()})")
+            told_ended.update(self.reports.ended)
             on_arrangement(last, messages, roster)
+            fired = self.events.next_scenario_event()
+            done = not fired and self.options.end_after_events
+            return fired
 
         def ended() -> bool:
             # an agent that has ended is gone for good: its neighbours drop it (and cover what it inspected)
@@ -344,12 +384,15 @@ class Session:
             self._release_exited()
             self.router_lost = self.router_lost or router.lost(time.monotonic())
             return self.router_lost or all(p.popen.poll() is not None for p in self.agents.values())
+        self.events = SessionEvents(session, self.session_id, list(self.scenario.spec.events), self.add_camera)
         try:
-            follow(self.reports, recorder.snapshot, stop.asked.is_set, ended, arrangement)
+            follow(self.reports, recorder.snapshot, lambda: stop.asked.is_set() or done, ended, arrangement,
+                   self.events.every, pending=self.events.next_scenario_event())
         except (KeyboardInterrupt, SystemExit):  # SIGINT, or SIGTERM (exit_on_sigterm): the session's end
             log.info("the living session %s ends: the launcher was signalled", self.session_id)
         finally:
             stop.close()
+            self.events.close()
         return last
 
     def finals(self, recorder: TraceRecorder) -> dict[str, dict | None]:

@@ -6,10 +6,13 @@ the scene and the registry; what it may *send* is its role's alone:
 
 - a camera puts only under message keys whose sender part is its id, subscribes only to its inbox and
   the broadcasts (to all; under the local protocol its neighbour entries' groups alone, protocol/keys.py),
-  and declares only its own liveliness token, registry and pose queryables; it may hear ``vantage stop``;
-- the scene server declares and answers only the scene queryables and holds its own token;
+  and declares only its own liveliness token, registry and pose queryables; it may hear ``vantage stop``
+  and the scene's revisions;
+- the scene server declares and answers only the scene queryables, holds its own token, hears scene events
+  and announces the revisions they make;
 - the launcher subscribes to every message (its recorder), holds the launcher/launched tokens, and
-  alone may stop a living session (``vantage stop`` with the launcher's certificate).
+  alone may stop or change a living session (``vantage stop`` and ``vantage event`` with the launcher's
+  certificate: the control keys are its own).
 
 Zenoh matches a rule only when the rule's key expression includes the message's whole key
 expression, so the wildcards below sit where a session id or a peer id goes (``vantage/*/...``).
@@ -44,7 +47,8 @@ def camera_rules(camera_id: str, groups: tuple[str, list[str]] | None = None) ->
     return [
         _rule(f"{camera_id}/send", ["put"], "ingress", send),
         _rule(f"{camera_id}/listen", ["declare_subscriber"], "ingress", listen),
-        _rule(f"{camera_id}/hear-stop", ["declare_subscriber"], "ingress", ["vantage/*/control/stop"]),
+        _rule(f"{camera_id}/hear-stop", ["declare_subscriber"], "ingress",
+              ["vantage/*/control/stop", "vantage/*/scene/revised"]),
         _rule(f"{camera_id}/token", ["liveliness_token"], "ingress", [f"vantage/*/alive/{camera_id}"]),
         _rule(f"{camera_id}/record", ["declare_queryable", "reply"], "ingress",
               [f"vantage/*/registry/{camera_id}", f"vantage/*/pose/{camera_id}"]),
@@ -54,10 +58,13 @@ def camera_rules(camera_id: str, groups: tuple[str, list[str]] | None = None) ->
 def service_rules(name: str) -> list[dict]:
     if name == SCENE_SERVER:
         return [_rule(f"{name}/answer", ["declare_queryable", "reply"], "ingress", ["vantage/*/scene/*"]),
+                _rule(f"{name}/events", ["declare_subscriber"], "ingress", ["vantage/*/control/event"]),
+                _rule(f"{name}/revised", ["put"], "ingress", ["vantage/*/scene/revised"]),
                 _rule(f"{name}/token", ["liveliness_token"], "ingress", ["vantage/*/scene-server"])]
     if name == LAUNCHER:
-        return [_rule(f"{name}/record", ["declare_subscriber"], "ingress", ["vantage/*/msg/**", "vantage/*/control/stop"]),
-                _rule(f"{name}/stop", ["put"], "ingress", ["vantage/*/control/stop"]),
+        return [_rule(f"{name}/record", ["declare_subscriber"], "ingress",
+                      ["vantage/*/msg/**", "vantage/*/control/*", "vantage/*/scene/revised"]),
+                _rule(f"{name}/control", ["put"], "ingress", ["vantage/*/control/*"]),
                 _rule(f"{name}/token", ["liveliness_token"], "ingress", ["vantage/*/launched/*", "vantage/*/launcher"])]
     raise ValueError(f"no access rules for {name!r}")
 

@@ -104,6 +104,8 @@ class MessageBus:
         # they answer, seniority numbers never change).
         self.group: str | None = None
         """The group this agent's broadcasts go to (its neighbours listen to it), None: to all."""
+        self.heard: set[str] | None = None
+        """The broadcast groups subscribed to (local protocol); None: the broadcasts to all."""
         self._subscribers = [session.declare_subscriber(expression, self._handler())
                              for expression in (keys.inbox(session_id, agent_id), keys.broadcasts(session_id))]
 
@@ -111,11 +113,15 @@ class MessageBus:
         """Broadcast to ``group`` and hear the broadcasts of ``groups`` only (the local protocol: one's own
         and the neighbour entries'), and of cameras of no known entry; one of those (``group`` is
         keys.ANY_GROUP) hears every group. Called before this agent's token is declared: no neighbour
-        sends it a status before that."""
-        wanted = ["*"] if group == keys.ANY_GROUP else sorted({*groups, keys.ANY_GROUP})
-        self._subscribers.pop().undeclare()  # the broadcasts to all
+        sends it a status before that; called again (a scene revision widened the neighbourhood), it hears
+        the new groups too."""
+        wanted = {"*"} if group == keys.ANY_GROUP else {*groups, keys.ANY_GROUP}
+        if self.heard is None:
+            self._subscribers.pop().undeclare()  # the broadcasts to all
+            self.heard = set()
         self._subscribers += [self.session.declare_subscriber(keys.nearby(self.session_id, g), self._handler())
-                              for g in wanted]
+                              for g in sorted(wanted - self.heard)]
+        self.heard |= wanted
         self.group = group
 
     def _handler(self) -> zenoh.handlers.Callback:

@@ -101,3 +101,24 @@ def stop(session: str) -> str:
     """Put by ``vantage stop``: every process of a living session ends (agents, and the launcher of
     ``vantage run --stay``)."""
     return f"{ROOT}/{session}/control/stop"
+
+
+def event(session: str) -> str:
+    """Put by ``vantage event`` (or a launcher, from a scenario's ``events:``): a scene event for the
+    scene server to apply (scene/event_feed.py)."""
+    return f"{ROOT}/{session}/control/event"
+
+
+def revised(session: str) -> str:
+    """Put by the scene server: each new scene revision (or a refused event), which the cameras follow."""
+    return f"{ROOT}/{session}/scene/revised"
+
+
+def add_camera(session: str) -> str:
+    """Put by ``vantage event ... add-camera``: the session's launcher starts one more camera."""
+    return f"{ROOT}/{session}/control/add-camera"
+
+
+def added(session: str) -> str:
+    """Put by a launcher: the camera it started for an ``add-camera`` request (or why it could not)."""
+    return f"{ROOT}/{session}/control/added"

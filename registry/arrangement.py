@@ -3,6 +3,7 @@
 the negotiation ended), and ``vantage stop`` ends a living session with one put."""
 from __future__ import annotations
 
+import json
 import threading
 from typing import Literal
 
@@ -66,19 +67,29 @@ def read_arrangement(session: zenoh.Session, session_id: str = "*", timeout_s: f
     return [poses[key] for key in sorted(poses)]
 
 
-def request_stop(session: zenoh.Session, session_id: str) -> None:
-    session.put(keys.stop(session_id), b"stop")
+def request_stop(session: zenoh.Session, session_id: str, camera: str | None = None) -> None:
+    """Stop the whole session, or (``camera``) that camera alone (a ``stop`` event)."""
+    session.put(keys.stop(session_id), b"stop" if camera is None else json.dumps({"camera": camera}).encode())
 
 
 class StopWatch:
-    """Whether ``vantage stop`` was asked for this session (set on Zenoh's thread, read on the owner's)."""
+    """Whether ``vantage stop`` was asked for this session, or for camera ``camera_id`` alone (set on Zenoh's
+    thread, read on the owner's). A stop of another camera, or an unreadable one, is not this one's."""
 
-    def __init__(self, session: zenoh.Session, session_id: str, then=None):
+    def __init__(self, session: zenoh.Session, session_id: str, then=None, camera_id: str | None = None):
         self.asked = threading.Event()
-        self._then = then
+        self._then, self._camera_id = then, camera_id
         self._subscriber = session.declare_subscriber(keys.stop(session_id), self._on_stop)
 
-    def _on_stop(self, _sample: zenoh.Sample) -> None:
+    def _on_stop(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        if payload != b"stop":
+            try:
+                camera = json.loads(payload)["camera"]
+            except (ValueError, KeyError, TypeError):
+                return
+            if camera != self._camera_id:
+                return
         self.asked.set()
         if self._then is not None:
             self._then()

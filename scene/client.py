@@ -121,6 +121,10 @@ class SceneClient:
         answer = json.loads(self.ask("neighbours"))
         return {int(e): frozenset(near) for e, near in answer["entries"].items()}, int(answer["diameter"])
 
+    def revision(self) -> int:
+        """The number of the scene revision the server answers for (scene/event_feed.py)."""
+        return int(json.loads(self.ask("revision"))["revision"])
+
     def signature(self) -> Signature:
         """The scene's signature (thesis 4.9), for recalling cases."""
         return Signature.from_json(json.loads(self.ask("signature")))

@@ -53,6 +53,8 @@ class Problem:
     placed: dict[int, dict[tuple, tuple]] = field(default_factory=dict)
     """entry -> (position, target index) -> (visible, inspected, counts) of an evaluated placement
     (scene/evaluation.py), kept for the next evaluation of the same places."""
+    revision: int = 0
+    """The scene revision this problem is of (scene/revision.py; 0: the scenario's scene)."""
     frame: tuple[FloatArray, float] | None = None
     """The float32 frame of the ray casts (origin, diagonal: scene/visibility.py); a revision keeps the
     first one's: a fixture moved past the floor's edge would shift every ray's rounding, and change rows

@@ -55,7 +55,7 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
         raise InputError(problem.scenario.path, field, "the scene would have no target object left")
     scene = build_scene(objects)
     frame = problem.frame or (problem.scene.centre, problem.scene.diagonal)
-    revised = Problem(problem.scenario, scene, CollisionWorld.from_scene(scene), {}, {}, frame=frame)
+    revised = Problem(problem.scenario, scene, CollisionWorld.from_scene(scene), {}, {}, frame=frame, revision=number)
     moved_targets = _moved_targets(problem.scene.targets, scene.targets, event)
     renumbered = problem.scene.targets.names != scene.targets.names
     changed, recomputed = set(), 0
@@ -79,6 +79,28 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
     targets_changed = renumbered or len(moved_targets) > 0
     return Revision(number, describe_event(event), revised, frozenset(changed), targets_changed, recomputed,
                     time.monotonic() - started)
+
+
+def check_scene_events(problem: Problem, events: list) -> None:
+    """The object names and mesh files of a scenario's scene events hold, in order (each one against the
+    scene the ones before it leave); InputError naming the event if not. Before anything starts: a typo
+    found mid-session would leave it half-played."""
+    names = {obj.name for obj in problem.scene.objects}
+    for index, event in enumerate(events):
+        field = f"events[{index}]"
+        if isinstance(event, AddEvent):
+            if event.object in names:
+                raise InputError(problem.scenario.path, f"{field}.object", f"an object named {event.object!r} exists already")
+            mesh = _mesh_path(event, Path(problem.scenario.path))
+            if not mesh.is_file():
+                raise InputError(problem.scenario.path, f"{field}.mesh", f"no such file: {mesh}")
+            names.add(event.object)
+        elif isinstance(event, (MoveEvent, RemoveEvent)):
+            if event.object not in names:
+                raise InputError(problem.scenario.path, f"{field}.object",
+                                 f"no object {event.object!r} at this point; objects are {', '.join(sorted(names))}")
+            if isinstance(event, RemoveEvent):
+                names.discard(event.object)
 
 
 def _edited(objects: tuple[SceneObject, ...], event: SceneEvent, scenario_path: Path,
@@ -113,9 +135,14 @@ def _moved_about_centre(centre: FloatArray, event: MoveEvent) -> FloatArray:
     return back @ world_from_scene(Transform(rotate_deg=event.rotate_deg)) @ to_origin
 
 
+def _mesh_path(event: AddEvent, scenario_path: Path) -> Path:
+    """An added object's mesh file: relative paths are the scenario's, as its scene file's are."""
+    return Path(event.mesh) if Path(event.mesh).is_absolute() else scenario_path.parent / event.mesh
+
+
 def _mesh_of(event: AddEvent, scenario_path: Path, field: str) -> trimesh.Trimesh:
     """Every object of the event's mesh file as one mesh, in metres, placed by the event's transform."""
-    path = Path(event.mesh) if Path(event.mesh).is_absolute() else scenario_path.parent / event.mesh
+    path = _mesh_path(event, scenario_path)
     if not path.is_file():
         raise InputError(scenario_path, f"{field}.mesh", f"no such file: {path}")
     scale = metres_per_file_unit(path, event.units, (scenario_path, f"{field}.units"))

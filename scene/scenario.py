@@ -14,10 +14,12 @@ from typing import Annotated, Literal, Union
 import yaml
 from pydantic import Field, ValidationError, field_validator, model_validator
 
+from scene.camera_ids import check_camera_events
 from scene.datasheet import thesis_form_of
 from scene.errors import InputError
 from scene.fields import Finite, NonNegative, Point3, Positive, StrictModel
 from scene.resources import check_candidates
+from scene.events import Event
 from scene.search_spec import SearchSpec
 
 SCENE_SUFFIXES = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off", ".dxf", ".step", ".stp")
@@ -214,6 +216,8 @@ class ScenarioSpec(StrictModel):
     utility: UtilitySpec = UtilitySpec()
     negotiation: NegotiationSpec = NegotiationSpec()
     faults: list[Fault] = []
+    events: list[Event] = []
+    """A living session's events (scene/events.py), each once the arrangement before it is at rest."""
     search: SearchSpec | None = None
 
 
@@ -318,6 +322,8 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     for index, fault in enumerate(spec.faults):
         if fault.kind in ("kill", "pause", "partition") and fault.agent not in seen:
             raise InputError(path, f"faults[{index}].agent", f"no camera {fault.agent!r}; cameras are {', '.join(sorted(seen))}")
+    if spec.events and spec.task != "inspect":
+        raise InputError(path, "events", "only a task: inspect scenario takes events")
     scene_path = (path.parent / spec.scene.file).resolve()
     if not scene_path.is_file():
         raise InputError(path, "scene.file", f"no such file: {scene_path}")
@@ -328,7 +334,9 @@ def parse_scenario(data: object, path: Path, agents: int | None = None, seed: in
     if spec.utility.phi is None:
         utility = spec.utility.model_copy(update={"phi": default_phi(spec.utility.mode, len(cameras))})
         spec = spec.model_copy(update={"utility": utility})
-    return Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
+    scenario = Scenario(spec=spec, path=path, scene_path=scene_path, cameras=cameras)
+    check_camera_events(scenario)
+    return scenario
 
 
 TIMEOUT_S = 60.0

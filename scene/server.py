@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import time
-from functools import cached_property
 from typing import Literal
 
 import numpy as np
@@ -34,6 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from protocol import keys
 from protocol.transport import client_config, exit_on_sigterm, lease_for, open_session, wait_for_signal
 from scene.candidates import feasible_mask
+from scene.event_feed import EventApplier
 from scene.feature_table import ARRAY_NAMES
 from scene.neighbours import NeighbourGraph, neighbour_graph
 from scene.npz import arrays_to_npz
@@ -82,11 +82,25 @@ class CollisionRequest(_Request):
 class SceneService:
     """The answers, independent of Zenoh (the queryables only move bytes)."""
 
-    QUERIES = ("targets", "candidates", "features", "inspected", "focus", "collision", "signature", "neighbours")
+    QUERIES = ("targets", "candidates", "features", "inspected", "focus", "collision", "signature", "neighbours",
+               "revision")
 
     def __init__(self, problem: Problem):
         self.problem = problem
         self._graph: NeighbourGraph | None = None
+        self._targets: bytes | None = None
+        self.number = 0
+        """The number of the scene revision answered for (scene/revision.py, scene/event_feed.py)."""
+
+    def take(self, revision) -> None:
+        """Answer for a new scene revision from now on (its graph and target set made before: a query
+        meanwhile gets the old revision's, whole)."""
+        graph = neighbour_graph(revision.problem) if self._graph is not None else None
+        targets = revision.problem.scene.targets.to_bytes()
+        self.problem, self._graph, self._targets, self.number = revision.problem, graph, targets, revision.number
+
+    def revision(self, _: bytes) -> bytes:
+        return json.dumps({"revision": self.number}).encode()
 
     def _model(self, entry: int):
         if entry not in self.problem.models:
@@ -94,12 +108,10 @@ class SceneService:
         return self.problem.models[entry]
 
     def targets(self, _: bytes) -> bytes:
+        """Serialised once a revision: every agent asks (a 256-camera plant's target set is 2 MB of npz)."""
+        if self._targets is None:
+            self._targets = self.problem.scene.targets.to_bytes()
         return self._targets
-
-    @cached_property
-    def _targets(self) -> bytes:
-        """Serialised once: every agent asks (a 256-camera plant's target set is 2 MB of npz)."""
-        return self.problem.scene.targets.to_bytes()
 
     def candidates(self, payload: bytes) -> bytes:
         request = CandidatesRequest.model_validate_json(payload or b"{}")
@@ -171,15 +183,18 @@ def main(scenario_path: str, connect: str, session_id: str, agents: int | None =
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)
     problem.agents_tables()
-    return serve_forever(SceneService(problem), scenario, connect, session_id, config_file, started)
+    return serve_forever(SceneService(problem), scenario, connect, session_id, config_file, started, events=True)
 
 
-def serve_forever(service, scenario, connect: str, session_id: str, config_file: str | None, started: float) -> int:
+def serve_forever(service, scenario, connect: str, session_id: str, config_file: str | None, started: float,
+                  events: bool = False) -> int:
     """Answer ``service``'s queries under the session's scene keys, with the scene's liveliness token held,
-    until SIGTERM; READY once answering (``started``: when the process began, monotonic seconds)."""
+    until SIGTERM; READY once answering (``started``: when the process began, monotonic seconds). With
+    ``events``, scene events are applied as they come (scene/event_feed.py)."""
     lease = lease_for(scenario.spec.negotiation.liveness_timeout_s)
     with open_session(client_config(connect, lease, config_file), connect) as session:
         serve(session, session_id, service)
+        applier = EventApplier(session, session_id, service) if events else None
         token = session.liveliness().declare_token(keys.scene_alive(session_id))
         print(f"READY scene-server {session_id} ready in {time.monotonic() - started:.2f}s", flush=True)
         try:
@@ -188,4 +203,6 @@ def serve_forever(service, scenario, connect: str, session_id: str, config_file:
             pass
         finally:
             token.undeclare()
+            if applier is not None:
+                applier.close()
     return 0

@@ -1,0 +1,147 @@
+"""Scene events over the bus. ``vantage event`` (or a launcher, from a scenario's ``events:``) puts an
+:class:`EventRequest` on ``vantage/<s>/control/event``; the scene server applies it as a new revision
+(scene/revision.py) on a thread of its own, answering queries from the old one meanwhile, and puts a
+:class:`RevisionNotice` on ``vantage/<s>/scene/revised`` (what changed, or why it was refused), which the
+cameras follow (agents/camera_agent.py)."""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from protocol import keys
+from protocol.requests import ask, new_request_id
+from scene.errors import InputError
+from scene.events import AddEvent, Event, MoveEvent, RemoveEvent, describe_event
+
+log = logging.getLogger(__name__)
+
+
+class EventRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    request: str
+    event: Event
+
+
+class RevisionNotice(BaseModel):
+    """A new scene revision, or (``problem`` set) an event refused: ``field`` and ``problem`` say why."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    request: str | None = None
+    revision: int
+    event: str = ""
+    applied: Event | None = None
+    """The event itself: whoever follows the session (its launcher) can make the same revision."""
+    changed_entries: list[int] = []
+    targets_changed: bool = False
+    recomputed_candidates: int = 0
+    seconds: float = 0.0
+    field: str | None = None
+    problem: str | None = None
+
+
+class EventApplier:
+    """The scene server's side: requests queued as they come, applied one at a time; ``service`` is the
+    scene server's SceneService (its ``number`` and ``take``)."""
+
+    def __init__(self, session: zenoh.Session, session_id: str, service):
+        self.session, self.session_id, self.service = session, session_id, service
+        self.dropped = 0
+        """Requests that were not an EventRequest: dropped, never a crash."""
+        self._requests: queue.Queue[EventRequest | None] = queue.Queue()
+        self._subscriber = session.declare_subscriber(keys.event(session_id), self._on_request)
+        self._worker = threading.Thread(target=self._work, name="scene-events", daemon=True)
+        self._worker.start()
+
+    def _on_request(self, sample: zenoh.Sample) -> None:
+        try:
+            self._requests.put(EventRequest.model_validate_json(sample.payload.to_bytes()))
+        except ValidationError as error:
+            self.dropped += 1
+            log.warning("dropped an unreadable event request (%d so far): %s", self.dropped,
+                        error.errors()[0].get("msg", "invalid"))
+
+    def _work(self) -> None:
+        while (request := self._requests.get()) is not None:
+            notice = self.apply(request)
+            self.session.put(keys.revised(self.session_id), notice.model_dump_json())
+
+    def apply(self, request: EventRequest) -> RevisionNotice:
+        from scene.revision import revise  # geometry: the scene server's, not a camera's (it imports this module)
+
+        event = request.event
+        number = self.service.number + 1
+        if not isinstance(event, (MoveEvent, AddEvent, RemoveEvent)):
+            return RevisionNotice(request=request.request, revision=number - 1, field="event",
+                                  problem=f"{event.kind} is a camera event: the launcher's, not the scene server's")
+        try:
+            revision = revise(self.service.problem, event, number, field=event.kind)
+            revision.problem.agents_tables()
+        except InputError as error:
+            log.warning("event refused: %s", error.line())
+            return RevisionNotice(request=request.request, revision=number - 1, field=error.field,
+                                  problem=error.problem)
+        self.service.take(revision)
+        log.info("REVISION %d: %s; tables changed: entries %s%s (%d candidates computed again, %.2f s)",
+                 number, describe_event(event), sorted(revision.changed),
+                 ", and the target set" if revision.targets_changed else "", revision.recomputed, revision.seconds)
+        return RevisionNotice(request=request.request, revision=number, event=revision.event, applied=event,
+                              changed_entries=sorted(revision.changed), targets_changed=revision.targets_changed,
+                              recomputed_candidates=revision.recomputed, seconds=round(revision.seconds, 3))
+
+    def close(self) -> None:
+        self._requests.put(None)
+        self._subscriber.undeclare()
+        self._worker.join(timeout=5.0)
+
+
+def request_event(session: zenoh.Session, session_id: str, event, timeout_s: float) -> RevisionNotice | None:
+    """Ask the session's scene server to apply ``event``; its notice, or None if none came in ``timeout_s``."""
+    request_id = new_request_id()
+    payload = EventRequest(request=request_id, event=event).model_dump_json().encode()
+    return ask(session, keys.event(session_id), payload, request_id, keys.revised(session_id), RevisionNotice,
+               timeout_s)
+
+
+class RevisionWatch:
+    """A camera's side: the revisions announced (set on Zenoh's thread, read on the agent's). Declared
+    before the camera fetches its tables: a revision made meanwhile is heard, and fetched again."""
+
+    def __init__(self, session: zenoh.Session, session_id: str):
+        self._lock = threading.Lock()
+        self._notices: dict[int, RevisionNotice] = {}
+        self.dropped = 0
+        self._subscriber = session.declare_subscriber(keys.revised(session_id), self._on_notice)
+
+    def _on_notice(self, sample: zenoh.Sample) -> None:
+        try:
+            notice = RevisionNotice.model_validate_json(sample.payload.to_bytes())
+        except ValidationError:
+            self.dropped += 1
+            return
+        if notice.problem is None:
+            with self._lock:
+                self._notices[notice.revision] = notice
+
+    def after(self, revision: int) -> list[RevisionNotice]:
+        """The revisions past ``revision`` heard, in order."""
+        with self._lock:
+            return [n for r, n in sorted(self._notices.items()) if r > revision]
+
+    def newer_than(self, revision: int) -> RevisionNotice | None:
+        """Every revision past ``revision`` heard, as one: the newest number, every entry any changed, the
+        target set if any changed it (a camera busy with one revision while the next came takes both)."""
+        newer = self.after(revision)
+        if not newer:
+            return None
+        return RevisionNotice(revision=newer[-1].revision, event="; ".join(n.event for n in newer),
+                              changed_entries=sorted({e for n in newer for e in n.changed_entries}),
+                              targets_changed=any(n.targets_changed for n in newer))
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
