@@ -114,8 +114,13 @@ class CameraAgent(AgentBase):
             neighbours, diameter = self.core.neighbours, self.core.diameter
             if neighbours is not None:
                 neighbours, diameter = self._neighbourhood(client)
-            targets = client.targets() if notice.targets_changed else self.kb.targets
             held = {c.entry: self.tables[c.id] for c in self.scenario.cameras if c.id in self.tables}
+            if not notice.targets_changed and neighbours == self.core.neighbours and not (
+                    set(held) & set(notice.changed_entries)):
+                self.core.revision = notice.revision  # nothing I hold changed: my view is the same
+                self.pose.update(self.pose.pose.model_copy(update={"revision": notice.revision}))
+                return
+            targets = client.targets() if notice.targets_changed else self.kb.targets
             kept = {} if notice.targets_changed else {
                 entry: kb for entry, kb in held.items() if entry not in notice.changed_entries}
             tables = self._tables(client, targets, neighbours, kept)

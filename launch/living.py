@@ -14,8 +14,10 @@ from launch.process import ChildProcess
 
 log = logging.getLogger(__name__)
 
-SETTLE_S = 1.0
-"""Seconds without a new report or message after which a changed arrangement counts as the new one."""
+SETTLE_S = 0.5
+"""Seconds without a new report, message or BUSY line after which a changed arrangement counts as the new
+one (a deferred re-entry says BUSY first: the window need not outlast it). At 1 s, half the time from a
+64-camera plant's event to its arrangement was this wait."""
 
 
 class LatestReports:

@@ -72,18 +72,28 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     out = Path(options.out)
     served = _served_viewer(options, launch.logs) if options.rerun == "serve" else None
     revisions: list[dict] = []
+    revised: list[str] = []
+    """The scene revisions made since the last arrangement was written."""
     latest: dict = {}
     """The result last written, whether it converged, and of which reports."""
+
+    def catch_up() -> bool:
+        """The launcher's problem in the scene server's latest revision, made as soon as it is announced
+        (while the cameras fetch their tables, not after they have settled); whether there was one."""
+        nonlocal problem
+        if launch.revisions is None:
+            return False
+        problem, made = followed(problem, launch.revisions)
+        revised.extend(f"scene revision {n.revision}: {n.event}" for n in made)
+        return bool(made)
 
     def write(finals: dict, messages: list[dict], roster) -> bool:
         """result.json and trace.jsonl of the arrangement the agents report now (a living session: of each
         new one, the earlier ones kept in ``revisions``, checked in the scene revision they were planned
         for); whether it converged, checked."""
-        nonlocal problem
-        events = launch.events.taken() if launch.events is not None else []
-        if launch.revisions is not None:
-            problem, made = followed(problem, launch.revisions)
-            events += [f"scene revision {n.revision}: {n.event}" for n in made]
+        catch_up()
+        events = (launch.events.taken() if launch.events is not None else []) + revised
+        revised.clear()
         problem.scenario = scenario.model_copy(update={"cameras": roster.cameras(scenario)})
         records = roster.records
         pids = {name: r.pid for name, r in records.items()} | {name: p.pid for name, p in launch.agents.items()}
@@ -110,7 +120,8 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         live_view = None
         if options.rerun == "spawn" or served is not None:
             live_view = _live_view(problem, launch.session_id, served and served.endpoints.grpc_url)
-        finals, messages, roster = launch.run_session(Progress(problem), live_view, write if options.stay else None)
+        finals, messages, roster = launch.run_session(Progress(problem), live_view, write if options.stay else None,
+                                                      catch_up)
     except InfrastructureError as error:
         log.error("infrastructure failure: %s", error)
         return EXIT_INFRA

@@ -309,11 +309,13 @@ class Session:
                 deadline = min(deadline, time.monotonic() + self.negotiation.liveness_timeout_s / 2)
             time.sleep(0.05)
 
-    def run_session(self, progress, live_view=None, on_arrangement=None) -> tuple[dict, list[dict], Roster]:
+    def run_session(self, progress, live_view=None, on_arrangement=None,
+                    on_idle=lambda: False) -> tuple[dict, list[dict], Roster]:
         """The bus (unless the options name one), the scene server and the agents, watched to the end:
         (each agent's final report, every message, the session's roster); raises InfrastructureError. A
         living session (``stay``) calls ``on_arrangement(finals, messages, roster)`` at its first arrangement
-        and at every new one, and ends when it is stopped."""
+        and at every new one, ``on_idle()`` between (True: it took a change of the session, whose next
+        arrangement is awaited), and ends when it is stopped."""
         self.start_template()
         connect = self.options.connect or self.start_bus()
         config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.launcher_config())
@@ -331,7 +333,7 @@ class Session:
                 finals = self.finals(recorder) | roster.finals(recorder.snapshot())
                 if self.reports is not None and on_arrangement is not None and not self.router_lost:
                     on_arrangement(finals, recorder.snapshot(), roster)
-                    finals = self._follow(session, recorder, roster, on_arrangement, live_view)
+                    finals = self._follow(session, recorder, roster, on_arrangement, on_idle, live_view)
             finally:
                 if not self.router_lost:  # without a router an undeclaration waits for nothing; the session's end drops them
                     for token in self.launched.values():
@@ -348,7 +350,7 @@ class Session:
             live_view.finish()
         return finals, messages, roster
 
-    def _follow(self, session: zenoh.Session, recorder: TraceRecorder, roster: Roster, on_arrangement,
+    def _follow(self, session: zenoh.Session, recorder: TraceRecorder, roster: Roster, on_arrangement, on_idle,
                 live_view=None) -> dict:
         """A living session after its first arrangement: every new one to ``on_arrangement`` (and the
         viewer), until ``vantage stop`` (the agents hear it too and end), every agent gone, or the router
@@ -387,7 +389,7 @@ class Session:
         self.events = SessionEvents(session, self.session_id, list(self.scenario.spec.events), self.add_camera)
         try:
             follow(self.reports, recorder.snapshot, lambda: stop.asked.is_set() or done, ended, arrangement,
-                   self.events.every, pending=self.events.next_scenario_event())
+                   lambda: self.events.every() | on_idle(), pending=self.events.next_scenario_event())
         except (KeyboardInterrupt, SystemExit):  # SIGINT, or SIGTERM (exit_on_sigterm): the session's end
             log.info("the living session %s ends: the launcher was signalled", self.session_id)
         finally:

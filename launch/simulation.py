@@ -264,7 +264,8 @@ class Simulation:
             events += 1
             if progress is not None and events % 5000 == 0:
                 progress(self)
-        return {name: agent.final for name, agent in self.agents.items()}
+        # a living session's camera that is gone holds no place in it, as its launcher writes it
+        return {name: None if self.stay and not agent.alive else agent.final for name, agent in self.agents.items()}
 
     def _watch(self) -> str | None:
         """The camera on whose ticks the session is checked for rest: the first one alive (one check a tick

@@ -42,13 +42,14 @@ class PoseAnswer:
     def __init__(self, session: zenoh.Session, pose: Pose):
         self._lock = threading.Lock()
         self._key = keys.pose(pose.session, pose.id)
+        self.pose = pose
         self._payload = pose.model_dump_json().encode()
         self._queryable = session.declare_queryable(self._key, self._answer)
 
     def update(self, pose: Pose) -> None:
         payload = pose.model_dump_json().encode()
         with self._lock:
-            self._payload = payload
+            self.pose, self._payload = pose, payload
 
     def _answer(self, query: zenoh.Query) -> None:
         with self._lock:

@@ -5,12 +5,11 @@ the revision it was planned for; a bad event is one line, exit 2, and the sessio
 from __future__ import annotations
 
 import json
-import subprocess
-import time
 
 import pytest
 import yaml
 
+from sessions import revisions, vantage, wait_for
 from conftest import HEAVY, ROOT
 from launch.process import ChildProcess, vantage_command
 from scene.camera_ids import with_camera
@@ -24,25 +23,6 @@ PLANT = ROOT / "scenarios" / "plant_16.yaml"
 SMALL = ROOT / "scenarios" / "multi_target_2cams.yaml"
 SCENE_EVENTS = [{"kind": "move", "object": "Fixture1", "translate": [0.4, -0.3, 0.0], "rotate_deg": [0.0, 0.0, 25.0]},
                 {"kind": "remove", "object": "Target4"}]
-
-
-def _vantage(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(vantage_command(*args), capture_output=True, text=True, timeout=120)
-
-
-def _wait_for(condition, what: str, timeout_s: float):
-    deadline = time.monotonic() + timeout_s
-    while not (value := condition()):
-        assert time.monotonic() < deadline, f"no {what} within {timeout_s:.0f} s"
-        time.sleep(0.1)
-    return value
-
-
-def _revisions(out) -> list:
-    try:
-        return json.loads((out / "result.json").read_text()).get("revisions", [])
-    except (OSError, ValueError):
-        return []
 
 
 def _with_events(tmp_path, source, events) -> str:
@@ -72,7 +52,7 @@ def test_a_scenarios_events_are_played_in_order_and_the_run_ends(tmp_path, route
     events = [SCENE_EVENTS[0], {"kind": "stop", "camera": "cell2-cam-3"},
               {"kind": "add-camera", "like": "cell1-cam-1"}, SCENE_EVENTS[1]]
     scenario = _with_events(tmp_path, PLANT, events)
-    done = _vantage("run", scenario, "--connect", router, "--out", str(tmp_path / "out"))
+    done = vantage("run", scenario, "--connect", router, "--out", str(tmp_path / "out"))
     assert done.returncode == 0, done.stderr
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     revisions = result["revisions"]
@@ -95,32 +75,32 @@ def test_vantage_event_changes_a_running_session_and_a_bad_one_harms_nothing(tmp
                                             "--mode", "coverage", "--out", str(out)), "run", stderr=stderr.open("w"))
     bus = ("--session", session, "--connect", router)
     try:
-        _wait_for(lambda: "the session stays" in stderr.read_text(), "staying line", 120)
+        wait_for(lambda: "the session stays" in stderr.read_text(), "staying line", 120)
         for bad, field in ((("move", "Shelf"), "no object 'Shelf'"), (("stop", "cam-9"), "no live camera 'cam-9'"),
                            (("add-camera", "--like", "cam-9"), "no camera 'cam-9'"),
                            (("add", "Box", "--mesh", str(tmp_path / "none.stl")), "no such file"),
                            (("move", "Stool", "--translate", "1,2"), "X,Y,Z")):
-            refused = _vantage("event", *bus, *bad)
+            refused = vantage("event", *bus, *bad)
             assert refused.returncode == 2, (bad, refused.stderr)
             assert field in refused.stderr and refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
-        assert len(_revisions(out)) == 1  # nothing changed
-        moved = _vantage("event", *bus, "move", "Stool", "--translate", "0.3,0,0", "--rotate-deg", "0,0,30")
+        assert len(revisions(out)) == 1  # nothing changed
+        moved = vantage("event", *bus, "move", "Stool", "--translate", "0.3,0,0", "--rotate-deg", "0,0,30")
         assert moved.returncode == 0 and moved.stdout.startswith("revision 1: move Stool"), moved.stderr
-        latest = _wait_for(lambda: (r := _revisions(out)) and len(r) >= 2 and r[-1], "second arrangement", 60)
+        latest = wait_for(lambda: (r := revisions(out)) and len(r) >= 2 and r[-1], "second arrangement", 60)
         assert latest["scene_revision"] == 1 and latest["invariants"]["ok"], latest
-        poses = json.loads(_vantage("registry", *bus, "--json").stdout)
+        poses = json.loads(vantage("registry", *bus, "--json").stdout)
         assert {record["pose"]["revision"] for record in poses} == {1}
-        added = _vantage("event", *bus, "add-camera", "--like", "cam-1")
+        added = vantage("event", *bus, "add-camera", "--like", "cam-1")
         assert added.returncode == 0 and "cam-3" in added.stdout, added.stderr
-        latest = _wait_for(lambda: (r := _revisions(out)) and any(a["id"] == "cam-3" and a["status"] == "final"
+        latest = wait_for(lambda: (r := revisions(out)) and any(a["id"] == "cam-3" and a["status"] == "final"
                                                                   for a in r[-1]["agents"]) and r[-1], "camera added", 90)
         assert latest["invariants"]["ok"], latest
-        stopped = _vantage("event", *bus, "stop", "cam-2")
+        stopped = vantage("event", *bus, "stop", "cam-2")
         assert stopped.returncode == 0, stopped.stderr
-        latest = _wait_for(lambda: (r := _revisions(out)) and any(a["id"] == "cam-2" and a["status"] == "stopped"
+        latest = wait_for(lambda: (r := revisions(out)) and any(a["id"] == "cam-2" and a["status"] == "stopped"
                                                                   for a in r[-1]["agents"]) and r[-1], "camera stopped", 60)
         assert latest["invariants"]["ok"], latest
-        assert _vantage("stop", *bus).returncode == 0
+        assert vantage("stop", *bus).returncode == 0
         assert launcher.popen.wait(60) == 0, stderr.read_text()
     finally:
         launcher.stop()

@@ -7,33 +7,13 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import time
 
+from sessions import revisions, vantage, wait_for
 from conftest import ROOT
 from launch.process import ChildProcess, vantage_command
 
 SCENARIO = ROOT / "scenarios" / "multi_target_2cams.yaml"
 SESSION = "living-test"
-
-
-def _vantage(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(vantage_command(*args), capture_output=True, text=True, timeout=60)
-
-
-def _wait_for(condition, what: str, timeout_s: float):
-    deadline = time.monotonic() + timeout_s
-    while not (value := condition()):
-        assert time.monotonic() < deadline, f"no {what} within {timeout_s:.0f} s"
-        time.sleep(0.1)
-    return value
-
-
-def _revisions(out) -> list:
-    try:
-        return json.loads((out / "result.json").read_text()).get("revisions", [])
-    except (OSError, ValueError):  # not written yet (it is replaced atomically, never half-written)
-        return []
 
 
 def test_a_living_session_answers_for_its_arrangement_takes_a_joiner_and_stops(tmp_path, router):
@@ -42,14 +22,14 @@ def test_a_living_session_answers_for_its_arrangement_takes_a_joiner_and_stops(t
                                             "--mode", "coverage", "--out", str(out)), "run", stderr=stderr.open("w"))
     joiner = None
     try:
-        _wait_for(lambda: "the session stays" in stderr.read_text(), "staying line", 120)
-        first = _revisions(out)
+        wait_for(lambda: "the session stays" in stderr.read_text(), "staying line", 120)
+        first = revisions(out)
         assert len(first) == 1 and first[0]["converged"] and first[0]["invariants"]["ok"]
-        listed = _vantage("registry", "--session", SESSION, "--connect", router, "--json")
+        listed = vantage("registry", "--session", SESSION, "--connect", router, "--json")
         assert listed.returncode == 0, listed.stderr
         poses = {record["id"]: record["pose"] for record in json.loads(listed.stdout)}
         assert set(poses) == {"cam-1", "cam-2"} and all(pose["status"] == "final" for pose in poses.values())
-        written = _vantage("result", "--session", SESSION, "--connect", router, "--out", str(tmp_path / "now.json"))
+        written = vantage("result", "--session", SESSION, "--connect", router, "--out", str(tmp_path / "now.json"))
         assert written.returncode == 0, written.stderr
         now = {a["id"]: a["position"] for a in json.loads((tmp_path / "now.json").read_text())["agents"]}
         assert now == {a["id"]: a["position"] for a in first[0]["agents"]}
@@ -59,7 +39,7 @@ def test_a_living_session_answers_for_its_arrangement_takes_a_joiner_and_stops(t
                               "cam-3", log=tmp_path / "cam-3.log")
         final = json.loads(joiner.wait_for("FINAL ", 120)[len("FINAL "):])
         assert final["status"] == "final"
-        latest = _wait_for(lambda: (r := _revisions(out)) and len(r) >= 2 and r[-1], "second revision", 60)
+        latest = wait_for(lambda: (r := revisions(out)) and len(r) >= 2 and r[-1], "second revision", 60)
         agents = {a["id"]: a for a in latest["agents"]}
         assert set(agents) == {"cam-1", "cam-2", "cam-3"} and all(a["status"] == "final" for a in agents.values())
         assert latest["invariants"]["ok"], latest["invariants"]["violations"]
@@ -67,14 +47,14 @@ def test_a_living_session_answers_for_its_arrangement_takes_a_joiner_and_stops(t
 
         # a camera taken away (its process ends): the arrangement is written without it, still checked
         pid = next(record["pid"] for record in json.loads(
-            _vantage("registry", "--session", SESSION, "--connect", router, "--json").stdout) if record["id"] == "cam-2")
+            vantage("registry", "--session", SESSION, "--connect", router, "--json").stdout) if record["id"] == "cam-2")
         os.kill(pid, signal.SIGTERM)
-        latest = _wait_for(lambda: (r := _revisions(out)) and len(r) >= 3 and r[-1], "third revision", 60)
+        latest = wait_for(lambda: (r := revisions(out)) and len(r) >= 3 and r[-1], "third revision", 60)
         statuses = {a["id"]: a["status"] for a in latest["agents"]}
         assert statuses["cam-2"] != "final" and statuses["cam-1"] == statuses["cam-3"] == "final"
         assert latest["invariants"]["ok"], latest["invariants"]["violations"]
 
-        stopped = _vantage("stop", "--session", SESSION, "--connect", router)
+        stopped = vantage("stop", "--session", SESSION, "--connect", router)
         assert stopped.returncode == 0, stopped.stderr
         assert launcher.popen.wait(60) == 0, stderr.read_text()
         assert joiner.popen.wait(30) == 0  # a hand-started agent hears the stop too
@@ -82,13 +62,13 @@ def test_a_living_session_answers_for_its_arrangement_takes_a_joiner_and_stops(t
         for process in (joiner, launcher):
             if process is not None:
                 process.stop()
-    again = _vantage("registry", "--session", SESSION, "--connect", router)
+    again = vantage("registry", "--session", SESSION, "--connect", router)
     assert again.returncode == 0 and "0 live agent(s)" in again.stdout
 
 
 def test_stop_and_result_of_a_session_nobody_answers_for_say_so_in_one_line(tmp_path, router):
     for args in (("stop",), ("result", "--out", str(tmp_path / "r.json"))):
-        done = _vantage(*args, "--session", "nobody-here", "--connect", router, "--timeout", "0.5")
+        done = vantage(*args, "--session", "nobody-here", "--connect", router, "--timeout", "0.5")
         assert done.returncode == 2
         assert done.stderr.count("\n") == 1 and "nobody-here" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "r.json").exists()
@@ -103,10 +83,10 @@ def test_a_signal_ends_a_living_session_as_stop_does(tmp_path, router):
                                                 f"{SESSION}-{signum.name}", "--out", str(out)), "run",
                                 stderr=stderr.open("w"))
         try:
-            _wait_for(lambda: "the session stays" in stderr.read_text(), "staying line", 120)
+            wait_for(lambda: "the session stays" in stderr.read_text(), "staying line", 120)
             launcher.popen.send_signal(signum)
             assert launcher.popen.wait(60) == 0, stderr.read_text()
         finally:
             launcher.stop()
-        revisions = _revisions(out)
-        assert revisions and revisions[-1]["converged"] and revisions[-1]["invariants"]["ok"]
+        written = revisions(out)
+        assert written and written[-1]["converged"] and written[-1]["invariants"]["ok"]
