@@ -85,12 +85,15 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
             return False
         problem, made = followed(problem, launch.revisions)
         revised.extend(f"scene revision {n.revision}: {n.event}" for n in made)
+        if made:
+            log.info("took scene revision %d: %s", made[-1].revision, made[-1].event)
         return bool(made)
 
     def write(finals: dict, messages: list[dict], roster) -> bool:
         """result.json and trace.jsonl of the arrangement the agents report now (a living session: of each
         new one, the earlier ones kept in ``revisions``, checked in the scene revision they were planned
         for); whether it converged, checked."""
+        began = time.monotonic()
         catch_up()
         events = (launch.events.taken() if launch.events is not None else []) + revised
         revised.clear()
@@ -109,8 +112,11 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         if options.stay:
             revisions.append(_revision(result, len(revisions) + 1, problem.revision, events))
             result["revisions"] = revisions
+            if live_view is not None and events:
+                live_view.revised(problem, events)
         write_trace(out / "trace.jsonl", messages)
         write_json(out / "result.json", result)
+        log.info("wrote %s (%d messages) in %.2f s", out / "result.json", len(messages), time.monotonic() - began)
         if options.ros2:
             _publish_ros2(problem, result, options)
         latest.update(result=result, converged=converged, finals=finals)

@@ -129,6 +129,34 @@ def test_live_view_logs_what_the_saved_recording_holds(saved, tmp_path, monkeypa
     assert rows_by_column(tmp_path / "live.rrd")[0] == rows_by_column(saved / "negotiation.rrd")[0]
 
 
+def test_live_view_shows_a_living_sessions_events_and_the_revised_scene(saved, tmp_path, monkeypatch):
+    """A new arrangement of a living session: its events on the timeline, the moved object where it is now."""
+    import rerun as rr
+
+    from launch.recorder import read_trace
+    from scene.events import MoveEvent
+    from scene.problem import build_problem
+    from scene.revision import revise
+    from viewer.recording import LiveView
+
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setattr(rr.RecordingStream, "spawn", lambda stream: stream.save(tmp_path / "live.rrd"))
+    problem = build_problem(load_scenario(SCENARIO, seed=5))
+    view = LiveView(problem, "live")
+    view.feed(read_trace(saved / "trace.jsonl"))
+    moved = revise(problem, MoveEvent(kind="move", object="Stool", translate=(0.5, 0.0, 0.0)), 1).problem
+    view.revised(moved, ["scene revision 1: move Stool by [0.5, 0.0, 0.0] m"])
+    view.finish()
+    _, values = rows_by_column(tmp_path / "live.rrd")
+    texts = [text for (entity, column), rows in values.items() if entity == "/messages" and column.endswith(":text")
+             for row in rows for text in row]
+    assert "scene revision 1: move Stool by [0.5, 0.0, 0.0] m" in texts
+    stool = [rows for (entity, column), rows in values.items()
+             if entity == "/world/scene/occluders/Stool" and "vertex_positions" in column][-1][-1]
+    after = next(o for o in moved.scene.objects if o.name == "Stool").mesh.vertices
+    np.testing.assert_allclose(np.asarray(stool, dtype=float).reshape(-1, 3), after, atol=1e-5)
+
+
 def test_spawn_without_a_display_is_a_warning(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

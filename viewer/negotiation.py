@@ -61,13 +61,7 @@ class NegotiationLog:
         stream.send_blueprint(negotiation_layout([agent_path(camera_id) for camera_id in self.cameras]))
         stream.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         stream.set_time(ROUND, sequence=0)
-        for k, name in enumerate(scene.targets.names):
-            self._log_target_facets(k, np.tile(self._target_colour(k), (self._faces_of(k).sum(), 1)))
-        for obj in scene.objects:
-            if not obj.is_target:
-                stream.log(f"world/scene/occluders/{rr.escape_entity_path_part(obj.name)}",
-                           rr.Mesh3D(vertex_positions=obj.mesh.vertices, triangle_indices=obj.mesh.faces,
-                                     albedo_factor=palette.OCCLUDER), static=True)
+        self._log_objects()
         self._log_candidates()
         for camera_id, camera in self.cameras.items():
             view = self._view_of(camera_id, np.zeros(3), np.array([1.0, 0.0, 0.0]))
@@ -76,6 +70,27 @@ class NegotiationLog:
                                                          height=view.height, image_plane_distance=depth,
                                                          color=palette.cycle(self.camera_index[camera_id])),
                        static=True)
+
+    def _log_objects(self) -> None:
+        """The targets and occluders as the scene has them now."""
+        stream, scene = self.stream, self.problem.scene
+        for k, name in enumerate(scene.targets.names):
+            self._log_target_facets(k, np.tile(self._target_colour(k), (self._faces_of(k).sum(), 1)))
+        for obj in scene.objects:
+            if not obj.is_target:
+                stream.log(f"world/scene/occluders/{rr.escape_entity_path_part(obj.name)}",
+                           rr.Mesh3D(vertex_positions=obj.mesh.vertices, triangle_indices=obj.mesh.faces,
+                                     albedo_factor=palette.OCCLUDER), static=True)
+
+    def revised(self, problem: Problem, lines: list[str]) -> None:
+        """A living session's new arrangement: what happened since (events, cameras gone or added) on the
+        timeline at the current round, and the scene's objects as its latest revision has them."""
+        self.stream.set_time(ROUND, sequence=self._open_round)
+        for line in lines:
+            self.stream.log("messages", rr.TextLog(line, level=rr.TextLogLevel.WARN))
+        if problem.scene is not self.problem.scene:
+            self.problem = problem
+            self._log_objects()
 
     def _log_candidates(self) -> None:
         beta = self.problem.scenario.utility.beta

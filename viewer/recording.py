@@ -130,6 +130,15 @@ class LiveView:
         except Exception as error:
             self._disable(error)
 
+    def revised(self, problem: Problem, lines: list[str]) -> None:
+        """A living session's new arrangement, its events and scene revision (viewer/negotiation.py)."""
+        if self._log is None:
+            return
+        try:
+            self._log.revised(problem, lines)
+        except Exception as error:
+            self._disable(error)
+
     def finish(self) -> None:
         if self._log is None:
             return
