@@ -509,7 +509,11 @@ class NegotiationCore:
         simulated cut, plant_16)."""
         known = self.welcomes.get(welcome.sender)
         if known is not None and known.round > welcome.round:
-            welcome = welcome.model_copy(update={"round": known.round}) if welcome.msg_id > known.msg_id else known
+            if welcome.msg_id < known.msg_id:
+                return
+            # the newer intention, at the round the older one said (an answer's own round says nothing)
+            content = welcome.content.model_copy(update={"reply": known.content.reply})
+            welcome = welcome.model_copy(update={"round": known.round, "content": content})
         self.welcomes[welcome.sender] = welcome
 
     def _take_welcome(self, welcome: Envelope) -> None:
@@ -698,7 +702,16 @@ class NegotiationCore:
         as for a camera that re-enters)."""
         rounds = [e.round for e in self.welcomes.values()]
         if self.living and rounds:
-            negotiating = [e.round for e in self.welcomes.values() if not e.content.final]
+            # an answer's round is that of what it answers, not its sender's: no round to start at (one of
+            # round 81 made a camera that others awaited at round 151 start at 81, simulated cut, 64 cameras);
+            # and a peer may have gone on since its welcome (its later statuses wait in my buffer: one went
+            # from round 90 to 102 while I waited, alone with finished neighbours, and then waited for me)
+            heard = {}
+            for envelope in self.buffer:
+                if envelope.receiver == BROADCAST and envelope.type in STATUS_TYPES:
+                    heard[envelope.sender] = max(heard.get(envelope.sender, -1), envelope.round)
+            negotiating = [max(e.round, heard.get(name, -1)) for name, e in self.welcomes.items()
+                           if not (e.content.final or e.content.reply)]
             return min(negotiating) if negotiating else max(rounds) + 1
         return min(rounds, default=0)
 

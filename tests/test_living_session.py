@@ -3,6 +3,8 @@ follows the team when a host is cut off and comes back, a camera joins a finishe
 away (agents/negotiation_core.py, docs/protocol.md "A living session")."""
 from __future__ import annotations
 
+import sys
+
 import pytest
 
 from conftest import ROOT
@@ -13,6 +15,8 @@ from scene.problem import build_problem
 from scene.scenario import load_scenario
 
 PLANT = ROOT / "scenarios" / "plant_16.yaml"
+sys.path.insert(0, str(ROOT / "scenarios"))
+from generate import write_plant  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -68,6 +72,23 @@ def test_a_host_cut_off_and_back_ends_with_no_conflict(plant, seed, start_s):
     if start_s < 0.01:  # the cut came while they negotiated: two teams finished apart
         _, apart = _result(plant, Simulation(plant, Latency(1.0, 0.5), 0.0, seed, launched=False, cut=cut))
         assert not apart["invariants"]["ok"]
+
+
+def test_a_cut_of_two_cells_of_a_larger_plant_heals_after_convergence(tmp_path_factory):
+    """A 64-camera plant, 8 cameras (two cells) cut off for 10 s after convergence: a camera that catches up
+    and is welcomed back by a peer that went on joins at that peer's round, not at the round of an answer
+    (which carries the round of what it answers: one of round 81 made it start there while it was awaited
+    at round 151, and the session never came to rest)."""
+    folder = tmp_path_factory.mktemp("plant64")
+    (folder / "scenes").mkdir()
+    problem = build_problem(load_scenario(folder / f"{write_plant(folder, folder / 'scenes', 4, 4)}.yaml"))
+    problem.agents_tables()
+    ids = [camera.id for camera in problem.scenario.cameras]
+    cut = Cut(frozenset(ids[-8:]), 30.0, 10.0)
+    simulation = Simulation(problem, Latency(1.0, 0.5), 0.0, 1, launched=False, stay=True, cut=cut)
+    finals, result = _result(problem, simulation)
+    _ended_well(finals, result, ids)
+    assert simulation.now < cut.start_s + cut.seconds + 30.0  # at rest well before the deadline
 
 
 def test_a_camera_joining_a_finished_session_plans_around_it(plant):
