@@ -7,26 +7,21 @@ import logging
 import queue
 
 import zenoh
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import ValidationError
 
 from protocol import keys
+from protocol.requests import Request
 
 log = logging.getLogger(__name__)
 
 
-class CameraRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    request: str
+class CameraRequest(Request):
     like: str
 
 
-class CameraAdded(BaseModel):
+class CameraAdded(Request):
     """The camera started (``camera``), or why not (``problem``)."""
 
-    model_config = ConfigDict(extra="forbid")
-
-    request: str
     camera: str | None = None
     problem: str | None = None
 

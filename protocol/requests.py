@@ -9,11 +9,19 @@ import uuid
 from typing import TypeVar
 
 import zenoh
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 log = logging.getLogger(__name__)
 
 Answer = TypeVar("Answer", bound=BaseModel)
+
+
+class Request(BaseModel):
+    """What a request and its answer carry: the request's id (None: an announcement nobody asked for)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    request: str | None = None
 
 
 def new_request_id() -> str:

@@ -10,29 +10,23 @@ import queue
 import threading
 
 import zenoh
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import ValidationError
 
 from protocol import keys
-from protocol.requests import ask, new_request_id
+from protocol.requests import Request, ask, new_request_id
 from scene.errors import InputError
 from scene.events import AddEvent, Event, MoveEvent, RemoveEvent, describe_event
 
 log = logging.getLogger(__name__)
 
 
-class EventRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-    request: str
+class EventRequest(Request):
     event: Event
 
 
-class RevisionNotice(BaseModel):
+class RevisionNotice(Request):
     """A new scene revision, or (``problem`` set) an event refused: ``field`` and ``problem`` say why."""
 
-    model_config = ConfigDict(extra="forbid")
-
-    request: str | None = None
     revision: int
     event: str = ""
     applied: Event | None = None
