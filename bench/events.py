@@ -9,8 +9,9 @@ applied once the session is at rest again. Printed per event: messages and their
 the cameras whose tables changed (``2-hop``), the coverage over a fresh run's (>= 0.99; for the stop, a
 fresh run with one camera less), and for the added camera whether only it and its neighbours moved. For
 the real plant (``vantage run --stay`` as processes, ``vantage event``), the same for the moved fixture,
-with the seconds from the event to the new arrangement against a fresh ``vantage run``'s wall time
-(goal <= 10%), and for the stopped camera the coverage against a fresh run without it.
+with the seconds from the event (``vantage event``'s start) to the new arrangement (result.json's next
+revision) against a fresh ``vantage run``'s wall time (goal <= 10%), and the part of them after the scene
+server announced the revision; for the stopped camera the coverage against a fresh run without it.
 """
 from __future__ import annotations
 
@@ -198,8 +199,9 @@ def real(cameras: int) -> None:
                          "--rotate-deg", ",".join(map(str, move.rotate_deg)))
         if moved.returncode != 0:
             raise RuntimeError(moved.stderr)
+        announced = time.monotonic()  # the command returns once the scene server has announced the revision
         second = _wait(lambda: (r := _revisions(out)) and len(r) >= 2 and r[-1], 600)
-        event_s = time.monotonic() - started
+        event_s, after_s = time.monotonic() - started, time.monotonic() - announced
         trace = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines()]
         sent = trace[first["messages"]:second["messages"]]
         gone = f"cell{cell}-cam-1"
@@ -216,7 +218,7 @@ def real(cameras: int) -> None:
     print(f"real plant of {cameras}: move {move.object}: {len(sent)} messages = {len(sent) / fresh['messages']['total']:.2%} "
           f"of a fresh run's {fresh['messages']['total']} (goal <= 5%); 2-hop {senders <= within_hops(graph, changed, 2)}; "
           f"{event_s:.1f} s from the event to the new arrangement = {event_s / fresh_s:.1%} of a fresh run's "
-          f"{fresh_s:.1f} s (goal <= 10%); coverage {second['coverage']:.4f} / fresh {fresh['coverage']['all']:.4f} = "
+          f"{fresh_s:.1f} s (goal <= 10%), {after_s:.1f} s of it after the revision was announced; coverage {second['coverage']:.4f} / fresh {fresh['coverage']['all']:.4f} = "
           f"{second['coverage'] / fresh['coverage']['all']:.4f} (goal >= 0.99); invariants {second['invariants']['ok']}",
           flush=True)
     if third is not None:
