@@ -295,3 +295,22 @@ def test_a_hand_started_router_has_the_lease_a_run_gives_its_own():
 
     bus = launcher.build_parser().parse_args(["bus"])
     assert bus.lease_s == lease_for(default_liveness(1))  # a team of up to 64 cameras
+
+
+def test_a_secure_sessions_events_go_through_its_access_list(session_dir, tmp_path):
+    """A scenario's events in a secure session (thesis mode): the launcher's certificate puts them, the scene
+    server hears them and announces the revision, the cameras follow it; every arrangement converged."""
+    import yaml
+
+    data = yaml.safe_load(Path(SCENARIO).read_text())
+    data["scene"]["file"] = str((Path(SCENARIO).parent / data["scene"]["file"]).resolve())
+    data["events"] = [{"kind": "move", "object": "Stool", "translate": [0.3, 0.0, 0.0], "rotate_deg": [0, 0, 30]},
+                      {"kind": "remove", "object": "Cabinet"}]
+    scenario = tmp_path / "events.yaml"
+    scenario.write_text(yaml.safe_dump(data))
+    assert run(str(scenario), out=str(tmp_path / "out"), seed=5, secure=str(session_dir)) == 0
+    revisions = json.loads((tmp_path / "out" / "result.json").read_text())["revisions"]
+    assert [r["scene_revision"] for r in revisions] == [0, 1, 2]
+    assert all(r["converged"] and r["invariants"]["ok"] for r in revisions), revisions
+    logs = [(tmp_path / "out" / "logs" / f"{camera}.log").read_text() for camera in CAMERAS]
+    assert all("REVISION 2 taken" in log for log in logs)  # every camera heard the scene server's notices
