@@ -359,8 +359,7 @@ class Session:
 
         stop = StopWatch(session, self.session_id)
         router = RouterWatch(session, self.negotiation.liveness_timeout_s)
-        if not self.options.end_after_events:
-            say_staying(self.session_id, self.connect)
+        self.events = SessionEvents(session, self.session_id, list(self.scenario.spec.events), self.add_camera)
         done, told_ended = False, set()
 
         last = roster.finals(recorder.snapshot()) | self.reports.finals()
@@ -386,8 +385,10 @@ class Session:
             self._release_exited()
             self.router_lost = self.router_lost or router.lost(time.monotonic())
             return self.router_lost or all(p.popen.poll() is not None for p in self.agents.values())
-        self.events = SessionEvents(session, self.session_id, list(self.scenario.spec.events), self.add_camera)
         try:
+            # said inside: a signal from whoever read it (the line says how to end the session) ends it well
+            if not self.options.end_after_events:
+                say_staying(self.session_id, self.connect)
             follow(self.reports, recorder.snapshot, lambda: stop.asked.is_set() or done, ended, arrangement,
                    lambda: self.events.every() | on_idle(), pending=self.events.next_scenario_event())
         except (KeyboardInterrupt, SystemExit):  # SIGINT, or SIGTERM (exit_on_sigterm): the session's end
