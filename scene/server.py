@@ -17,6 +17,8 @@ under ``vantage/<session>/scene/``:
   -> JSON depths and in-focus flags.
 - ``collision``: JSON ``{"positions": [[x, y, z]], "body_radius": r}`` -> JSON feasible flags (python-fcl).
 - ``signature``: JSON of the scene's :class:`~scene.signature.Signature` (thesis 4.9), for the case bases.
+- ``revision``: JSON ``{"revision": n}``, the scene revision every answer is of (scene/event_feed.py applies
+  events: a put on ``vantage/<s>/control/event``, a notice on ``vantage/<s>/scene/revised``).
 
 Every failure is a typed error reply ``{"error": KIND, "message": TEXT}``, never a timeout
 (scene/queries.py). A ``task: search`` scenario is served by search/service.py instead.
