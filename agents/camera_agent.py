@@ -112,11 +112,11 @@ class CameraAgent(AgentBase):
         client = SceneClient(self.session, self.session_id)
         try:
             neighbours, diameter = self.core.neighbours, self.core.diameter
-            if neighbours is not None:
+            regrouped = neighbours is not None and self.camera.entry in notice.regrouped_entries
+            if regrouped:
                 neighbours, diameter = self._neighbourhood(client)
             held = {c.entry: self.tables[c.id] for c in self.scenario.cameras if c.id in self.tables}
-            if not notice.targets_changed and neighbours == self.core.neighbours and not (
-                    set(held) & set(notice.changed_entries)):
+            if not (notice.targets_changed or regrouped or set(held) & set(notice.changed_entries)):
                 self.core.revision = notice.revision  # nothing I hold changed: my view is the same
                 self.pose.update(self.pose.pose.model_copy(update={"revision": notice.revision}))
                 return

@@ -573,9 +573,10 @@ class NegotiationCore:
         log.info("%s %s while finished, at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
         self._send(peer, self._current_intention(final=True), self.round)
 
-    def _reconsider(self, why: str) -> None:
+    def _reconsider(self, why: str, due: bool = False) -> None:
         """Re-enter the negotiation if what this finished camera now knows leaves it in conflict, forced
-        to make room, or able to gain more than phi; else say its changed view (a refreshed report)."""
+        to make room, or (``due``: at a deferred re-entry's moment; else deferred) able to gain more than
+        phi; else say its changed view (a refreshed report)."""
         if self.action is None:
             return
         evaluation = self._evaluate()
@@ -586,6 +587,8 @@ class NegotiationCore:
         if conflicts or self.forced:
             cause = f"in conflict with {', '.join(sorted(conflicts))}" if conflicts else "asked to make room"
             self._reopen(f"{why}: {cause}", utility)
+        elif gain > self.spec.phi and due:
+            self._reopen(f"{why}: could gain {gain:.4f}", utility)
         elif gain > self.spec.phi:
             self._defer_reentry(gain, why)
         else:
@@ -598,7 +601,7 @@ class NegotiationCore:
         fixture); deferred, the first one's entry holds the others (:meth:`_reentry_due`) until it has
         finished, and most then find the gain taken."""
         delay = REENTRY_S * (self.spec.phi / gain + self.seniority)
-        self.reentry_at, self.reentry_why = self.now + delay, f"{why}: could gain {gain:.4f}"
+        self.reentry_at, self.reentry_why = self.now + delay, why
         self.effects.items.append(Wake(self.reentry_at))
 
     def _reentry_due(self) -> None:
@@ -610,13 +613,7 @@ class NegotiationCore:
         elif self.reentry_held:
             self._reconsider("a neighbour finished")
         elif self.reentry_at is not None and self.now >= self.reentry_at:
-            self.reentry_at = None
-            evaluation = self._evaluate()
-            best, utility = evaluation.best(), float(evaluation.utility[self.action])
-            if best is not None and float(evaluation.utility[best]) - utility > self.spec.phi:
-                self._reopen(self.reentry_why, utility)
-            else:
-                self.effects.items.append(Final(self.final_code, self._report(self.final_code, utility), refresh=True))
+            self._reconsider(self.reentry_why, due=True)
 
     def _reopen(self, why: str, utility: float) -> None:
         """Back into the negotiation, at a round past every round heard, with my intention marked

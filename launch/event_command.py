@@ -62,7 +62,6 @@ def event_of(args: argparse.Namespace):
 def send_event(session: zenoh.Session, session_id: str, event, timeout_s: float) -> str:
     """Send ``event`` to whoever applies it in session ``session_id`` and wait for the outcome; the line
     saying it. InputError if it is refused, ServiceError if nobody answers."""
-    from protocol import keys
     from protocol.transport import ServiceError
     from scene.events import AddCameraEvent, StopCameraEvent
 
@@ -72,7 +71,9 @@ def send_event(session: zenoh.Session, session_id: str, event, timeout_s: float)
         return request_camera(session, session_id, event.like, timeout_s)
     from scene.event_feed import request_event
 
-    if not session_has(session, keys.scene_alive(session_id)):
+    from scene.client import SceneClient
+
+    if not SceneClient(session, session_id).wait_until_up(timeout_s=1.0):
         raise InputError(COMMAND, "--session", f"no scene server in session {session_id!r}")
     notice = request_event(session, session_id, event, timeout_s)
     if notice is None:

@@ -311,7 +311,9 @@ class Simulation:
             agent = self.agents[camera.id]
             if not agent.alive or agent.left or not agent.started:
                 continue
-            regrouped = before is not None and before.neighbours[camera.id] != self.graph.neighbours[camera.id]
+            # as the scene server says them: a changed neighbourhood, or every camera if the diameter changed
+            regrouped = before is not None and (before.neighbours[camera.id] != self.graph.neighbours[camera.id]
+                                                or before.diameter != self.graph.diameter)
             if not (regrouped or {entry_of[n] for n in agent.core.tables} & changed):
                 continue
             told.append(camera.id)

@@ -32,6 +32,8 @@ class RevisionNotice(Request):
     applied: Event | None = None
     """The event itself: whoever follows the session (its launcher) can make the same revision."""
     changed_entries: list[int] = []
+    regrouped_entries: list[int] = []
+    """The camera entries whose neighbourhood (or the graph's diameter) changed: they ask for it again."""
     targets_changed: bool = False
     recomputed_candidates: int = 0
     seconds: float = 0.0
@@ -80,12 +82,13 @@ class EventApplier:
             log.warning("event refused: %s", error.line())
             return RevisionNotice(request=request.request, revision=number - 1, field=error.field,
                                   problem=error.problem)
-        self.service.take(revision)
+        regrouped = self.service.take(revision)
         log.info("REVISION %d: %s; tables changed: entries %s%s (%d candidates computed again, %.2f s)",
                  number, describe_event(event), sorted(revision.changed),
                  ", and the target set" if revision.targets_changed else "", revision.recomputed, revision.seconds)
         return RevisionNotice(request=request.request, revision=number, event=revision.event, applied=event,
-                              changed_entries=sorted(revision.changed), targets_changed=revision.targets_changed,
+                              changed_entries=sorted(revision.changed), regrouped_entries=sorted(regrouped),
+                              targets_changed=revision.targets_changed,
                               recomputed_candidates=revision.recomputed, seconds=round(revision.seconds, 3))
 
     def close(self) -> None:
@@ -135,6 +138,7 @@ class RevisionWatch:
             return None
         return RevisionNotice(revision=newer[-1].revision, event="; ".join(n.event for n in newer),
                               changed_entries=sorted({e for n in newer for e in n.changed_entries}),
+                              regrouped_entries=sorted({e for n in newer for e in n.regrouped_entries}),
                               targets_changed=any(n.targets_changed for n in newer))
 
     def close(self) -> None:

@@ -94,12 +94,19 @@ class SceneService:
         self.number = 0
         """The number of the scene revision answered for (scene/revision.py, scene/event_feed.py)."""
 
-    def take(self, revision) -> None:
+    def take(self, revision) -> frozenset[int]:
         """Answer for a new scene revision from now on (its graph and target set made before: a query
-        meanwhile gets the old revision's, whole)."""
-        graph = neighbour_graph(revision.problem) if self._graph is not None else None
+        meanwhile gets the old revision's, whole); the camera entries whose neighbourhood it changed (every
+        one if the diameter did: each camera's termination waits that long), which ask again."""
+        before = self._graph
+        graph = neighbour_graph(revision.problem) if before is not None else None
         targets = revision.problem.scene.targets.to_bytes()
         self.problem, self._graph, self._targets, self.number = revision.problem, graph, targets, revision.number
+        if before is None:
+            return frozenset()
+        if graph.diameter != before.diameter:
+            return frozenset(graph.entries)
+        return frozenset(e for e, near in graph.entries.items() if before.entries.get(e) != near)
 
     def revision(self, _: bytes) -> bytes:
         return json.dumps({"revision": self.number}).encode()
