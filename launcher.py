@@ -106,6 +106,7 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_publish(args: argparse.Namespace) -> int:
     from registry.arrangement import read_arrangement
+    from scene.camera_ids import with_camera
     from scene.errors import InputError
     from scene.evaluation import Placement
     from scene.problem import build_problem
@@ -114,16 +115,13 @@ def cmd_publish(args: argparse.Namespace) -> int:
     from viewer.ros2 import publish
 
     scenario = load_scenario(args.scenario, agents=args.agents)
-    known = {camera.id for camera in scenario.cameras}
     with _bus_session(args) as session:
         poses = [pose for pose in read_arrangement(session, args.session, args.timeout) if pose.position is not None]
         if not poses:
             raise InputError("vantage publish", "--session", f"no camera of session {args.session!r} answers "
                                                             f"with a pose on {_endpoint(args, '--connect')}")
-        strangers = sorted({pose.id for pose in poses} - known)
-        if strangers:
-            raise InputError(args.scenario, "cameras", f"no camera {strangers[0]!r} (a camera of the session); "
-                                                      "give the session's --agents")
+        for pose in poses:  # a camera the file lacks (added to the session, or past --agents): InputError if no entry
+            scenario = with_camera(scenario, pose.id)
         problem = build_problem(scenario)
         count = publish(session, arrangement_of(problem, [Placement(p.id, p.position, p.target) for p in poses]))
     print(f"published {count} ROS 2 messages of {len(poses)} cameras of session {args.session}")
