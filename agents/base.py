@@ -23,7 +23,7 @@ from collections import deque
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.exits import EXIT_INFRA
-from protocol.faults import LinkFaults
+from protocol.faults import LinkFaults, cut_own_link, cut_round, kill_round
 from protocol.messages import ACK, BROADCAST, PING, TERM, TERM_COPIES, Envelope
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for, open_session
 from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
@@ -55,10 +55,12 @@ class AgentBase:
     def __init__(self, agent_id: str, session_id: str, connect: str, liveness_timeout_s: float = 2.0,
                  lease_s: float | None = None, sensor: dict | None = None, config_file: str | None = None,
                  faults: LinkFaults | None = None, fault_seed: tuple[int, ...] = (),
-                 start_timeout_s: float = 30.0, kill_round: int | None = None):
+                 start_timeout_s: float = 30.0, scenario_faults: list = ()):
         self.agent_id, self.session_id, self.connect = agent_id, session_id, connect
-        self.kill_round = kill_round
-        """An injected kill: this process SIGKILLs itself as it begins that round (protocol.faults.kill_round)."""
+        self.kill_round = kill_round(scenario_faults, agent_id)
+        """An injected kill: this process SIGKILLs itself as it begins that round."""
+        self.cut_round = cut_round(scenario_faults, agent_id)
+        """An injected partition, (round, seconds): this process has its link cut as it begins that round."""
         self.lease_s = lease_s if lease_s is not None else lease_for(liveness_timeout_s)
         self.config_file = config_file
         self.sensor = sensor or {}
@@ -211,6 +213,9 @@ class AgentBase:
             log.info("fault: SIGKILL %s (itself, at round %d)", self.agent_id, round_)
             logging.shutdown()  # what is logged is written before the kill
             os.kill(os.getpid(), signal.SIGKILL)
+        if self.cut_round is not None and round_ == self.cut_round[0]:
+            log.info("fault: link of %s cut for %g s (itself, at round %d)", self.agent_id, self.cut_round[1], round_)
+            cut_own_link(self.cut_round[1])
 
     def new_msg_id(self) -> int:
         """The next msg_id of this agent (the PING responder takes them too)."""

@@ -25,7 +25,7 @@ from casebase.matching import recall
 from casebase.store import Case, CaseBase
 from protocol import keys
 from protocol.exits import EXIT_OK
-from protocol.faults import LinkFaults, kill_round
+from protocol.faults import LinkFaults
 from protocol.messages import Envelope
 from registry.arrangement import Pose, PoseAnswer, StopWatch
 from scene.camera_ids import with_camera
@@ -57,7 +57,7 @@ class CameraAgent(AgentBase):
                          config_file=config_file, faults=LinkFaults.from_scenario(scenario.spec.faults),
                          fault_seed=(scenario.seed, ids.index(camera.id), FAULT_STREAM),
                          start_timeout_s=negotiation.start_timeout_s,
-                         kill_round=kill_round(scenario.spec.faults, camera.id))
+                         scenario_faults=scenario.spec.faults)
         self.scenario, self.camera, self.spec, self.join, self.stay = scenario, camera, scenario.utility, join, stay
         self.pose: PoseAnswer | None = None
         self.stop_watch: StopWatch | None = None

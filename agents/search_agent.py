@@ -18,7 +18,7 @@ import numpy as np
 
 from agents.base import AgentBase
 from agents.camera_agent import FAULT_STREAM
-from protocol.faults import LinkFaults, kill_round
+from protocol.faults import LinkFaults
 from protocol.messages import LOOK, MOVE, RESULT, Envelope
 from scene.client import SceneClient
 from scene.errors import InputError
@@ -44,7 +44,7 @@ class SearchAgent(AgentBase):
                          faults=LinkFaults.from_scenario(scenario.spec.faults),
                          fault_seed=(scenario.seed, ids.index(camera.id), FAULT_STREAM),
                          start_timeout_s=scenario.spec.negotiation.start_timeout_s,
-                         kill_round=kill_round(scenario.spec.faults, camera.id))
+                         scenario_faults=scenario.spec.faults)
         self.spec = scenario.spec.search
         self.ids = ids
         self.index_of = {name: k for k, name in enumerate(self.ids)}

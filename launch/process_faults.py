@@ -1,7 +1,7 @@
-"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process after some seconds,
-a pause of it (SIGSTOP, then SIGCONT) or a cut of its link to the router (launch/relay.py), at a round or
-after some seconds, and a restart of the scene server at a round. Message faults, and a kill at a round,
-are the agents' own (:mod:`protocol.faults`, agents/camera_agent.py)."""
+"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process or a cut of its link
+to the router (launch/relay.py) after some seconds, a pause of it (SIGSTOP, then SIGCONT) at a round or
+after some seconds, and a restart of the scene server at a round. Message faults, and a kill or a cut at
+a round, are the agents' own (:mod:`protocol.faults`, agents/base.py)."""
 from __future__ import annotations
 
 import logging
@@ -21,15 +21,13 @@ class ProcessFaults:
 
     def __init__(self, faults: list, agents: dict[str, ChildProcess], restart_server: Callable[[], None],
                  relays: dict[str, Relay] | None = None):
-        # a kill at a round is the victim's own (agents/camera_agent.py): it dies as it begins the round
-        self.pending = [f for f in faults if f.kind in ("pause", "partition", "restart-scene-server")
-                        or (f.kind == "kill" and f.after_s is not None)]
+        # a kill or a cut at a round is the victim's own (agents/base.py): done as it begins the round
+        self.pending = [f for f in faults if f.kind in ("pause", "restart-scene-server")
+                        or (f.kind in ("kill", "partition") and f.after_s is not None)]
         self.agents, self.restart_server, self.relays = agents, restart_server, relays or {}
         self.killed: list[str] = []
         self.paused: dict[str, float] = {}
         """agent -> when to resume it (monotonic seconds)."""
-        self.cut: dict[str, float] = {}
-        """agent -> when to restore its link (monotonic seconds)."""
 
     def fire(self, round_: int, elapsed_s: float) -> None:
         """``round_``: the highest round seen on the bus; ``elapsed_s``: since the negotiation began."""
@@ -44,9 +42,8 @@ class ProcessFaults:
             elif fault.kind == "pause":
                 self._pause(fault.agent, fault.seconds)
             elif fault.kind == "partition":
-                log.info("fault: link of %s cut for %g s", fault.agent, fault.seconds)
-                self.relays[fault.agent].cut()
-                self.cut[fault.agent] = time.monotonic() + fault.seconds
+                log.info("fault: cutting the link of %s", fault.agent)
+                self.relays[fault.agent].cut_for(fault.seconds)
             else:
                 log.info("fault: restarting the scene server")
                 self.restart_server()
@@ -69,11 +66,6 @@ class ProcessFaults:
         self.paused[agent_id] = time.monotonic() + seconds
 
     def _resume(self, now: float, everyone: bool = False) -> None:
-        for agent_id, until in list(self.cut.items()):
-            if everyone or now >= until:
-                del self.cut[agent_id]
-                log.info("fault: link of %s back", agent_id)
-                self.relays[agent_id].restore()
         for agent_id, until in list(self.paused.items()):
             if everyone or now >= until:
                 del self.paused[agent_id]
@@ -85,6 +77,8 @@ class ProcessFaults:
         """Resume every agent still paused, restore every cut link: a stopped process, or one cut off,
         cannot be stopped cleanly."""
         self._resume(time.monotonic(), everyone=True)
+        for relay in self.relays.values():
+            relay.restore()
 
 
 def _due(fault, round_: int, elapsed_s: float) -> bool:

@@ -7,13 +7,21 @@ is accepted but not joined to the router. That is what a pulled cable does to TC
 rights a network namespace needs: each side's Zenoh lease runs out on its own and the agent, cut off,
 tries to reconnect; when the link comes back the held bytes arrive (or the connection that Zenoh gave
 up is closed) and the reconnection goes through.
+
+A partition at a round is asked for by the agent itself, as it begins that round (as a kill at a round
+is): through the relay's control port, whose address the launcher gives it in ``VANTAGE_RELAY_CONTROL``.
+The launcher, watching the bus, came too late when rounds were quick: under load a 3-camera run had
+ended before it saw round 1.
 """
 from __future__ import annotations
 
+import logging
 import socket
 import threading
 
 CHUNK = 65536
+
+log = logging.getLogger(__name__)
 
 
 class Relay:
@@ -31,10 +39,27 @@ class Relay:
         self._closed = False
         self._sockets: list[socket.socket] = []
         self._lock = threading.Lock()
+        self._control = socket.create_server(("127.0.0.1", 0))
+        self.control = f"127.0.0.1:{self._control.getsockname()[1]}"
+        """Where the agent asks for its link to be cut (protocol.faults.cut_own_link), ``HOST:PORT``."""
         threading.Thread(target=self._accept, name="relay-accept", daemon=True).start()
+        threading.Thread(target=self._serve_control, name="relay-control", daemon=True).start()
 
     def cut(self) -> None:
         self._up.clear()
+
+    def cut_for(self, seconds: float) -> None:
+        """Cut the link now and restore it ``seconds`` later (unless :meth:`close` comes first)."""
+        log.info("fault: link cut for %g s", seconds)
+        self.cut()
+        timer = threading.Timer(seconds, self._restore_after_cut)
+        timer.daemon = True
+        timer.start()
+
+    def _restore_after_cut(self) -> None:
+        if not self._closed:
+            log.info("fault: link back")
+            self.restore()
 
     def restore(self) -> None:
         self._up.set()
@@ -43,7 +68,7 @@ class Relay:
         self._closed = True
         self._up.set()  # pumps waiting to pass a chunk see the end
         with self._lock:
-            sockets, self._sockets = self._sockets + [self._listener], []
+            sockets, self._sockets = self._sockets + [self._listener, self._control], []
         for sock in sockets:
             _close(sock)
 
@@ -64,6 +89,24 @@ class Relay:
                 threading.Thread(target=self._join, args=(agent,), name="relay-join", daemon=True).start()
             else:
                 _close(agent)
+
+    def _serve_control(self) -> None:
+        """One request a connection: ``cut SECONDS``, answered ``cut`` once the link is cut."""
+        while not self._closed:
+            try:
+                client, _ = self._control.accept()
+            except OSError:
+                return
+            with client:
+                try:
+                    seconds = float(client.makefile().readline().removeprefix("cut "))
+                except (OSError, ValueError):
+                    continue
+                self.cut_for(seconds)
+                try:
+                    client.sendall(b"cut\n")
+                except OSError:
+                    pass
 
     def _join(self, agent: socket.socket) -> None:
         self._up.wait()  # a connection made during a cut reaches the router only when the link is back
@@ -98,3 +141,4 @@ def _close(sock: socket.socket) -> None:
     except OSError:
         pass
     sock.close()
+

@@ -24,6 +24,7 @@ from launch.roster import Roster
 from launch.status_line import ProgressLine
 from launch.template import AgentTemplate
 from protocol import keys
+from protocol.faults import RELAY_CONTROL_ENV
 from protocol.transport import ROUTER_GONE, RouterWatch, any_port, client_config, lease_for, open_session
 from scene.errors import InputError
 from scene.event_feed import RevisionWatch
@@ -150,11 +151,13 @@ class Session:
         """When the negotiation began: every agent was ready."""
 
     def _start(self, command: list[str], name: str, template: AgentTemplate | None = None) -> ChildProcess:
+        # an agent whose link a partition cuts asks its relay for the cut itself
+        env = {RELAY_CONTROL_ENV: self.relays[name].control} if name in self.relays else None
         try:
-            process = ChildProcess(command, name, log=self.logs / f"{name}.log", template=template)
+            process = ChildProcess(command, name, env=env, log=self.logs / f"{name}.log", template=template)
         except RuntimeError as error:  # the template died: this agent and the next are exec'd
             self._without_template(error)
-            process = ChildProcess(command, name, log=self.logs / f"{name}.log")
+            process = ChildProcess(command, name, env=env, log=self.logs / f"{name}.log")
         self.processes.append(process)
         return process
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import heapq
 import logging
+import os
+import socket
 import threading
 import time
 import zlib
@@ -23,6 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 log = logging.getLogger(__name__)
+
+RELAY_CONTROL_ENV = "VANTAGE_RELAY_CONTROL"
+"""Names, in an agent whose link a ``partition`` fault cuts, its relay's control port (launch/relay.py)."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,30 @@ def kill_round(faults: list, agent_id: str) -> int | None:
     round), or None. The launcher, watching the bus, came too late when rounds were quick: under load
     the victim had already finished."""
     return next((f.round for f in faults if f.kind == "kill" and f.agent == agent_id and f.round is not None), None)
+
+
+def cut_round(faults: list, agent_id: str) -> tuple[int, float] | None:
+    """(round, seconds): the round at whose start ``agent_id`` has its link cut, and for how long (a
+    scenario ``partition`` fault given by round), or None. Asked for by the agent, as :func:`kill_round`."""
+    return next(((f.round, f.seconds) for f in faults
+                 if f.kind == "partition" and f.agent == agent_id and f.round is not None), None)
+
+
+def cut_own_link(seconds: float) -> bool:
+    """In an agent whose link a ``partition`` fault cuts: ask its relay to cut it for ``seconds`` and wait
+    until it is cut; False (with a warning) if no launcher's relay is there to ask."""
+    address = os.environ.get(RELAY_CONTROL_ENV)
+    if not address:
+        log.warning("fault: no relay to cut this agent's link (started without a launcher); not cut")
+        return False
+    host, port = address.rsplit(":", 1)
+    try:
+        with socket.create_connection((host, int(port)), timeout=5) as control:
+            control.sendall(f"cut {seconds}\n".encode())
+            return control.makefile().readline().strip() == "cut"
+    except OSError as error:
+        log.warning("fault: the relay at %s did not cut the link (%s)", address, error)
+        return False
 
 
 TIMED_STREAM = 1 << 20
