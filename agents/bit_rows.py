@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from scene.ragged import gather
+from scene.ragged import gather, replace_rows
 from scene.types import BoolArray, FloatArray, IntArray, PackedBits
 
 CHUNK_ROWS = 256
@@ -51,6 +51,11 @@ class BitRows(ABC):
     @abstractmethod
     def _build_column_index(self) -> tuple[IntArray, IntArray]:
         """(column offsets, column rows): see :attr:`column_offsets`, :attr:`column_rows`."""
+
+    @abstractmethod
+    def replaced(self, rows: IntArray, part: "BitRows") -> "BitRows":
+        """These bits with ``rows`` (k,) int, no repeats, replaced by the k rows of ``part``, which has this
+        layout (TypeError if not)."""
 
     def row(self, row: int) -> BoolArray:
         """(N,) bool."""
@@ -151,6 +156,13 @@ class PackedRows(BitRows):
             filled += np.bincount(columns, minlength=self.width)
         return offsets, rows
 
+    def replaced(self, rows: IntArray, part: BitRows) -> "PackedRows":
+        if not isinstance(part, PackedRows):
+            raise TypeError(f"packed rows take packed rows, not {type(part).__name__}")
+        packed = self.packed.copy()
+        packed[np.asarray(rows, dtype=np.int64)] = part.packed
+        return PackedRows(packed, self.width)
+
     def _chunks(self):
         for start in range(0, len(self.packed), CHUNK_ROWS):
             yield np.unpackbits(self.packed[start:start + CHUNK_ROWS], axis=1, count=self.width).astype(bool)
@@ -176,6 +188,11 @@ class SparseRows(BitRows):
 
     def ids(self, row: int) -> IntArray:
         return self.bits[self.offsets[row]:self.offsets[row + 1]].astype(np.int64)
+
+    def replaced(self, rows: IntArray, part: BitRows) -> "SparseRows":
+        if not isinstance(part, SparseRows):
+            raise TypeError(f"sparse rows take sparse rows, not {type(part).__name__}")
+        return SparseRows(*replace_rows(self.offsets, self.bits, rows, part.offsets, part.bits), self.width)
 
     def _build_column_index(self) -> tuple[IntArray, IntArray]:
         offsets = np.concatenate([[0], np.cumsum(np.bincount(self.bits, minlength=self.width))]).astype(np.int64)

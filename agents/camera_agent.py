@@ -103,8 +103,8 @@ class CameraAgent(AgentBase):
         return entries.get(self.camera.entry, frozenset({self.camera.entry})), diameter
 
     def _follow_scene(self) -> None:
-        """A new scene revision (or several): the tables it changed among those this camera holds fetched
-        again (all, if the target set changed), and given to the core. A scene server that cannot answer
+        """A new scene revision (or several): the tables it changed among those this camera holds patched with
+        the rows its notice brought, or fetched again (all, if the target set changed), and given to the core. A scene server that cannot answer
         now is asked again at the next tick."""
         notice = self.revisions.newer_than(self.core.revision)
         if notice is None:
@@ -121,8 +121,7 @@ class CameraAgent(AgentBase):
                 self.pose.update(self.pose.pose.model_copy(update={"revision": notice.revision}))
                 return
             targets = client.targets() if notice.targets_changed else self.kb.targets
-            kept = {} if notice.targets_changed else {
-                entry: kb for entry, kb in held.items() if entry not in notice.changed_entries}
+            kept = {} if notice.targets_changed else self._kept(held, notice.revision)
             tables = self._tables(client, targets, neighbours, kept)
         except SceneError as error:
             log.warning("scene revision %d not taken yet: %s", notice.revision, error)
@@ -130,6 +129,25 @@ class CameraAgent(AgentBase):
         log.info("REVISION %d taken: %s", notice.revision, notice.event)
         self.kb, self.tables = tables[self.agent_id], tables
         self._carry(self.core.scene_changed(notice.revision, self.kb, tables, neighbours, diameter, time.monotonic()))
+
+    def _kept(self, held: dict[int, KnowledgeBase], upto: int) -> dict[int, KnowledgeBase]:
+        """Of the tables ``held`` (by entry), those the revisions past mine up to ``upto`` (which kept the
+        target set) leave usable: the unchanged ones, and those whose changed rows came with each notice
+        that changed them, patched in order (a moved fixture changes 1-4% of a plant's rows: fetching 64
+        cameras' tables whole, or even those rows by a query each, took a second on two cores)."""
+        kept = {}
+        for entry, kb in held.items():
+            for notice in self.revisions.after(self.core.revision):
+                if notice.revision > upto or entry not in notice.changed_entries:
+                    continue
+                candidates = notice.changed_candidates.get(entry)
+                layout = None if candidates is None else self.revisions.changed_rows(notice.revision, entry)
+                kb = None if layout is None else kb.with_rows(candidates, layout)
+                if kb is None:
+                    break
+            if kb is not None:
+                kept[entry] = kb
+        return kept
 
     def on_message(self, envelope: Envelope) -> None:
         self._carry(self.core.message(envelope, time.monotonic()))

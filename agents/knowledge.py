@@ -2,7 +2,7 @@
 from the scene server, as flat per-action arrays (action a = candidate a // T looking at target a % T)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+import dataclasses
 
 import numpy as np
 
@@ -20,7 +20,7 @@ FETCHED = ("visible", "inspected", "counts")
 counts of eq 4.3. A coverage-mode agent takes the inspected facets only (scene server ``inspected``)."""
 
 
-@dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True)
 class KnowledgeBase:
     """candidates : (C, 3) float, metres, the camera's viewpoints; positions : (A, 3) float, metres, each
     action's (A = C x T); target : (A,) int; inspected : A rows of F facet bits (agents/bit_rows.py: an
@@ -85,10 +85,18 @@ class KnowledgeBase:
         candidates = client.candidates(entry)
         if spec.mode != "coverage":
             return cls.from_arrays(targets, client.feature_arrays(entry, len(candidates), FETCHED), spec.beta)
-        layout = client.inspected(entry, len(candidates), len(targets.names))
-        if isinstance(layout, np.ndarray):
-            return cls.of_actions(targets, candidates, PackedRows.from_packed(layout, targets.n_faces))
-        return cls.of_actions(targets, candidates, SparseRows(*layout, targets.n_faces))
+        return cls.of_actions(targets, candidates, _bit_rows(client.inspected(entry, len(candidates), len(targets.names)), targets))
+
+    def with_rows(self, candidates: list[int], layout) -> "KnowledgeBase | None":
+        """This coverage-mode knowledge base with the rows of ``candidates`` replaced by ``layout`` (theirs, in
+        the scene server's layout: scene/client.py ``inspected``), as a scene revision changed them; None
+        if the server's layout of the table is no longer this one (it is then fetched whole)."""
+        n_targets = len(self.targets.names)
+        actions = (np.asarray(candidates, dtype=np.int64)[:, None] * n_targets + np.arange(n_targets)).reshape(-1)
+        try:
+            return dataclasses.replace(self, inspected=self.inspected.replaced(actions, _bit_rows(layout, self.targets)))
+        except TypeError:
+            return None
 
     @property
     def n_actions(self) -> int:
@@ -112,3 +120,11 @@ class KnowledgeBase:
         if self.visible is not None:
             return self.visible.ids(action)
         return np.zeros(0, dtype=np.int64)
+
+
+
+def _bit_rows(layout, targets: TargetSet) -> BitRows:
+    """Inspected rows in the scene server's layout (packed bits, or offsets and facets) as bit rows."""
+    if isinstance(layout, np.ndarray):
+        return PackedRows.from_packed(layout, targets.n_faces)
+    return SparseRows(*layout, targets.n_faces)

@@ -2,7 +2,9 @@
 :class:`EventRequest` on ``vantage/<s>/control/event``; the scene server applies it as a new revision
 (scene/revision.py) on a thread of its own, answering queries from the old one meanwhile, and puts a
 :class:`RevisionNotice` on ``vantage/<s>/scene/revised`` (what changed, or why it was refused), which the
-cameras follow (agents/camera_agent.py)."""
+cameras follow (agents/camera_agent.py). Its attachment holds the changed rows the notice lists (an npz,
+``<entry>_offsets`` and ``<entry>_facets`` or ``<entry>_packed`` in each table's layout): one put to every
+camera instead of a query from each of them (64 cameras' queries took a second on two cores)."""
 from __future__ import annotations
 
 import logging
@@ -16,6 +18,7 @@ from protocol import keys
 from protocol.requests import Request, ask, new_request_id
 from scene.errors import InputError
 from scene.events import AddEvent, Event, MoveEvent, RemoveEvent, describe_event
+from scene.npz import arrays_to_npz, npz_arrays
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +35,9 @@ class RevisionNotice(Request):
     applied: Event | None = None
     """The event itself: whoever follows the session (its launcher) can make the same revision."""
     changed_entries: list[int] = []
+    changed_candidates: dict[int, list[int]] = {}
+    """Of ``changed_entries``, those whose candidates and target numbering are as before: the candidates
+    whose rows changed (scene/revision.py). A camera holding such a table fetches those rows only."""
     regrouped_entries: list[int] = []
     """The camera entries whose neighbourhood (or the graph's diameter) changed: they ask for it again."""
     targets_changed: bool = False
@@ -65,7 +71,8 @@ class EventApplier:
     def _work(self) -> None:
         while (request := self._requests.get()) is not None:
             notice = self.apply(request)
-            self.session.put(keys.revised(self.session_id), notice.model_dump_json())
+            self.session.put(keys.revised(self.session_id), notice.model_dump_json(),
+                             attachment=rows_attachment(self.service.problem, notice))
 
     def apply(self, request: EventRequest) -> RevisionNotice:
         from scene.revision import revise  # geometry: the scene server's, not a camera's (it imports this module)
@@ -88,6 +95,7 @@ class EventApplier:
                  ", and the target set" if revision.targets_changed else "", revision.recomputed, revision.seconds)
         return RevisionNotice(request=request.request, revision=number, event=revision.event, applied=event,
                               changed_entries=sorted(revision.changed), regrouped_entries=sorted(regrouped),
+                              changed_candidates={e: ids.tolist() for e, ids in revision.changed_candidates.items()},
                               targets_changed=revision.targets_changed,
                               recomputed_candidates=revision.recomputed, seconds=round(revision.seconds, 3))
 
@@ -95,6 +103,15 @@ class EventApplier:
         self._requests.put(None)
         self._subscriber.undeclare()
         self._worker.join(timeout=5.0)
+
+
+def rows_attachment(problem, notice: RevisionNotice) -> bytes | None:
+    """The rows of the candidates a revision's notice lists as changed, in ``problem`` (the revised one):
+    the notice's attachment."""
+    if notice.problem is not None or not notice.changed_candidates:
+        return None
+    return arrays_to_npz(**{f"{entry}_{name}": values for entry, candidates in notice.changed_candidates.items()
+                            for name, values in problem.inspected_rows(entry).served(candidates).items()})
 
 
 def request_event(session: zenoh.Session, session_id: str, event, timeout_s: float) -> RevisionNotice | None:
@@ -112,18 +129,53 @@ class RevisionWatch:
     def __init__(self, session: zenoh.Session, session_id: str):
         self._lock = threading.Lock()
         self._notices: dict[int, RevisionNotice] = {}
+        self._rows: dict[int, bytes | dict] = {}
+        """revision -> its notice's attachment (the changed rows it lists), as heard, then as read."""
         self.dropped = 0
         self._subscriber = session.declare_subscriber(keys.revised(session_id), self._on_notice)
 
     def _on_notice(self, sample: zenoh.Sample) -> None:
+        self.take(sample.payload.to_bytes(), None if sample.attachment is None else sample.attachment.to_bytes())
+
+    def take(self, payload: bytes, rows: bytes | None) -> None:
+        """A notice put on the revisions key, with its attachment (the changed rows), as heard."""
         try:
-            notice = RevisionNotice.model_validate_json(sample.payload.to_bytes())
+            notice = RevisionNotice.model_validate_json(payload)
         except ValidationError:
             self.dropped += 1
             return
         if notice.problem is None:
             with self._lock:
                 self._notices[notice.revision] = notice
+                if rows is not None:
+                    self._rows[notice.revision] = rows
+
+    def changed_rows(self, revision: int, entry: int):
+        """The rows of ``entry`` that revision ``revision`` changed (of the candidates its notice lists, in
+        their order), in the client's layout (scene/client.py ``inspected``); None if its notice came
+        without them or they cannot be read (the table is then fetched whole)."""
+        arrays = self._decoded(revision)
+        if f"{entry}_packed" in arrays:
+            packed = arrays[f"{entry}_packed"]
+            return packed.reshape(-1, packed.shape[-1])
+        if f"{entry}_offsets" in arrays and f"{entry}_facets" in arrays:
+            return arrays[f"{entry}_offsets"], arrays[f"{entry}_facets"]
+        return None
+
+    def _decoded(self, revision: int) -> dict:
+        """A notice's attachment, read once (every camera of a plant holds several changed tables)."""
+        with self._lock:
+            payload = self._rows.get(revision)
+        if not isinstance(payload, bytes):
+            return payload or {}
+        try:
+            arrays = npz_arrays(payload)
+        except (ValueError, OSError, EOFError) as error:
+            log.warning("the rows of scene revision %d are unreadable (%s): tables fetched whole", revision, error)
+            arrays = {}
+        with self._lock:
+            self._rows[revision] = arrays
+        return arrays
 
     def after(self, revision: int) -> list[RevisionNotice]:
         """The revisions past ``revision`` heard, in order."""
@@ -132,14 +184,16 @@ class RevisionWatch:
 
     def newer_than(self, revision: int) -> RevisionNotice | None:
         """Every revision past ``revision`` heard, as one: the newest number, every entry any changed, the
-        target set if any changed it (a camera busy with one revision while the next came takes both)."""
+        target set if any changed it (a camera busy with one revision while the next came takes both). A
+        revision between them not heard: everything changed, as far as the camera can tell."""
         newer = self.after(revision)
         if not newer:
             return None
+        missed = [n.revision for n in newer] != list(range(revision + 1, newer[-1].revision + 1))
         return RevisionNotice(revision=newer[-1].revision, event="; ".join(n.event for n in newer),
                               changed_entries=sorted({e for n in newer for e in n.changed_entries}),
                               regrouped_entries=sorted({e for n in newer for e in n.regrouped_entries}),
-                              targets_changed=any(n.targets_changed for n in newer))
+                              targets_changed=missed or any(n.targets_changed for n in newer))
 
     def close(self) -> None:
         self._subscriber.undeclare()

@@ -50,6 +50,15 @@ class InspectedRows:
         return InspectedRows(self.positions[candidates], self.n_targets, self.n_faces,
                              np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64), self.facets[entries])
 
+    def served(self, candidates: IntArray) -> dict[str, np.ndarray]:
+        """The rows of ``candidates`` as the scene server sends them: in the layout an agent holds this
+        table in (``packed`` (k, T, ceil(F / 8)) uint8 if the whole table packs smaller, else ``offsets``
+        and ``facets``), whatever the part alone would pack into."""
+        part = self.subset(candidates)
+        if self.packs_smaller:
+            return {"packed": part.packed()}
+        return {"offsets": part.offsets, "facets": part.facets}
+
     def packed(self) -> PackedBits:
         """(C, T, ceil(F / 8)) uint8: the rows as :attr:`FeatureTable.inspected` packs them."""
         dense = np.zeros((self.n_actions, self.n_faces), dtype=bool)

@@ -26,6 +26,7 @@ from scene.inspected_rows import InspectedRows
 from scene.loading import read_scene_file
 from scene.model import SceneObject, build_scene, clean_mesh, world_from_scene
 from scene.problem import CameraModel, Problem
+from scene.ragged import differing_rows
 from scene.scenario import Transform
 from scene.target_set import TargetSet
 from scene.types import FloatArray, IntArray
@@ -45,6 +46,10 @@ class Revision:
     recomputed: int
     """Candidates whose rows were computed again (the others' were kept)."""
     seconds: float
+    changed_candidates: dict[int, IntArray] = dataclasses.field(default_factory=dict)
+    """For the entries of ``changed`` whose candidates and target numbering are as before: the candidates
+    whose rows changed, increasing (a moved fixture changes a few percent of them: those holding the
+    table fetch only these rows). The other changed entries' tables are fetched whole."""
 
 
 def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event") -> Revision:
@@ -58,16 +63,20 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
     revised = Problem(problem.scenario, scene, CollisionWorld.from_scene(scene), {}, {}, frame=frame, revision=number)
     moved_targets = _moved_targets(problem.scene.targets, scene.targets, event)
     renumbered = problem.scene.targets.names != scene.targets.names
-    changed, recomputed = set(), 0
+    changed, recomputed, changed_candidates = set(), 0, {}
     for entry, model in problem.models.items():
         candidates = _candidates(problem, revised, model, region)
         revised.models[entry] = dataclasses.replace(model, candidates=candidates)
         if entry in problem._rows:
+            old = problem._rows[entry]
             rows, count = _revised_rows(problem, revised, entry, region, moved_targets)
             revised._rows[entry] = rows
             recomputed += count
-            if renumbered or not _same_rows(problem._rows[entry], rows):
+            if renumbered or not _same_rows(old, rows):
                 changed.add(entry)
+                if not renumbered and np.array_equal(old.positions, rows.positions):
+                    changed_candidates[entry] = np.unique(
+                        differing_rows(old.offsets, old.facets, rows.offsets, rows.facets) // rows.n_targets)
         elif entry in problem._features:
             # a thesis-mode table holds vertex and edge bits too: computed again whole where anything can change
             if not (renumbered or len(moved_targets) or _reaches(model.candidates, model, region).any()
@@ -78,7 +87,7 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
                 recomputed += len(candidates)
     targets_changed = renumbered or len(moved_targets) > 0
     return Revision(number, describe_event(event), revised, frozenset(changed), targets_changed, recomputed,
-                    time.monotonic() - started)
+                    time.monotonic() - started, changed_candidates)
 
 
 def check_scene_events(problem: Problem, events: list) -> None:

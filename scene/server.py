@@ -139,11 +139,7 @@ class SceneService:
     def inspected(self, payload: bytes) -> bytes:
         request = InspectedRequest.model_validate_json(payload)
         ids = _candidate_ids(request.candidates, self._model(request.entry))
-        rows = self.problem.inspected_rows(request.entry)
-        part = rows.subset(ids)
-        if rows.packs_smaller:
-            return arrays_to_npz(packed=part.packed())
-        return arrays_to_npz(offsets=part.offsets, facets=part.facets)
+        return arrays_to_npz(**self.problem.inspected_rows(request.entry).served(ids))
 
     def focus(self, payload: bytes) -> bytes:
         request = FocusRequest.model_validate_json(payload)

@@ -69,3 +69,38 @@ def test_unpacking_in_chunks_gives_the_same_rows(monkeypatch):
     chunked = PackedRows.from_dense(dense)
     assert np.array_equal(whole.column_offsets, chunked.column_offsets)
     assert np.array_equal(whole.column_rows, chunked.column_rows)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_rows_replaced_are_the_part_and_the_others_stay(layout):
+    """A scene revision's changed rows fetched again (agents/knowledge.py): rows 0, 7 and the last replaced,
+    out of order, one of them by an empty row; the column index is the new matrix's."""
+    rng = np.random.default_rng(8)
+    dense, part = rng.random((40, 50)) < 0.1, rng.random((3, 50)) < 0.3
+    part[1] = False
+    rows = [39, 0, 7]
+    replaced = LAYOUTS[layout](dense).replaced(np.array(rows), LAYOUTS[layout](part))
+    expected = dense.copy()
+    expected[rows] = part
+    assert np.array_equal(replaced.rows(np.arange(40)), expected)
+    weights = rng.random(50)
+    np.testing.assert_array_equal(replaced.dot(weights), LAYOUTS[layout](expected).dot(weights))
+    other = "sparse" if layout == "packed" else "packed"
+    with pytest.raises(TypeError):
+        LAYOUTS[layout](dense).replaced(np.array(rows), LAYOUTS[other](part))
+
+
+def test_differing_rows_of_two_ragged_arrays():
+    from scene.ragged import differing_rows
+
+    rng = np.random.default_rng(9)
+    before = rng.random((30, 20)) < 0.2
+    before[20, :4] = [True, True, False, False]
+    after = before.copy()
+    after[3, :] = False  # shorter
+    after[11, np.flatnonzero(~before[11])[:1]] = True  # longer
+    after[20, 1:3] = [False, True]  # as long, another bit
+    one, two = sparse_rows(before), sparse_rows(after)
+    expected = [k for k in range(30) if not np.array_equal(before[k], after[k])]
+    assert differing_rows(one.offsets, one.bits, two.offsets, two.bits).tolist() == expected
+    assert 20 in expected and 11 in expected

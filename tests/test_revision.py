@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 import trimesh
 
+from agents.knowledge import KnowledgeBase
 from scene.candidates import CollisionWorld, candidate_positions
 from scene.errors import InputError
 from scene.events import AddEvent, MoveEvent, RemoveEvent
 from scene.problem import Problem, build_problem
-from scene.revision import revise
+from scene.revision import Revision, revise
 from scene.scenario import load_scenario
+from scene.event_feed import RevisionNotice, RevisionWatch, rows_attachment
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scenarios"))
 from generate import write_plant  # noqa: E402
@@ -41,7 +43,17 @@ def from_scratch(revised: Problem) -> Problem:
     return fresh
 
 
-def assert_same_tables(revised: Problem, before: Problem, changed: frozenset[int]) -> None:
+class _NoBus:
+    def declare_subscriber(self, key, callback):
+        return None
+
+
+def assert_same_tables(revision: Revision, before: Problem) -> None:
+    """The revised rows are a fresh computation's, the entries said changed are those that did, and a table
+    whose changed candidates the revision lists is the revised one once those candidates' rows (and only
+    theirs: each changed) are replaced by those the revision's notice brings (scene/event_feed.py), as a
+    camera holding it does (agents/camera_agent.py)."""
+    revised, changed = revision.problem, revision.changed
     fresh = from_scratch(revised)
     for entry in before.models:
         ours, theirs = revised.inspected_rows(entry), fresh.inspected_rows(entry)
@@ -52,6 +64,20 @@ def assert_same_tables(revised: Problem, before: Problem, changed: frozenset[int
         same = (old.n_targets == ours.n_targets and np.array_equal(old.offsets, ours.offsets)
                 and np.array_equal(old.facets, ours.facets) and np.array_equal(old.positions, ours.positions))
         assert (entry not in changed) == same, entry
+    assert set(revision.changed_candidates) <= changed
+    notice = RevisionNotice(revision=1, changed_entries=sorted(changed),
+                            changed_candidates={e: c.tolist() for e, c in revision.changed_candidates.items()})
+    watch = RevisionWatch(_NoBus(), "s")  # the notice and its attachment as a camera's subscriber takes them
+    watch.take(notice.model_dump_json().encode(), rows_attachment(revised, notice))
+    for entry, candidates in revision.changed_candidates.items():
+        held = KnowledgeBase.from_rows(before.scene.targets, before.inspected_rows(entry))
+        patched = held.with_rows(candidates.tolist(), watch.changed_rows(1, entry))
+        whole = KnowledgeBase.of_entry(revised, entry)
+        assert type(patched.inspected) is type(whole.inspected)
+        assert all(np.array_equal(patched.inspected.ids(a), whole.inspected.ids(a)) for a in range(whole.n_actions))
+        n_targets = len(whole.targets.names)
+        assert all(any(not np.array_equal(held.inspected.ids(c * n_targets + t), whole.inspected.ids(c * n_targets + t))
+                       for t in range(n_targets)) for c in candidates)
 
 
 @pytest.mark.parametrize("event", [
@@ -62,7 +88,7 @@ def assert_same_tables(revised: Problem, before: Problem, changed: frozenset[int
 ], ids=["fixture moved", "target moved", "column removed", "target removed"])
 def test_revised_rows_are_those_of_a_fresh_computation(plant, event):
     revision = revise(plant, event, 1)
-    assert_same_tables(revision.problem, plant, revision.changed)
+    assert_same_tables(revision, plant)
     if event.object.startswith("Fixture"):
         assert revision.changed and not revision.targets_changed
     if event.object.startswith("Target"):
@@ -78,7 +104,7 @@ def test_a_fixture_moved_changes_the_tables_of_its_cell_and_those_beside_it(tmp_
     problem.agents_tables()
     revision = revise(problem, MoveEvent(kind="move", object="Fixture6", translate=(0.3, -0.2, 0.0),
                                          rotate_deg=(0.0, 0.0, 20.0)), 1)
-    assert_same_tables(revision.problem, problem, revision.changed)
+    assert_same_tables(revision, problem)
     assert 0 < len(revision.changed) <= len(problem.models) / 2
     assert revision.recomputed <= sum(len(m.candidates) for m in problem.models.values()) / 3
 
@@ -102,7 +128,7 @@ def test_an_added_object_is_planned_for(plant, tmp_path, target):
     revision = revise(plant, event, 1)
     names = revision.problem.scene.targets.names
     assert ("Crate" in names) == target
-    assert_same_tables(revision.problem, plant, revision.changed)
+    assert_same_tables(revision, plant)
 
 
 @pytest.mark.parametrize("event, wrong", [
