@@ -285,7 +285,7 @@ def cmd_scene_server(args: argparse.Namespace) -> int:
     from scene.server import main as server_main
 
     return server_main(args.scenario, _endpoint(args, "--connect"), args.session, args.agents, args.seed, args.mode,
-                       _zenoh_config(args, "scene-server"))
+                       _zenoh_config(args, "scene-server"), warm_events=args.stay)
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -886,6 +886,8 @@ def _service_commands(commands) -> None:
     _bus_client(server)
     _overrides(server)
     _cache_flag(server)
+    server.add_argument("--stay", action="store_true",
+                        help="a living session: events will come; make the first one's revision as quick as the next")
     server.set_defaults(handler=cmd_scene_server)
 
     agent = commands.add_parser("agent", help="run one camera agent (the launcher starts them this way)")

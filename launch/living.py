@@ -67,12 +67,14 @@ class LatestReports:
 
 def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Callable[[], bool],
            ended: Callable[[], bool], on_arrangement: Callable[[], bool], every: Callable[[], bool],
-           pending: bool = False) -> None:
+           pending: bool = False, revised: Callable[[], bool] = lambda: False) -> None:
     """Until a stop is asked for or ``ended()`` (the agents are gone, the router lost): whenever agents
     report anew, wait until the session is at rest (SETTLE_S without a new report, message or BUSY line)
     and call ``on_arrangement``. ``every()`` runs each turn (requests to the launcher). ``every`` and
     ``on_arrangement`` return whether they changed the session (an event sent): its next arrangement is
-    then awaited, whatever the agents say; ``pending``: so it is from the start."""
+    then awaited, whatever the agents say; ``pending``: so it is from the start. ``revised()``, each
+    turn: whether the launcher has made a scene revision, whose arrangement is then written once the
+    session is at rest (the agents' rest: the window goes on)."""
     changed, since, count = pending, time.monotonic(), len(messages())
     while not stop_asked() and not ended():
         now = time.monotonic()
@@ -82,6 +84,7 @@ def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Cal
             count, since = len(messages()), now
         if every():
             changed, since = True, now
+        changed |= revised()
         if changed and now - since >= SETTLE_S:
             changed = on_arrangement()
             since = time.monotonic()

@@ -14,6 +14,7 @@ import numpy as np
 
 from casebase.store import record_run
 from launch.recorder import write_trace
+from launch.revision_follower import RevisionFollower
 from launch.session import InfrastructureError, RunOptions, Session
 from launch.status_line import ProgressLine, StatusLine
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
@@ -77,13 +78,19 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
     latest: dict = {}
     """The result last written, whether it converged, and of which reports."""
 
-    def catch_up() -> bool:
-        """The launcher's problem in the scene server's latest revision, made as soon as it is announced
-        (while the cameras fetch their tables, not after they have settled); whether there was one."""
-        nonlocal problem
+    follower: RevisionFollower | None = None
+
+    def catch_up(wait: bool = False) -> bool:
+        """The launcher's problem in the scene server's latest revision, begun as soon as one is announced
+        (while the cameras take it, not after they have settled; ``wait``: until it is made); whether
+        one was made."""
+        nonlocal problem, follower
         if launch.revisions is None:
             return False
-        problem, made = followed(problem, launch.revisions)
+        follower = follower or RevisionFollower(problem, launch.revisions)
+        made = follower.latest() if wait else follower.poll()
+        if wait:
+            problem = follower.problem
         revised.extend(f"scene revision {n.revision}: {n.event}" for n in made)
         if made:
             log.info("took scene revision %d: %s", made[-1].revision, made[-1].event)
@@ -94,7 +101,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         new one, the earlier ones kept in ``revisions``, checked in the scene revision they were planned
         for); whether it converged, checked."""
         began = time.monotonic()
-        catch_up()
+        catch_up(wait=True)
         events = (launch.events.taken() if launch.events is not None else []) + revised
         revised.clear()
         problem.scenario = scenario.model_copy(update={"cameras": roster.cameras(scenario)})
@@ -150,17 +157,6 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED
-
-
-def followed(problem, revisions) -> tuple:
-    """``problem`` in the scene server's latest revision, and the revisions' notices: the launcher makes
-    those announced since (their events, applied in order, give the same scene and tables)."""
-    from scene.revision import revise
-
-    made = revisions.after(problem.revision)
-    for notice in made:
-        problem = revise(problem, notice.applied, notice.revision).problem
-    return problem, made
 
 
 def _revision(result: dict, number: int, scene_revision: int, events: list[str]) -> dict:

@@ -194,7 +194,7 @@ class Session:
 
     def _server_command(self, connect: str) -> list[str]:
         return vantage_command("scene-server", self.scenario_path, "--connect", connect, "--session", self.session_id,
-                               *self.extra, *self.transport)
+                               *self.extra, *self.transport, *(("--stay",) if self.options.stay else ()))
 
     def start_scene_server(self, connect: str) -> None:
         self.connect = connect
@@ -317,8 +317,8 @@ class Session:
         """The bus (unless the options name one), the scene server and the agents, watched to the end:
         (each agent's final report, every message, the session's roster); raises InfrastructureError. A
         living session (``stay``) calls ``on_arrangement(finals, messages, roster)`` at its first arrangement
-        and at every new one, ``on_idle()`` between (True: it took a change of the session, whose next
-        arrangement is awaited), and ends when it is stopped."""
+        and at every new one, ``on_idle()`` between (True: it made a scene revision, whose arrangement is
+        written once the session is at rest), and ends when it is stopped."""
         self.start_template()
         connect = self.options.connect or self.start_bus()
         config = client_config(connect, lease_for(self.negotiation.liveness_timeout_s), self.options.launcher_config())
@@ -393,7 +393,7 @@ class Session:
             if not self.options.end_after_events:
                 say_staying(self.session_id, self.connect)
             follow(self.reports, recorder.snapshot, lambda: stop.asked.is_set() or done, ended, arrangement,
-                   lambda: self.events.every() | on_idle(), pending=self.events.next_scenario_event())
+                   self.events.every, pending=self.events.next_scenario_event(), revised=on_idle)
         except (KeyboardInterrupt, SystemExit):  # SIGINT, or SIGTERM (exit_on_sigterm): the session's end
             log.info("the living session %s ends: the launcher was signalled", self.session_id)
         finally:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 
 import zenoh
 from pydantic import ValidationError
@@ -51,8 +52,11 @@ class EventApplier:
     """The scene server's side: requests queued as they come, applied one at a time; ``service`` is the
     scene server's SceneService (its ``number`` and ``take``)."""
 
-    def __init__(self, session: zenoh.Session, session_id: str, service):
+    def __init__(self, session: zenoh.Session, session_id: str, service, warm: bool = False):
         self.session, self.session_id, self.service = session, session_id, service
+        self.warm = warm
+        """Make a revision that changes nothing first (a living session's scene server): the first event's
+        revision then costs what the next ones do (the geometry's compiled kernels loaded, 0.3-0.4 s)."""
         self.dropped = 0
         """Requests that were not an EventRequest: dropped, never a crash."""
         self._requests: queue.Queue[EventRequest | None] = queue.Queue()
@@ -69,10 +73,26 @@ class EventApplier:
                         error.errors()[0].get("msg", "invalid"))
 
     def _work(self) -> None:
+        if self.warm:
+            self._warm_up()
         while (request := self._requests.get()) is not None:
             notice = self.apply(request)
             self.session.put(keys.revised(self.session_id), notice.model_dump_json(),
                              attachment=rows_attachment(self.service.problem, notice))
+
+    def _warm_up(self) -> None:
+        from scene.revision import revise
+
+        began = time.monotonic()
+        problem = self.service.problem
+        # an obstacle if there is one: a target's zero move computes its column again for every candidate
+        still = next((o.name for o in problem.scene.objects if not o.is_target), problem.scene.targets.names[0])
+        try:
+            revise(problem, MoveEvent(kind="move", object=still), problem.revision)
+        except InputError as error:
+            log.warning("the event path was not warmed: %s", error.line())
+            return
+        log.info("event path warm in %.2f s", time.monotonic() - began)
 
     def apply(self, request: EventRequest) -> RevisionNotice:
         from scene.revision import revise  # geometry: the scene server's, not a camera's (it imports this module)

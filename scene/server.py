@@ -179,7 +179,8 @@ def _candidate_ids(candidates: list[int], model) -> np.ndarray:
 
 
 def main(scenario_path: str, connect: str, session_id: str, agents: int | None = None,
-         seed: int | None = None, mode: str | None = None, config_file: str | None = None) -> int:
+         seed: int | None = None, mode: str | None = None, config_file: str | None = None,
+         warm_events: bool = False) -> int:
     """The scene server of an inspection scenario: what its agents fetch computed once, before anyone
     asks: in coverage mode the inspected facets of every action (a 256-camera plant's: 7 s and 9 MB, its
     full tables 80 s and 3.6 GB), in thesis mode the feature tables."""
@@ -188,18 +189,20 @@ def main(scenario_path: str, connect: str, session_id: str, agents: int | None =
     scenario = load_scenario(scenario_path, agents=agents, seed=seed, mode=mode)
     problem = build_problem(scenario)
     problem.agents_tables()
-    return serve_forever(SceneService(problem), scenario, connect, session_id, config_file, started, events=True)
+    return serve_forever(SceneService(problem), scenario, connect, session_id, config_file, started, events=True,
+                         warm_events=warm_events)
 
 
 def serve_forever(service, scenario, connect: str, session_id: str, config_file: str | None, started: float,
-                  events: bool = False) -> int:
+                  events: bool = False, warm_events: bool = False) -> int:
     """Answer ``service``'s queries under the session's scene keys, with the scene's liveliness token held,
     until SIGTERM; READY once answering (``started``: when the process began, monotonic seconds). With
-    ``events``, scene events are applied as they come (scene/event_feed.py)."""
+    ``events``, scene events are applied as they come (scene/event_feed.py); ``warm_events``: the
+    geometry they need is loaded beforehand."""
     lease = lease_for(scenario.spec.negotiation.liveness_timeout_s)
     with open_session(client_config(connect, lease, config_file), connect) as session:
         serve(session, session_id, service)
-        applier = EventApplier(session, session_id, service) if events else None
+        applier = EventApplier(session, session_id, service, warm=warm_events) if events else None
         token = session.liveliness().declare_token(keys.scene_alive(session_id))
         print(f"READY scene-server {session_id} ready in {time.monotonic() - started:.2f}s", flush=True)
         try:
