@@ -119,6 +119,7 @@ class CameraAgent(AgentBase):
             if not (notice.targets_changed or regrouped or set(held) & set(notice.changed_entries)):
                 self.core.revision = notice.revision  # nothing I hold changed: my view is the same
                 self.pose.update(self.pose.pose.model_copy(update={"revision": notice.revision}))
+                print(f"TOOK {json.dumps({'id': self.agent_id, 'revision': notice.revision})}", flush=True)
                 return
             targets = client.targets() if notice.targets_changed else self.kb.targets
             kept = {} if notice.targets_changed else self._kept(held, notice.revision)

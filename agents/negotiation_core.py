@@ -1126,7 +1126,8 @@ class NegotiationCore:
                   "action": int(self.action), "expected_utility": utility,
                   "view": self._view(), "ignored": self.ignored}
         if self.stay:
-            report |= {"reopenings": self.reopenings, "inspected": self.kb.inspected.ids(self.action).tolist()}
+            report |= {"reopenings": self.reopenings, "inspected": self.kb.inspected.ids(self.action).tolist(),
+                       "revision": self.revision}
         return report
 
     def _ended(self, peer: str) -> bool:

@@ -20,6 +20,13 @@ one (a deferred re-entry says BUSY first: the window need not outlast it). At 1 
 64-camera plant's event to its arrangement was this wait."""
 
 
+QUIET_S = 0.1
+"""The window when the agents say they are at rest (every one took the latest scene revision and stays,
+none deferred a re-entry) and no message was sent since the session was last at rest: nobody can stir,
+and the window only lets a last report's line arrive. A moved fixture of a 64-camera plant: its arrangement
+0.4 s sooner."""
+
+
 class LatestReports:
     """Each agent's latest FINAL report, read from its stdout as the lines come, without waiting."""
 
@@ -30,6 +37,11 @@ class LatestReports:
         """Agents whose stdout has ended: their processes are gone, and their poses with them."""
         self.stirred = False
         """Some agent said it is busy (a BUSY line: a re-entry it deferred) since :meth:`poll` last said."""
+        self.taken: dict[str, int] = {}
+        """agent -> the latest scene revision it said it took (a FINAL of it, or a TOOK line: nothing it holds
+        changed)."""
+        self.deferring: set[str] = set()
+        """Agents that said BUSY and have not reported since: a deferred re-entry is pending."""
 
     def poll(self) -> bool:
         """Take every line that has arrived; whether some agent reported anew or ended."""
@@ -46,14 +58,27 @@ class LatestReports:
                     changed |= name not in self.ended
                     self.ended.add(name)
                     break
-                self.stirred |= line.startswith("BUSY ")
-                if line.startswith("FINAL "):
+                if line.startswith("BUSY "):
+                    self.stirred = True
+                    self.deferring.add(name)
+                elif line.startswith("TOOK "):
+                    self.taken[name] = max(self.taken.get(name, 0), _revision_of(line[len("TOOK "):]))
+                elif line.startswith("FINAL "):
                     try:
                         self.latest[name] = json.loads(line[len("FINAL "):])
                     except ValueError:
                         continue
+                    self.deferring.discard(name)
+                    self.taken[name] = max(self.taken.get(name, 0), int(self.latest[name].get("revision", 0)))
                     changed = True
         return changed
+
+    def took(self, revision: int) -> bool:
+        """Whether every agent still running has taken scene revision ``revision`` (or a later one) and
+        stays where it reported, with no re-entry deferred."""
+        return not self.deferring and all(self.taken.get(name, 0) >= revision and name in self.latest
+                                          for name, process in self.processes.items()
+                                          if name not in self.ended and process.popen.poll() is None)
 
     def all_in(self) -> bool:
         """Whether every agent has reported at least once (or its process has ended without)."""
@@ -65,19 +90,33 @@ class LatestReports:
         return {name: None if living and name in self.ended else self.latest.get(name) for name in self.processes}
 
 
+def _revision_of(text: str) -> int:
+    try:
+        return int(json.loads(text)["revision"])
+    except (ValueError, KeyError, TypeError):
+        return 0
+
+
 def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Callable[[], bool],
            ended: Callable[[], bool], on_arrangement: Callable[[], bool], every: Callable[[], bool],
-           pending: bool = False, revised: Callable[[], bool] = lambda: False) -> None:
+           pending: bool = False, revised: Callable[[], bool] = lambda: False,
+           at_rest: Callable[[], bool] = lambda: False) -> None:
     """Until a stop is asked for or ``ended()`` (the agents are gone, the router lost): whenever agents
     report anew, wait until the session is at rest (SETTLE_S without a new report, message or BUSY line)
     and call ``on_arrangement``. ``every()`` runs each turn (requests to the launcher). ``every`` and
     ``on_arrangement`` return whether they changed the session (an event sent): its next arrangement is
     then awaited, whatever the agents say; ``pending``: so it is from the start. ``revised()``, each
     turn: whether the launcher has made a scene revision, whose arrangement is then written once the
-    session is at rest (the agents' rest: the window goes on)."""
+    session is at rest (the agents' rest: the window goes on). ``at_rest()``: whether the agents say they
+    are at rest in a new scene revision, which, if no message was sent since the session was last at rest,
+    ends the window after QUIET_S instead of SETTLE_S."""
     changed, since, count = pending, time.monotonic(), len(messages())
+    quiet = count
+    """The messages when the session was last at rest, unchanged: what came since stirs it."""
     while not stop_asked() and not ended():
         now = time.monotonic()
+        if not changed:
+            quiet = len(messages())
         if reports.poll():
             changed, since = True, now
         if reports.stirred or len(messages()) != count:
@@ -85,7 +124,7 @@ def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Cal
         if every():
             changed, since = True, now
         changed |= revised()
-        if changed and now - since >= SETTLE_S:
+        if changed and (now - since >= SETTLE_S or (now - since >= QUIET_S and count == quiet and at_rest())):
             changed = on_arrangement()
             since = time.monotonic()
         time.sleep(0.05)
@@ -109,6 +148,8 @@ class SessionEvents:
         self.pending = list(events)
         self.start_camera = start_camera
         self.requests = CameraRequests(session, session_id)
+        self.revision = 0
+        """The scene revision the last scene event this launcher sent made."""
         self.since_last: list[str] = []
         """What happened since the last arrangement was written (result.json's ``revisions[].events``)."""
 
@@ -132,7 +173,9 @@ class SessionEvents:
             self.since_last.append(f"add camera {self.start_camera(event.like)} like {event.like}")
         else:  # its revision's notice says it, for the launcher's result as for any other
             notice = request_event(self.session, self.session_id, event, self.timeout_s)
-            if notice is None or notice.problem is not None:
+            if notice is not None and notice.problem is None:
+                self.revision = notice.revision
+            else:
                 log.error("event %s not applied: %s", describe_event(event),
                           "no answer from the scene server" if notice is None else notice.problem)
 

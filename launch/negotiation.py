@@ -87,7 +87,9 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         nonlocal problem, follower
         if launch.revisions is None:
             return False
-        follower = follower or RevisionFollower(problem, launch.revisions)
+        if follower is None:  # the first arrangement is written: events may come
+            follower = RevisionFollower(problem, launch.revisions)
+            follower.warm()
         made = follower.latest() if wait else follower.poll()
         if wait:
             problem = follower.problem

@@ -31,6 +31,21 @@ class RevisionFollower:
         self.failed: str | None = None
         """Why a revision could not be made here (the launcher then checks in the last one it made)."""
 
+    def warm(self) -> None:
+        """Make, on the thread, a revision that changes nothing (scene/revision.py ``warm_up``): the first
+        event's then costs the launcher what the next ones do, and its arrangement is written that much
+        sooner (its 0.4 s of kernels loaded came after the cameras had settled)."""
+        from scene.revision import warm_up
+
+        def warm() -> None:
+            try:
+                log.info("the launcher's event path warm in %.2f s", warm_up(self.problem))
+            except Exception as error:  # a slower first revision, not a failed session
+                log.warning("the launcher's event path was not warmed: %s", error)
+
+        self._thread = threading.Thread(target=warm, name="revisions-warm", daemon=True)
+        self._thread.start()
+
     def poll(self) -> list:
         """Begin making the revisions announced since, on the thread, unless it is busy; the notices of
         those made since the last call."""

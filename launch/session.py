@@ -367,8 +367,21 @@ class Session:
 
         last = roster.finals(recorder.snapshot()) | self.reports.finals()
 
+        def newest() -> int:
+            """The newest scene revision heard of: announced, made by an event sent here, or taken."""
+            return max(self.revisions.newest() if self.revisions is not None else 0, self.events.revision,
+                       max(self.reports.taken.values(), default=0))
+
+        rested = newest()
+        """The newest revision when the last arrangement was written."""
+
+        def at_rest() -> bool:
+            """Every camera says it took a scene revision newer than the last arrangement's, and stays."""
+            return newest() > rested and self.reports.took(newest())
+
         def arrangement() -> bool:
-            nonlocal last, done
+            nonlocal last, done, rested
+            rested = newest()
             messages = recorder.snapshot()
             if live_view is not None:
                 live_view.feed(messages)
@@ -393,7 +406,7 @@ class Session:
             if not self.options.end_after_events:
                 say_staying(self.session_id, self.connect)
             follow(self.reports, recorder.snapshot, lambda: stop.asked.is_set() or done, ended, arrangement,
-                   self.events.every, pending=self.events.next_scenario_event(), revised=on_idle)
+                   self.events.every, pending=self.events.next_scenario_event(), revised=on_idle, at_rest=at_rest)
         except (KeyboardInterrupt, SystemExit):  # SIGINT, or SIGTERM (exit_on_sigterm): the session's end
             log.info("the living session %s ends: the launcher was signalled", self.session_id)
         finally:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 import queue
 import threading
-import time
 
 import zenoh
 from pydantic import ValidationError
@@ -77,22 +76,19 @@ class EventApplier:
             self._warm_up()
         while (request := self._requests.get()) is not None:
             notice = self.apply(request)
+            # blocked, not dropped, where a link is congested: a camera that missed its notice would plan on
+            # the old tables (a notice of 250 KB of rows to 64 cameras lost one, or the asker's, in 2 of 3 tries)
             self.session.put(keys.revised(self.session_id), notice.model_dump_json(),
-                             attachment=rows_attachment(self.service.problem, notice))
+                             attachment=rows_attachment(self.service.problem, notice),
+                             congestion_control=zenoh.CongestionControl.BLOCK)
 
     def _warm_up(self) -> None:
-        from scene.revision import revise
+        from scene.revision import warm_up
 
-        began = time.monotonic()
-        problem = self.service.problem
-        # an obstacle if there is one: a target's zero move computes its column again for every candidate
-        still = next((o.name for o in problem.scene.objects if not o.is_target), problem.scene.targets.names[0])
         try:
-            revise(problem, MoveEvent(kind="move", object=still), problem.revision)
+            log.info("event path warm in %.2f s", warm_up(self.service.problem))
         except InputError as error:
             log.warning("the event path was not warmed: %s", error.line())
-            return
-        log.info("event path warm in %.2f s", time.monotonic() - began)
 
     def apply(self, request: EventRequest) -> RevisionNotice:
         from scene.revision import revise  # geometry: the scene server's, not a camera's (it imports this module)
@@ -196,6 +192,11 @@ class RevisionWatch:
         with self._lock:
             self._rows[revision] = arrays
         return arrays
+
+    def newest(self) -> int:
+        """The number of the newest revision heard (0: none)."""
+        with self._lock:
+            return max(self._notices, default=0)
 
     def after(self, revision: int) -> list[RevisionNotice]:
         """The revisions past ``revision`` heard, in order."""

@@ -90,6 +90,17 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
                     time.monotonic() - started, changed_candidates)
 
 
+def warm_up(problem: Problem) -> float:
+    """Make a revision of ``problem`` that changes nothing (an obstacle, or else a target, moved by zero):
+    the compiled kernels a revision needs are loaded, and the first event's revision costs what the
+    next ones do (0.3-0.4 s less); its seconds. An obstacle if there is one: a target's zero move
+    computes its column again for every candidate."""
+    began = time.monotonic()
+    still = next((o.name for o in problem.scene.objects if not o.is_target), problem.scene.targets.names[0])
+    revise(problem, MoveEvent(kind="move", object=still), problem.revision)
+    return time.monotonic() - began
+
+
 def check_scene_events(problem: Problem, events: list) -> None:
     """The object names and mesh files of a scenario's scene events hold, in order (each one against the
     scene the ones before it leave); InputError naming the event if not. Before anything starts: a typo
