@@ -116,7 +116,8 @@ def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_li
                 starts = [actions_in_file(problem, agents, "agents")] if agents.exists() else []
                 solution = solve_coverage(instance, time_limit_s, starts=starts)
                 placements = placements_of(problem, solution.actions)
-                row |= {"optimal": solution.optimal, "mip_gap": solution.gap, "optimum_bound": solution.bound}
+                row |= {"optimal": solution.optimal, "mip_gap": solution.gap, "optimum_bound": solution.bound,
+                        "optimum_bound_method": solution.bound_method}
         except NoArrangement as error:  # too many cameras for the room: a row without coverage, not an error
             return row | {"coverage": None, "note": str(error), "time_s": round(time.monotonic() - started, 3)}
         result = evaluate(problem, placements) | {"method": method}

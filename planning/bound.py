@@ -48,16 +48,18 @@ def coverage_bound(instance: Instance, covered: BoolArray) -> float:
 
 def certificate(instance: Instance, covered: BoolArray, coverage: float, lp_time_s: float = LP_TIME_S) -> dict:
     """``{"bound", "bound_method", "gap"}`` for result.json: the tighter of the submodular bound and the
-    MILP's linear relaxation (when HiGHS proves it within ``lp_time_s``); gap = 1 - coverage / bound (0:
+    MILP's linear relaxation (when HiGHS solves it within ``lp_time_s``; else its multipliers improved by
+    subgradient descent); gap = 1 - coverage / bound (0:
     proven optimal). The bound is rounded up to 6 decimals (rounded to nearest, a bound at the coverage
     reached fell below it)."""
     bound, method = coverage_bound(instance, covered), "submodular"
     # the relaxation can only lower the bound towards the coverage: once they are within PROVEN it has
     # nothing left to prove (cell_16cams: 3-10 s of LP after a run, for a gap of 1e-6 either way)
     small = instance.dense_bytes() <= CERTIFICATE_MB * 2**20
-    relaxed = relaxation_bound(instance, lp_time_s) if small and bound - coverage > PROVEN * bound else None
-    if relaxed is not None and relaxed < bound:
-        bound, method = relaxed, "lp-relaxation"
+    if small and bound - coverage > PROVEN * bound:
+        relaxed, how = relaxation_bound(instance, coverage, lp_time_s)
+        if relaxed < bound:
+            bound, method = relaxed, how
     bound = min(math.ceil(bound * 1e6) / 1e6, 1.0)
     gap = max(round(1.0 - coverage / bound, 6), 0.0) if bound > 0 else 0.0
     return {"bound": bound, "bound_method": method, "gap": gap}

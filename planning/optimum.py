@@ -1,8 +1,9 @@
 """The exact optimum of the coverage objective (the MILP of planning/model.py), with a proven bound.
 
 The incumbent is the best of greedy and any given arrangements (the agents'), improved by single swaps
-(planning/local_search.py); the bound is the linear relaxation's, solved by the interior-point method
-and certified (planning/relaxation.py). Only if they are further apart than asked does HiGHS's branch
+(planning/local_search.py); the bound is the linear relaxation's, solved by HiGHS and certified
+(planning/relaxation.py), or, where it does not finish in its share of the time, its multipliers improved
+by subgradient descent (planning/subgradient.py). Only if they are further apart than asked does HiGHS's branch
 and bound run, from the incumbent, with the time left: a time-limited solve never reports less than
 greedy, and the reported gap bounds how far the arrangement can be from the optimum.
 """
@@ -23,6 +24,7 @@ from planning.instance import Instance, greedy_actions
 from planning.local_search import swap_descent
 from planning.model import Model, build_model
 from planning.relaxation import lagrangian_bound, solve_relaxation
+from planning.subgradient import subgradient_bound
 from scene.table_cache import TableCache, table_key
 
 
@@ -42,6 +44,10 @@ class Solution:
     optimal: bool
     bound: float
     """A proven upper bound on the coverage share of any arrangement of these cameras."""
+    bound_method: str
+    """What proved it: ``lp-relaxation`` (the LP's duals, certified), ``subgradient`` (multipliers improved
+    by descent, planning/subgradient.py), ``milp`` (branch and bound's dual bound), ``optimal`` or
+    ``total`` (the whole target area: nothing better was found in time)."""
     groups: int
     """Facet groups of the model (facets inspected by the same actions are one)."""
     actions_kept: int
@@ -58,12 +64,11 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     model = build_model(instance)
     incumbent = _incumbent(instance, model, starts, deadline)
     total = float(instance.areas.sum())
-    # at most half the time: the rest is branch and bound's
-    bound = _relaxed_area(instance, model, (deadline - time.monotonic()) / 2)
-    bound = total if bound is None else bound
     area, proven = (-1.0 if incumbent is None else model.area(incumbent)), False
+    bound, method = _bound(instance, model, max(area, 0.0), deadline)
     if incumbent is None or (area < bound * (1 - max(gap, PROVEN)) and time.monotonic() < deadline):
-        area, incumbent, bound, proven = _branch_and_bound(model, incumbent, area, bound, deadline)
+        area, incumbent, tighter, proven = _branch_and_bound(model, incumbent, area, bound, deadline)
+        bound, method = (tighter, "milp") if tighter < bound else (bound, method)
     if incumbent is None:
         raise NoArrangement(f"no arrangement of {sum(instance.count)} cameras is free of conflicts (proven: the MILP "
                             "has no solution); fewer cameras, or a smaller min_separation")
@@ -73,8 +78,28 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     area = float(instance.areas[model.inspected[incumbent].any(axis=0)].sum())
     bound = min(max(bound, area), total)
     optimal = proven or area >= bound * (1 - PROVEN)
+    method = "optimal" if proven else method
     return Solution(actions, area, area / total, 0.0 if optimal else 1.0 - area / bound,
-                    time.perf_counter() - started, optimal, bound / total, len(model.weights), int(model.kept.sum()))
+                    time.perf_counter() - started, optimal, bound / total, method, len(model.weights),
+                    int(model.kept.sum()))
+
+
+def _bound(instance: Instance, model: Model, area: float, deadline: float) -> tuple[float, str]:
+    """A proven bound on the covered area (m^2) and what proved it, in at most half the time left (the rest
+    is branch and bound's): the linear relaxation in a third of it, then, unless it proved the
+    arrangement of ``area`` optimal, subgradient descent on its multipliers (from the LP's duals when
+    it gave any) in another sixth. The LP of an open scan of 16k facets had not finished in 42 s;
+    descent bounds it within 0.2% of the LP's optimum in 1-2 s."""
+    total = float(instance.areas.sum())
+    share = (deadline - time.monotonic()) / 2
+    relaxed, duals = _relaxed_area(instance, model, share * 2 / 3)
+    bound, method = (total, "total") if relaxed is None else (relaxed, "lp-relaxation")
+    if area < bound * (1 - PROVEN):
+        descent = subgradient_bound(model.groups, model.weights, model.offsets, instance.count, instance.n_targets,
+                                    area, min(deadline, time.monotonic() + share / 3), start=duals)
+        if descent < bound:
+            bound, method = descent, "subgradient"
+    return bound, method
 
 
 def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> list[int] | None:
@@ -144,12 +169,19 @@ def _run_milp(model: Model, start: list[int] | None, deadline: float) -> tuple[l
     return chosen, area, float(info.mip_dual_bound), proven
 
 
-def relaxation_bound(instance: Instance, time_limit_s: float = 10.0) -> float | None:
-    """The linear relaxation's optimum as a share of the target area, certified (planning/relaxation.py):
-    an upper bound on every arrangement's coverage, usually far tighter than the submodular one
-    (planning/bound.py); None if the interior-point solve does not finish within ``time_limit_s``."""
-    bound = _relaxed_area(instance, build_model(instance), time_limit_s)
-    return None if bound is None else min(bound / float(instance.areas.sum()), 1.0)
+def relaxation_bound(instance: Instance, coverage: float, time_limit_s: float = 10.0,
+                     descent_s: float = 2.0) -> tuple[float, str]:
+    """An upper bound on every arrangement's coverage (a share of the target area) and what proved it:
+    the linear relaxation's optimum, certified (planning/relaxation.py), usually far tighter than the
+    submodular bound (planning/bound.py); if its solve gives no duals within ``time_limit_s``, multipliers
+    found by subgradient descent in ``descent_s`` (aiming at ``coverage``, an arrangement's)."""
+    model = build_model(instance)
+    total = float(instance.areas.sum())
+    bound, method = _relaxed_area(instance, model, time_limit_s)[0], "lp-relaxation"
+    if bound is None:
+        bound, method = subgradient_bound(model.groups, model.weights, model.offsets, instance.count,
+                                          instance.n_targets, coverage * total, time.monotonic() + descent_s), "subgradient"
+    return min(bound / total, 1.0), method
 
 
 _RELAXED: dict[bytes, float] = {}
@@ -161,24 +193,26 @@ BOUND = ".bound"
 instance, an LP of 2 s for three cameras and 3-12 s for sixteen, in a fresh process each time."""
 
 
-def _relaxed_area(instance: Instance, model: Model, time_limit_s: float) -> float | None:
-    """The certified bound of the relaxation, m^2 (None: no duals in time). Without the conflict rows:
-    the certificate drops them anyway."""
+def _relaxed_area(instance: Instance, model: Model, time_limit_s: float) -> tuple[float | None, np.ndarray | None]:
+    """The certified bound of the relaxation, m^2 (None: no duals in time), and the duals if they were
+    computed now (a bound met before comes without them). Without the conflict rows: the certificate
+    drops them anyway."""
     key = _fingerprint(instance)
-    if key not in _RELAXED:
-        cache, cache_key = TableCache.in_force(), table_key([key, *_CERTIFYING_CODE])
-        stored = cache.get_bytes(cache_key, BOUND) if cache is not None else None
-        if stored is not None and len(stored) == 8:
-            _RELAXED[key] = float(np.frombuffer(stored, dtype="<f8")[0])
-            return _RELAXED[key]
-        duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights), time_limit_s)
-        if duals is None:
-            return None
-        _RELAXED[key] = lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count,
-                                         instance.n_targets)
-        if cache is not None:
-            cache.put_bytes(cache_key, np.asarray([_RELAXED[key]], dtype="<f8").tobytes(), BOUND)
-    return _RELAXED[key]
+    if key in _RELAXED:
+        return _RELAXED[key], None
+    cache, cache_key = TableCache.in_force(), table_key([key, *_CERTIFYING_CODE])
+    stored = cache.get_bytes(cache_key, BOUND) if cache is not None else None
+    if stored is not None and len(stored) == 8:
+        _RELAXED[key] = float(np.frombuffer(stored, dtype="<f8")[0])
+        return _RELAXED[key], None
+    duals = solve_relaxation(lambda: model.highs(conflicts=False), len(model.weights), time_limit_s)
+    if duals is None:
+        return None, None
+    _RELAXED[key] = lagrangian_bound(model.groups, model.weights, duals, model.offsets, instance.count,
+                                     instance.n_targets)
+    if cache is not None:
+        cache.put_bytes(cache_key, np.asarray([_RELAXED[key]], dtype="<f8").tobytes(), BOUND)
+    return _RELAXED[key], duals
 
 
 _CERTIFYING_CODE = tuple(Path(module.__file__).read_bytes() for module in (planning.relaxation, planning.model))

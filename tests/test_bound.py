@@ -59,8 +59,8 @@ def test_the_bound_tops_the_optimum_of_a_bundled_scenario():
     # certifying the optimum itself: the linear relaxation proves it (nearly) optimal
     covered = inspected_union(problem, placements_of(problem, optimum.actions))
     assert coverage_bound(instance, covered) >= optimum.share - 1e-9
-    relaxed = relaxation_bound(instance)
-    assert relaxed is not None and optimum.share - 1e-9 <= relaxed
+    relaxed, method = relaxation_bound(instance, optimum.share)
+    assert method == "lp-relaxation" and optimum.share - 1e-9 <= relaxed
     # time enough for the LP on a loaded machine (the default 10 s ran out beside three other jobs)
     found = certificate(instance, covered, optimum.share, lp_time_s=300.0)
     assert found["bound"] >= optimum.share and found["gap"] < 0.05
@@ -72,8 +72,8 @@ def test_the_linear_relaxation_is_never_below_the_optimum(instance):
     optimum = brute_force(instance)
     if optimum is None:
         return
-    relaxed = relaxation_bound(instance)
-    assert relaxed is not None and relaxed >= optimum - 1e-9
+    relaxed, _ = relaxation_bound(instance, 0.0)
+    assert relaxed >= optimum - 1e-9
 
 
 def test_a_scene_too_big_for_the_relaxation_is_certified_by_the_submodular_bound(monkeypatch):
@@ -91,3 +91,40 @@ def test_a_scene_too_big_for_the_relaxation_is_certified_by_the_submodular_bound
     monkeypatch.setattr(bound, "CERTIFICATE_MB", 512)
     with_lp = bound.certify(problem, placements, coverage)
     assert coverage <= with_lp["bound"] <= alone["bound"] and with_lp["bound_method"] == "lp-relaxation"
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(instances())
+def test_subgradient_descent_never_bounds_below_the_optimum(instance):
+    """Whatever multipliers descent ends on, the certified bound tops the brute-force optimum (and the
+    LP's bound, which is the least any multipliers give, up to the solver's tolerance)."""
+    import time
+
+    from planning.model import build_model
+    from planning.subgradient import subgradient_bound
+
+    optimum = brute_force(instance)
+    if optimum is None:
+        return
+    model = build_model(instance)
+    total = float(instance.areas.sum())
+    descent = subgradient_bound(model.groups, model.weights, model.offsets, instance.count, instance.n_targets,
+                                optimum * total, time.monotonic() + 0.5) / total
+    relaxed, _ = relaxation_bound(instance, optimum)
+    assert descent >= optimum - 1e-9 and descent >= relaxed - 1e-6
+
+
+def test_without_the_lp_the_bound_is_descents_and_tight(monkeypatch):
+    """multi_target_3cams with no LP duals in time (as a 16k-facet scan's LP had none after 42 s): the optimum's
+    bound is proven by subgradient descent, within 2% of the LP's, and says so."""
+    from planning import optimum
+
+    instance = instance_of(build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml",
+                                                       mode="coverage")))
+    with_lp = solve_coverage(instance, time_limit_s=30.0, gap=1.0)  # gap 1: no branch and bound
+    monkeypatch.setattr(optimum, "_RELAXED", {})
+    monkeypatch.setattr(optimum, "TableCache", type("NoCache", (), {"in_force": staticmethod(lambda: None)}))
+    monkeypatch.setattr(optimum, "solve_relaxation", lambda *a, **k: None)
+    alone = solve_coverage(instance, time_limit_s=30.0, gap=1.0)
+    assert with_lp.bound_method == "lp-relaxation" and alone.bound_method == "subgradient"
+    assert alone.share == with_lp.share and with_lp.bound - 1e-6 <= alone.bound <= with_lp.bound * 1.02

@@ -115,7 +115,7 @@ def test_a_certified_bound_is_stored_and_a_damaged_one_is_solved_again(own_cache
     from planning.instance import instance_of
     instance = instance_of(build_problem(load_scenario(ROOT / "scenarios" / "cube_two_cameras.yaml", mode="coverage")))
     monkeypatch.setattr(optimum, "_RELAXED", {})
-    solved = optimum.relaxation_bound(instance)
+    solved = optimum.relaxation_bound(instance, 0.0)
     (stored,) = own_cache.glob(f"*{optimum.BOUND}")
     monkeypatch.setattr(optimum, "_RELAXED", {})
     data = stored.read_bytes()
@@ -123,5 +123,5 @@ def test_a_certified_bound_is_stored_and_a_damaged_one_is_solved_again(own_cache
         stored.write_bytes(data[:-1] + bytes([data[-1] ^ 0xFF]))
     else:
         monkeypatch.setattr(optimum, "solve_relaxation", lambda *a, **k: pytest.fail("solved again"))
-    assert optimum.relaxation_bound(instance) == solved
+    assert optimum.relaxation_bound(instance, 0.0) == solved
     assert stored.read_bytes() == data  # a damaged one written anew
