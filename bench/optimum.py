@@ -45,6 +45,29 @@ def open_scan(folder: Path) -> Path:
     return folder / "scan.yaml"
 
 
+def bumpy_scan(folder: Path) -> Path:
+    """A real-looking open scan and its scenario: a sphere open at the bottom, its surface raised and
+    sunk in lobes (as a part's is) and noisy, ~17k facets; 4 cameras, 0.3 m voxels (>= 1,000 candidates,
+    as a scan bench by a user had)."""
+    import trimesh
+    import yaml
+
+    sphere = trimesh.creation.icosphere(subdivisions=5, radius=0.3)
+    mesh = trimesh.Trimesh(sphere.vertices, sphere.faces[sphere.triangles_center[:, 2] > -0.21], process=False)
+    mesh.remove_unreferenced_vertices()
+    x, y, z = (mesh.vertices / 0.3).T
+    lobes = 1.0 + 0.12 * np.sin(5 * np.arctan2(y, x)) * np.cos(3 * np.arccos(np.clip(z, -1, 1))) + 0.06 * x * y
+    mesh.vertices *= lobes[:, None]
+    mesh.vertices += np.random.default_rng(5).normal(0.0, 0.003, mesh.vertices.shape)
+    mesh.apply_translation([0.0, 0.0, 0.5]).export(folder / "bumpy.obj")
+    data = {"name": "bumpy-scan", "seed": 1, "scene": {"file": "bumpy.obj", "targets": ["*"]},
+            "utility": {"mode": "coverage"},
+            "cameras": [{"id": "cam", "count": 4, "range_of_motion": {"min": [-2, -2, 0.2], "max": [2, 2, 2.2]},
+                         "voxel_size": 0.3, "body_radius": 0.05, "optics": OPTICS}]}
+    (folder / "bumpy.yaml").write_text(yaml.safe_dump(data))
+    return folder / "bumpy.yaml"
+
+
 def main(time_limit_s: float) -> None:
     with tempfile.TemporaryDirectory() as folder:
         problem = build_problem(load_scenario(open_scan(Path(folder))))

@@ -10,6 +10,7 @@ greedy, and the reported gap bounds how far the arrangement can be from the opti
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +29,8 @@ from planning.subgradient import subgradient_bound
 from scene.table_cache import TableCache, table_key
 
 
+MILP_GRACE_S = 0.5
+"""Seconds the MILP's child has past its time limit (which HiGHS overruns) to send what it found."""
 PROVEN = 1e-6
 """Relative gap under which an arrangement counts as optimal (HiGHS's own default is 1e-4)."""
 
@@ -144,7 +147,35 @@ def _branch_and_bound(model: Model, incumbent: list[int] | None, area: float, bo
 
 def _run_milp(model: Model, start: list[int] | None, deadline: float) -> tuple[list[int], float, float, bool] | None:
     """One HiGHS solve: (its arrangement, that arrangement's area, dual bound, proven optimal), or None if it
-    found no arrangement or reported an objective its arrangement does not have."""
+    found no arrangement, reported an objective its arrangement does not have, or did not end by
+    ``deadline``. In a forked child, killed at the deadline: HiGHS overran its own time limit by 0.5-5 s
+    on the MILP of a 17k-facet scan (its nodes' LPs are not interrupted), and a time limit is a limit."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return _solve_milp(model, start, deadline)
+    context = multiprocessing.get_context("fork")
+    receive, send = context.Pipe(duplex=False)
+    child = context.Process(target=_milp_child, args=(model, start, deadline, send), daemon=True)
+    child.start()
+    send.close()
+    found = None
+    try:
+        if receive.poll(max(deadline - time.monotonic(), 0.0) + MILP_GRACE_S):
+            found = receive.recv()
+    except (EOFError, OSError):
+        found = None  # the child died: what it found is lost, not the incumbent
+    finally:
+        if child.is_alive():
+            child.kill()
+        child.join()
+        receive.close()
+    return found
+
+
+def _milp_child(model: Model, start: list[int] | None, deadline: float, send) -> None:
+    send.send(_solve_milp(model, start, deadline - MILP_GRACE_S))
+
+
+def _solve_milp(model: Model, start: list[int] | None, deadline: float) -> tuple[list[int], float, float, bool] | None:
     n, n_actions = len(model.cost), model.n_actions
     highs = model.highs()
     highs.setOptionValue("time_limit", float(max(deadline - time.monotonic(), 0.01)))
