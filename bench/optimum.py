@@ -18,6 +18,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(1, str(ROOT / "scenarios"))
 
 from planning.instance import covered_share, greedy_actions, instance_of  # noqa: E402
 from planning.optimum import solve_coverage  # noqa: E402
@@ -66,6 +67,39 @@ def bumpy_scan(folder: Path) -> Path:
                          "voxel_size": 0.3, "body_radius": 0.05, "optics": OPTICS}]}
     (folder / "bumpy.yaml").write_text(yaml.safe_dump(data))
     return folder / "bumpy.yaml"
+
+
+ASSEMBLY = [  # name, min corner, max corner (mm): a fixture plate, two L brackets with gussets, bolts, a shaft
+    ("Plate", (-150, -100, 0), (150, 100, 10)),
+    ("Bracket1Foot", (-95, -40, 10), (-50, 40, 18)), ("Bracket1Web", (-95, -40, 18), (-87, 40, 90)),
+    ("Bracket1Gusset", (-87, -4, 18), (-65, 4, 50)),
+    ("Bracket2Foot", (50, -40, 10), (95, 40, 18)), ("Bracket2Web", (87, -40, 18), (95, 40, 90)),
+    ("Bracket2Gusset", (65, -4, 18), (87, 4, 50)),
+    ("Bolt1", (-75, -34, 18), (-67, -26, 30)), ("Bolt2", (-75, 26, 18), (-67, 34, 30)),
+    ("Bolt3", (67, -34, 18), (75, -26, 30)), ("Bolt4", (67, 26, 18), (75, 34, 30)),
+    ("Shaft", (-87, -7, 60), (87, 7, 74)),
+    ("Block1", (-145, 55, 10), (-110, 95, 70)), ("Block2", (110, -95, 10), (145, -55, 70)),
+]
+DATASHEET = {"sensor": {"width_px": 2448, "height_px": 2048, "pixel_size": 3.45e-6},
+             "lens": {"focal_length": 0.016, "f_number": 8, "focus_distance": 0.3},
+             "blur_pixels": 2, "min_edge_pixels": 2}
+"""A machine-vision camera (5 MP, 3.45 um pixels, 16 mm lens at f/8 focused at 0.3 m)."""
+
+
+def step_assembly(folder: Path) -> Path:
+    """A STEP assembly of 14 parts (mm) and its scenario: the two brackets (3 parts each) are the targets,
+    3 datasheet cameras 0.3 m away, 0.04 m voxels."""
+    import yaml
+    from step_boxes import step_boxes
+
+    (folder / "assembly.step").write_text(step_boxes(ASSEMBLY, "mm"))
+    data = {"name": "step-assembly", "seed": 1,
+            "scene": {"file": "assembly.step", "targets": [n for n, _, _ in ASSEMBLY if n.startswith("Bracket")]},
+            "utility": {"mode": "coverage"},
+            "cameras": [{"id": "cam", "count": 3, "range_of_motion": {"min": [-0.4, -0.35, 0.05], "max": [0.4, 0.35, 0.4]},
+                         "voxel_size": 0.04, "body_radius": 0.03, "optics": DATASHEET}]}
+    (folder / "assembly.yaml").write_text(yaml.safe_dump(data))
+    return folder / "assembly.yaml"
 
 
 def main(time_limit_s: float) -> None:

@@ -71,13 +71,16 @@ def instance_of(problem: Problem) -> Instance:
     )
 
 
-def conflicting_pairs(instance: Instance) -> np.ndarray:
-    """(k, 2) int: pairs of candidate nodes (global ids over all entries) that conflict."""
+def conflicting_pairs(instance: Instance, nodes: np.ndarray | None = None) -> np.ndarray:
+    """(k, 2) int, increasing: pairs of candidate nodes (global ids over all entries; of ``nodes`` only, if
+    given) that conflict."""
     positions = np.concatenate(instance.positions)
     entry = np.concatenate([np.full(len(p), e) for e, p in enumerate(instance.positions)])
+    nodes = np.arange(len(positions)) if nodes is None else np.asarray(nodes, dtype=np.int64)
     radius = np.asarray(instance.radius)[entry]
     reach = float(conflict_limit(instance.min_separation, max(instance.radius), max(instance.radius)))
-    pairs = np.array(sorted(cKDTree(positions).query_pairs(reach)), dtype=np.int64).reshape(-1, 2)
+    found = cKDTree(positions[nodes]).query_pairs(reach, output_type="ndarray").astype(np.int64).reshape(-1, 2)
+    pairs = nodes[found[np.lexsort((found[:, 1], found[:, 0]))]]  # i < j within a pair, as query_pairs gives
     if len(pairs) == 0:
         return pairs
     distance = np.linalg.norm(positions[pairs[:, 0]] - positions[pairs[:, 1]], axis=1)

@@ -6,11 +6,15 @@ one entry are interchangeable, so one binary per action of the entry, not per ca
 
     maximise   sum_g area_g y_g
     subject to y_g <= sum of x over the actions inspecting g
-               sum_{c,t} x_{e,c,t} = number of cameras of entry e
+               sum_{c,t} x_{e,c,t} <= number of cameras of entry e
                sum_t x_{e,c,t} <= 1                         (one camera of an entry per candidate)
                z_n + z_m <= 1 for conflicting candidates n, m (SPEC 3.6), z_n = sum_t x_n,t
 
-An action inspecting a subset of what another action of the same candidate inspects is fixed at 0.
+An action inspecting a subset of what another action of the same candidate inspects is fixed at 0, and
+so is one inspecting nothing: cameras left over stand where they inspect nothing, free of conflicts
+(planning/optimum.py places them). A 14-part STEP assembly's 3 cameras had 3,210 candidates of which
+~200 inspect anything: with every camera placed by the model, HiGHS carried ~3,000 useless binaries
+and their conflict rows.
 """
 from __future__ import annotations
 
@@ -23,6 +27,10 @@ import highspy
 from scipy.sparse import coo_matrix, csr_matrix, hstack, vstack
 
 from planning.instance import Instance, conflicting_pairs
+
+
+DOMINANCE_BYTES = 32 * 2**20
+"""Working memory of the dominance test's batches."""
 
 
 @dataclass(frozen=True)
@@ -44,7 +52,7 @@ class Model:
     inspected: np.ndarray
     dominator: np.ndarray
     pairs: np.ndarray
-    """(k, 2) int: the conflicting candidate nodes, one row each, last in ``matrix``."""
+    """(k, 2) int: the conflicting candidate nodes where some action is kept, one row each, last in ``matrix``."""
 
     @property
     def n_actions(self) -> int:
@@ -52,8 +60,8 @@ class Model:
 
     @property
     def kept(self) -> np.ndarray:
-        """(A,) bool: the actions not fixed at 0."""
-        return self.dominator == np.arange(self.n_actions)
+        """(A,) bool: the actions not fixed at 0 (dominated, or inspecting nothing)."""
+        return self.col_upper[:self.n_actions] > 0
 
     def area(self, chosen: list[int]) -> float:
         """The area the actions ``chosen`` (global ids) inspect together, m^2."""
@@ -74,7 +82,9 @@ class Model:
         return highs
 
 
-def build_model(instance: Instance) -> Model:
+def build_model(instance: Instance, place_all: bool = False) -> Model:
+    """The MILP of ``instance``; ``place_all``: the one that places every camera itself (actions that
+    inspect nothing kept, every conflict, counts exact), for when the cameras left over find no place."""
     T = instance.n_targets
     inspected = vstack(instance.inspected).toarray()  # (n_actions, F): a model small enough to solve
     n_actions = len(inspected)
@@ -90,20 +100,24 @@ def build_model(instance: Instance) -> Model:
                                                    np.arange(n_actions))), shape=(n_entries, n_actions))
     node = coo_matrix((np.ones(n_actions), (np.arange(n_actions) // T, np.arange(n_actions))),
                       shape=(n_actions // T, n_actions)).tocsr()
-    pairs = conflicting_pairs(instance)
+    dominator = dominators(inspected, T)
+    kept = (dominator == np.arange(n_actions)) & (place_all | inspected.any(axis=1))
+    # conflicts between candidates where some action is kept only: 3,210 candidates 4 cm apart had
+    # millions of pairs, nearly all between places where a camera inspects nothing
+    pairs = conflicting_pairs(instance, np.unique(np.flatnonzero(kept) // T))
     pair_rows = (node[pairs[:, 0]] + node[pairs[:, 1]]) if len(pairs) else csr_matrix((0, n_actions))
     usage = vstack([node, pair_rows])
     matrix = vstack([
         hstack([-groups.astype(np.float64), _identity(n_groups)]),               # y_g - sum x <= 0
-        hstack([entry_rows, csr_matrix((n_entries, n_groups))]),                 # cameras per entry
+        hstack([entry_rows, csr_matrix((n_entries, n_groups))]),                 # cameras per entry, at most
         hstack([usage, csr_matrix((usage.shape[0], n_groups))]),                 # one per node, conflicts
     ]).tocsr()
     counts = np.asarray(instance.count, dtype=np.float64)
-    lower = np.concatenate([np.full(n_groups, -highspy.kHighsInf), counts, np.full(usage.shape[0], -highspy.kHighsInf)])
+    lower = np.concatenate([np.full(n_groups, -highspy.kHighsInf), counts if place_all else np.zeros(n_entries),
+                            np.full(usage.shape[0], -highspy.kHighsInf)])
     upper = np.concatenate([np.zeros(n_groups), counts, np.ones(usage.shape[0])])
     cost = np.concatenate([np.zeros(n_actions), -weights])
-    dominator = dominators(inspected, T)
-    col_upper = np.concatenate([(dominator == np.arange(n_actions)).astype(np.float64), np.ones(n_groups)])
+    col_upper = np.concatenate([kept.astype(np.float64), np.ones(n_groups)])
     return Model(cost, col_upper, matrix, lower, upper, groups, weights, offsets, inspected, dominator, pairs)
 
 
@@ -121,20 +135,24 @@ def unique_rows(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def dominators(inspected: np.ndarray, n_targets: int) -> np.ndarray:
     """(A,) for each action, the action of the same candidate inspecting a superset of its facets that
     stands for it, itself if none: a camera there may as well look at that target, and no conflict
-    changes. Of equal sets the lowest id stands."""
+    changes. Of equal sets the lowest id stands; of several supersets the largest (the first of them).
+    All candidates at once, in batches of a few MB (one candidate at a time: 16 s for 3,210 of them)."""
     n_actions = len(inspected)
     dominator = np.arange(n_actions)
     if n_targets == 1:
         return dominator
-    sizes = inspected.sum(axis=1)
-    for node in range(n_actions // n_targets):
-        ids = np.arange(node * n_targets, (node + 1) * n_targets)
-        rows = inspected[ids].astype(np.int64)
-        shared = rows @ rows.T  # |a & b|
-        for i, a in enumerate(ids):
-            covers = (shared[i] == sizes[a]) & ((sizes[ids] > sizes[a]) | ((sizes[ids] == sizes[a]) & (ids < a)))
-            if covers.any():
-                dominator[a] = ids[int(np.argmax(np.where(covers, sizes[ids], -1)))]
+    T, F = n_targets, inspected.shape[1]
+    batch = max(1, DOMINANCE_BYTES // (4 * T * max(F, 1)))
+    order = np.arange(T)
+    for start in range(0, n_actions // T, batch):
+        rows = inspected[start * T:(start + batch) * T].reshape(-1, T, F).astype(np.float32)
+        shared = rows @ rows.transpose(0, 2, 1)  # (n, T, T): |a & b|, exact in float32 below 2^24 facets
+        sizes = np.einsum("nii->ni", shared)
+        mine, theirs = sizes[:, :, None], sizes[:, None, :]
+        covers = (shared == mine) & ((theirs > mine) | ((theirs == mine) & (order[None, :] < order[:, None])))
+        best = np.argmax(np.where(covers, theirs, -1.0), axis=2)  # (n, T): the first of the largest
+        local = np.where(covers.any(axis=2), best, order[None, :])
+        dominator[start * T:(start + batch) * T] = ((np.arange(len(rows)) + start)[:, None] * T + local).reshape(-1)
     while not np.array_equal(dominator[dominator], dominator):  # a chain stands for its top
         dominator = dominator[dominator]
     return dominator

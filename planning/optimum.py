@@ -26,9 +26,13 @@ from planning.local_search import swap_descent
 from planning.model import Model, build_model
 from planning.relaxation import lagrangian_bound, solve_relaxation
 from planning.subgradient import subgradient_bound
+from scene.conflict import conflict_limit
 from scene.table_cache import TableCache, table_key
 
 
+FALLBACK_S = 1.0
+"""Seconds the model that places every camera may take past the limit, when the cameras that inspect
+nothing find no free place (a crowded room: rare, and small)."""
 MILP_GRACE_S = 0.5
 """Seconds the MILP's child has past its time limit (which HiGHS overruns) to send what it found."""
 PROVEN = 1e-6
@@ -72,6 +76,13 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     if incumbent is None or (area < bound * (1 - max(gap, PROVEN)) and time.monotonic() < deadline):
         area, incumbent, tighter, proven = _branch_and_bound(model, incumbent, area, bound, deadline)
         bound, method = (tighter, "milp") if tighter < bound else (bound, method)
+    incumbent = None if incumbent is None else _placed_in_full(model, instance, incumbent)
+    if incumbent is None:  # the cameras left over find no free place: the model that places them all
+        model = build_model(instance, place_all=True)
+        start = _incumbent(instance, model, starts, deadline)
+        area, incumbent, tighter, proven = _branch_and_bound(model, start, -1.0 if start is None else model.area(start),
+                                                             bound, max(deadline, time.monotonic() + FALLBACK_S))
+        bound, method = (tighter, "milp") if tighter < bound else (bound, method)
     if incumbent is None:
         raise NoArrangement(f"no arrangement of {sum(instance.count)} cameras is free of conflicts (proven: the MILP "
                             "has no solution); fewer cameras, or a smaller min_separation")
@@ -85,6 +96,29 @@ def solve_coverage(instance: Instance, time_limit_s: float = 60.0, starts: list[
     return Solution(actions, area, area / total, 0.0 if optimal else 1.0 - area / bound,
                     time.perf_counter() - started, optimal, bound / total, method, len(model.weights),
                     int(model.kept.sum()))
+
+
+def _placed_in_full(model: Model, instance: Instance, chosen: list[int]) -> list[int] | None:
+    """``chosen`` (global action ids, at most each entry's count) with the cameras left over placed where
+    they inspect nothing and conflict with nobody: each at the first such candidate of its entry; None if
+    some camera finds none."""
+    T, offsets = instance.n_targets, model.offsets
+    positions = np.concatenate(instance.positions)
+    radius = np.repeat(np.asarray(instance.radius, dtype=np.float64), [len(p) for p in instance.positions])
+    placed = sorted(chosen)
+    for e, count in enumerate(instance.count):
+        missing = count - sum(offsets[e] <= a < offsets[e + 1] for a in chosen)
+        for node in range(offsets[e] // T, offsets[e + 1] // T):
+            if missing == 0:
+                break
+            others = np.asarray([a // T for a in placed], dtype=np.int64)
+            apart = np.linalg.norm(positions[others] - positions[node], axis=1)
+            if not np.any(apart < conflict_limit(instance.min_separation, radius[node], radius[others])):
+                placed.append(node * T)
+                missing -= 1
+        if missing:
+            return None
+    return sorted(placed)
 
 
 def _bound(instance: Instance, model: Model, area: float, deadline: float) -> tuple[float, str]:
@@ -113,7 +147,7 @@ def _incumbent(instance: Instance, model: Model, starts, deadline: float) -> lis
                 for c in [greedy_actions(instance), *starts] if [len(ids) for ids in c] == list(instance.count)]
     if not complete:
         return None
-    best = max(complete, key=model.area)
+    best = [a for a in max(complete, key=model.area) if model.kept[a]]  # those inspecting nothing are placed last
     entry_of = np.repeat(np.arange(len(instance.count)), np.diff(offsets))
     node_of = np.arange(offsets[-1]) // instance.n_targets
     return swap_descent(model.groups, model.weights, np.where(model.kept, entry_of, -1), node_of, model.pairs,
@@ -136,12 +170,10 @@ def _branch_and_bound(model: Model, incumbent: list[int] | None, area: float, bo
         chosen, found_area, dual, proven = found
         if found_area > area:
             area, incumbent = found_area, chosen
-        if proven:
-            return area, incumbent, min(bound, area), True
         if np.isfinite(dual):
             # HiGHS minimises -area: its dual bound is a lower bound on that, proven to its tolerance
             bound = min(bound, -dual * (1 + 1e-7) + 1e-7 * float(model.weights.sum()))
-        return area, incumbent, bound, False
+        return area, incumbent, max(bound, area), proven
     return area, incumbent, bound, False
 
 
@@ -179,7 +211,7 @@ def _solve_milp(model: Model, start: list[int] | None, deadline: float) -> tuple
     n, n_actions = len(model.cost), model.n_actions
     highs = model.highs()
     highs.setOptionValue("time_limit", float(max(deadline - time.monotonic(), 0.01)))
-    highs.setOptionValue("mip_rel_gap", 1e-9)
+    highs.setOptionValue("mip_rel_gap", PROVEN)  # at 1e-9 a 14-part assembly took 22 s to prove, at 1e-6 ...
     highs.changeColsIntegrality(n_actions, np.arange(n_actions, dtype=np.int32),
                                 np.full(n_actions, highspy.HighsVarType.kInteger))
     if start is not None:

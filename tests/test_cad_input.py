@@ -20,7 +20,7 @@ from scene.errors import InputError
 from scene.model import describe_objects, load_scene
 from scene.problem import build_problem
 from scene.scenario import load_scenario
-from step_files import step_boxes
+from step_boxes import step_boxes  # scenarios/, on the path (conftest)
 
 F, N, D = 0.012, 4.0, 0.01207 * 0.012 / (0.01207 - 0.012)
 DATASHEET = {"sensor": {"width_px": 640, "height_px": 480, "pixel_size": 1e-5},

@@ -202,3 +202,33 @@ def test_optimum_cli_starts_from_a_result_and_reports_its_bound(tmp_path):
                           text=True, timeout=120)
     assert done.returncode == 2
     assert done.stderr.strip().startswith(f"vantage: error: {foreign}: --start: not an arrangement of this scenario")
+
+
+def _dominators_one_by_one(inspected: np.ndarray, n_targets: int) -> np.ndarray:
+    """The dominance rule candidate by candidate, as written first: the reference."""
+    dominator = np.arange(len(inspected))
+    sizes = inspected.sum(axis=1)
+    for node in range(len(inspected) // n_targets):
+        ids = np.arange(node * n_targets, (node + 1) * n_targets)
+        shared = inspected[ids].astype(np.int64) @ inspected[ids].astype(np.int64).T
+        for i, a in enumerate(ids):
+            covers = (shared[i] == sizes[a]) & ((sizes[ids] > sizes[a]) | ((sizes[ids] == sizes[a]) & (ids < a)))
+            if covers.any():
+                dominator[a] = ids[int(np.argmax(np.where(covers, sizes[ids], -1)))]
+    while not np.array_equal(dominator[dominator], dominator):
+        dominator = dominator[dominator]
+    return dominator
+
+
+@pytest.mark.parametrize("n_targets", [2, 3, 6])
+def test_dominance_of_all_candidates_at_once_is_the_rule_one_by_one(n_targets, monkeypatch):
+    """Subsets, equal sets, empty rows and chains, in batches smaller than the candidates."""
+    import planning.model
+
+    rng = np.random.default_rng(n_targets)
+    inspected = rng.random((40 * n_targets, 12)) < 0.3
+    inspected[::5] = False  # empty actions
+    inspected[1::7] = inspected[0::7][:len(inspected[1::7])]  # equal sets
+    inspected[2:-1:9] &= inspected[3::9][:len(inspected[2:-1:9])]  # subsets
+    monkeypatch.setattr(planning.model, "DOMINANCE_BYTES", 4 * n_targets * 12 * 7)  # 7 candidates a batch
+    assert np.array_equal(planning.model.dominators(inspected, n_targets), _dominators_one_by_one(inspected, n_targets))

@@ -1,5 +1,5 @@
-"""STEP (ISO 10303-21, AP214) files of axis-aligned boxes, written for the tests: each box its own
-product (named), as a closed B-rep of six planar faces, in millimetres, metres or inches."""
+"""STEP (ISO 10303-21, AP214) files of axis-aligned boxes, written for the tests and the benches: each
+box its own product (named), as a closed B-rep of six planar faces, in millimetres, metres or inches."""
 from __future__ import annotations
 
 import itertools
