@@ -1,10 +1,12 @@
-"""Exact-optimum benchmark on a fine open mesh: a noisy subdivided sphere open at the bottom (~17k
-facets, as a scan is), 4 cameras, against sequential greedy measured in the same run.
+"""Exact-optimum benchmark on instances like users' parts: a noisy open scan (~17k facets, 496
+candidates), a lobed one (1,177 candidates), and a 14-part STEP assembly seen by 3 datasheet cameras
+(3,210 candidates), each against greedy and the agents measured in the same run.
 
     .venv/bin/python bench/optimum.py [--time-limit 60]
 
-Reports facet groups, actions kept, the incumbent, the certified bound, the gap and the time; goal:
-within 60 s no worse than greedy with a gap <= 3%.
+Reports facet groups, actions kept, greedy, the agents (and their run's certificate), the optimum, its
+certified bound and what proved it, the gap and the wall time; goals: the gap <= 3% within the limit,
+the solve back within the limit + 2 s, the agents >= 0.99 of the best known.
 """
 from __future__ import annotations
 
@@ -102,22 +104,45 @@ def step_assembly(folder: Path) -> Path:
     return folder / "assembly.yaml"
 
 
-def main(time_limit_s: float) -> None:
-    with tempfile.TemporaryDirectory() as folder:
-        problem = build_problem(load_scenario(open_scan(Path(folder))))
-        instance = instance_of(problem)
-    facets = len(instance.areas)
+def _agents(scenario: Path, folder: Path) -> dict:
+    """The agents' arrangement (``vantage simulate``: the cores of ``vantage run``, which it equals
+    fault-free) and its certificate, as result.json has them."""
+    import json
+
+    import launcher
+
+    out = folder / f"{scenario.stem}-agents"
+    if launcher.main(["simulate", str(scenario), "--out", str(out)]) != 0:
+        raise RuntimeError(f"vantage simulate {scenario} failed")
+    return json.loads((out / "result.json").read_text())
+
+
+def bench(name: str, make, folder: Path, time_limit_s: float) -> None:
+    scenario = make(folder)
+    instance = instance_of(build_problem(load_scenario(scenario)))
     started = time.perf_counter()
     greedy = covered_share(instance, greedy_actions(instance))
     greedy_s = time.perf_counter() - started
-    print(f"open scan: {facets:,} facets, {sum(len(p) for p in instance.positions)} candidates, "
-          f"{sum(instance.count)} cameras; greedy {greedy:.4f} in {greedy_s:.2f} s")
-    for gap in (0.03, 0.0):
-        solution = solve_coverage(instance, time_limit_s=time_limit_s, gap=gap)
-        print(f"optimum (stop at gap {gap:.0%}, limit {time_limit_s:.0f} s): {solution.groups:,} facet groups, "
-              f"{solution.actions_kept} actions kept; coverage {solution.share:.4f} ({solution.share / greedy:.3f}x "
-              f"greedy), bound {solution.bound:.4f}, gap {solution.gap:.2%}, optimal {solution.optimal}, "
-              f"{solution.seconds:.1f} s (goal: >= greedy, gap <= 3% within 60 s)")
+    agents = _agents(scenario, folder)
+    started = time.perf_counter()
+    solution = solve_coverage(instance, time_limit_s=time_limit_s)
+    wall = time.perf_counter() - started
+    best = max(solution.share, agents["coverage"]["all"], greedy)
+    print(f"{name}: {len(instance.areas):,} facets, {sum(len(p) for p in instance.positions):,} candidates, "
+          f"{sum(instance.count)} cameras; {solution.groups:,} facet groups, {solution.actions_kept} actions kept\n"
+          f"  greedy {greedy:.4f} ({greedy_s:.1f} s); agents {agents['coverage']['all']:.4f} = "
+          f"{agents['coverage']['all'] / best:.3f} of the best known (goal >= 0.99), their certificate "
+          f"{agents['bound']:.4f} by {agents['bound_method']}\n"
+          f"  optimum {solution.share:.4f}, bound {solution.bound:.4f} by {solution.bound_method}, gap "
+          f"{solution.gap:.2%} (goal <= 3%), optimal {solution.optimal}; {wall:.1f} s for a limit of "
+          f"{time_limit_s:.0f} s (goal <= limit + 2 s)", flush=True)
+
+
+def main(time_limit_s: float) -> None:
+    with tempfile.TemporaryDirectory() as folder:
+        for name, make in (("open scan", open_scan), ("lobed open scan", bumpy_scan),
+                           ("STEP assembly", step_assembly)):
+            bench(name, make, Path(folder), time_limit_s)
 
 
 if __name__ == "__main__":
