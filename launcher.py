@@ -443,7 +443,9 @@ def cmd_trace(args: argparse.Namespace) -> int:
     from launch.recorder import read_trace
     from protocol.trace import table
 
-    for row in table(read_trace(args.trace)):
+    from scene.evaluation import revisions_beside
+
+    for row in table(read_trace(args.trace), revisions_beside(args.trace)):
         print(row)
     return EXIT_OK
 

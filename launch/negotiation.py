@@ -155,7 +155,7 @@ def run_negotiation(scenario_path: str, scenario, options: RunOptions) -> int:
         try:
             from viewer.recording import save_recording  # rerun's import (0.6 s) only in a run that records
 
-            save_recording(problem, messages, out / "negotiation.rrd", launch.session_id)
+            save_recording(problem, messages, out / "negotiation.rrd", launch.session_id, revisions)
         except Exception as error:  # the result is written; a viewer problem is only a warning
             warn(error)
     return EXIT_OK if converged else EXIT_UNCONVERGED

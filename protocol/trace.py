@@ -66,13 +66,16 @@ def message_data(message: dict) -> str:
     return " ".join(parts) or message["type"]
 
 
-def table(messages: list[dict]) -> list[str]:
+def table(messages: list[dict], revisions: list[dict] = ()) -> list[str]:
     """Thesis table 5.7: line, type, from, to, message data; a message repeating the sender's previous
-    message of the same type and data is left out."""
+    message of the same type and data is left out. ``revisions``: a living session's arrangements
+    (result.json's), each marked where it came, after the events that led to it."""
     rows = [f"{'line':>5}  {'type':<5} {'from':<10} {'to':<10} message data"]
+    marks = revision_marks(revisions)
     last: dict[tuple[str, str], str] = {}
     line = 0
-    for message in ordered(messages):
+    for index, message in enumerate(ordered(messages)):
+        rows += marks.pop(index, [])
         data = message_data(message)
         key = (message["sender"], message["type"])
         if last.get(key) == data and message["type"] not in ("RNR",):
@@ -80,4 +83,23 @@ def table(messages: list[dict]) -> list[str]:
         last[key] = data
         line += 1
         rows.append(f"{line:>5}  {message['type']:<5} {message['sender']:<10} {message['receiver']:<10} {data}")
-    return rows
+    return rows + [row for index in sorted(marks) for row in marks[index]]
+
+
+def revision_marks(revisions: list[dict]) -> dict[int, list[str]]:
+    """index in the ordered trace -> the lines saying what happened before that message: an arrangement
+    after the messages that made it (``messages`` of result.json's revisions counts them), then the
+    events that came next."""
+    marks: dict[int, list[str]] = {}
+    previous = 0
+    for revision in revisions:
+        if revision.get("events"):  # what happened since the arrangement before, which led to this one
+            before = marks.setdefault(previous, [])
+            before += [f"----- event: {event}" for event in revision["events"]]
+        at = marks.setdefault(revision["messages"], [])
+        state = "converged" if revision["converged"] else "NOT converged"
+        checked = "ok" if revision["invariants"]["ok"] else "VIOLATED"
+        at.append(f"----- arrangement {revision['revision']} (scene revision {revision['scene_revision']}): "
+                  f"{state}, coverage {revision['coverage']:.4f}, invariants {checked}")
+        previous = revision["messages"]
+    return marks

@@ -85,6 +85,21 @@ def run_settings(path: str | Path) -> dict:
             "mode": result.utility_mode}
 
 
+REVISION_KEYS = frozenset({"revision", "scene_revision", "events", "converged", "invariants", "coverage", "messages"})
+
+
+def revisions_beside(trace: str | Path) -> list[dict]:
+    """A living session's arrangements, from the result.json beside ``trace`` (its ``revisions``, those
+    that hold what a table of them needs); none if there is no such file or list."""
+    try:
+        revisions = json.loads(Path(trace).with_name("result.json").read_text()).get("revisions", [])
+    except (OSError, ValueError, AttributeError):
+        return []
+    if not isinstance(revisions, list):
+        return []
+    return [r for r in revisions if isinstance(r, dict) and REVISION_KEYS <= set(r)]
+
+
 def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     """Per-camera utility, adjusted utility (P_c = 0: it depends on history), global utility, coverage."""
     targets = problem.scene.targets

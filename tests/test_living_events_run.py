@@ -67,6 +67,15 @@ def test_a_scenarios_events_are_played_in_order_and_the_run_ends(tmp_path, route
     made = [MoveEvent(**SCENE_EVENTS[0]), RemoveEvent(**SCENE_EVENTS[1])]
     assert result["coverage"]["all"] == pytest.approx(_coverage_in_revision(scenario, result["agents"], made))
     assert "Target4" not in result["coverage"]
+    # vantage trace marks each arrangement where it came, the events before the messages they caused
+    table = vantage("trace", str(tmp_path / "out" / "trace.jsonl")).stdout.splitlines()
+    marks = [row for row in table if row.startswith("-----")]
+    assert [row.split(":")[0] for row in marks if "arrangement" in row] == [
+        f"----- arrangement {k} (scene revision {r['scene_revision']})" for k, r in enumerate(revisions, start=1)]
+    assert marks.index(next(m for m in marks if "stop camera cell2-cam-3" in m)) == marks.index(
+        next(m for m in marks if m.startswith("----- arrangement 2"))) + 1
+    messages = [row for row in table[1:] if not row.startswith("-----")]
+    assert len(messages) <= result["messages"]["total"] and messages  # repeats are left out, as ever
 
 
 def test_vantage_event_changes_a_running_session_and_a_bad_one_harms_nothing(tmp_path, router):

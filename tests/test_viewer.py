@@ -192,3 +192,27 @@ def test_the_recording_carries_a_layout_with_one_world_view_and_a_tab_per_camera
     cameras = {a["id"] for a in result["agents"]}
     assert {name for name, (kind, _) in views.items() if kind == "2D"} == cameras
     assert len(views) == 4 + len(cameras)
+
+
+def test_a_living_sessions_arrangements_and_events_are_on_the_saved_timeline(saved, tmp_path):
+    """``--rerun save`` (and ``vantage replay``) of a living session: each arrangement of result.json's
+    ``revisions`` is a line after the messages that made it, the events after it, before the next ones."""
+    from launch.recorder import read_trace
+    from protocol.trace import ordered
+    from scene.problem import build_problem
+    from viewer.recording import save_recording
+
+    messages = read_trace(saved / "trace.jsonl")
+    half = len(messages) // 2
+    revision = {"converged": True, "invariants": {"ok": True, "violations": []}, "coverage": 0.5}
+    revisions = [{**revision, "revision": 1, "scene_revision": 0, "events": [], "messages": half},
+                 {**revision, "revision": 2, "scene_revision": 1, "events": ["move Box by [0.1, 0.0, 0.0] m"],
+                  "messages": len(messages)}]
+    problem = build_problem(load_scenario(SCENARIO, seed=5))
+    save_recording(problem, messages, tmp_path / "living.rrd", "living", revisions)
+    texts = [t[0] for t in rows_by_column(tmp_path / "living.rrd")[1]["/messages", "TextLog:text"]]
+    marks = [k for k, text in enumerate(texts) if text.startswith("-----")]
+    assert marks == [half, half + 1, len(texts) - 1] and len(texts) == len(messages) + 3
+    assert texts[half + 1] == "----- event: move Box by [0.1, 0.0, 0.0] m"
+    assert [t.split()[:2] for k, t in enumerate(texts) if k not in marks] == [
+        [m["type"], m["sender"]] for m in ordered(messages)]

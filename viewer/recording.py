@@ -14,7 +14,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from protocol.trace import ordered
+from protocol.trace import ordered, revision_marks
 from scene.output import writes_through
 from scene.problem import Problem
 from viewer.failure import warn
@@ -54,14 +54,22 @@ def _saved(path: str | Path, recording_id: str, fill):
     return log
 
 
-def save_recording(problem: Problem, messages: list[dict], path: str | Path, recording_id: str) -> NegotiationLog:
-    """Write the recording of a finished negotiation; the file appears complete or not at all."""
+def save_recording(problem: Problem, messages: list[dict], path: str | Path, recording_id: str,
+                   revisions: list[dict] = ()) -> NegotiationLog:
+    """Write the recording of a finished negotiation (``revisions``: a living session's arrangements, as
+    result.json has them, marked on the timeline where they came); the file appears complete or not at all."""
+    marks = revision_marks(revisions)
+
     def fill(stream: rr.RecordingStream) -> NegotiationLog:
         log = NegotiationLog(problem, stream)
         log.log_scene()
-        for message in ordered(messages):
+        for index, message in enumerate(ordered(messages)):
+            if index in marks:
+                log.revised(problem, marks[index])
             log.add(message)
         log.finish()
+        if len(messages) in marks:
+            log.revised(problem, marks[len(messages)])
         return log
 
     return _saved(path, recording_id, fill)

@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from scene.errors import InputError
-from scene.evaluation import run_settings
+from scene.evaluation import revisions_beside, run_settings
 from scene.problem import build_problem
 from scene.scenario import load_scenario
 from viewer.negotiation import NegotiationLog
@@ -27,7 +27,7 @@ def replay(messages: list[dict], trace: str, rrd: str, scenario: str | None = No
     """Write ``rrd`` from the ``messages`` read from the trace file ``trace``; the run's settings come from
     the result file beside it unless a scenario is given."""
     problem, session = replayed_problem(messages, trace, scenario, agents, seed, mode)
-    return save_recording(problem, messages, rrd, session)
+    return save_recording(problem, messages, rrd, session, revisions_beside(trace))
 
 
 def replayed_problem(messages: list[dict], trace: str, scenario: str | None = None, agents: int | None = None,
