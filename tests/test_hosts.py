@@ -7,7 +7,7 @@ import os
 
 from launch.run import run
 from launch.process import ChildProcess
-from conftest import ROOT
+from conftest import HEAVY, ROOT
 from netns import Hosts
 
 SCENARIO = ROOT / "scenarios" / "multi_target_2cams.yaml"
@@ -39,6 +39,7 @@ CELLS = 4
 """plant_16's work cells, a host each, with its router and its cell's four cameras."""
 
 
+@HEAVY  # 16 agents and four routers
 def test_a_router_on_each_of_four_hosts_reaches_the_one_router_placement(tmp_path):
     """Four hosts, each with its router (joined into one bus by ``vantage bus --connect``) and one work
     cell's cameras attached to it; the launcher on the first starts the scene server and its own cell,

@@ -7,7 +7,7 @@ from __future__ import annotations
 import os
 import time
 
-from conftest import ROOT
+from conftest import HEAVY, ROOT
 from launch.living import LatestReports
 from launch.negotiation import build_result
 from netns import Hosts
@@ -38,6 +38,7 @@ def _settled(problem, reports: LatestReports, timeout_s: float) -> dict:
         time.sleep(0.2)
 
 
+@HEAVY  # 16 agents and a router on two cores: beside another such test, the returning host's rounds stalled
 def test_a_host_cut_off_for_longer_than_a_lease_ends_in_one_arrangement(tmp_path):
     scenario = load_scenario(PLANT)
     problem = build_problem(scenario)
