@@ -23,7 +23,7 @@ from collections import deque
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.exits import EXIT_INFRA
-from protocol.faults import LinkFaults, cut_own_link, cut_round, kill_round
+from protocol.faults import LAUNCHER_PID_ENV, LinkFaults, cut_own_link, cut_round, kill_round, pause_round
 from protocol.messages import ACK, BROADCAST, PING, TERM, TERM_COPIES, Envelope
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for, open_session
 from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
@@ -61,6 +61,8 @@ class AgentBase:
         """An injected kill: this process SIGKILLs itself as it begins that round."""
         self.cut_round = cut_round(scenario_faults, agent_id)
         """An injected partition, (round, seconds): this process has its link cut as it begins that round."""
+        self.pause_round = pause_round(scenario_faults, agent_id)
+        """An injected pause: this process stops itself as it begins that round (its launcher resumes it)."""
         self.lease_s = lease_s if lease_s is not None else lease_for(liveness_timeout_s)
         self.config_file = config_file
         self.sensor = sensor or {}
@@ -213,6 +215,9 @@ class AgentBase:
             log.info("fault: SIGKILL %s (itself, at round %d)", self.agent_id, round_)
             logging.shutdown()  # what is logged is written before the kill
             os.kill(os.getpid(), signal.SIGKILL)
+        if round_ == self.pause_round and os.environ.get(LAUNCHER_PID_ENV):  # no launcher: nobody would resume it
+            log.info("fault: SIGSTOP %s (itself, at round %d)", self.agent_id, round_)
+            os.kill(os.getpid(), signal.SIGSTOP)
         if self.cut_round is not None and round_ == self.cut_round[0]:
             log.info("fault: link of %s cut for %g s (itself, at round %d)", self.agent_id, self.cut_round[1], round_)
             cut_own_link(self.cut_round[1])

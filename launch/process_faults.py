@@ -1,12 +1,14 @@
-"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process or a cut of its link
-to the router (launch/relay.py) after some seconds, a pause of it (SIGSTOP, then SIGCONT) at a round or
-after some seconds, and a restart of the scene server at a round. Message faults, and a kill or a cut at
-a round, are the agents' own (:mod:`protocol.faults`, agents/base.py)."""
+"""Faults the launcher injects (scenario ``faults:``): SIGKILL of an agent process, a cut of its link to
+the router (launch/relay.py) or a pause of it (SIGSTOP, then SIGCONT) after some seconds, and a restart of
+the scene server at a round. Message faults, and a kill, a cut or a pause at a round, are the agents' own
+(:mod:`protocol.faults`, agents/base.py): the launcher, watching the bus, came too late when rounds were
+quick; it resumes a paused agent once it sees it stopped."""
 from __future__ import annotations
 
 import logging
 import signal
 import time
+from pathlib import Path
 from collections.abc import Callable
 
 from launch.process import ChildProcess
@@ -21,9 +23,12 @@ class ProcessFaults:
 
     def __init__(self, faults: list, agents: dict[str, ChildProcess], restart_server: Callable[[], None],
                  relays: dict[str, Relay] | None = None):
-        # a kill or a cut at a round is the victim's own (agents/base.py): done as it begins the round
-        self.pending = [f for f in faults if f.kind in ("pause", "restart-scene-server")
-                        or (f.kind in ("kill", "partition") and f.after_s is not None)]
+        # a kill, a cut or a pause at a round is the victim's own (agents/base.py): done as it begins the
+        # round; a pause it gave itself is resumed here, once seen
+        self.pending = [f for f in faults if f.kind == "restart-scene-server"
+                        or (f.kind in ("kill", "partition", "pause") and f.after_s is not None)]
+        self.stopping = {f.agent: f.seconds for f in faults if f.kind == "pause" and f.round is not None}
+        """agent -> seconds: a pause at a round, which that agent gives itself, not seen yet."""
         self.agents, self.restart_server, self.relays = agents, restart_server, relays or {}
         self.killed: list[str] = []
         self.paused: dict[str, float] = {}
@@ -32,6 +37,12 @@ class ProcessFaults:
     def fire(self, round_: int, elapsed_s: float) -> None:
         """``round_``: the highest round seen on the bus; ``elapsed_s``: since the negotiation began."""
         self._resume(time.monotonic())
+        for agent_id, seconds in list(self.stopping.items()):
+            process = self.agents.get(agent_id)
+            if process is not None and _stopped(process.pid):
+                log.info("fault: %s stopped itself; SIGCONT in %g s", agent_id, seconds)
+                del self.stopping[agent_id]
+                self.paused[agent_id] = time.monotonic() + seconds
         # kills first: a restart takes a while, and the round a kill waits for may be gone after it
         for fault in sorted(self.pending, key=lambda f: f.kind != "kill"):
             if not _due(fault, round_, elapsed_s):
@@ -79,6 +90,15 @@ class ProcessFaults:
         self._resume(time.monotonic(), everyone=True)
         for relay in self.relays.values():
             relay.restore()
+
+
+def _stopped(pid: int) -> bool:
+    """Whether process ``pid`` is stopped (state T in /proc; False where there is no /proc)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[-1].split()[0] in ("T", "t")
 
 
 def _due(fault, round_: int, elapsed_s: float) -> bool:

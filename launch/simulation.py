@@ -521,10 +521,8 @@ class Simulation:
     def _new_round(self, name: str, round_: int) -> None:
         if round_ == kill_round(self.scenario.spec.faults, name):
             self._kill(name)
-        for index, fault in enumerate(self._faults):
-            # a pause as the launcher fires it: at the first agent in that round; a cut as the victim asks for it
-            mine = fault.kind == "pause" or fault.agent == name
-            if fault.round == round_ and fault.kind != "kill" and mine and index not in self._fired:
+        for index, fault in enumerate(self._faults):  # a pause or a cut at a round: the victim's own, as it begins it
+            if fault.round == round_ and fault.kind != "kill" and fault.agent == name and index not in self._fired:
                 self._fired.add(index)
                 self._fault(fault.agent, fault)
 

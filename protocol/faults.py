@@ -26,6 +26,9 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
+LAUNCHER_PID_ENV = "VANTAGE_LAUNCHER_PID"
+"""Set by a launcher in every process it starts (launch/process.py): the faults it resumes (a pause) are
+injected only where one is there to resume them."""
 RELAY_CONTROL_ENV = "VANTAGE_RELAY_CONTROL"
 """Names, in an agent whose link a ``partition`` fault cuts, its relay's control port (launch/relay.py)."""
 
@@ -66,6 +69,12 @@ def cut_round(faults: list, agent_id: str) -> tuple[int, float] | None:
     scenario ``partition`` fault given by round), or None. Asked for by the agent, as :func:`kill_round`."""
     return next(((f.round, f.seconds) for f in faults
                  if f.kind == "partition" and f.agent == agent_id and f.round is not None), None)
+
+
+def pause_round(faults: list, agent_id: str) -> int | None:
+    """The round at whose start ``agent_id`` stops itself (SIGSTOP; a scenario ``pause`` given by round;
+    its launcher, seeing it stopped, sends SIGCONT ``seconds`` later), or None."""
+    return next((f.round for f in faults if f.kind == "pause" and f.agent == agent_id and f.round is not None), None)
 
 
 def cut_own_link(seconds: float) -> bool:

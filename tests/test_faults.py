@@ -165,11 +165,12 @@ def _positions(out) -> dict[str, list[float]]:
 
 @HEAVY
 def test_an_agent_paused_longer_than_the_lease_is_waited_for(tmp_path, shared_bus):
-    """SIGSTOP cam-5 of 16 for 7 s (the lease is 6 s): its token goes, but its process lives, so the others
-    wait for it instead of dropping it, and the run ends on the arrangement of the run without the pause."""
+    """SIGSTOP cam-5 of 16 for 7 s from its round 1 (the lease is 6 s; it stops itself, the launcher resumes
+    it: paused after 1 s, an idle machine had finished first): its token goes, but its process lives, so the
+    others wait for it instead of dropping it, and the run ends on the arrangement of the run without it."""
     clean = _simulated(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), tmp_path / "clean", "--agents", "16")
     scenario = _scenario_with(tmp_path, "multi_target_3cams",
-                              [{"kind": "pause", "agent": "cam-5", "after_s": 1.0, "seconds": 7.0}])
+                              [{"kind": "pause", "agent": "cam-5", "round": 1, "seconds": 7.0}])
     code = run(scenario, agents=16, mode="coverage", out=str(tmp_path / "out"), connect=shared_bus)
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     logs = "".join(p.read_text() for p in (tmp_path / "out" / "logs").glob("cam-*.log"))

@@ -18,7 +18,7 @@ def _outcome(out) -> dict:
 def test_a_simulation_with_faults_is_the_same_to_the_byte_for_the_same_seed(tmp_path, capsys):
     data = bundled("multi_target_3cams")
     data["faults"] = [{"kind": "duplicate", "p": 0.1}, {"kind": "delay", "ms": [0, 30]},
-                      {"kind": "pause", "agent": "cam-2", "round": 2, "seconds": 3.0}]
+                      {"kind": "pause", "agent": "cam-2", "round": 3, "seconds": 3.0}]
     scenario = str(write_scenario(tmp_path, data))
     for name in ("first", "second"):
         assert launcher.main(["simulate", scenario, "--drop", "0.2", "--latency-ms", "5,3", "--seed", "4",
