@@ -639,6 +639,9 @@ class NegotiationCore:
         is: it went on without me while I could not hear it (its welcome back may be lost with my link's
         return). I enter at its round, as a camera that re-enters does."""
         log.info("CAUGHT UP from round %d to round %d: %s is there", self.round, heard.round, heard.sender)
+        # its negotiation's time starts over, as a re-entry's does: counted from a round 0 before a long cut,
+        # negotiation.timeout_s stopped cameras that had only just come back (test_partition under load)
+        self.started = self.now
         self._enter(heard.round, float(self._evaluate().utility[self.action]))
 
     def _welcomed_back(self, welcome: Envelope) -> None:
