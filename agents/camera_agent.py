@@ -112,7 +112,7 @@ class CameraAgent(AgentBase):
         client = SceneClient(self.session, self.session_id)
         try:
             neighbours, diameter = self.core.neighbours, self.core.diameter
-            regrouped = neighbours is not None and self.camera.entry in notice.regrouped_entries
+            regrouped = neighbours is not None and (notice.missed or self.camera.entry in notice.regrouped_entries)
             if regrouped:
                 neighbours, diameter = self._neighbourhood(client)
             held = {c.entry: self.tables[c.id] for c in self.scenario.cameras if c.id in self.tables}

@@ -60,7 +60,8 @@ def service_rules(name: str) -> list[dict]:
         return [_rule(f"{name}/answer", ["declare_queryable", "reply"], "ingress", ["vantage/*/scene/*"]),
                 _rule(f"{name}/events", ["declare_subscriber"], "ingress", ["vantage/*/control/event"]),
                 _rule(f"{name}/revised", ["put"], "ingress", ["vantage/*/scene/revised"]),
-                _rule(f"{name}/token", ["liveliness_token"], "ingress", ["vantage/*/scene-server"])]
+                _rule(f"{name}/token", ["liveliness_token"], "ingress",
+                      ["vantage/*/scene-server", "vantage/*/scene-revision/*"])]
     if name == LAUNCHER:
         return [_rule(f"{name}/record", ["declare_subscriber"], "ingress",
                       ["vantage/*/msg/**", "vantage/*/control/*", "vantage/*/scene/revised"]),

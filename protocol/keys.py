@@ -114,6 +114,12 @@ def revised(session: str) -> str:
     return f"{ROOT}/{session}/scene/revised"
 
 
+def scene_revision(session: str, number: int | None = None) -> str:
+    """Liveliness token of the scene server's current revision (``number``; None: any): a camera whose
+    link was down when its notice came learns of it when the tokens come back, and fetches everything."""
+    return f"{ROOT}/{session}/scene-revision/{'*' if number is None else number}"
+
+
 def add_camera(session: str) -> str:
     """Put by ``vantage event ... add-camera``: the session's launcher starts one more camera."""
     return f"{ROOT}/{session}/control/add-camera"

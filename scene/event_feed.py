@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+import time
 
 import zenoh
 from pydantic import ValidationError
@@ -21,6 +22,10 @@ from scene.events import AddEvent, Event, MoveEvent, RemoveEvent, describe_event
 from scene.npz import arrays_to_npz, npz_arrays
 
 log = logging.getLogger(__name__)
+
+NOTICE_WAIT_S = 2.0
+"""How long a camera waits for the notice of a revision whose token it sees before it takes the revision
+without it (its tables fetched whole): the notice is put first, and comes within milliseconds."""
 
 
 class EventRequest(Request):
@@ -45,6 +50,9 @@ class RevisionNotice(Request):
     seconds: float = 0.0
     field: str | None = None
     problem: str | None = None
+    missed: bool = False
+    """Made by a camera itself (RevisionWatch.newer_than), for revisions whose notices it did not hear:
+    everything may have changed, its neighbourhood too."""
 
 
 class EventApplier:
@@ -74,6 +82,7 @@ class EventApplier:
     def _work(self) -> None:
         if self.warm:
             self._warm_up()
+        token = None
         while (request := self._requests.get()) is not None:
             notice = self.apply(request)
             # blocked, not dropped, where a link is congested: a camera that missed its notice would plan on
@@ -81,6 +90,10 @@ class EventApplier:
             self.session.put(keys.revised(self.session_id), notice.model_dump_json(),
                              attachment=rows_attachment(self.service.problem, notice),
                              congestion_control=zenoh.CongestionControl.BLOCK)
+            if notice.problem is None:  # the revision's token after its notice: a camera that hears both takes the notice
+                old, token = token, self.session.liveliness().declare_token(keys.scene_revision(self.session_id, notice.revision))
+                if old is not None:
+                    old.undeclare()
 
     def _warm_up(self) -> None:
         from scene.revision import warm_up
@@ -148,7 +161,26 @@ class RevisionWatch:
         self._rows: dict[int, bytes | dict] = {}
         """revision -> its notice's attachment (the changed rows it lists), as heard, then as read."""
         self.dropped = 0
+        self.announced: tuple[int, float] = (0, 0.0)
+        """The newest revision whose token is here, and when it was first seen (monotonic seconds)."""
         self._subscriber = session.declare_subscriber(keys.revised(session_id), self._on_notice)
+        self._tokens = session.liveliness().declare_subscriber(keys.scene_revision(session_id), self._on_token,
+                                                               history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.token_seen(str(sample.key_expr).rsplit("/", 1)[-1], time.monotonic())
+
+    def token_seen(self, number: str, now: float) -> None:
+        """A revision's token, as heard: its number (the key's last part)."""
+        try:
+            revision = int(number)
+        except ValueError:
+            self.dropped += 1
+            return
+        with self._lock:
+            if revision > self.announced[0]:
+                self.announced = (revision, now)
 
     def _on_notice(self, sample: zenoh.Sample) -> None:
         self.take(sample.payload.to_bytes(), None if sample.attachment is None else sample.attachment.to_bytes())
@@ -208,13 +240,19 @@ class RevisionWatch:
         target set if any changed it (a camera busy with one revision while the next came takes both). A
         revision between them not heard: everything changed, as far as the camera can tell."""
         newer = self.after(revision)
+        number, since = self.announced
+        if number > max([revision] + [n.revision for n in newer]) and time.monotonic() - since >= NOTICE_WAIT_S:
+            # a revision whose notice never came (my link was down): everything, as far as I can tell, changed
+            return RevisionNotice(revision=number, event=f"scene revision {number} (its notice was not heard)",
+                                  targets_changed=True, missed=True)
         if not newer:
             return None
         missed = [n.revision for n in newer] != list(range(revision + 1, newer[-1].revision + 1))
         return RevisionNotice(revision=newer[-1].revision, event="; ".join(n.event for n in newer),
                               changed_entries=sorted({e for n in newer for e in n.changed_entries}),
                               regrouped_entries=sorted({e for n in newer for e in n.regrouped_entries}),
-                              targets_changed=missed or any(n.targets_changed for n in newer))
+                              targets_changed=missed or any(n.targets_changed for n in newer), missed=missed)
 
     def close(self) -> None:
         self._subscriber.undeclare()
+        self._tokens.undeclare()

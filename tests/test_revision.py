@@ -44,8 +44,11 @@ def from_scratch(revised: Problem) -> Problem:
 
 
 class _NoBus:
-    def declare_subscriber(self, key, callback):
+    def declare_subscriber(self, key, callback, history=False):
         return None
+
+    def liveliness(self):
+        return self
 
 
 def assert_same_tables(revision: Revision, before: Problem) -> None:
@@ -147,3 +150,26 @@ def test_the_last_target_cannot_be_removed(tmp_path):
     target = problem.scene.targets.names[0]
     with pytest.raises(InputError, match="no target object left"):
         revise(problem, RemoveEvent(kind="remove", object=target), 1)
+
+
+def test_a_revision_whose_notice_never_came_is_taken_whole_from_its_token(monkeypatch):
+    """A camera whose link was down when a revision's notice came sees the revision's liveliness token when
+    its link is back: after NOTICE_WAIT_S without the notice, it takes the revision as one that may have
+    changed everything (its tables and neighbourhood fetched again); a notice that comes in time wins."""
+    import time
+
+    import scene.event_feed as feed
+
+    watch = RevisionWatch(_NoBus(), "s")
+    watch.take(RevisionNotice(revision=1, event="one", changed_entries=[0]).model_dump_json().encode(), None)
+    now = time.monotonic()
+    watch.token_seen("2", now)
+    assert watch.newer_than(1) is None  # its notice may be on its way
+    watch.token_seen("not a number", now)
+    assert watch.dropped == 1
+    monkeypatch.setattr(feed, "NOTICE_WAIT_S", 0.0)
+    missed = watch.newer_than(1)
+    assert missed.revision == 2 and missed.targets_changed and missed.missed
+    watch.take(RevisionNotice(revision=2, event="two", changed_entries=[3]).model_dump_json().encode(), None)
+    heard = watch.newer_than(1)
+    assert heard.revision == 2 and heard.changed_entries == [3] and not heard.targets_changed and not heard.missed
