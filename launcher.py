@@ -578,7 +578,8 @@ def cmd_optimum(args: argparse.Namespace) -> int:
             solution = solve_coverage(instance_of(problem), time_limit_s=args.time_limit, starts=starts, gap=args.gap)
         placements = placements_of(problem, solution.actions)
         extra = {"objective": "coverage", "optimal": solution.optimal, "gap": solution.gap, "bound": solution.bound,
-                 "bound_method": solution.bound_method, "facet_groups": solution.groups, "actions_kept": solution.actions_kept,
+                 "bound_method": solution.bound_method, "facet_groups": solution.groups,
+                 "actions_kept": solution.actions_kept,
                  "solve_time_s": round(solution.seconds, 3)}
     report = evaluate(problem, placements)
     print(json.dumps({"agents": report["agents"], "coverage": report["coverage"],

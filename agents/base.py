@@ -23,7 +23,7 @@ from collections import deque
 from agents.liveness import LivenessMonitor
 from protocol.bus import MessageBus
 from protocol.exits import EXIT_INFRA
-from protocol.faults import LAUNCHER_PID_ENV, LinkFaults, cut_own_link, cut_round, kill_round, pause_round
+from protocol.faults import LAUNCHER_PID, LinkFaults, cut_own_link, cut_round, kill_round, pause_round
 from protocol.messages import ACK, BROADCAST, PING, TERM, TERM_COPIES, Envelope
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for, open_session
 from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
@@ -215,7 +215,7 @@ class AgentBase:
             log.info("fault: SIGKILL %s (itself, at round %d)", self.agent_id, round_)
             logging.shutdown()  # what is logged is written before the kill
             os.kill(os.getpid(), signal.SIGKILL)
-        if round_ == self.pause_round and os.environ.get(LAUNCHER_PID_ENV):  # no launcher: nobody would resume it
+        if round_ == self.pause_round and os.environ.get(LAUNCHER_PID):  # no launcher: nobody would resume it
             log.info("fault: SIGSTOP %s (itself, at round %d)", self.agent_id, round_)
             os.kill(os.getpid(), signal.SIGSTOP)
         if self.cut_round is not None and round_ == self.cut_round[0]:

@@ -103,9 +103,9 @@ class CameraAgent(AgentBase):
         return entries.get(self.camera.entry, frozenset({self.camera.entry})), diameter
 
     def _follow_scene(self) -> None:
-        """A new scene revision (or several): the tables it changed among those this camera holds patched with
-        the rows its notice brought, or fetched again (all, if the target set changed), and given to the core. A scene server that cannot answer
-        now is asked again at the next tick."""
+        """A new scene revision (or several): the tables it changed among those this camera holds patched
+        with the rows its notice brought, or fetched again (all, if the target set changed), and given to
+        the core. A scene server that cannot answer now is asked again at the next tick."""
         notice = self.revisions.newer_than(self.core.revision)
         if notice is None:
             return
@@ -137,9 +137,10 @@ class CameraAgent(AgentBase):
         that changed them, patched in order (a moved fixture changes 1-4% of a plant's rows: fetching 64
         cameras' tables whole, or even those rows by a query each, took a second on two cores)."""
         kept = {}
+        notices = [n for n in self.revisions.after(self.core.revision) if n.revision <= upto]
         for entry, kb in held.items():
-            for notice in self.revisions.after(self.core.revision):
-                if notice.revision > upto or entry not in notice.changed_entries:
+            for notice in notices:
+                if entry not in notice.changed_entries:
                     continue
                 candidates = notice.changed_candidates.get(entry)
                 layout = None if candidates is None else self.revisions.changed_rows(notice.revision, entry)

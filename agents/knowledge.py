@@ -85,7 +85,8 @@ class KnowledgeBase:
         candidates = client.candidates(entry)
         if spec.mode != "coverage":
             return cls.from_arrays(targets, client.feature_arrays(entry, len(candidates), FETCHED), spec.beta)
-        return cls.of_actions(targets, candidates, _bit_rows(client.inspected(entry, len(candidates), len(targets.names)), targets))
+        layout = client.inspected(entry, len(candidates), len(targets.names))
+        return cls.of_actions(targets, candidates, _bit_rows(layout, targets))
 
     def with_rows(self, candidates: list[int], layout) -> "KnowledgeBase | None":
         """This coverage-mode knowledge base with the rows of ``candidates`` replaced by ``layout`` (theirs, in
@@ -120,7 +121,6 @@ class KnowledgeBase:
         if self.visible is not None:
             return self.visible.ids(action)
         return np.zeros(0, dtype=np.int64)
-
 
 
 def _bit_rows(layout, targets: TargetSet) -> BitRows:

@@ -62,16 +62,19 @@ class LatestReports:
                     self.stirred = True
                     self.deferring.add(name)
                 elif line.startswith("TOOK "):
-                    self.taken[name] = max(self.taken.get(name, 0), _revision_of(line[len("TOOK "):]))
+                    self._took(name, _revision_of(line[len("TOOK "):]))
                 elif line.startswith("FINAL "):
                     try:
                         self.latest[name] = json.loads(line[len("FINAL "):])
                     except ValueError:
                         continue
                     self.deferring.discard(name)
-                    self.taken[name] = max(self.taken.get(name, 0), int(self.latest[name].get("revision", 0)))
+                    self._took(name, int(self.latest[name].get("revision", 0)))
                     changed = True
         return changed
+
+    def _took(self, name: str, revision: int) -> None:
+        self.taken[name] = max(self.taken.get(name, 0), revision)
 
     def took(self, revision: int) -> bool:
         """Whether every agent still running has taken scene revision ``revision`` (or a later one) and

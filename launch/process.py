@@ -11,13 +11,12 @@ import threading
 import time
 from pathlib import Path
 
-from protocol.faults import LAUNCHER_PID_ENV
+from protocol.faults import LAUNCHER_PID
 
 ROOT = Path(__file__).resolve().parent.parent
 ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
 """A run is many processes on few cores: a BLAS thread pool in each of them would fight the others (16
 agents' 64 x 64 products took 20x longer with pools than without)."""
-LAUNCHER_PID = LAUNCHER_PID_ENV
 PR_SET_PDEATHSIG = 1
 
 

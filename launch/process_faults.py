@@ -8,8 +8,8 @@ from __future__ import annotations
 import logging
 import signal
 import time
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 
 from launch.process import ChildProcess
 from launch.relay import Relay

@@ -42,16 +42,14 @@ class Relay:
         self._control = socket.create_server(("127.0.0.1", 0))
         self.control = f"127.0.0.1:{self._control.getsockname()[1]}"
         """Where the agent asks for its link to be cut (protocol.faults.cut_own_link), ``HOST:PORT``."""
-        threading.Thread(target=self._accept, name="relay-accept", daemon=True).start()
-        threading.Thread(target=self._serve_control, name="relay-control", daemon=True).start()
-
-    def cut(self) -> None:
-        self._up.clear()
+        for listener, handle, name in ((self._listener, self._connected, "relay-accept"),
+                                       (self._control, self._control_request, "relay-control")):
+            threading.Thread(target=self._accept, args=(listener, handle), name=name, daemon=True).start()
 
     def cut_for(self, seconds: float) -> None:
         """Cut the link now and restore it ``seconds`` later (unless :meth:`close` comes first)."""
         log.info("fault: link cut for %g s", seconds)
-        self.cut()
+        self._up.clear()
         timer = threading.Timer(seconds, self._restore_after_cut)
         timer.daemon = True
         timer.start()
@@ -79,34 +77,32 @@ class Relay:
             self._sockets.append(sock)
             return True
 
-    def _accept(self) -> None:
+    def _accept(self, listener: socket.socket, handle) -> None:
         while not self._closed:
             try:
-                agent, _ = self._listener.accept()
+                connection, _ = listener.accept()
             except OSError:
                 return
-            if self._keep(agent):
-                threading.Thread(target=self._join, args=(agent,), name="relay-join", daemon=True).start()
-            else:
-                _close(agent)
+            handle(connection)
 
-    def _serve_control(self) -> None:
+    def _connected(self, agent: socket.socket) -> None:
+        if self._keep(agent):
+            threading.Thread(target=self._join, args=(agent,), name="relay-join", daemon=True).start()
+        else:
+            _close(agent)
+
+    def _control_request(self, client: socket.socket) -> None:
         """One request a connection: ``cut SECONDS``, answered ``cut`` once the link is cut."""
-        while not self._closed:
+        with client:
             try:
-                client, _ = self._control.accept()
-            except OSError:
+                seconds = float(client.makefile().readline().removeprefix("cut "))
+            except (OSError, ValueError):
                 return
-            with client:
-                try:
-                    seconds = float(client.makefile().readline().removeprefix("cut "))
-                except (OSError, ValueError):
-                    continue
-                self.cut_for(seconds)
-                try:
-                    client.sendall(b"cut\n")
-                except OSError:
-                    pass
+            self.cut_for(seconds)
+            try:
+                client.sendall(b"cut\n")
+            except OSError:
+                pass
 
     def _join(self, agent: socket.socket) -> None:
         self._up.wait()  # a connection made during a cut reaches the router only when the link is back
@@ -141,4 +137,3 @@ def _close(sock: socket.socket) -> None:
     except OSError:
         pass
     sock.close()
-

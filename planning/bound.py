@@ -49,8 +49,7 @@ def coverage_bound(instance: Instance, covered: BoolArray) -> float:
 def certificate(instance: Instance, covered: BoolArray, coverage: float, lp_time_s: float = LP_TIME_S) -> dict:
     """``{"bound", "bound_method", "gap"}`` for result.json: the tighter of the submodular bound and the
     MILP's linear relaxation (when HiGHS solves it within ``lp_time_s``; else its multipliers improved by
-    subgradient descent); gap = 1 - coverage / bound (0:
-    proven optimal). The bound is rounded up to 6 decimals (rounded to nearest, a bound at the coverage
+    subgradient descent); gap = 1 - coverage / bound (0: proven optimal). The bound is rounded up to 6 decimals (rounded to nearest, a bound at the coverage
     reached fell below it)."""
     bound, method = coverage_bound(instance, covered), "submodular"
     # the relaxation can only lower the bound towards the coverage: once they are within PROVEN it has

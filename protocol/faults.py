@@ -26,7 +26,7 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
-LAUNCHER_PID_ENV = "VANTAGE_LAUNCHER_PID"
+LAUNCHER_PID = "VANTAGE_LAUNCHER_PID"
 """Set by a launcher in every process it starts (launch/process.py): the faults it resumes (a pause) are
 injected only where one is there to resume them."""
 RELAY_CONTROL_ENV = "VANTAGE_RELAY_CONTROL"
