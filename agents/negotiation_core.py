@@ -38,12 +38,13 @@ import numpy as np
 
 from agents.action_history import ActionHistory
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
+from agents.greetings import Greetings
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
 from agents.scene_change import action_at, reread
 from agents.settle import snap
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
-from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, TERM, TERM_COPIES, Envelope
+from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, STATUS_TYPES, TERM, TERM_COPIES, Envelope
 from scene.camera_ids import camera_entry
 from scene.conflict import conflict
 from scene.scenario import Camera, Scenario
@@ -54,9 +55,6 @@ log = logging.getLogger(__name__)
 MAX_PAIR_MOVES = 2
 """Pair moves one agent may lead: among many agents another may answer a pair move's dip before the
 partner does, so that the pair's gain never comes; with few of them the negotiation still ends."""
-STATUS_TYPES = ("FVL", "ALU", "FP", "TERM")
-
-
 class Phase(Enum):
     WAITING = "waiting"
     """For the team (round 0 waits for every expected camera), or a late joiner for its welcomes."""
@@ -204,6 +202,9 @@ class NegotiationCore:
         self.term_msg: dict[str, int] = {}
         """peer -> the msg_id of that TERM or welcome (a living session: a status of its sent after it
         means it re-entered)."""
+        self.status_msg: dict[str, int] = {}
+        """peer -> the msg_id of its newest status other than TERM (a living session: a TERM or final
+        welcome older than it is an end it has re-entered from)."""
         self.ignored = 0
         """Messages from cameras that are not neighbours, set aside (local protocol)."""
         self.done_at: float | None = None
@@ -269,6 +270,8 @@ class NegotiationCore:
         """The scene revision my tables are of (scene/revision.py)."""
         self.fp_positions: dict[int, tuple] = {}
         """msg_id of each FP this agent sent -> the position it proposed."""
+        self.greetings = Greetings(lease_s / 2)
+        """My welcomes and greetings of peers that came (back), until each shows it heard me."""
 
     # ---- events ----------------------------------------------------------------------------
     def start(self, now: float) -> list:
@@ -278,6 +281,7 @@ class NegotiationCore:
 
     def message(self, envelope: Envelope, now: float) -> list:
         self.now = now
+        self.greetings.heard(envelope, self.agent_id)
         if self.living and envelope.type == "FVL" and envelope.content.entered:
             self.entered_at[envelope.sender] = max(self.entered_at.get(envelope.sender, -1), envelope.round)
         if self.phase == Phase.DONE and self.living:
@@ -308,6 +312,7 @@ class NegotiationCore:
                 self._reentry_due()
         else:
             self._on_tick(now)
+        self._greet_again()
         return self.effects.drain()
 
     def at_rest(self) -> bool:
@@ -400,6 +405,7 @@ class NegotiationCore:
         # welcome), and my final position may change
         self._send(peer, self._current_intention(), self.round)
         self.welcomed.add(peer)
+        self._greeted(peer)
         log.info("%s %s at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
         self._team_changed()
 
@@ -407,9 +413,11 @@ class NegotiationCore:
         if self._ended(peer) and not self.living:
             return  # it left after its TERM: its final position stands, and it answers nothing any more
         self.lost.add(peer)  # in a living session a camera leaves when stopped: what it inspected is free
+        self.greetings.forget(peer)
         self.model.drop(peer)
         self.term_round.pop(peer, None)
         self.term_msg.pop(peer, None)
+        self.status_msg.pop(peer, None)  # one started again numbers its messages from 0
         log.info("LOST %s %s", peer, reason)
         if self.local and not any(self.entry_of.get(p) == self.entry_of.get(peer) for p in self._live()):
             # the last camera of its entry I know of: the graph may have lost a node, and its diameter
@@ -523,9 +531,20 @@ class NegotiationCore:
             self._set_intention(welcome.sender, welcome.content)
         if welcome.content.final:
             # finished in a negotiation of its own, not of mine: no sign that mine has ended
-            self.model.terminated.add(welcome.sender)
-            self.term_round[welcome.sender] = -1
-            self.term_msg[welcome.sender] = welcome.msg_id
+            self._ended_with(welcome, -1)
+
+    def _ended_with(self, envelope: Envelope, round_: int) -> None:
+        """A TERM (of ``round_``) or a final welcome (-1): its sender has finished, unless I hold a newer
+        end of its or, in a living session, a newer status (it re-entered since). One sender's messages
+        come out of order on several paths: an answer of round 50 that came after the TERM of round 85
+        made that TERM's sender finished as of round 50, and its statuses of round 82-83, come later still,
+        made it negotiate again; its neighbour waited for it until negotiation.timeout_s (simulated cut)."""
+        sender = envelope.sender
+        if envelope.msg_id < max(self.term_msg.get(sender, -1), self.status_msg.get(sender, -1)):
+            return
+        self.model.terminated.add(sender)
+        self.term_round[sender] = round_
+        self.term_msg[sender] = envelope.msg_id
 
     # ---- a living session: a finished camera follows what changes -------------------------------
     def _displaced(self, position, target: str) -> int | None:
@@ -572,6 +591,19 @@ class NegotiationCore:
         self._forget_answers(peer)
         log.info("%s %s while finished, at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
         self._send(peer, self._current_intention(final=True), self.round)
+        self._greeted(peer)
+
+    def _greeted(self, peer: str) -> None:
+        self.effects.items.append(Wake(self.greetings.sent(peer, self.now, self.round)))
+
+    def _greet_again(self) -> None:
+        """Welcomes and greetings not answered in time (agents/greetings.py) go again, as they went first."""
+        for peer in self.greetings.due(self.now):
+            if peer in self.peers and peer not in self.lost and self.action is not None:
+                self._send(peer, self._current_intention(final=self.phase == Phase.DONE), self.round)
+                if self.phase != Phase.DONE:
+                    self.welcomed.add(peer)
+                self.effects.items.append(Wake(self.greetings.waiting[peer].due))
 
     def _reconsider(self, why: str, due: bool = False) -> None:
         """Re-enter the negotiation if what this finished camera now knows leaves it in conflict, forced
@@ -788,11 +820,12 @@ class NegotiationCore:
         if envelope.type in STATUS_TYPES:
             peer.status[envelope.round] = envelope.type
             peer.last_status_id = envelope.msg_id
-        if (self.living and envelope.type != "TERM" and envelope.sender in self.model.terminated
-                and envelope.msg_id > self.term_msg.get(envelope.sender, -1)):
-            # it re-entered the negotiation after its TERM: it counts again, and the quiet counts start over
-            self.model.terminated.discard(envelope.sender)
-            self.team_round = self.round
+        if self.living and envelope.type in STATUS_TYPES and envelope.type != "TERM":
+            self.status_msg[envelope.sender] = max(self.status_msg.get(envelope.sender, -1), envelope.msg_id)
+            if envelope.sender in self.model.terminated and envelope.msg_id > self.term_msg.get(envelope.sender, -1):
+                # it re-entered the negotiation after its TERM: it counts again, and the quiet counts start over
+                self.model.terminated.discard(envelope.sender)
+                self.team_round = self.round
         if envelope.type == "FVL" and self._newest(envelope):
             self._set_intention(envelope.sender, content)
         elif envelope.type == "ALU":
@@ -801,9 +834,7 @@ class NegotiationCore:
             peer.gain, peer.proposal = 0.0, None
             peer.quiet[envelope.round] = content.quiet or 0
         elif envelope.type == "TERM":
-            self.model.terminated.add(envelope.sender)
-            self.term_round[envelope.sender] = envelope.round
-            self.term_msg[envelope.sender] = envelope.msg_id
+            self._ended_with(envelope, envelope.round)
         elif envelope.type == "NAK" and content.reason == "blocked":
             self.forced = True
 

@@ -68,14 +68,22 @@ SESSION = "simulated"
 @dataclass(frozen=True)
 class Cut:
     """The link between ``side`` (camera ids) and the rest of the team down from ``start_s`` for ``seconds``
-    (virtual)."""
+    (virtual). ``as_clients``: as a host whose clients lost their router sees it (tests/test_partition.py):
+    the side keeps the others' tokens (an agent holds its presence events while it has no router, and a
+    token back within the grace was never gone), and what is sent to it is lost for ``late_s`` more after
+    the others see its tokens again (its subscribers reach the router after its tokens)."""
 
     side: frozenset[str]
     start_s: float
     seconds: float
+    as_clients: bool = False
+    late_s: float = 0.0
 
     def parts(self, a: str, b: str, now: float) -> bool:
-        return self.start_s <= now < self.start_s + self.seconds and (a in self.side) != (b in self.side)
+        if (a in self.side) == (b in self.side):
+            return False
+        end = self.start_s + self.seconds + (self.late_s if b in self.side else 0.0)
+        return self.start_s <= now < end
 
 
 @dataclass(frozen=True)
@@ -548,6 +556,8 @@ class Simulation:
             return
         gone, back = cut.start_s + lease_for(self.liveness_s) + LEAVE_GRACE_S, cut.start_s + cut.seconds + self._hop_s
         for name in self.agents:
+            if cut.as_clients and name in cut.side:
+                continue
             for peer in self._peers_of(name):
                 if (name in cut.side) != (peer in cut.side):
                     self._at(gone, "lost", name, peer)

@@ -113,6 +113,9 @@ class TERM(_Content):
     position: Position
 
 
+STATUS_TYPES = ("FVL", "ALU", "FP", "TERM")
+"""The types that make a camera's status of its round (of which a round waits for one per neighbour)."""
+
 TERM_COPIES = 3
 """TERM is sent this many times, with what went out just before it: a lost TERM would pass for a crash and
 nothing is resent after it."""

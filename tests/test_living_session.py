@@ -74,6 +74,23 @@ def test_a_host_cut_off_and_back_ends_with_no_conflict(plant, seed, start_s):
         assert not apart["invariants"]["ok"]
 
 
+@pytest.mark.parametrize("start_s, late_s", [(0.02, 1.5), (0.1, 0.3), (0.0, 0.3)])
+def test_a_host_whose_clients_lost_their_router_comes_back_to_one_arrangement(plant, start_s, late_s):
+    """tests/test_partition.py's cut as its clients see it: host B's cameras keep the others' tokens (they
+    hold presence events while they have no router), the others lose theirs; back, what goes to B is lost
+    for ``late_s`` more (B's subscribers reach the router after its tokens). Found here: greetings lost in
+    that window left both sides with views that disagree (1.5 s), and an answer of round 50 that came after
+    a TERM of round 85 made its sender negotiate again in its neighbour's eyes, which waited for it until
+    negotiation.timeout_s (0.3 s)."""
+    ids = [camera.id for camera in plant.scenario.cameras]
+    side = frozenset([name for name in ids if name.startswith("cell4-")] + ["cell3-cam-4"])
+    cut = Cut(side, start_s, 10.0, as_clients=True, late_s=late_s)
+    simulation = Simulation(plant, Latency(1.0, 0.5), 0.0, 3, launched=False, stay=True, cut=cut)
+    finals, result = _result(plant, simulation)
+    _ended_well(finals, result, ids)
+    assert simulation.now < cut.start_s + cut.seconds + 30.0  # at rest long before negotiation.timeout_s
+
+
 def test_a_cut_of_two_cells_of_a_larger_plant_heals_after_convergence(tmp_path_factory):
     """A 64-camera plant, 8 cameras (two cells) cut off for 10 s after convergence: a camera that catches up
     and is welcomed back by a peer that went on joins at that peer's round, not at the round of an answer
