@@ -200,6 +200,8 @@ class CameraAgent(AgentBase):
                 self._finish(effect)
             elif isinstance(effect, Resend):
                 self.bus.resend_recent(to=effect.receiver)
+            elif isinstance(effect, Wake) and not effect.busy:
+                self.wake_at = min(effect.at, self.wake_at or effect.at)
             elif isinstance(effect, Wake):
                 self.wake_at = effect.at
                 print(f"BUSY {json.dumps({'id': self.agent_id, 'until_s': round(effect.at - time.monotonic(), 3)})}",

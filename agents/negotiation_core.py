@@ -127,9 +127,11 @@ class Resend:
 @dataclass(frozen=True)
 class Wake:
     """Tick the core at ``at`` (the carrier's clock, seconds), not only at its usual pace: a deferred
-    re-entry's moment (a living session)."""
+    re-entry's moment (a living session; ``busy``: the carrier says so, as the session is not at rest), or
+    a greeting's time to go again."""
 
     at: float
+    busy: bool = True
 
 
 LINGER_LEASES = 10
@@ -244,6 +246,12 @@ class NegotiationCore:
         """Started by hand into a running session: waits for the others' intentions, then takes their round."""
         self.welcomes: dict[str, Envelope] = {}
         """peer -> the intention it sent this late joiner, stamped with the peer's round."""
+        self.listed = frozenset(ids)
+        self.unwelcomed: set[str] = set()
+        """Cameras the scenario does not list (started by hand with --join) that came while I waited for
+        round 0: my first intention is their welcome. A joiner waits for every peer's, else for
+        negotiation.start_timeout_s: 30 s when one peer was still starting (tests/test_faults.py's joiner,
+        one time in three)."""
         self.welcomed: set[str] = set()
         """Peers I welcomed (sent my intention as they joined or came back) whose intention I lack: their
         answer to my welcome is an FVL to me, which I do not answer in turn."""
@@ -399,6 +407,8 @@ class NegotiationCore:
                     self.rnd_from.add(peer)
                 else:
                     self.rnr_id, self.rnd_from = self._broadcast(RNR()).msg_id, set()
+        if self.phase == Phase.WAITING and not self.joining and peer not in self.listed:
+            self.unwelcomed.add(peer)
         if self.phase not in (Phase.NEGOTIATING, Phase.FINISHING) or self.action is None:
             return
         # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
@@ -454,7 +464,10 @@ class NegotiationCore:
         elif envelope.type != "PING":
             welcome = envelope.type == "FVL" and envelope.receiver == self.agent_id
             negotiating = self.phase in (Phase.NEGOTIATING, Phase.FINISHING)
-            answer = welcome and envelope.sender in self.welcomed
+            # an answer to my welcome says so (reply): two cameras that took each other's for a welcome
+            # answered each other for as long as the run lasted (90 FVLs each way, a joiner and a peer
+            # that had heard its first status before its answer)
+            answer = welcome and (envelope.sender in self.welcomed or bool(envelope.content.reply))
             if envelope.type == "FVL":
                 self.welcomed.discard(envelope.sender)
             if welcome and negotiating and envelope.round > self.round:
@@ -594,7 +607,7 @@ class NegotiationCore:
         self._greeted(peer)
 
     def _greeted(self, peer: str) -> None:
-        self.effects.items.append(Wake(self.greetings.sent(peer, self.now, self.round)))
+        self.effects.items.append(Wake(self.greetings.sent(peer, self.now, self.round), busy=False))
 
     def _greet_again(self) -> None:
         """Welcomes and greetings not answered in time (agents/greetings.py) go again, as they went first."""
@@ -603,7 +616,7 @@ class NegotiationCore:
                 self._send(peer, self._current_intention(final=self.phase == Phase.DONE), self.round)
                 if self.phase != Phase.DONE:
                     self.welcomed.add(peer)
-                self.effects.items.append(Wake(self.greetings.waiting[peer].due))
+                self.effects.items.append(Wake(self.greetings.waiting[peer].due, busy=False))
 
     def _reconsider(self, why: str, due: bool = False) -> None:
         """Re-enter the negotiation if what this finished camera now knows leaves it in conflict, forced
@@ -682,7 +695,7 @@ class NegotiationCore:
         replaces what I held, and mine goes to it, as the answer to its welcome."""
         self._set_intention(welcome.sender, welcome.content)
         if self.action is not None:
-            self._send(welcome.sender, self._current_intention(), welcome.round)
+            self._send(welcome.sender, self._current_intention(reply=True), welcome.round)
 
     def _rejoin(self, welcome: Envelope, now: float) -> None:
         """A peer welcomed me back at a round ahead of mine: the others went on without me (they lost my
@@ -896,6 +909,11 @@ class NegotiationCore:
             self._finish(EXIT_UNCONVERGED, "no candidate action of any utility")
             return
         self._move(start, float(evaluation.utility[start]), entered=self.living and self.joining)
+        for peer in sorted(self.unwelcomed & (self.peers - self.lost)):
+            self._send(peer, self._current_intention(), self.round)
+            self.welcomed.add(peer)
+            self._greeted(peer)
+        self.unwelcomed.clear()
 
     def _contribution(self, utility: float) -> float:
         return utility * (self.camera.weight if self.spec.mode == "thesis" else 1.0)

@@ -120,10 +120,9 @@ def test_router_death_ends_the_run_with_exit_4_and_a_result(tmp_path):
 
 @HEAVY
 def test_a_camera_joining_a_running_session_is_taken_in(tmp_path, router):
-    # delayed messages and a stop of cam-2 the moment it registers keep the session running while cam-3
-    # starts, however loaded the machine is (stopping it on its first FVL raced the whole negotiation)
-    scenario = _scenario_with(tmp_path, "multi_target_2cams", [{"kind": "delay", "ms": [300, 300]}],
-                              liveness_timeout_s=5.0)
+    # a stop of cam-2 the moment it registers keeps the session running while cam-3 starts, however loaded
+    # the machine is (stopping it on its first FVL raced the whole negotiation): round 0 waits for cam-2
+    scenario = _scenario_with(tmp_path, "multi_target_2cams", [], liveness_timeout_s=5.0)
     session_id = "join-test"
     command = vantage_command("run", scenario, "--connect", router, "--session", session_id, "--mode", "coverage",
                               "--out", str(tmp_path / "out"))

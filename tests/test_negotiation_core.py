@@ -7,7 +7,9 @@ from collections import defaultdict
 import pytest
 
 from conftest import ROOT, with_protocol
+from agents.negotiation_core import Send
 from launch.simulation import Latency, Simulation
+from protocol.messages import Envelope
 from protocol.transport import lease_for
 from scene.evaluation import Placement
 from scene.invariants import agreement_violations, arrangement_violations
@@ -136,3 +138,42 @@ def test_a_hand_started_camera_back_from_a_long_pause_is_readmitted(mode, latenc
     assert _violations(simulation, finals) == []
     assert sorted(_core_lines(caplog, "LOST")) == ["LOST cam-2 liveliness token vanished"] * 2
     assert len(_core_lines(caplog, "READMITTED cam-2")) == 2
+
+
+def test_a_camera_still_waiting_for_round_0_welcomes_a_joiner_with_its_first_intention():
+    """cam-3, started by hand with --join (the scenario cam-2 was given lists two cameras), appears while
+    cam-2 still waits for its round 0, so cam-2 has no intention to welcome it with: its first one goes to
+    cam-3 as the welcome (the joiner waits for every peer's; without it, negotiation.start_timeout_s,
+    30 s, as tests/test_faults.py's joiner did one time in three)."""
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_2cams.yaml", mode="coverage"))
+    core = Simulation(problem, Latency(), 0.0, 1).agents["cam-2"].core
+    core.start(0.0)
+    core.peer_joined("cam-1", 0.0)
+    assert core.peer_joined("cam-3", 0.1) == []  # nothing to say yet
+    sent = [effect for effect in core.tick(0.2) if isinstance(effect, Send)]
+    welcomes = [s for s in sent if s.receiver == "cam-3"]
+    assert [s.receiver for s in sent] == ["*", "cam-3"] and welcomes[0].content.type == "FVL"
+    assert welcomes[0].content.position == sent[0].content.position and welcomes[0].round == 0
+
+
+def test_an_answer_to_a_welcome_says_so_and_is_not_answered():
+    """A welcome (a peer's intention sent to me) is answered with mine, marked reply; a reply is taken and
+    never answered: two cameras that each took the other's answer for a welcome answered each other for as
+    long as the run lasted (90 FVLs each way, a joiner whose first status overtook its answer)."""
+    problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_2cams.yaml", mode="coverage"))
+    simulation = Simulation(problem, Latency(), 0.0, 1)
+    core, peer = simulation.agents["cam-2"].core, simulation.agents["cam-1"].core
+    core.start(0.0)
+    core.peer_joined("cam-1", 0.0)
+    core.tick(0.1)  # round 0: cam-2 has an intention
+    peer.start(0.0)
+    peer.peer_joined("cam-2", 0.0)
+    intention = next(e for e in peer.tick(0.1) if isinstance(e, Send)).content
+
+    def to_me(content, msg_id):
+        return Envelope(msg_id=msg_id, sender="cam-1", receiver="cam-2", session="s", round=0, content=content)
+
+    answers = [e for e in core.message(to_me(intention, 7), 0.2) if isinstance(e, Send)]
+    assert [(a.receiver, a.content.type, a.content.reply) for a in answers] == [("cam-1", "FVL", True)]
+    reply = intention.model_copy(update={"reply": True})
+    assert [e for e in core.message(to_me(reply, 8), 0.3) if isinstance(e, Send)] == []
