@@ -44,8 +44,11 @@ def _simulated(scenario: str, out, *options: str):
     return out
 
 
-@pytest.mark.parametrize("name", ["multi_target_3cams", "single_target_3cams"])
-def test_loss_delay_and_duplication_leave_the_placement_as_it_is(name, tmp_path, shared_bus):
+def test_loss_delay_and_duplication_leave_the_placement_as_it_is(tmp_path, shared_bus):
+    """The bus's own faults (protocol/faults.py): dropped, copied and delayed messages of real processes
+    change nothing. (A real run of single_target_3cams as well tested the protocol's repairs once more:
+    they are tests/test_negotiation_core.py's, on both scenarios.)"""
+    name = "multi_target_3cams"
     lossy = [{"kind": "drop", "p": 0.05}, {"kind": "duplicate", "p": 0.05}, {"kind": "delay", "ms": [0, 80]}]
     clean = _simulated(str(ROOT / "scenarios" / f"{name}.yaml"), tmp_path / "clean")
     assert run(_scenario_with(tmp_path, name, lossy), out=str(tmp_path / "lossy"), mode="coverage",
@@ -162,18 +165,20 @@ def _positions(out) -> dict[str, list[float]]:
     return {a["id"]: a["position"] for a in json.loads((out / "result.json").read_text())["agents"]}
 
 
-@HEAVY
+@HEAVY  # timed: the pause must outlast the lease as the others see it
 def test_an_agent_paused_longer_than_the_lease_is_waited_for(tmp_path, shared_bus):
-    """SIGSTOP cam-5 of 16 for 7 s from its round 1 (the lease is 6 s; it stops itself, the launcher resumes
+    """SIGSTOP cam-4 of 4 for 7 s from its round 1 (the lease is 6 s; it stops itself, the launcher resumes
     it: paused after 1 s, an idle machine had finished first): its token goes, but its process lives, so the
-    others wait for it instead of dropping it, and the run ends on the arrangement of the run without it."""
-    clean = _simulated(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), tmp_path / "clean", "--agents", "16")
+    others wait for it instead of dropping it, and the run ends on the arrangement of the run without it.
+    (16 cameras before: the launcher's vouching is the same for 4, and the protocol's re-admission is
+    tests/test_negotiation_core.py's.)"""
+    clean = _simulated(str(ROOT / "scenarios" / "multi_target_3cams.yaml"), tmp_path / "clean", "--agents", "4")
     scenario = _scenario_with(tmp_path, "multi_target_3cams",
-                              [{"kind": "pause", "agent": "cam-5", "round": 1, "seconds": 7.0}])
-    code = run(scenario, agents=16, mode="coverage", out=str(tmp_path / "out"), connect=shared_bus)
+                              [{"kind": "pause", "agent": "cam-4", "round": 1, "seconds": 7.0}])
+    code = run(scenario, agents=4, mode="coverage", out=str(tmp_path / "out"), connect=shared_bus)
     result = json.loads((tmp_path / "out" / "result.json").read_text())
     logs = "".join(p.read_text() for p in (tmp_path / "out" / "logs").glob("cam-*.log"))
-    assert "REACHABLE cam-5 again" in logs and "LOST cam-5" not in logs  # its token went: the pause was real
+    assert "REACHABLE cam-4 again" in logs and "LOST cam-4" not in logs  # its token went: the pause was real
     assert code == 0 and result["invariants"] == {"ok": True, "violations": []}
     assert _positions(tmp_path / "out") == _positions(clean)
 

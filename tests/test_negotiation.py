@@ -90,13 +90,19 @@ def placement_and_counts(result: dict, trace: list[str]) -> tuple:
 def test_same_seed_same_outcome_whatever_the_timing(mode, tmp_path, shared_bus, capsys):
     """Real processes started in reverse order at random moments, and simulations whose latencies reorder
     the messages every way (jitter up to 50 times the mean): one outcome. The simulator's orders stand
-    for the many a loaded machine gives (they were three real runs, slower and fewer orders)."""
+    for the many a loaded machine gives (they were three real runs, slower and fewer orders). The real
+    processes' start order and moments are the launcher's, whatever the mode: one real run, in coverage
+    mode; in thesis mode the simulations meet the plain one (that it is the real run's is
+    test_bundled_scenario_negotiates[multi_target_3cams-thesis])."""
     scenario = str(ROOT / "scenarios" / "multi_target_3cams.yaml")
-    rng = np.random.default_rng(11)
-    delays = {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)}
-    assert run(scenario, out=str(tmp_path / "real"), mode=mode, reverse=True, start_delays=delays,
-               connect=shared_bus) == 0
-    outcomes = [placement_and_counts(*read(tmp_path / "real"))]
+    if mode == "coverage":
+        rng = np.random.default_rng(11)
+        delays = {f"cam-{i}": float(rng.uniform(0, 1)) for i in (1, 2, 3)}
+        assert run(scenario, out=str(tmp_path / "first"), mode=mode, reverse=True, start_delays=delays,
+                   connect=shared_bus) == 0
+    else:
+        assert launcher.main(["simulate", scenario, "--mode", mode, "--out", str(tmp_path / "first")]) == 0
+    outcomes = [placement_and_counts(*read(tmp_path / "first"))]
     for k, latency in enumerate(["1", "10,500", "2,100"]):
         out = tmp_path / f"sim{k}"
         assert launcher.main(["simulate", scenario, "--mode", mode, "--latency-ms", latency, "--out", str(out)]) == 0

@@ -68,10 +68,12 @@ def test_fp_answers_follow_the_rules(path, mode):
         assert acked == set(finals) - {name}
 
 
-def test_lost_messages_are_repaired_with_pulls_not_storms():
+@pytest.mark.parametrize("name", ["multi_target_3cams", "single_target_3cams"])
+def test_lost_messages_are_repaired_with_pulls_not_storms(name):
     """30% of deliveries lost: the negotiation ends where the lossless one does, with PINGs (pulls) that
-    stay a fraction of the traffic."""
-    path = ROOT / "scenarios" / "multi_target_3cams.yaml"
+    stay a fraction of the traffic. (single_target_3cams replaces its real run in tests/test_faults.py,
+    whose multi_target_3cams run stays for the bus's own drops, copies and delays.)"""
+    path = ROOT / "scenarios" / f"{name}.yaml"
     clean, clean_finals = _simulated(path, seed=2)
     lossy, lossy_finals = _simulated(path, drop=0.3, seed=2)
     assert {n: f["position"] for n, f in lossy_finals.items()} == {n: f["position"] for n, f in clean_finals.items()}
