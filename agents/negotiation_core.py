@@ -55,6 +55,8 @@ log = logging.getLogger(__name__)
 MAX_PAIR_MOVES = 2
 """Pair moves one agent may lead: among many agents another may answer a pair move's dip before the
 partner does, so that the pair's gain never comes; with few of them the negotiation still ends."""
+
+
 class Phase(Enum):
     WAITING = "waiting"
     """For the team (round 0 waits for every expected camera), or a late joiner for its welcomes."""
