@@ -122,12 +122,17 @@ def simulated(scenario: Path, time_limit: float, env: dict) -> dict | None:
 def real(scenario: Path, out: Path, env: dict, cameras: int) -> dict:
     """A real ``vantage run``: wall time to its result.json, the run's figures, the agents' PSS."""
     started = time.perf_counter()
-    launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", str(scenario), "--out", str(out)],
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    pss = AgentPss(launcher.pid, cameras)
-    launcher.wait()
+    stderr = out.parent / f"{out.name}.stderr"
+    with stderr.open("w") as errors:
+        launcher = subprocess.Popen([sys.executable, str(ROOT / "launcher.py"), "run", str(scenario), "--out", str(out)],
+                                    stdout=subprocess.DEVNULL, stderr=errors, env=env)
+        pss = AgentPss(launcher.pid, cameras)
+        code = launcher.wait()
     wall = time.perf_counter() - started
     agents_pss = pss.stop()
+    if not (out / "result.json").is_file():  # what the launcher said, not a traceback of this bench's
+        last = stderr.read_text().strip().splitlines()[-1:] or ["(nothing on stderr)"]
+        raise SystemExit(f"bench/simulate.py: the real run of {scenario.name} exited {code} without a result: {last[0]}")
     result = json.loads((out / "result.json").read_text())
     trace = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines()]
     return {"wall_s": wall, "messages": result["messages"]["total"], "by_type": _negotiation_by_type(trace),

@@ -58,6 +58,10 @@ def zenoh_config(
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("transport/link/tx/lease", json.dumps(int(lease_s * 1000)))
     config.insert_json5("transport/link/tx/keep_alive", "4")
+    # Zenoh's runtime threads (ZENOH_RUNTIME) are left at their defaults (an agent has 16 threads): a real
+    # 256-camera plant with every runtime at one worker thread ran as the default did, 22 rounds, 23 messages
+    # a camera, agents' PSS 41/38 MB (largest/median) against 42/38, and its wall time moved as the simulator's
+    # beside it did (156 s / 46 s against 197 s / 59 s: the machine, not the threads; bench/simulate.py, 2 cores)
     # No shared memory: every process mapped the 16 MB pool of each other one (64 agents: 1 GB of RSS
     # apiece) and left its segment in /dev/shm when killed; messages here are small and TCP on loopback is ample.
     config.insert_json5("transport/shared_memory/enabled", "false")
