@@ -415,9 +415,7 @@ class NegotiationCore:
             return
         # a camera joined (or came back to) a running negotiation: it needs my intention and my round (the
         # welcome), and my final position may change
-        self._send(peer, self._current_intention(), self.round)
-        self.welcomed.add(peer)
-        self._greeted(peer)
+        self._welcome(peer)
         log.info("%s %s at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
         self._team_changed()
 
@@ -605,20 +603,22 @@ class NegotiationCore:
         self.lost.discard(peer)
         self._forget_answers(peer)
         log.info("%s %s while finished, at round %d", "READMITTED" if returning else "JOINED", peer, self.round)
-        self._send(peer, self._current_intention(final=True), self.round)
-        self._greeted(peer)
+        self._welcome(peer)
 
-    def _greeted(self, peer: str) -> None:
-        self.effects.items.append(Wake(self.greetings.sent(peer, self.now, self.round), busy=False))
+    def _welcome(self, peer: str, again: bool = False) -> None:
+        """My intention to a peer that came (back), all it learns of where I stand: final if I have finished
+        (a greeting), else a welcome, whose answer I await; sent ``again`` while unanswered
+        (agents/greetings.py)."""
+        self._send(peer, self._current_intention(final=self.phase == Phase.DONE), self.round)
+        if self.phase != Phase.DONE:
+            self.welcomed.add(peer)
+        due = self.greetings.waiting[peer].due if again else self.greetings.sent(peer, self.now, self.round)
+        self.effects.items.append(Wake(due, busy=False))
 
     def _greet_again(self) -> None:
-        """Welcomes and greetings not answered in time (agents/greetings.py) go again, as they went first."""
         for peer in self.greetings.due(self.now):
             if peer in self.peers and peer not in self.lost and self.action is not None:
-                self._send(peer, self._current_intention(final=self.phase == Phase.DONE), self.round)
-                if self.phase != Phase.DONE:
-                    self.welcomed.add(peer)
-                self.effects.items.append(Wake(self.greetings.waiting[peer].due, busy=False))
+                self._welcome(peer, again=True)
 
     def _reconsider(self, why: str, due: bool = False) -> None:
         """Re-enter the negotiation if what this finished camera now knows leaves it in conflict, forced
@@ -912,9 +912,7 @@ class NegotiationCore:
             return
         self._move(start, float(evaluation.utility[start]), entered=self.living and self.joining)
         for peer in sorted(self.unwelcomed & (self.peers - self.lost)):
-            self._send(peer, self._current_intention(), self.round)
-            self.welcomed.add(peer)
-            self._greeted(peer)
+            self._welcome(peer)
         self.unwelcomed.clear()
 
     def _contribution(self, utility: float) -> float:

@@ -71,11 +71,11 @@ def table(messages: list[dict], revisions: list[dict] = ()) -> list[str]:
     message of the same type and data is left out. ``revisions``: a living session's arrangements
     (result.json's), each marked where it came, after the events that led to it."""
     rows = [f"{'line':>5}  {'type':<5} {'from':<10} {'to':<10} message data"]
-    marks = revision_marks(revisions)
+    pairs, after = marked(messages, revisions)
     last: dict[tuple[str, str], str] = {}
     line = 0
-    for index, message in enumerate(ordered(messages)):
-        rows += marks.pop(index, [])
+    for before, message in pairs:
+        rows += before
         data = message_data(message)
         key = (message["sender"], message["type"])
         if last.get(key) == data and message["type"] not in ("RNR",):
@@ -83,7 +83,16 @@ def table(messages: list[dict], revisions: list[dict] = ()) -> list[str]:
         last[key] = data
         line += 1
         rows.append(f"{line:>5}  {message['type']:<5} {message['sender']:<10} {message['receiver']:<10} {data}")
-    return rows + [row for index in sorted(marks) for row in marks[index]]
+    return rows + after
+
+
+def marked(messages: list[dict], revisions: list[dict] = ()) -> tuple[list[tuple[list[str], dict]], list[str]]:
+    """The messages in trace order, each with the lines of :func:`revision_marks` that come before it, and
+    the lines that come after the last (the session's latest arrangement): as the trace table and the
+    recording's timeline both show them."""
+    marks = revision_marks(revisions)
+    pairs = [(marks.pop(index, []), message) for index, message in enumerate(ordered(messages))]
+    return pairs, [row for index in sorted(marks) for row in marks[index]]
 
 
 def revision_marks(revisions: list[dict]) -> dict[int, list[str]]:

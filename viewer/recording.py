@@ -14,7 +14,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from protocol.trace import ordered, revision_marks
+from protocol.trace import marked
 from scene.output import writes_through
 from scene.problem import Problem
 from viewer.failure import warn
@@ -58,18 +58,18 @@ def save_recording(problem: Problem, messages: list[dict], path: str | Path, rec
                    revisions: list[dict] = ()) -> NegotiationLog:
     """Write the recording of a finished negotiation (``revisions``: a living session's arrangements, as
     result.json has them, marked on the timeline where they came); the file appears complete or not at all."""
-    marks = revision_marks(revisions)
+    pairs, after = marked(messages, revisions)
 
     def fill(stream: rr.RecordingStream) -> NegotiationLog:
         log = NegotiationLog(problem, stream)
         log.log_scene()
-        for index, message in enumerate(ordered(messages)):
-            if index in marks:
-                log.revised(problem, marks[index])
+        for before, message in pairs:
+            if before:
+                log.revised(problem, before)
             log.add(message)
         log.finish()
-        if len(messages) in marks:
-            log.revised(problem, marks[len(messages)])
+        if after:
+            log.revised(problem, after)
         return log
 
     return _saved(path, recording_id, fill)
