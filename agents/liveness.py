@@ -37,17 +37,22 @@ class LivenessMonitor:
     timeout_s: float
     peers: dict[str, _Peer] = field(default_factory=dict)
     pings: int = 0
+    calm_until: float = math.inf
+    """No peer can be due before then (a lower bound, kept as peers are heard): every tick asks, and most
+    ticks come long before any silence could count."""
 
     def heard(self, peer: str, now: float) -> None:
         """Any message from ``peer`` (an ACK to a PING included): its silence ends."""
         known = self.peers.get(peer)
         if known is None:
             self.peers[peer] = _Peer(last_heard=now)
+            self._may_be_due(now)
             return
         if now - known.last_heard >= BURST_S:
             known.gaps.append(now - known.last_heard)
             known.last_heard = now
         known.next_ping, known.wait = None, 0.0
+        self._may_be_due(known.last_heard)
 
     def quiet_is_normal(self, peer: str, now: float) -> None:
         """Nothing is expected from ``peer`` now: its silence does not count (and teaches nothing)."""
@@ -56,6 +61,11 @@ class LivenessMonitor:
             self.peers[peer] = _Peer(last_heard=now)
         else:
             known.last_heard, known.next_ping, known.wait = now, None, 0.0
+        self._may_be_due(now)
+
+    def _may_be_due(self, last_heard: float) -> None:
+        # a margin far above the rounding of ``now - last_heard < timeout_s`` against ``now < last_heard + timeout_s``
+        self.calm_until = min(self.calm_until, last_heard + self.timeout_s - 1e-9)
 
     def forget(self, peer: str) -> None:
         self.peers.pop(peer, None)
@@ -69,6 +79,8 @@ class LivenessMonitor:
     def due(self, now: float, awaited: set[str]) -> list[str]:
         """Peers to PING now, of those ``awaited`` (sorted, for reproducible traces): the others are
         expected to be quiet, and looking at them every tick made each agent's tick grow with the team."""
+        if now < self.calm_until:
+            return []
         ping = []
         for name in sorted(awaited & self.peers.keys()):
             peer = self.peers[name]
@@ -79,4 +91,8 @@ class LivenessMonitor:
                 peer.next_ping = now + peer.wait
                 ping.append(name)
         self.pings += len(ping)
+        self.calm_until = math.inf
+        for peer in self.peers.values():  # a peer is due once silent a timeout, and not before its next PING
+            since = peer.last_heard if peer.next_ping is None else max(peer.last_heard, peer.next_ping - self.timeout_s)
+            self._may_be_due(since)
         return ping

@@ -41,6 +41,7 @@ from agents.decision import Evaluation, PairMove, best_pair_move, confidence, ev
 from agents.greetings import Greetings
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
+from agents.round_buffer import RoundBuffer
 from agents.scene_change import action_at, reread
 from agents.settle import snap
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
@@ -233,7 +234,7 @@ class NegotiationCore:
         self.history = ActionHistory()
         self.action: int | None = None
         self.status: dict[int, Status] = {}
-        self.buffer: list[Envelope] = []
+        self.buffer = RoundBuffer()
         self.pending_fp: list[Envelope] = []
         self.answers: dict[tuple[str, tuple], str] = {}
         """(peer, position of my FP) -> the peer's latest answer."""
@@ -808,24 +809,22 @@ class NegotiationCore:
     def _arrived(self) -> set[str]:
         """The peers whose status of this round is here: buffered, or (a living session) taken while I was
         finished, before I re-entered at this round; or that (re-)entered the negotiation at a later round,
-        sending nothing of this one."""
-        arrived = {e.sender for e in self.buffer if e.round == self.round and e.type in STATUS_TYPES}
+        sending nothing of this one. Not to be changed by the caller: it may be the buffer's own."""
+        arrived = self.buffer.status_senders(self.round)
         if self.living:
-            arrived |= {p for p in self.peers
-                        if self.round in self.model.peer(p).status or self.entered_at.get(p, -1) > self.round}
+            arrived = arrived | {p for p in self.peers
+                                 if self.round in self.model.peer(p).status or self.entered_at.get(p, -1) > self.round}
         return arrived
 
     def _round_complete(self) -> bool:
-        arrived = self._arrived() | ((self.peers - self.lost) & self.model.terminated)
-        if not set(self._active()) <= arrived:
+        # a peer that ended (TERM) has no status of this round to wait for
+        if not self.peers - self.lost - self.model.terminated <= self._arrived():
             return False
-        return self.rnr_id is None or set(self._live()) <= self.rnd_from
+        return self.rnr_id is None or self.peers - self.lost <= self.rnd_from
 
     def _apply_buffer(self, up_to_round: int) -> None:
         """Apply buffered messages of rounds <= ``up_to_round`` in (round, sender, msg_id) order."""
-        ready = sorted((e for e in self.buffer if e.round <= up_to_round), key=lambda e: (e.round, e.sender, e.msg_id))
-        self.buffer = [e for e in self.buffer if e.round > up_to_round]
-        for envelope in ready:
+        for envelope in self.buffer.take(up_to_round):
             self._apply(envelope)
 
     def _apply(self, envelope: Envelope) -> None:
@@ -1158,8 +1157,7 @@ class NegotiationCore:
         elif self.living:
             # statuses of rounds not played yet, of neighbours that re-entered after their TERM (nobody
             # waits for those): taken now, as a finished camera takes what it hears
-            leftover, self.buffer = sorted(self.buffer, key=lambda e: (e.round, e.sender, e.msg_id)), []
-            for envelope in leftover:
+            for envelope in self.buffer.take():
                 if self.phase == Phase.DONE:
                     self._while_finished(envelope)
                 else:

@@ -100,6 +100,28 @@ class Latency:
         return cls(*parts)
 
 
+class _Draws:
+    """The simulator's seeded draws, taken from its generator a block at a time: the same numbers in the
+    same order as a call of ``Generator.random()`` or ``.uniform()`` each (numpy's uniform is ``low +
+    (high - low) * random()``), without a call into numpy each (four a delivery were a tenth of a
+    simulation's time)."""
+
+    BLOCK = 4096
+
+    def __init__(self, generator: np.random.Generator):
+        self._generator, self._block, self._next = generator, [], 0
+
+    def random(self) -> float:
+        """Uniform on [0, 1)."""
+        if self._next == len(self._block):
+            self._block, self._next = self._generator.random(self.BLOCK).tolist(), 0
+        self._next += 1
+        return self._block[self._next - 1]
+
+    def uniform(self, low: float, high: float) -> float:
+        return low + (high - low) * self.random()
+
+
 @dataclass
 class _Agent:
     """What the simulator keeps for one camera beside its core: the carrier's part of agents/base.py."""
@@ -126,6 +148,8 @@ class _Agent:
     """(round, since when, wait before the next resend)."""
     latest_round: dict = field(default_factory=dict)
     """The latest round each peer has broadcast in."""
+    furthest: int = -1
+    """The latest of those: while it is not past this agent's round, no peer is ahead (a tick's question)."""
     pulled: set = field(default_factory=set)
     ahead_since: dict = field(default_factory=dict)
     """When each awaited peer was first heard in a later round than this agent's."""
@@ -157,7 +181,7 @@ class Simulation:
         self.drop_p = 1.0 - (1.0 - drop_p) * (1.0 - message_faults.drop_p)
         self.duplicate_p = message_faults.duplicate_p
         self.latency, self.extra_delay_ms = latency, message_faults.delay_ms
-        self.rng = np.random.default_rng([self.scenario.seed, seed, SIM_STREAM])
+        self.rng = _Draws(np.random.default_rng([self.scenario.seed, seed, SIM_STREAM]))
         self.liveness_s = spec.negotiation.liveness_timeout_s
         self.queue: list = []
         self._order = itertools.count()
@@ -404,6 +428,7 @@ class Simulation:
             agent.liveness.heard(envelope.sender, self.now)
         if envelope.receiver == BROADCAST:
             agent.latest_round[envelope.sender] = max(agent.latest_round.get(envelope.sender, 0), envelope.round)
+            agent.furthest = max(agent.furthest, envelope.round)
         if envelope.type == "PING":
             self._answer_ping(name, agent, envelope)
             return
@@ -472,8 +497,8 @@ class Simulation:
         return self.latency.mean_ms / 1000.0
 
     def _arrival(self, sender: str, receiver: str) -> float:
-        delay_ms = self.latency.mean_ms + float(self.rng.uniform(0.0, self.latency.jitter_ms))
-        delay_ms += float(self.rng.uniform(*self.extra_delay_ms))
+        delay_ms = self.latency.mean_ms + self.rng.uniform(0.0, self.latency.jitter_ms)
+        delay_ms += self.rng.uniform(*self.extra_delay_ms)
         leaves = max(self.now, self.agents[sender].held_until)  # a cut-off sender's bytes wait in the link
         return leaves + delay_ms / 1000.0
 
@@ -512,11 +537,13 @@ class Simulation:
             for peer in sorted(awaited):
                 self._resend(name, agent, to=peer)
             agent.stall = (round_, self.now, min(2 * wait, LATE_CAP_TIMEOUTS * self.liveness_s))
-        for peer in sorted(awaited - agent.pulled):
-            if agent.latest_round.get(peer, -1) <= agent.core.round:
-                agent.ahead_since.pop(peer, None)
+        unpulled = awaited - agent.pulled
+        ahead = sorted(p for p in unpulled if agent.latest_round.get(p, -1) > round_) if agent.furthest > round_ else []
+        for peer in [p for p in agent.ahead_since if p in unpulled and p not in ahead]:
+            del agent.ahead_since[peer]
+        for peer in ahead:
             # half a timeout after the evidence: a reply it sent before its later broadcast may still come
-            elif self.now - agent.ahead_since.setdefault(peer, self.now) >= self.liveness_s / 2:
+            if self.now - agent.ahead_since.setdefault(peer, self.now) >= self.liveness_s / 2:
                 agent.pulled.add(peer)
                 self._ping(name, agent, peer)
 

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import math
 
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
 from agents.liveness import MAX_BACKOFF, PHI_SUSPECT, LivenessMonitor
 from protocol.transport import RouterWatch
 
@@ -174,3 +177,33 @@ def test_round_0_waits_for_every_camera_a_launcher_started_to_be_ready():
     assert not agent.team_assembled(0.0, 1000.0)  # cam-9's process lives: waited for however long
     agent.alive.add("cam-9")  # ready (its token), though no neighbour of mine
     assert agent.team_assembled(0.0, 0.1)
+
+
+class _ScanningMonitor(LivenessMonitor):
+    """The monitor as it was before it kept ``calm_until``: every peer looked at on every call."""
+
+    def due(self, now, awaited):
+        self.calm_until = -math.inf
+        return super().due(now, awaited)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["heard", "quiet", "due", "forget"]), st.sampled_from(["a", "b", "c"]),
+                          st.floats(0.0, 3.0)), max_size=60))
+def test_the_calm_bound_never_holds_back_a_ping(calls):
+    """Whatever peers are heard, set quiet, forgotten or asked about, and when: the PINGs due are the ones a
+    scan of every peer on every call finds (the bound only spares calls that could find none)."""
+    kept, scanning = LivenessMonitor(1.0), _ScanningMonitor(1.0)
+    now = 0.0
+    for call, peer, step in calls:
+        now += step
+        for monitor in (kept, scanning):
+            if call == "heard":
+                monitor.heard(peer, now)
+            elif call == "quiet":
+                monitor.quiet_is_normal(peer, now)
+            elif call == "forget":
+                monitor.forget(peer)
+        if call == "due":
+            assert kept.due(now, {"a", "b", "c"}) == scanning.due(now, {"a", "b", "c"})
+    assert kept.pings == scanning.pings
