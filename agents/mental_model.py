@@ -96,4 +96,7 @@ class MentalModel:
 def _ids(values, width: int) -> IntArray:
     """Announced ids, increasing, without repeats and without those outside [0, width)."""
     values = np.asarray(values, dtype=np.int64).reshape(-1)
-    return np.unique(values[(values >= 0) & (values < width)]).astype(np.int32)
+    values = values[(values >= 0) & (values < width)]
+    if not (values[1:] > values[:-1]).all():  # an FVL's lists are increasing already: no sort then
+        values = np.unique(values)
+    return values.astype(np.int32)

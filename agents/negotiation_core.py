@@ -49,7 +49,7 @@ from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, STATU
 from scene.camera_ids import camera_entry
 from scene.conflict import conflict
 from scene.scenario import Camera, Scenario
-from scene.types import FloatArray, IntArray
+from scene.types import BoolArray, FloatArray
 
 log = logging.getLogger(__name__)
 
@@ -953,7 +953,8 @@ class NegotiationCore:
 
     def _entangled_bids(self, action: int) -> list[tuple[str, object]]:
         """The neighbours' bids of last round entangled with a move of mine to ``action``."""
-        facets = np.union1d(self.kb.inspected.ids(self.action), self.kb.inspected.ids(action))
+        facets = np.zeros(self.kb.targets.n_faces, dtype=bool)
+        facets[self.kb.inspected.ids(self.action)] = facets[self.kb.inspected.ids(action)] = True
         position = self.kb.positions[action]
         return [(p, peer) for p, peer in self._neighbour_bids() if self._entangled(p, peer, facets, position)]
 
@@ -962,17 +963,16 @@ class NegotiationCore:
         """The order of bids under the local protocol: the largest gain, then the most senior, then the id."""
         return -gain, -(seniority if seniority is not None else -1.0), agent_id
 
-    def _entangled(self, peer_id: str, peer, facets: IntArray, position: FloatArray) -> bool:
-        """Whether the peer's bid and mine (``facets`` touched, ``position`` proposed) may not both move:
-        unknown counts as entangled (its proposal, or its entry's table, or its intention is not known)."""
+    def _entangled(self, peer_id: str, peer, facets: BoolArray, position: FloatArray) -> bool:
+        """Whether the peer's bid and mine (``facets`` touched, (F,) bool; ``position`` proposed) may not both
+        move: unknown counts as entangled (its proposal, or its entry's table, or its intention is not known)."""
         table = self.tables.get(peer_id)
         if peer.proposal is None or table is None or peer.intention is None or peer.proposal >= len(table.positions):
             return True
         if conflict(table.positions[peer.proposal], position, self.camera.body_radius, self.radius_of.get(peer_id, 0.0),
                     self.spec.min_separation):
             return True
-        theirs = np.union1d(peer.intention.inspected, table.inspected.ids(peer.proposal))
-        return bool(np.intersect1d(facets, theirs, assume_unique=True).size)
+        return bool(facets[peer.intention.inspected].any() or facets[table.inspected.ids(peer.proposal)].any())
 
     def _all_final(self) -> bool:
         """Every active agent sent FP last round, and the team has not changed since those FPs were decided."""

@@ -27,6 +27,9 @@ def conflict_limit(min_separation: float, radius_a, radius_b):
 
 
 def conflict(a: FloatArray, b: FloatArray, radius_a: float, radius_b: float, min_separation: float) -> bool:
-    """SPEC 3.6: closer than ``min_separation`` or body spheres intersecting."""
-    distance = float(np.linalg.norm(np.asarray(a) - np.asarray(b)))
-    return bool(distance < conflict_limit(min_separation, radius_a, radius_b))
+    """SPEC 3.6: closer than ``min_separation`` or body spheres intersecting. The arithmetic of
+    ``np.linalg.norm`` (the square root of the difference's dot with itself) and of :func:`conflict_limit`,
+    to the bit, without their overhead: every agent asks it of each neighbour every round."""
+    difference = np.asarray(a) - np.asarray(b)
+    distance = float(np.sqrt(difference.dot(difference)))
+    return distance < max(min_separation, float(radius_a) + float(radius_b), SAME_POINT)
