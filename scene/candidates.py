@@ -77,8 +77,15 @@ def inside_closed_object(scene: SceneModel, points: FloatArray) -> BoolArray:
         low, high = mesh.bounds
         box = np.all((points >= low) & (points <= high), axis=1)
         if box.any():
-            inside[np.flatnonzero(box)] |= mesh.contains(points[box])
+            inside[np.flatnonzero(box)] |= _contains(mesh, points[box])
     return inside
+
+
+def _contains(mesh, points: FloatArray) -> BoolArray:
+    """``mesh.contains(points)`` by an intersector of its own, dropped after the test: the mesh's own keeps
+    its Embree scene for the mesh's lifetime, and embreex crashes the process (a segmentation fault) once
+    about a thousand are alive (a 4,096-camera plant floor, 3,000 closed objects)."""
+    return type(mesh.ray)(mesh).contains_points(points)
 
 
 def feasible_mask(scene: SceneModel, world: CollisionWorld, positions: FloatArray, body_radius: float) -> BoolArray:

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from conftest import CUBE_FACES, CUBE_VERTICES, OPTICS
-from scene.candidates import CollisionWorld, candidate_positions, voxel_centres
+from scene.candidates import CollisionWorld, candidate_positions, inside_closed_object, voxel_centres
 from scene import facet_kernels
 from scene.features import compute_features, edge_image_lengths, orientation_bits, view_geometry
 from scene.model import SceneObject, build_scene, clean_mesh
@@ -280,6 +280,19 @@ def test_candidates_inside_or_touching_are_dropped():
     np.testing.assert_allclose(positions, expected)
     small = candidate_positions(scene, world, Box(min=(-1.5,) * 3, max=(1.5,) * 3), 0.5, 0.1)
     assert len(small) > len(positions)  # 0.75 clears the cube by 0.25 > 0.1
+
+
+def test_a_floor_of_thousands_of_closed_objects_is_tested_for_inside_points():
+    """1,500 closed crates (a 4,096-camera plant has 3,000 closed objects): each candidate inside one is
+    found, and the process survives (it kept an Embree scene alive per object, and embreex crashed it
+    with a segmentation fault past about a thousand)."""
+    crate = trimesh.creation.box(extents=(0.5, 0.5, 0.5))
+    objects = {f"Crate{k}": (crate.vertices + [k, 0.0, 0.0], crate.faces) for k in range(1500)}
+    objects["Target1"] = (crate.vertices + [0.0, 5.0, 0.0], crate.faces)
+    scene = scene_of(objects)
+    points = np.array([[k + 0.1, 0.0, 0.0] for k in range(1500)] + [[k + 0.5, 0.0, 0.0] for k in range(1500)])
+    inside = inside_closed_object(scene, points)
+    assert inside[:1500].all() and not inside[1500:].any()
 
 
 def _bowl() -> trimesh.Trimesh:
