@@ -189,6 +189,28 @@ class SparseRows(BitRows):
     def ids(self, row: int) -> IntArray:
         return self.bits[self.offsets[row]:self.offsets[row + 1]].astype(np.int64)
 
+    def dot(self, weights: FloatArray) -> FloatArray:
+        """As :meth:`BitRows.dot`, row by row: ``np.bincount`` adds each entry's weight to its row in entry
+        order, which is each row's bits in increasing order (zero weights included, which change no sum).
+        Rows of about ENTRIES_PER_PASS entries at a time, each row whole in one pass. At a 1,024-camera
+        plant the column index's scattered adds (``np.add.at``) were a fifth of a simulation."""
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.ndim == 2:
+            return super().dot(weights)
+        sums = np.empty(len(self), dtype=np.float64)
+        for start, stop in zip(self._row_passes[:-1], self._row_passes[1:]):
+            lengths = np.diff(self.offsets[start:stop + 1])
+            entries = self.bits[self.offsets[start]:self.offsets[stop]]
+            sums[start:stop] = np.bincount(np.repeat(np.arange(stop - start), lengths), weights=weights[entries],
+                                           minlength=stop - start)
+        return sums
+
+    @cached_property
+    def _row_passes(self) -> IntArray:
+        """(k + 1,) int: the first row of each pass of :meth:`dot`, and the number of rows."""
+        cuts = np.searchsorted(self.offsets, np.arange(ENTRIES_PER_PASS, int(self.offsets[-1]), ENTRIES_PER_PASS))
+        return np.unique(np.concatenate([[0], cuts, [len(self)]])).astype(np.int64)
+
     def replaced(self, rows: IntArray, part: BitRows) -> "SparseRows":
         if not isinstance(part, SparseRows):
             raise TypeError(f"sparse rows take sparse rows, not {type(part).__name__}")

@@ -104,3 +104,19 @@ def test_differing_rows_of_two_ragged_arrays():
     expected = [k for k in range(30) if not np.array_equal(before[k], after[k])]
     assert differing_rows(one.offsets, one.bits, two.offsets, two.bits).tolist() == expected
     assert 20 in expected and 11 in expected
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("per_pass", [1, 5, 64])
+def test_sums_taken_in_passes_are_the_same_floats(layout, per_pass, monkeypatch):
+    """Passes of a few entries (a row longer than a pass is one pass of its own): still each row's sum in
+    increasing bit order, to the last bit."""
+    rng = np.random.default_rng(9)
+    dense = rng.random((400, 60)) < 0.15
+    dense[3] = True  # a row of 60 entries
+    dense[[0, 399]] = False
+    weights = np.where(rng.random(60) < 0.3, 0.0, rng.random(60) * 1e-3)
+    monkeypatch.setattr("agents.bit_rows.ENTRIES_PER_PASS", per_pass)
+    rows = LAYOUTS[layout](dense)
+    assert np.array_equal(rows.dot(weights), sparse.csr_array(dense, dtype=np.float64) @ weights)
+    assert LAYOUTS[layout](dense[:0]).dot(weights).shape == (0,)
