@@ -10,7 +10,7 @@ import numpy as np
 from agents.action_history import ActionHistory
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
-from scene.conflict import conflict_limit, distances
+from scene.conflict import conflict_limit, distances, near_box
 from scene.scenario import UtilitySpec
 from scene.types import BoolArray, FloatArray
 from scene.utility import adjusted_utility, conflict_probability
@@ -49,7 +49,7 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     """
     others = model.positions()
     if spec.mode == "coverage":  # only conflicts count: the others too far from all my candidates need no distances
-        others = others[_near(kb.candidates, others, conflict_limit(spec.min_separation, body_radius, other_radius))]
+        others = others[near_box(kb.candidates, others, conflict_limit(spec.min_separation, body_radius, other_radius))]
     distance = distances(kb.candidates, others)  # (C, P): a position's, whatever the target
     feasible = kb.by_action(~conflict_mask(distance, spec, body_radius, np.full(len(others), other_radius)))
     if spec.mode == "coverage":
@@ -61,13 +61,6 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
         p_conflict = kb.by_action(conflict_probability(distance, n_conflicts, n_live, spec.conflict_scale))
         utility = adjusted_utility(kb.mu, shared, kb.targets, spec.gamma, p_conflict)
     return Evaluation(utility, feasible)
-
-
-def _near(candidates: FloatArray, others: FloatArray, limit: float) -> BoolArray:
-    """(P,) bool: which of ``others`` (P, 3) metres may come within ``limit`` metres of some of
-    ``candidates`` (C, 3): those within it of their bounding box (a nanometre of slack against rounding)."""
-    gap = np.maximum(np.maximum(candidates.min(axis=0) - others, others - candidates.max(axis=0)), 0.0)
-    return np.linalg.norm(gap, axis=1) <= limit + 1e-9
 
 
 PAIR_SHORTLIST = 64

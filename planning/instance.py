@@ -14,7 +14,7 @@ from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
 from planning.errors import NoArrangement
-from scene.conflict import conflict_limit
+from scene.conflict import conflict_limit, near_box
 from scene.errors import InputError
 from scene.evaluation import Placement
 from scene.inspected_rows import InspectedRows
@@ -93,25 +93,29 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
     ties go to the lowest action id."""
     T = instance.n_targets
     covered = np.zeros(len(instance.areas), dtype=bool)
-    taken: list[tuple[np.ndarray, float]] = []
+    taken, taken_radius = np.zeros((0, 3)), np.zeros(0)
     chosen: list[list[int]] = []
     for e, count in enumerate(instance.count):
-        positions = np.repeat(instance.positions[e], T, axis=0)
+        candidates = instance.positions[e]
         mine = []
         for _ in range(count):
-            ok = np.ones(len(positions), dtype=bool)
-            for position, radius in taken:
-                distance = np.linalg.norm(positions - position, axis=1)
-                ok &= distance >= conflict_limit(instance.min_separation, instance.radius[e], radius)
+            # a position's, whatever the target; and only the cameras placed near this entry's candidates
+            # can conflict with one (each camera against every one placed, on every action: days at 4,096)
+            ok = np.ones(len(candidates), dtype=bool)
+            limit = conflict_limit(instance.min_separation, instance.radius[e], taken_radius)
+            for k in np.flatnonzero(near_box(candidates, taken, limit)):
+                ok &= np.linalg.norm(candidates - taken[k], axis=1) >= limit[k]
             if not ok.any():
                 break
-            gain = np.where(ok, instance.inspected[e] @ np.where(covered, 0.0, instance.areas), -np.inf)
+            gain = np.where(np.repeat(ok, T), instance.inspected[e] @ np.where(covered, 0.0, instance.areas), -np.inf)
             best = int(np.argmax(gain))
             covered[instance.inspected[e][best].indices] = True
-            taken.append((positions[best], instance.radius[e]))
+            taken = np.vstack([taken, candidates[best // T]])
+            taken_radius = np.append(taken_radius, instance.radius[e])
             mine.append(best)
         chosen.append(sorted(mine))
     return chosen
+
 
 
 def complete(instance: Instance, actions: list[list[int]], method: str) -> list[list[int]]:

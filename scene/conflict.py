@@ -33,3 +33,11 @@ def conflict(a: FloatArray, b: FloatArray, radius_a: float, radius_b: float, min
     difference = np.asarray(a) - np.asarray(b)
     distance = float(np.sqrt(difference.dot(difference)))
     return distance < max(min_separation, float(radius_a) + float(radius_b), SAME_POINT)
+
+
+def near_box(points: FloatArray, others: FloatArray, limit) -> np.ndarray:
+    """(P,) bool: which of ``others`` (P, 3) metres come within ``limit`` metres (a scalar or (P,)) of the
+    bounding box of ``points`` (n, 3), a nanometre of slack against rounding: the others cannot come
+    within it of any of the points, and need no distances to them."""
+    gap = np.maximum(np.maximum(points.min(axis=0) - others, others - points.max(axis=0)), 0.0)
+    return np.linalg.norm(gap, axis=1) <= np.asarray(limit) + 1e-9
