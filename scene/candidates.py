@@ -67,17 +67,18 @@ class CollisionWorld:
         return False
 
 
-def inside_closed_object(scene: SceneModel, points: FloatArray) -> BoolArray:
-    """(n,) bool: points inside any watertight object (ray-parity test of trimesh)."""
+def inside_closed_object(scene: SceneModel, world: CollisionWorld, points: FloatArray) -> BoolArray:
+    """(n,) bool: points inside any watertight object (ray-parity test of trimesh), of those whose
+    bounding box meets the points' (``world``'s boxes: asking each mesh for its own, which trimesh
+    checks against a hash of its vertices, was minutes for a 4,096-camera plant's 1,024 entries)."""
     inside = np.zeros(len(points), dtype=bool)
-    for obj in scene.objects:
-        mesh = obj.mesh
-        if not mesh.is_watertight:
-            continue
-        low, high = mesh.bounds
-        box = np.all((points >= low) & (points <= high), axis=1)
+    if len(points) == 0:
+        return inside
+    meets = np.all(world.lower <= points.max(axis=0), axis=1) & np.all(world.upper >= points.min(axis=0), axis=1)
+    for k in np.flatnonzero(meets & np.asarray(world.closed, dtype=bool)):
+        box = np.all((points >= world.lower[k]) & (points <= world.upper[k]), axis=1)
         if box.any():
-            inside[np.flatnonzero(box)] |= _contains(mesh, points[box])
+            inside[np.flatnonzero(box)] |= _contains(scene.objects[k].mesh, points[box])
     return inside
 
 
@@ -90,7 +91,7 @@ def _contains(mesh, points: FloatArray) -> BoolArray:
 
 def feasible_mask(scene: SceneModel, world: CollisionWorld, positions: FloatArray, body_radius: float) -> BoolArray:
     """(n,) bool: the body sphere at each position is clear of every object."""
-    ok = ~inside_closed_object(scene, positions)
+    ok = ~inside_closed_object(scene, world, positions)
     for k in np.flatnonzero(ok):
         if world.sphere_touches(positions[k], body_radius):
             ok[k] = False

@@ -291,7 +291,7 @@ def test_a_floor_of_thousands_of_closed_objects_is_tested_for_inside_points():
     objects["Target1"] = (crate.vertices + [0.0, 5.0, 0.0], crate.faces)
     scene = scene_of(objects)
     points = np.array([[k + 0.1, 0.0, 0.0] for k in range(1500)] + [[k + 0.5, 0.0, 0.0] for k in range(1500)])
-    inside = inside_closed_object(scene, points)
+    inside = inside_closed_object(scene, CollisionWorld.from_scene(scene), points)
     assert inside[:1500].all() and not inside[1500:].any()
 
 
