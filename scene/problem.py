@@ -20,7 +20,7 @@ from scene.model import SceneModel, load_scene
 from scene.optics import OpticsModel
 from scene.resources import check_room, check_tables
 from scene.scenario import Camera, Scenario
-from scene.table_cache import TableCache, table_key
+from scene.table_cache import TableCache, key_prefix, table_key
 
 ROWS = ".rows"
 """The table cache's suffix of an entry's inspected rows."""
@@ -84,7 +84,7 @@ class Problem:
         if entry not in self._features:
             model = self.models[entry]
             cache = TableCache.in_force()
-            key = table_key(self._table_inputs(model)) if cache is not None else ""
+            key = self._table_key(model) if cache is not None else ""
             table = cache.get(key) if cache is not None else None
             if table is None:
                 table = self.features_at(model, model.candidates, progress)
@@ -126,7 +126,7 @@ class Problem:
             return self._rows[entry]
         model = self.models[entry]
         cache = TableCache.in_force()
-        key = table_key([*self._table_inputs(model), "inspected rows"]) if cache is not None else ""
+        key = self._table_key(model, "inspected rows") if cache is not None else ""
         payload = cache.get_bytes(key, ROWS) if cache is not None else None
         if payload is not None:
             rows = InspectedRows.from_bytes(payload)
@@ -141,10 +141,26 @@ class Problem:
         return rows
 
     def _table_inputs(self, model: CameraModel) -> list:
-        """Everything a camera entry's feature table is computed from (see scene/table_cache.py)."""
+        """Everything a camera entry's feature table is computed from (see scene/table_cache.py): the
+        scene's part (:attr:`_scene_inputs`), then the entry's."""
+        return [*self._scene_inputs, *self._entry_inputs(model)]
+
+    @property
+    def _scene_inputs(self) -> list:
         return [self.scene.triangles, self.scene.triangle_object, self.scene.targets.to_bytes(),
-                [(obj.name, obj.is_target) for obj in self.scene.objects],
-                model.optics, model.candidates, self.scenario.utility.orientation_threshold_deg]
+                [(obj.name, obj.is_target) for obj in self.scene.objects]]
+
+    def _entry_inputs(self, model: CameraModel) -> list:
+        return [model.optics, model.candidates, self.scenario.utility.orientation_threshold_deg]
+
+    @cached_property
+    def _scene_key(self):
+        """The table keys' digest of :attr:`_scene_inputs`, once for every entry."""
+        return key_prefix(self._scene_inputs)
+
+    def _table_key(self, model: CameraModel, *more) -> str:
+        """table_key(self._table_inputs(model) + more), the scene's part hashed once."""
+        return table_key([*self._entry_inputs(model), *more], prefix=self._scene_key)
 
     def features_at(self, model: CameraModel, positions: FloatArray, progress: Progress | None = None,
                     aim: int | None = None) -> FeatureTable:

@@ -56,10 +56,25 @@ def _engine_fingerprint() -> bytes:
     return digest.digest()
 
 
-def table_key(parts: list) -> str:
+def table_key(parts: list, prefix: "hashlib._Hash | None" = None) -> str:
     """SHA-256 hex of ``parts`` (arrays by dtype, shape and bytes; bytes as they are; anything else by
-    repr) and the engine."""
+    repr) and the engine; after a :func:`key_prefix`'s parts, if given (the same key as all the parts in
+    one list)."""
+    digest = key_prefix([]) if prefix is None else prefix.copy()
+    _add(digest, parts)
+    return digest.hexdigest()
+
+
+def key_prefix(parts: list) -> "hashlib._Hash":
+    """The digest of the engine and of ``parts``, the first parts of keys to come: what every camera
+    entry's key shares (the scene, its targets) hashed once, not once an entry (at 1,024 entries that was
+    most of a cached plant's start)."""
     digest = hashlib.sha256(_engine_fingerprint())
+    _add(digest, parts)
+    return digest
+
+
+def _add(digest, parts: list) -> None:
     for part in parts:
         if isinstance(part, bytes):
             digest.update(part)  # its repr would be a copy four times the size
@@ -69,7 +84,6 @@ def table_key(parts: list) -> str:
         else:
             digest.update(repr(part).encode())
         digest.update(b"\x1f")
-    return digest.hexdigest()
 
 
 class TableCache:

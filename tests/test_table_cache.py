@@ -44,6 +44,10 @@ def test_a_changed_input_misses(own_cache):
     shifted = dataclasses.replace(problem.scene, triangles=problem.scene.triangles + 1e-9)
     assert table_key(dataclasses.replace(problem, scene=shifted)._table_inputs(model)) != key
     assert table_key(problem._table_inputs(model)) == key
+    # the scene's part hashed once gives the same keys as all the parts in one list
+    assert problem._table_key(model) == key
+    assert problem._table_key(model, "inspected rows") == table_key([*problem._table_inputs(model), "inspected rows"])
+    assert dataclasses.replace(problem, scene=shifted)._table_key(model) != key
 
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "empty"])
