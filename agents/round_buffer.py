@@ -48,6 +48,3 @@ class RoundBuffer:
 
     def __iter__(self) -> Iterator[Envelope]:
         return iter(self._held)
-
-    def __len__(self) -> int:
-        return len(self._held)

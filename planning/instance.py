@@ -93,7 +93,7 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
     ties go to the lowest action id."""
     T = instance.n_targets
     covered = np.zeros(len(instance.areas), dtype=bool)
-    taken, taken_radius = np.zeros((0, 3)), np.zeros(0)
+    taken, taken_radius, n_taken = np.empty((sum(instance.count), 3)), np.empty(sum(instance.count)), 0
     chosen: list[list[int]] = []
     for e, count in enumerate(instance.count):
         candidates = instance.positions[e]
@@ -102,20 +102,19 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
             # a position's, whatever the target; and only the cameras placed near this entry's candidates
             # can conflict with one (each camera against every one placed, on every action: days at 4,096)
             ok = np.ones(len(candidates), dtype=bool)
-            limit = conflict_limit(instance.min_separation, instance.radius[e], taken_radius)
-            for k in np.flatnonzero(near_box(candidates, taken, limit)):
+            limit = conflict_limit(instance.min_separation, instance.radius[e], taken_radius[:n_taken])
+            for k in np.flatnonzero(near_box(candidates, taken[:n_taken], limit)):
                 ok &= np.linalg.norm(candidates - taken[k], axis=1) >= limit[k]
             if not ok.any():
                 break
             gain = np.where(np.repeat(ok, T), instance.inspected[e] @ np.where(covered, 0.0, instance.areas), -np.inf)
             best = int(np.argmax(gain))
             covered[instance.inspected[e][best].indices] = True
-            taken = np.vstack([taken, candidates[best // T]])
-            taken_radius = np.append(taken_radius, instance.radius[e])
+            taken[n_taken], taken_radius[n_taken] = candidates[best // T], instance.radius[e]
+            n_taken += 1
             mine.append(best)
         chosen.append(sorted(mine))
     return chosen
-
 
 
 def complete(instance: Instance, actions: list[list[int]], method: str) -> list[list[int]]:

@@ -22,17 +22,21 @@ def distances(positions: FloatArray, others: FloatArray) -> FloatArray:
 
 
 def conflict_limit(min_separation: float, radius_a, radius_b):
-    """Distance under which two camera positions conflict (SPEC 3.6); scalars or arrays."""
+    """Distance under which two camera positions conflict (SPEC 3.6); scalars (a float) or arrays. Two
+    scalars in plain floats, the same value without numpy's overhead: every agent asks it of each
+    neighbour every round (:func:`conflict`)."""
+    if np.ndim(radius_a) == 0 and np.ndim(radius_b) == 0:
+        return max(min_separation, float(radius_a) + float(radius_b), SAME_POINT)
     return np.maximum(np.maximum(min_separation, np.asarray(radius_a) + np.asarray(radius_b)), SAME_POINT)
 
 
 def conflict(a: FloatArray, b: FloatArray, radius_a: float, radius_b: float, min_separation: float) -> bool:
-    """SPEC 3.6: closer than ``min_separation`` or body spheres intersecting. The arithmetic of
-    ``np.linalg.norm`` (the square root of the difference's dot with itself) and of :func:`conflict_limit`,
-    to the bit, without their overhead: every agent asks it of each neighbour every round."""
+    """SPEC 3.6: closer than ``min_separation`` or body spheres intersecting. The distance is
+    ``np.linalg.norm``'s arithmetic (the square root of the difference's dot with itself), to the bit,
+    without its overhead."""
     difference = np.asarray(a) - np.asarray(b)
     distance = float(np.sqrt(difference.dot(difference)))
-    return distance < max(min_separation, float(radius_a) + float(radius_b), SAME_POINT)
+    return distance < conflict_limit(min_separation, radius_a, radius_b)
 
 
 def near_box(points: FloatArray, others: FloatArray, limit) -> np.ndarray:
