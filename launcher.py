@@ -158,7 +158,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_greedy(args: argparse.Namespace) -> int:
-    from scene.evaluation import evaluate
+    from scene.evaluation import evaluate, objective
     from planning.baselines import greedy_placement
     from scene.output import check_output_file, write_json
 
@@ -170,7 +170,7 @@ def cmd_greedy(args: argparse.Namespace) -> int:
     _compute_tables(problem, coverage=True)  # what greedy reads: not the full tables (a plant's: 80 s, 3.6 GB)
     placements = greedy_placement(problem)
     report = evaluate(problem, placements) | {"method": "sequential-greedy"}
-    report |= certify(problem, placements, report["coverage"]["all"])
+    report |= certify(problem, placements, objective(report))
     if args.out:
         write_json(args.out, report)
     print(json.dumps(report, indent=2))
@@ -325,9 +325,15 @@ def cmd_run(args: argparse.Namespace) -> int:
             return code
         bound = f" (no arrangement of these cameras exceeds {summary['bound']:.1%})" if summary.get("bound") else ""
         print(f"{'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
-              f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}{bound}, "
+              f"{summary['messages']['total']} messages, {_coverage_words(summary)}{bound}, "
               f"global utility {summary['global_utility']:.2f}; wrote {result} and {result.with_name('trace.jsonl')}")
     return code
+
+
+def _coverage_words(summary: dict) -> str:
+    """A result's coverage for its summary line, and its weighted coverage if its targets are weighted."""
+    weighted = f", weighted {summary['weighted_coverage']:.1%}" if "weighted_coverage" in summary else ""
+    return f"coverage {summary['coverage']['all']:.1%}{weighted}"
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -338,7 +344,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                           progress=ProgressLine, protocol=args.protocol)
     summary = json.loads((Path(args.out) / "result.json").read_text())
     print(f"simulated: {'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
-          f"{summary['messages']['total']} messages, coverage {summary['coverage']['all']:.1%}; "
+          f"{summary['messages']['total']} messages, {_coverage_words(summary)}; "
           f"{summary['virtual_negotiation_time_s']:.2f} s of virtual time in {summary['wall_time_s']:.2f} s; "
           f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'trace.jsonl'}")
     return code
@@ -582,8 +588,8 @@ def cmd_optimum(args: argparse.Namespace) -> int:
                  "actions_kept": solution.actions_kept,
                  "solve_time_s": round(solution.seconds, 3)}
     report = evaluate(problem, placements)
-    print(json.dumps({"agents": report["agents"], "coverage": report["coverage"],
-                      "global_utility": report["global_utility"], **extra}, indent=2))
+    shown = ("agents", "coverage", "weighted_coverage", "weights", "global_utility")
+    print(json.dumps({key: report[key] for key in shown if key in report} | extra, indent=2))
     return EXIT_OK
 
 
@@ -629,6 +635,14 @@ def _seconds(text: str) -> float:
     value = _number(text)
     if value <= 0:
         raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of seconds")
+    return value
+
+
+def _weight(text: str) -> float:
+    """A target's weight: a finite number >= 0."""
+    value = _number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a weight (a number >= 0)")
     return value
 
 
@@ -864,7 +878,7 @@ def _service_commands(commands) -> None:
     event.add_argument("--timeout", type=_seconds, default=60.0, help="seconds to wait for the outcome")
     from launch.event_command import add_event_kinds
 
-    add_event_kinds(event, _triple)
+    add_event_kinds(event, _triple, _weight)
     event.set_defaults(handler=cmd_event)
 
     result = commands.add_parser("result", help="write a live session's arrangement, as its cameras answer for it")

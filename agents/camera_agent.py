@@ -115,6 +115,8 @@ class CameraAgent(AgentBase):
             regrouped = neighbours is not None and (notice.missed or self.camera.entry in notice.regrouped_entries)
             if regrouped:
                 neighbours, diameter = self._neighbourhood(client)
+            if notice.weights is not None and not notice.targets_changed:  # (else the target set has them)
+                self._reweigh(notice.weights)
             held = {c.entry: self.tables[c.id] for c in self.scenario.cameras if c.id in self.tables}
             if not (notice.targets_changed or regrouped or set(held) & set(notice.changed_entries)):
                 self.core.revision = notice.revision  # nothing I hold changed: my view is the same
@@ -131,6 +133,12 @@ class CameraAgent(AgentBase):
         self.kb, self.tables = tables[self.agent_id], tables
         self._carry(self.core.scene_changed(notice.revision, self.kb, tables, neighbours, diameter, time.monotonic()))
 
+    def _reweigh(self, weights: dict[str, float]) -> None:
+        """The tables held valued with the targets' new weights (no row changes: a weight is no ray)."""
+        targets = self.kb.targets.with_weights({n: w for n, w in weights.items() if n in self.kb.targets.names})
+        self.tables = {name: kb.with_targets(targets) for name, kb in self.tables.items()}
+        self.kb = self.tables[self.agent_id]
+
     def _kept(self, held: dict[int, KnowledgeBase], upto: int) -> dict[int, KnowledgeBase]:
         """Of the tables ``held`` (by entry), those the revisions past mine up to ``upto`` (which kept the
         target set) leave usable: the unchanged ones, and those whose changed rows came with each notice
@@ -140,7 +148,7 @@ class CameraAgent(AgentBase):
         notices = [n for n in self.revisions.after(self.core.revision) if n.revision <= upto]
         for entry, kb in held.items():
             for notice in notices:
-                if entry not in notice.changed_entries:
+                if entry not in notice.changed_entries or notice.weights is not None:  # a weight changes no row
                     continue
                 candidates = notice.changed_candidates.get(entry)
                 layout = None if candidates is None else self.revisions.changed_rows(notice.revision, entry)

@@ -45,7 +45,8 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     """Every action's expected utility given the others' current intentions.
 
     thesis mode: (1 - P_c) (mu - gamma 100 V_int / V_total), eq 4.5/4.6.
-    coverage mode: 100 x the target area only this agent would inspect (its marginal contribution).
+    coverage mode: 100 x the target area only this agent would inspect (its marginal contribution), each
+    facet's area times its target's weight, over the whole target area.
     """
     others = model.positions()
     if spec.mode == "coverage":  # only conflicts count: the others too far from all my candidates need no distances
@@ -53,8 +54,8 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     distance = distances(kb.candidates, others)  # (C, P): a position's, whatever the target
     feasible = kb.by_action(~conflict_mask(distance, spec, body_radius, np.full(len(others), other_radius)))
     if spec.mode == "coverage":
-        area = kb.targets.face_areas
-        utility = 100.0 * (kb.inspected.dot(np.where(model.others_inspected(), 0.0, area))) / area.sum()
+        value = kb.targets.face_values
+        utility = 100.0 * (kb.inspected.dot(np.where(model.others_inspected(), 0.0, value))) / kb.targets.total_area
     else:
         shared = kb.visible.count_common(model.others_visible())
         n_conflicts = history.conflict_counts(kb.candidates, spec.min_separation)
@@ -98,8 +99,8 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
     partners = [p for p in sorted(peer_kbs) if p in intentions]
     if not partners:
         return None
-    area = kb.targets.face_areas
-    scale = 100.0 / area.sum()
+    area = kb.targets.face_values
+    scale = 100.0 / kb.targets.total_area
     positions = np.array([intentions[n].position for n in names])
     radii = np.array([radius_of.get(n, 0.0) for n in names])
     inspected_by = np.array([model.inspected_bits(intentions[n]) for n in names])

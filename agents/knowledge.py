@@ -99,6 +99,10 @@ class KnowledgeBase:
         except TypeError:
             return None
 
+    def with_targets(self, targets: TargetSet) -> "KnowledgeBase":
+        """This table with the same targets otherwise valued (their weights: a weight event)."""
+        return dataclasses.replace(self, targets=targets)
+
     @property
     def n_actions(self) -> int:
         return len(self.positions)

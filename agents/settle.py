@@ -16,7 +16,7 @@ from agents.decision import best_pair_move, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
 from scene.scenario import UtilitySpec
-from scene.utility import adjusted_utility, shared_counts
+from scene.utility import adjusted_utility, shared_counts, weighted_share
 
 MAX_MOVES = 100
 """Every move gains more than phi, so play ends; this only bounds a pathological case."""
@@ -102,7 +102,7 @@ def worth_recalling(settled: dict[str, int], tables: dict[str, KnowledgeBase], s
 
 def arrangement_value(actions: dict[str, int], tables: dict[str, KnowledgeBase], spec: UtilitySpec,
                       weights: dict[str, float]) -> float:
-    """What an arrangement is worth to the team: in coverage mode the share of target area inspected,
+    """What an arrangement is worth to the team: in coverage mode the (weighted) share of target area inspected,
     in thesis mode the global utility of eq 4.4 (overlap-adjusted, no conflict term)."""
     names = sorted(actions)
     if not names:
@@ -110,7 +110,7 @@ def arrangement_value(actions: dict[str, int], tables: dict[str, KnowledgeBase],
     targets = tables[names[0]].targets
     if spec.mode == "coverage":
         inspected = np.any([tables[n].inspected.row(actions[n]) for n in names], axis=0)
-        return float(targets.face_areas[inspected].sum() / targets.face_areas.sum())
+        return weighted_share(targets, inspected)
     shared = shared_counts(np.array([tables[n].visible.row(actions[n]) for n in names]))
     return float(sum(weights.get(n, 1.0) * adjusted_utility(tables[n].mu[actions[n]], int(k), targets, spec.gamma, 0.0)
                      for n, k in zip(names, shared)))

@@ -18,8 +18,8 @@ COMMAND = "vantage event"
 for every vantage command."""
 
 
-def add_event_kinds(parser: argparse.ArgumentParser, triple) -> None:
-    """The kinds of event as sub-commands of ``parser``; ``triple`` parses ``x,y,z``."""
+def add_event_kinds(parser: argparse.ArgumentParser, triple, weight) -> None:
+    """The kinds of event as sub-commands of ``parser``; ``triple`` parses ``x,y,z``, ``weight`` a weight."""
     kinds = parser.add_subparsers(dest="kind", required=True, metavar="KIND")
     move = kinds.add_parser("move", help="move or turn an object (about the centre of its bounding box)")
     move.add_argument("object", help="the object's name, as vantage objects lists it")
@@ -34,6 +34,10 @@ def add_event_kinds(parser: argparse.ArgumentParser, triple) -> None:
                             help="degrees about x, then y, then z")
     remove = kinds.add_parser("remove", help="remove an object")
     remove.add_argument("object")
+    weigh = kinds.add_parser("weight", help="change what a square metre of a target is worth (coverage mode)")
+    weigh.add_argument("target", help="the target's name")
+    weigh.add_argument("weight", type=weight, help="its new weight (>= 0; every target starts at 1 or its "
+                                                   "scene.weights)")
     stop = kinds.add_parser("stop", help="stop one camera (its neighbours cover what it inspected)")
     stop.add_argument("camera")
     more = kinds.add_parser("add-camera", help="one more camera like an existing one (its launcher starts it)")
@@ -42,7 +46,7 @@ def add_event_kinds(parser: argparse.ArgumentParser, triple) -> None:
 
 def event_of(args: argparse.Namespace):
     """The event the command line says, validated as a scenario's would be."""
-    from scene.events import AddCameraEvent, AddEvent, MoveEvent, RemoveEvent, StopCameraEvent
+    from scene.events import AddCameraEvent, AddEvent, MoveEvent, RemoveEvent, StopCameraEvent, WeightEvent
 
     if args.kind == "move":
         return MoveEvent(kind="move", object=args.object, translate=args.translate, rotate_deg=args.rotate_deg)
@@ -54,6 +58,8 @@ def event_of(args: argparse.Namespace):
                         units=args.units, translate=args.translate, rotate_deg=args.rotate_deg)
     if args.kind == "remove":
         return RemoveEvent(kind="remove", object=args.object)
+    if args.kind == "weight":
+        return WeightEvent(kind="weight", target=args.target, weight=args.weight)
     if args.kind == "stop":
         return StopCameraEvent(kind="stop", camera=args.camera)
     return AddCameraEvent(kind="add-camera", like=args.like)

@@ -21,7 +21,7 @@ from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol import keys
 from protocol.trace import between_routers, counts, liveness_messages
 from planning.bound import certify
-from scene.evaluation import Placement, evaluate
+from scene.evaluation import Placement, evaluate, objective
 from scene.invariants import agreement_violations, arrangement_violations, invariants
 from scene.neighbours import neighbour_graph
 from scene.output import write_json
@@ -169,6 +169,7 @@ def _revision(result: dict, number: int, scene_revision: int, events: list[str])
             "converged": result["converged"], "invariants": result["invariants"],
             "rounds": result["rounds"], "messages": result["messages"]["total"], "coverage": result["coverage"]["all"],
             "global_utility": result["global_utility"],
+            **{key: result[key] for key in ("weighted_coverage", "weights") if key in result},
             "agents": [{key: agent[key] for key in ("id", "status", "position", "target") if key in agent}
                        for agent in result["agents"]]}
 
@@ -294,13 +295,14 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
                            "liveness": liveness_messages(messages), "dropped": _dropped_totals(finals),
                            "ignored": sum((final or {}).get("ignored", 0) for final in finals.values()),
                            "delivered": sum((final or {}).get("received", 0) for final in finals.values())}}
+    result |= {key: report[key] for key in ("weighted_coverage", "weights") if key in report}
     if routers:
         result["routers"] = len(set(routers.values()))
         result["messages"]["between_routers"] = between_routers(messages, routers, _hearers(scenario, graph, local))
     if scenario.utility.mode == "coverage" and not certified:  # the router died: exit 4 without seconds of LP
         result |= {"bound": None, "bound_method": "none: the router was lost", "gap": None}
     elif scenario.utility.mode == "coverage":
-        result |= certify(problem, list(placements.values()), report["coverage"]["all"])
+        result |= certify(problem, list(placements.values()), objective(report))
     return result
 
 

@@ -335,7 +335,10 @@ class Simulation:
         if before is not None:
             self.graph = neighbour_graph(self.problem)
         changed = set(self.problem.models) if revision.targets_changed else set(revision.changed)
-        for entry in changed:
+        if revision.weights is not None:  # every table valued anew, as each camera does with the notice's weights
+            targets = self.problem.scene.targets
+            self.tables_by_entry = {e: kb.with_targets(targets) for e, kb in self.tables_by_entry.items()}
+        for entry in changed if revision.weights is None else ():
             self.tables_by_entry[entry] = KnowledgeBase.of_entry(self.problem, entry)
         entry_of = {c.id: c.entry for c in self.scenario.cameras}
         told = []

@@ -24,7 +24,7 @@ from planning.errors import NoArrangement
 from planning.instance import actions_in_file, complete, greedy_actions, instance_of, placements_of
 from planning.optimum import solve_coverage
 from scene.errors import InputError
-from scene.evaluation import evaluate
+from scene.evaluation import evaluate, objective
 from scene.output import atomic_write, check_output_folder, write_json
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -121,7 +121,7 @@ def _row(problem, scenario_path: str, method: str, n: int, folder: Path, time_li
         except NoArrangement as error:  # too many cameras for the room: a row without coverage, not an error
             return row | {"coverage": None, "note": str(error), "time_s": round(time.monotonic() - started, 3)}
         result = evaluate(problem, placements) | {"method": method}
-        result |= certify(problem, placements, result["coverage"]["all"], instance)
+        result |= certify(problem, placements, objective(result), instance)
         result_path.parent.mkdir(parents=True, exist_ok=True)
         write_json(result_path, result)
     row |= {"coverage": result["coverage"]["all"], "time_s": round(time.monotonic() - started, 3),

@@ -28,7 +28,8 @@ class Instance:
     positions[e] : (C_e, 3) float; inspected[e] : (C_e * T, F) bool, a scipy CSR matrix (action c * T + t;
     given dense, it is made one): a plant's actions each inspect a few facets of a floor's, and its dense
     matrices took 7.4 GB at 256 cameras; radius[e], count[e]: body radius and number of cameras;
-    areas : (F,) float.
+    areas : (F,) float, what covering each facet is worth: its area times its target's weight (SPEC 4.4
+    and ``scene.weights``), square metres; shares below are of their sum.
     """
 
     positions: list[np.ndarray]
@@ -65,7 +66,7 @@ def instance_of(problem: Problem) -> Instance:
         inspected=[rows_matrix(problem.inspected_rows(e)) for e in entries],
         radius=[problem.models[e].body_radius for e in entries],
         count=[counts[e] for e in entries],
-        areas=problem.scene.targets.face_areas,
+        areas=problem.scene.targets.face_values,
         n_targets=len(problem.scene.targets.names),
         min_separation=problem.scenario.utility.min_separation,
     )

@@ -14,7 +14,7 @@ from scene.problem import Problem
 from scene.fields import Point3
 from scene.scenario import Scenario, first_problem
 from scene.types import BoolArray
-from scene.utility import adjusted_utility, coverage, local_utility, shared_counts
+from scene.utility import adjusted_utility, coverage, local_utility, shared_counts, weighted_share
 
 
 @dataclass(frozen=True)
@@ -121,9 +121,21 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
         })
     union = np.any(inspected, axis=0) if inspected else np.zeros(targets.n_faces, dtype=bool)
     cover = coverage(targets, union)
-    global_utility = global_thesis if utility_spec.mode == "thesis" else 100.0 * cover["all"]
-    return {"scenario": problem.scenario.name, "utility_mode": utility_spec.mode, "agents": agents,
-            "global_utility": round(global_utility, 6), "coverage": cover}
+    report = {"scenario": problem.scenario.name, "utility_mode": utility_spec.mode, "agents": agents}
+    if utility_spec.mode == "thesis":
+        return report | {"global_utility": round(global_thesis, 6), "coverage": cover}
+    if targets.unweighted:
+        return report | {"global_utility": round(100.0 * cover["all"], 6), "coverage": cover}
+    # weighted: 100 points are the whole target set's worth, what the certificate bounds too
+    weighted = weighted_share(targets, union)
+    return report | {"global_utility": round(100.0 * weighted, 6), "coverage": cover,
+                     "weighted_coverage": weighted, "weights": targets.weight_of()}
+
+
+def objective(report: dict) -> float:
+    """What a report's arrangement reaches of what coverage mode maximises (its certificate's coverage):
+    the weighted share of the target set if its targets are weighted, else the covered share of its area."""
+    return report.get("weighted_coverage", report["coverage"]["all"])
 
 
 def inspected_by(problem: Problem, placements: list[Placement]) -> BoolArray:

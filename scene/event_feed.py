@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from protocol import keys
 from protocol.requests import Request, ask, new_request_id
 from scene.errors import InputError
-from scene.events import AddEvent, Event, MoveEvent, RemoveEvent, describe_event
+from scene.events import SCENE_EVENTS, Event, describe_event
 from scene.npz import arrays_to_npz, npz_arrays
 
 log = logging.getLogger(__name__)
@@ -46,6 +46,9 @@ class RevisionNotice(Request):
     regrouped_entries: list[int] = []
     """The camera entries whose neighbourhood (or the graph's diameter) changed: they ask for it again."""
     targets_changed: bool = False
+    weights: dict[str, float] | None = None
+    """Every target's weight, if this revision changed one (a weight event: no table changed); a camera
+    values its actions anew with them."""
     recomputed_candidates: int = 0
     seconds: float = 0.0
     field: str | None = None
@@ -108,7 +111,7 @@ class EventApplier:
 
         event = request.event
         number = self.service.number + 1
-        if not isinstance(event, (MoveEvent, AddEvent, RemoveEvent)):
+        if not isinstance(event, SCENE_EVENTS):
             return RevisionNotice(request=request.request, revision=number - 1, field="event",
                                   problem=f"{event.kind} is a camera event: the launcher's, not the scene server's")
         try:
@@ -125,7 +128,7 @@ class EventApplier:
         return RevisionNotice(request=request.request, revision=number, event=revision.event, applied=event,
                               changed_entries=sorted(revision.changed), regrouped_entries=sorted(regrouped),
                               changed_candidates={e: ids.tolist() for e, ids in revision.changed_candidates.items()},
-                              targets_changed=revision.targets_changed,
+                              targets_changed=revision.targets_changed, weights=revision.weights,
                               recomputed_candidates=revision.recomputed, seconds=round(revision.seconds, 3))
 
     def close(self) -> None:
@@ -251,7 +254,8 @@ class RevisionWatch:
         return RevisionNotice(revision=newer[-1].revision, event="; ".join(n.event for n in newer),
                               changed_entries=sorted({e for n in newer for e in n.changed_entries}),
                               regrouped_entries=sorted({e for n in newer for e in n.regrouped_entries}),
-                              targets_changed=missed or any(n.targets_changed for n in newer), missed=missed)
+                              targets_changed=missed or any(n.targets_changed for n in newer), missed=missed,
+                              weights=next((n.weights for n in reversed(newer) if n.weights is not None), None))
 
     def close(self) -> None:
         self._subscriber.undeclare()

@@ -7,11 +7,11 @@ wall-clock time in a scenario file).
 """
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal, Union, get_args
 
 from pydantic import Field
 
-from scene.fields import Point3, StrictModel
+from scene.fields import NonNegative, Point3, StrictModel
 
 Name = Annotated[str, Field(min_length=1)]
 
@@ -44,6 +44,15 @@ class RemoveEvent(StrictModel):
     object: Name
 
 
+class WeightEvent(StrictModel):
+    """A target is worth ``weight`` a square metre from now on (coverage mode): no table changes, only what
+    the cameras that can inspect it make of their actions."""
+
+    kind: Literal["weight"]
+    target: Name
+    weight: NonNegative
+
+
 class StopCameraEvent(StrictModel):
     """A camera leaves the cell (its agent stops); its neighbours cover what it inspected."""
 
@@ -58,9 +67,10 @@ class AddCameraEvent(StrictModel):
     like: Name
 
 
-SceneEvent = Union[MoveEvent, AddEvent, RemoveEvent]
+SceneEvent = Union[MoveEvent, AddEvent, RemoveEvent, WeightEvent]
 CameraEvent = Union[StopCameraEvent, AddCameraEvent]
-Event = Annotated[Union[MoveEvent, AddEvent, RemoveEvent, StopCameraEvent, AddCameraEvent],
+SCENE_EVENTS = get_args(SceneEvent)
+Event = Annotated[Union[MoveEvent, AddEvent, RemoveEvent, WeightEvent, StopCameraEvent, AddCameraEvent],
                   Field(discriminator="kind")]
 
 
@@ -72,6 +82,8 @@ def describe_event(event) -> str:
         return f"add {'target ' if event.target else ''}{event.object} from {event.mesh}"
     if isinstance(event, RemoveEvent):
         return f"remove {event.object}"
+    if isinstance(event, WeightEvent):
+        return f"weigh target {event.target} at {event.weight:g}"
     if isinstance(event, StopCameraEvent):
         return f"stop camera {event.camera}"
     return f"add a camera like {event.like}"

@@ -5,6 +5,7 @@ its distinct undirected edges, facets its triangles with outward normals.
 """
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 from dataclasses import dataclass
 from pathlib import Path
@@ -204,7 +205,21 @@ def load_scene(scenario: Scenario) -> SceneModel:
     for obj in objects:
         if len(obj.mesh.faces) == 0:
             raise InputError(scenario.scene_path, f"object {obj.name}", "every facet is degenerate (zero area)")
-    return build_scene(objects)
+    weights = scenario.spec.scene.weights or {}
+    for name in weights:
+        if name not in target_names:
+            raise InputError(scenario.path, f"scene.weights.{name}",
+                             f"no target named {name!r}; targets are {', '.join(target_names)}")
+    if weights and not any(weights.get(name, 1.0) > 0 for name in target_names):
+        raise InputError(scenario.path, "scene.weights", "every target weighs 0: nothing would be worth inspecting")
+    return with_weights(build_scene(objects), weights)
+
+
+def with_weights(scene: SceneModel, weights: dict[str, float]) -> SceneModel:
+    """``scene`` with the named targets' weights (the others keep theirs); the geometry is shared."""
+    if not weights:
+        return scene
+    return dataclasses.replace(scene, targets=scene.targets.with_weights(weights))
 
 
 

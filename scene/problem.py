@@ -147,7 +147,7 @@ class Problem:
 
     @property
     def _scene_inputs(self) -> list:
-        return [self.scene.triangles, self.scene.triangle_object, self.scene.targets.to_bytes(),
+        return [self.scene.triangles, self.scene.triangle_object, self.scene.targets.to_bytes(geometry_only=True),
                 [(obj.name, obj.is_target) for obj in self.scene.objects]]
 
     def _entry_inputs(self, model: CameraModel) -> list:

@@ -21,10 +21,10 @@ import trimesh
 from scene.candidates import CollisionWorld, candidate_positions
 from scene.coverage_table import reach
 from scene.errors import InputError
-from scene.events import AddEvent, MoveEvent, RemoveEvent, SceneEvent, describe_event
+from scene.events import AddEvent, MoveEvent, RemoveEvent, SceneEvent, WeightEvent, describe_event
 from scene.inspected_rows import InspectedRows
 from scene.loading import read_scene_file
-from scene.model import SceneObject, build_scene, clean_mesh, world_from_scene
+from scene.model import SceneObject, build_scene, clean_mesh, with_weights, world_from_scene
 from scene.problem import CameraModel, Problem
 from scene.ragged import differing_rows
 from scene.scenario import Transform
@@ -50,15 +50,22 @@ class Revision:
     """For the entries of ``changed`` whose candidates and target numbering are as before: the candidates
     whose rows changed, increasing (a moved fixture changes a few percent of them: those holding the
     table fetch only these rows). The other changed entries' tables are fetched whole."""
+    weights: dict[str, float] | None = None
+    """Every target's weight, if this revision changed one (a weight event: no row changed; ``changed``
+    holds the entries whose actions can inspect the target, whose actions' worth changed)."""
 
 
 def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event") -> Revision:
     """Apply ``event`` as revision ``number``; InputError (``field`` names the event) if it cannot be."""
     started = time.monotonic()
+    if isinstance(event, WeightEvent):
+        return _reweighed(problem, event, number, field, started)
     objects, region = _edited(problem.scene.objects, event, Path(problem.scenario.path), field)
     if not any(obj.is_target for obj in objects):
         raise InputError(problem.scenario.path, field, "the scene would have no target object left")
     scene = build_scene(objects)
+    weighed = {name: w for name, w in problem.scene.targets.weight_of().items() if w != 1.0 and name in scene.targets.names}
+    scene = with_weights(scene, weighed)  # a target moved or added keeps (or gets) its weight
     frame = problem.frame or (problem.scene.centre, problem.scene.diagonal)
     revised = Problem(problem.scenario, scene, CollisionWorld.from_scene(scene), {}, {}, frame=frame, revision=number)
     moved_targets = _moved_targets(problem.scene.targets, scene.targets, event)
@@ -90,6 +97,30 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
                     time.monotonic() - started, changed_candidates)
 
 
+def _reweighed(problem: Problem, event: WeightEvent, number: int, field: str, started: float) -> Revision:
+    """A target's new weight: every table is kept (no ray depends on it); what changes is the worth of the
+    actions of the entries that can inspect some facet of it, and only those (and their neighbours) need
+    to negotiate again."""
+    targets = problem.scene.targets
+    path = problem.scenario.path
+    if problem.scenario.utility.mode != "coverage":
+        raise InputError(path, field, "target weights value covered area: they need utility.mode: coverage")
+    if event.target not in targets.names:
+        raise InputError(path, f"{field}.target", f"no target {event.target!r}; targets are {', '.join(targets.names)}")
+    weights = targets.weight_of() | {event.target: event.weight}
+    if not any(w > 0 for w in weights.values()):
+        raise InputError(path, f"{field}.weight", "every target would weigh 0: nothing would be worth inspecting")
+    scene = with_weights(problem.scene, {event.target: event.weight})
+    revised = dataclasses.replace(problem, scene=scene, models=dict(problem.models), _features=dict(problem._features),
+                                  _rows=dict(problem._rows), revision=number)
+    facet_target = targets.face_target
+    index = targets.target_index(event.target)
+    changed = frozenset(entry for entry in problem.models
+                        if np.any(facet_target[problem.inspected_rows(entry).facets] == index))
+    return Revision(number, describe_event(event), revised, changed, False, 0, time.monotonic() - started,
+                    weights=scene.targets.weight_of())
+
+
 def warm_up(problem: Problem) -> float:
     """Make a revision of ``problem`` that changes nothing (an obstacle, or else a target, moved by zero):
     the compiled kernels a revision needs are loaded, and the first event's revision costs what the
@@ -106,21 +137,31 @@ def check_scene_events(problem: Problem, events: list) -> None:
     scene the ones before it leave); InputError naming the event if not. Before anything starts: a typo
     found mid-session would leave it half-played."""
     names = {obj.name for obj in problem.scene.objects}
+    targets = set(problem.scene.targets.names)
     for index, event in enumerate(events):
         field = f"events[{index}]"
-        if isinstance(event, AddEvent):
+        if isinstance(event, WeightEvent):
+            if problem.scenario.utility.mode != "coverage":
+                raise InputError(problem.scenario.path, field, "target weights need utility.mode: coverage")
+            if event.target not in targets:
+                raise InputError(problem.scenario.path, f"{field}.target",
+                                 f"no target {event.target!r} at this point; targets are {', '.join(sorted(targets))}")
+        elif isinstance(event, AddEvent):
             if event.object in names:
                 raise InputError(problem.scenario.path, f"{field}.object", f"an object named {event.object!r} exists already")
             mesh = _mesh_path(event, Path(problem.scenario.path))
             if not mesh.is_file():
                 raise InputError(problem.scenario.path, f"{field}.mesh", f"no such file: {mesh}")
             names.add(event.object)
+            if event.target:
+                targets.add(event.object)
         elif isinstance(event, (MoveEvent, RemoveEvent)):
             if event.object not in names:
                 raise InputError(problem.scenario.path, f"{field}.object",
                                  f"no object {event.object!r} at this point; objects are {', '.join(sorted(names))}")
             if isinstance(event, RemoveEvent):
                 names.discard(event.object)
+                targets.discard(event.object)
 
 
 def _edited(objects: tuple[SceneObject, ...], event: SceneEvent, scenario_path: Path,

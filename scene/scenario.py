@@ -39,6 +39,9 @@ class SceneSpec(StrictModel):
     units: Literal["m", "cm", "mm", "in", "ft"] | None = None
     """The length unit of a file without units (default m), applied before ``transform``."""
     transform: Transform | None = None
+    weights: dict[str, NonNegative] | None = None
+    """Target name -> what a square metre of it is worth in coverage mode (default 1 each): an operator's
+    "this part matters twice as much"."""
 
     @field_validator("file")
     @classmethod
@@ -386,6 +389,9 @@ def _check_task(spec: ScenarioSpec, path: Path) -> None:
         return
     if spec.search is not None:
         raise InputError(path, "search", "only a task: search scenario takes a search block")
+    if spec.scene.weights and spec.utility.mode != "coverage":
+        raise InputError(path, "scene.weights", "target weights value covered area: they need utility.mode: "
+                                                "coverage (thesis points are each camera's own)")
     for index, camera in enumerate(spec.cameras):
         for name in INSPECTION_FIELDS:
             if getattr(camera, name) is None:

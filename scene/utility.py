@@ -53,3 +53,10 @@ def coverage(targets: TargetSet, inspected: BoolArray) -> dict[str, float]:
         result[name] = float(area[mine & inspected].sum() / area[mine].sum())
     result["all"] = float(area[inspected].sum() / area.sum())
     return result
+
+
+def weighted_share(targets: TargetSet, inspected: BoolArray) -> float:
+    """Share of the target set's worth inspected (each facet's area times its target's weight): what
+    coverage mode maximises, and what its certificates bound; ``coverage(...)["all"]`` if unweighted."""
+    value = targets.face_values
+    return float(value[inspected].sum() / value.sum())

@@ -114,6 +114,19 @@ def bundled(name: str) -> dict:
     return data
 
 
+def plant_problem(folder: Path, rows: int, cols: int):
+    """A plant of ``rows`` x ``cols`` cells (scenarios/generate.py) written into ``folder``, its agents'
+    tables computed."""
+    from generate import write_plant
+    from scene.problem import build_problem
+    from scene.scenario import load_scenario
+
+    (folder / "scenes").mkdir()
+    problem = build_problem(load_scenario(folder / f"{write_plant(folder, folder / 'scenes', rows, cols)}.yaml"))
+    problem.agents_tables()
+    return problem
+
+
 def with_protocol(scenario, protocol: str):
     """A loaded scenario under the negotiation protocol ``protocol`` (``local`` or ``global``)."""
     negotiation = scenario.spec.negotiation.model_copy(update={"protocol": protocol})

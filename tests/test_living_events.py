@@ -3,11 +3,9 @@ cameras an event touches and their neighbours renegotiate from where they stand,
 and the arrangement is as good as a fresh run of the changed scene, at a small part of its messages."""
 from __future__ import annotations
 
-import sys
-
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, plant_problem
 from launch.negotiation import build_result
 from launch.simulation import Latency, Simulation
 from scene.errors import InputError
@@ -16,20 +14,13 @@ from scene.problem import build_problem
 from scene.revision import revise
 from scene.scenario import load_scenario
 
-sys.path.insert(0, str(ROOT / "scenarios"))
-from generate import write_plant  # noqa: E402
 
 LATENCY = Latency(1.0, 0.5)
 
 
 @pytest.fixture(scope="module")
 def plant_64(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("plant")
-    (folder / "scenes").mkdir()
-    name = write_plant(folder, folder / "scenes", 4, 4)
-    problem = build_problem(load_scenario(folder / f"{name}.yaml"))
-    problem.agents_tables()
-    return problem
+    return plant_problem(tmp_path_factory.mktemp("plant"), 4, 4)
 
 
 @pytest.fixture(scope="module")

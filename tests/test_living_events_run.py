@@ -88,7 +88,8 @@ def test_vantage_event_changes_a_running_session_and_a_bad_one_harms_nothing(tmp
         for bad, field in ((("move", "Shelf"), "no object 'Shelf'"), (("stop", "cam-9"), "no live camera 'cam-9'"),
                            (("add-camera", "--like", "cam-9"), "no camera 'cam-9'"),
                            (("add", "Box", "--mesh", str(tmp_path / "none.stl")), "no such file"),
-                           (("move", "Stool", "--translate", "1,2"), "X,Y,Z")):
+                           (("move", "Stool", "--translate", "1,2"), "X,Y,Z"),
+                           (("weight", "Target9", "2"), "no target 'Target9'"), (("weight", "Target1", "-1"), "not a weight")):
             refused = vantage("event", *bus, *bad)
             assert refused.returncode == 2, (bad, refused.stderr)
             assert field in refused.stderr and refused.stderr.count("\n") == 1 and "Traceback" not in refused.stderr
@@ -99,6 +100,11 @@ def test_vantage_event_changes_a_running_session_and_a_bad_one_harms_nothing(tmp
         assert latest["scene_revision"] == 1 and latest["invariants"]["ok"], latest
         poses = json.loads(vantage("registry", *bus, "--json").stdout)
         assert {record["pose"]["revision"] for record in poses} == {1}
+        weighed = vantage("event", *bus, "weight", "Target2", "0")  # both then look at what counts
+        assert weighed.returncode == 0 and weighed.stdout.startswith("revision 2: weigh target Target2"), weighed.stderr
+        latest = wait_for(lambda: (r := revisions(out)) and r[-1]["scene_revision"] == 2 and r[-1], "weighed", 60)
+        assert latest["invariants"]["ok"] and latest["weights"] == {"Target1": 1.0, "Target2": 0.0}, latest
+        assert {a["target"] for a in latest["agents"]} == {"Target1"}
         added = vantage("event", *bus, "add-camera", "--like", "cam-1")
         assert added.returncode == 0 and "cam-3" in added.stdout, added.stderr
         latest = wait_for(lambda: (r := revisions(out)) and any(a["id"] == "cam-3" and a["status"] == "final"

@@ -3,11 +3,9 @@ follows the team when a host is cut off and comes back, a camera joins a finishe
 away (agents/negotiation_core.py, docs/protocol.md "A living session")."""
 from __future__ import annotations
 
-import sys
-
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, plant_problem
 from launch.negotiation import build_result
 from launch.simulation import Cut, Latency, Simulation
 from protocol.transport import lease_for
@@ -15,8 +13,6 @@ from scene.problem import build_problem
 from scene.scenario import load_scenario
 
 PLANT = ROOT / "scenarios" / "plant_16.yaml"
-sys.path.insert(0, str(ROOT / "scenarios"))
-from generate import write_plant  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -96,10 +92,7 @@ def test_a_cut_of_two_cells_of_a_larger_plant_heals_after_convergence(tmp_path_f
     and is welcomed back by a peer that went on joins at that peer's round, not at the round of an answer
     (which carries the round of what it answers: one of round 81 made it start there while it was awaited
     at round 151, and the session never came to rest)."""
-    folder = tmp_path_factory.mktemp("plant64")
-    (folder / "scenes").mkdir()
-    problem = build_problem(load_scenario(folder / f"{write_plant(folder, folder / 'scenes', 4, 4)}.yaml"))
-    problem.agents_tables()
+    problem = plant_problem(tmp_path_factory.mktemp("plant64"), 4, 4)
     ids = [camera.id for camera in problem.scenario.cameras]
     cut = Cut(frozenset(ids[-8:]), 30.0, 10.0)
     simulation = Simulation(problem, Latency(1.0, 0.5), 0.0, 1, launched=False, stay=True, cut=cut)
