@@ -1,6 +1,6 @@
 """The launcher of a living session follows the scene server's revisions: it makes each announced one
-itself (its events, applied in order, give the same scene and tables), to check the arrangement planned
-for it. Made on a thread of its own: made on the session's loop, its second of geometry kept the loop
+itself (its events, applied in order, give the same scene and tables; the rows its notice brings are taken,
+not computed again), to check the arrangement planned for it. Made on a thread of its own: made on the session's loop, its second of geometry kept the loop
 from reading the cameras' reports, and the window of rest began that much later."""
 from __future__ import annotations
 
@@ -16,8 +16,26 @@ def followed(problem, revisions) -> tuple:
 
     made = revisions.after(problem.revision)
     for notice in made:
-        problem = revise(problem, notice.applied, notice.revision).problem
+        problem = revise(problem, notice.applied, notice.revision, known=known_rows(notice, revisions)).problem
     return problem, made
+
+
+def known_rows(notice, revisions):
+    """The rows a notice (and its attachment, which ``revisions`` holds) gives of its revision; None for a
+    revision of the target set (every row renumbered: made here whole)."""
+    import numpy as np
+
+    from scene.inspected_rows import InspectedRows
+    from scene.revision import KnownRows
+
+    if notice.targets_changed or notice.missed:
+        return None
+    rows = {}
+    for entry, candidates in notice.changed_candidates.items():
+        layout = revisions.changed_rows(notice.revision, entry)
+        if layout is not None:
+            rows[entry] = (np.asarray(candidates, dtype=np.int64), *InspectedRows.ragged(layout))
+    return KnownRows(frozenset(notice.changed_entries), rows)
 
 
 class RevisionFollower:

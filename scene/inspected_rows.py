@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from scene.feature_table import FeatureTable
-from scene.ragged import gather
+from scene.ragged import gather, replace_rows
 from scene.npz import dataclass_to_npz, npz_fields
 from scene.types import FloatArray, IntArray, PackedBits
 
@@ -59,6 +59,24 @@ class InspectedRows:
             return {"packed": part.packed()}
         return {"offsets": part.offsets, "facets": part.facets}
 
+    def with_rows(self, candidates: IntArray, offsets: IntArray, facets: np.ndarray) -> "InspectedRows":
+        """These rows with those of ``candidates`` (ids into :attr:`positions`) replaced by ``offsets`` and
+        ``facets``: theirs, candidate after candidate, target after target (as :meth:`subset` gives them)."""
+        actions = (np.asarray(candidates, dtype=np.int64)[:, None] * self.n_targets + np.arange(self.n_targets))
+        offsets, facets = replace_rows(self.offsets, self.facets, actions.reshape(-1), offsets,
+                                       np.asarray(facets, dtype=self.facets.dtype))
+        return InspectedRows(self.positions, self.n_targets, self.n_faces, offsets, facets)
+
+    @staticmethod
+    def ragged(layout) -> tuple[IntArray, np.ndarray]:
+        """(offsets, facets) of rows :meth:`served` gave, ``packed`` as (rows, ceil(F / 8)) uint8 or already
+        ragged."""
+        if isinstance(layout, tuple):
+            return layout
+        rows, facets = _set_bits(layout)
+        counts = np.bincount(rows, minlength=len(layout))
+        return np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), facets.astype(np.int32)
+
     def packed(self) -> PackedBits:
         """(C, T, ceil(F / 8)) uint8: the rows as :attr:`FeatureTable.inspected` packs them."""
         dense = np.zeros((self.n_actions, self.n_faces), dtype=bool)
@@ -75,13 +93,10 @@ class InspectedRows:
 
     @classmethod
     def of_table(cls, table: FeatureTable) -> "InspectedRows":
-        """The rows of a full table's ``inspected`` bits, unpacking only the bytes that hold a set bit (the
-        whole matrix unpacked took twice as long: 0.34 s of cell_16cams, on every coverage run's path)."""
-        packed = table.inspected.reshape(table.n_candidates * table.n_targets, -1)
-        rows, columns = np.nonzero(packed)
-        entry, bit = np.nonzero(np.unpackbits(packed[rows, columns][:, None], axis=1))
-        return cls.from_pairs(table.positions, table.n_targets, table.n_faces, rows[entry],
-                              columns[entry] * 8 + bit)
+        """The rows of a full table's ``inspected`` bits (unpacked as :func:`_set_bits` does: 0.34 s less of
+        cell_16cams, on every coverage run's path)."""
+        rows, facets = _set_bits(table.inspected.reshape(table.n_candidates * table.n_targets, -1))
+        return cls.from_pairs(table.positions, table.n_targets, table.n_faces, rows, facets)
 
     def to_bytes(self) -> bytes:
         return dataclass_to_npz(self)
@@ -92,3 +107,11 @@ class InspectedRows:
         for name in ("n_targets", "n_faces"):
             values[name] = int(values[name])
         return cls(**values)
+
+
+def _set_bits(packed: np.ndarray) -> tuple[IntArray, IntArray]:
+    """(row, facet) of every set bit of ``packed`` (R, ceil(F / 8)) uint8, by row then facet, unpacking
+    only the bytes that hold one (the whole matrix unpacked took twice as long)."""
+    rows, columns = np.nonzero(packed)
+    entry, bit = np.nonzero(np.unpackbits(packed[rows, columns][:, None], axis=1))
+    return rows[entry], columns[entry] * 8 + bit

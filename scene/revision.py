@@ -55,8 +55,22 @@ class Revision:
     holds the entries whose actions can inspect the target, whose actions' worth changed)."""
 
 
-def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event") -> Revision:
-    """Apply ``event`` as revision ``number``; InputError (``field`` names the event) if it cannot be."""
+@dataclass(frozen=True)
+class KnownRows:
+    """What a revision's notice says of its rows (scene/event_feed.py): the entries whose rows changed and,
+    for those whose candidates stayed, the changed candidates' rows. Enough to make the revision again
+    without a ray for them: the launcher's, which checks each arrangement in the revision it was planned
+    for (casting its rays again took 0.5 s of a 64-camera plant's two cores, while the cameras took it)."""
+
+    changed: frozenset[int]
+    rows: dict[int, tuple[IntArray, IntArray, np.ndarray]]
+    """entry -> (candidates, offsets, facets): their rows, as InspectedRows.with_rows takes them."""
+
+
+def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event",
+           known: KnownRows | None = None) -> Revision:
+    """Apply ``event`` as revision ``number``; InputError (``field`` names the event) if it cannot be.
+    ``known``: the rows its notice gives, taken where they apply instead of computed."""
     started = time.monotonic()
     if isinstance(event, WeightEvent):
         return _reweighed(problem, event, number, field, started)
@@ -76,7 +90,11 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
         revised.models[entry] = dataclasses.replace(model, candidates=candidates)
         if entry in problem._rows:
             old = problem._rows[entry]
-            rows, count = _revised_rows(problem, revised, entry, region, moved_targets)
+            rows, count = None, 0
+            if known is not None and not renumbered and not len(moved_targets):
+                rows = _known_rows(old, candidates, entry, known)
+            if rows is None:
+                rows, count = _revised_rows(problem, revised, entry, region, moved_targets)
             revised._rows[entry] = rows
             recomputed += count
             if renumbered or not _same_rows(old, rows):
@@ -261,6 +279,18 @@ def _revised_rows(before: Problem, after: Problem, entry: int, region: FloatArra
     action, facet = (np.concatenate(column) for column in zip(*parts))
     order = np.lexsort((facet, action))
     return InspectedRows.from_pairs(positions, len(targets.names), targets.n_faces, action[order], facet[order]), len(again)
+
+
+def _known_rows(old: InspectedRows, candidates: FloatArray, entry: int, known: KnownRows) -> InspectedRows | None:
+    """The entry's revised rows as a notice gives them; None where it cannot (the candidates changed, or the
+    changed rows did not come)."""
+    if not np.array_equal(candidates, old.positions):
+        return None
+    if entry not in known.changed:
+        return old
+    if entry in known.rows:
+        return old.with_rows(*known.rows[entry])
+    return None
 
 
 def _pairs(rows: InspectedRows, candidates: IntArray, n_targets: int) -> tuple[IntArray, IntArray]:

@@ -10,6 +10,7 @@ import pytest
 import trimesh
 
 from agents.knowledge import KnowledgeBase
+from launch.revision_follower import known_rows
 from scene.candidates import CollisionWorld, candidate_positions
 from scene.errors import InputError
 from scene.events import AddEvent, MoveEvent, RemoveEvent
@@ -110,6 +111,34 @@ def test_a_fixture_moved_changes_the_tables_of_its_cell_and_those_beside_it(tmp_
     assert_same_tables(revision, problem)
     assert 0 < len(revision.changed) <= len(problem.models) / 2
     assert revision.recomputed <= sum(len(m.candidates) for m in problem.models.values()) / 3
+
+
+@pytest.mark.parametrize("event", [
+    MoveEvent(kind="move", object="Fixture1", translate=(0.4, -0.3, 0.0), rotate_deg=(0.0, 0.0, 25.0)),
+    RemoveEvent(kind="remove", object="Column3"),
+    MoveEvent(kind="move", object="Target2", translate=(0.2, 0.1, 0.0)),
+], ids=["fixture moved", "column removed", "target moved"])
+def test_the_launchers_revision_from_the_notices_rows_is_the_scene_servers(plant, event):
+    """The launcher makes each revision again from its notice (launch/revision_follower.py): the rows it
+    brings taken, no ray cast for them, and every entry's rows those of the scene server's revision."""
+    served = revise(plant, event, 1)
+    notice = RevisionNotice(revision=1, changed_entries=sorted(served.changed), targets_changed=served.targets_changed,
+                            changed_candidates={e: c.tolist() for e, c in served.changed_candidates.items()})
+    watch = RevisionWatch(_NoBus(), "s")
+    watch.take(notice.model_dump_json().encode(), rows_attachment(served.problem, notice))
+    known = known_rows(notice, watch)
+    assert (known is None) == served.targets_changed
+    again = revise(plant, event, 1, known=known)
+    for entry in plant.models:
+        ours, theirs = again.problem.inspected_rows(entry), served.problem.inspected_rows(entry)
+        np.testing.assert_array_equal(ours.positions, theirs.positions)
+        np.testing.assert_array_equal(ours.offsets, theirs.offsets)
+        np.testing.assert_array_equal(ours.facets, theirs.facets)
+    assert again.changed == served.changed
+    if known is not None and set(served.changed_candidates) == served.changed:  # every changed row came
+        assert again.recomputed == 0 < served.recomputed
+    elif known is not None:  # only entries whose candidates changed are computed again
+        assert again.recomputed <= served.recomputed
 
 
 def test_a_moved_object_is_turned_about_its_centre_then_translated(plant):
