@@ -16,7 +16,8 @@ log = logging.getLogger(__name__)
 
 SETTLE_S = 0.5
 """Seconds without a new report, message or BUSY line after which a changed arrangement counts as the new
-one (a deferred re-entry says BUSY first: the window need not outlast it). At 1 s, half the time from a
+one, if no agent has a re-entry deferred (it says BUSY, and reports when it has reconsidered: a deferral
+longer than this window wrote an arrangement of cameras about to move). At 1 s, half the time from a
 64-camera plant's event to its arrangement was this wait."""
 
 
@@ -76,10 +77,14 @@ class LatestReports:
     def _took(self, name: str, revision: int) -> None:
         self.taken[name] = max(self.taken.get(name, 0), revision)
 
+    def deferred(self) -> bool:
+        """Whether an agent still running has a re-entry deferred: it will stir, the session is not at rest."""
+        return any(name not in self.ended and self.processes[name].popen.poll() is None for name in self.deferring)
+
     def took(self, revision: int) -> bool:
         """Whether every agent still running has taken scene revision ``revision`` (or a later one) and
         stays where it reported, with no re-entry deferred."""
-        return not self.deferring and all(self.taken.get(name, 0) >= revision and name in self.latest
+        return not self.deferred() and all(self.taken.get(name, 0) >= revision and name in self.latest
                                           for name, process in self.processes.items()
                                           if name not in self.ended and process.popen.poll() is None)
 
@@ -103,7 +108,7 @@ def _revision_of(text: str) -> int:
 def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Callable[[], bool],
            ended: Callable[[], bool], on_arrangement: Callable[[], bool], every: Callable[[], bool],
            pending: bool = False, revised: Callable[[], bool] = lambda: False,
-           at_rest: Callable[[], bool] = lambda: False) -> None:
+           at_rest: Callable[[], bool] = lambda: False, untaken: Callable[[], bool] = lambda: False) -> None:
     """Until a stop is asked for or ``ended()`` (the agents are gone, the router lost): whenever agents
     report anew, wait until the session is at rest (SETTLE_S without a new report, message or BUSY line)
     and call ``on_arrangement``. ``every()`` runs each turn (requests to the launcher). ``every`` and
@@ -112,7 +117,8 @@ def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Cal
     turn: whether the launcher has made a scene revision, whose arrangement is then written once the
     session is at rest (the agents' rest: the window goes on). ``at_rest()``: whether the agents say they
     are at rest in a new scene revision, which, if no message was sent since the session was last at rest,
-    ends the window after QUIET_S instead of SETTLE_S."""
+    ends the window after QUIET_S instead of SETTLE_S; ``untaken()``: whether some agent has not taken the
+    newest revision yet (nothing is written before it has: the quiet before its notice is no rest)."""
     changed, since, count = pending, time.monotonic(), len(messages())
     quiet = count
     """The messages when the session was last at rest, unchanged: what came since stirs it."""
@@ -127,7 +133,8 @@ def follow(reports: LatestReports, messages: Callable[[], list], stop_asked: Cal
         if every():
             changed, since = True, now
         changed |= revised()
-        if changed and (now - since >= SETTLE_S or (now - since >= QUIET_S and count == quiet and at_rest())):
+        if changed and not reports.deferred() and not untaken() and (now - since >= SETTLE_S
+                                                    or (now - since >= QUIET_S and count == quiet and at_rest())):
             changed = on_arrangement()
             since = time.monotonic()
         time.sleep(0.05)

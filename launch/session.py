@@ -379,6 +379,10 @@ class Session:
             """Every camera says it took a scene revision newer than the last arrangement's, and stays."""
             return newest() > rested and self.reports.took(newest())
 
+        def untaken() -> bool:
+            """A scene revision newer than the last arrangement's that some camera has not taken yet."""
+            return newest() > rested and not self.reports.took(newest())
+
         def arrangement() -> bool:
             nonlocal last, done, rested
             rested = newest()
@@ -406,7 +410,8 @@ class Session:
             if not self.options.end_after_events:
                 say_staying(self.session_id, self.connect)
             follow(self.reports, recorder.snapshot, lambda: stop.asked.is_set() or done, ended, arrangement,
-                   self.events.every, pending=self.events.next_scenario_event(), revised=on_idle, at_rest=at_rest)
+                   self.events.every, pending=self.events.next_scenario_event(), revised=on_idle, at_rest=at_rest,
+                   untaken=untaken)
         except (KeyboardInterrupt, SystemExit):  # SIGINT, or SIGTERM (exit_on_sigterm): the session's end
             log.info("the living session %s ends: the launcher was signalled", self.session_id)
         finally:
