@@ -3,15 +3,16 @@
     .venv/bin/python bench/events.py [--sim 1024] [--real 64]
 
 For each simulated plant (bench/simulate.py's plant floors), the session is negotiated to rest, then: a
-fixture of a middle cell moved 0.4 m and turned 25 degrees, one camera stopped, one camera added, each
-applied once the session is at rest again. Printed per event: messages and their share of a fresh run's
+fixture of a middle cell moved 0.4 m and turned 25 degrees, that cell's part made worth 3 a square metre,
+one camera stopped, one camera added, each applied once the session is at rest again. Printed per event: messages and their share of a fresh run's
 (goal for the fixture <= 5%), whether every camera that sent anything lies within two neighbour hops of
 the cameras whose tables changed (``2-hop``), the coverage over a fresh run's (>= 0.99; for the stop, a
 fresh run with one camera less), and for the added camera whether only it and its neighbours moved. For
 the real plant (``vantage run --stay`` as processes, ``vantage event``), the same for the moved fixture,
 with the seconds from the event (``vantage event``'s start) to the new arrangement (result.json's next
 revision) against a fresh ``vantage run``'s wall time (goal <= 10%), and the part of them after the scene
-server announced the revision; for the stopped camera the coverage against a fresh run without it.
+server announced the revision; for the weight the same seconds and the weighted coverage against a fresh
+run of the weighted scene; for the stopped camera the coverage against a fresh run without it.
 """
 from __future__ import annotations
 
@@ -31,6 +32,8 @@ sys.path.insert(0, str(ROOT / "bench"))
 from simulate import make_plant  # noqa: E402
 
 FIXTURE_MOVE = {"translate": (0.4, -0.3, 0.0), "rotate_deg": (0.0, 0.0, 25.0)}
+WEIGHT = 3.0
+"""The middle cell's part made worth this much a square metre (every target starts at 1)."""
 
 
 def middle_cell(cameras: int) -> int:
@@ -74,7 +77,7 @@ def _applied(simulation, event) -> tuple[dict, list, dict, float]:
 
 def simulated(cameras: int) -> None:
     from launch.simulation import Latency, Simulation
-    from scene.events import AddCameraEvent, MoveEvent, StopCameraEvent
+    from scene.events import AddCameraEvent, MoveEvent, StopCameraEvent, WeightEvent
     from scene.problem import build_problem
     from scene.revision import revise
     from scene.scenario import load_scenario
@@ -99,6 +102,16 @@ def simulated(cameras: int) -> None:
           f"({len(changed)} cameras' tables changed); coverage {living['coverage']['all']:.4f} / fresh "
           f"{fresh['coverage']['all']:.4f} = {living['coverage']['all'] / fresh['coverage']['all']:.4f} (goal >= 0.99); "
           f"{virtual_s:.2f} s virtual against the fresh run's {run.final_at:.2f} s; invariants {living['invariants']['ok']}",
+          flush=True)
+
+    weigh = WeightEvent(kind="weight", target=f"Target{cell}", weight=WEIGHT)
+    record, sent, living, _ = _applied(session, weigh)
+    fresh, run, _ = _fresh(session.problem)
+    told, senders = set(record["cameras"]), {m["sender"] for m in sent}
+    print(f"  weigh Target{cell} at {WEIGHT:g}: {len(told)} of {len(session.agents)} cameras told, {len(sent)} messages = "
+          f"{len(sent) / len(run.messages):.2%} of a fresh run's {len(run.messages)}; senders all told {senders <= told}; "
+          f"weighted coverage {living['weighted_coverage']:.4f} / fresh {fresh['weighted_coverage']:.4f} = "
+          f"{living['weighted_coverage'] / fresh['weighted_coverage']:.4f}; invariants {living['invariants']['ok']}",
           flush=True)
 
     gone = f"cell{cell}-cam-1"
@@ -155,6 +168,9 @@ def _scenario_of(problem, folder: Path, name: str, cameras=None) -> Path:
     write_obj(scene, {obj.name: obj.mesh for obj in problem.scene.objects})
     data = yaml.safe_load(Path(problem.scenario.path).read_text())
     data["scene"] = {**data["scene"], "file": str(scene), "targets": list(problem.scene.targets.names)}
+    weights = {name: w for name, w in problem.scene.targets.weight_of().items() if w != 1.0}
+    if weights:
+        data["scene"]["weights"] = weights
     if cameras is not None:
         data["cameras"] = cameras
     path = folder / f"{name}.yaml"
@@ -170,9 +186,24 @@ def _fresh_real(scenario: Path, out: Path) -> tuple[dict, float]:
     return json.loads((out / "result.json").read_text()), time.monotonic() - started
 
 
+def _timed_event(bus: tuple, out: Path, *event: str) -> tuple[dict, float, float, list]:
+    """``vantage event`` to a session at rest, on to its next arrangement: (that revision of result.json, the
+    seconds from the command's start, those after the scene server announced the revision, the messages)."""
+    before = _revisions(out)
+    started = time.monotonic()
+    done = _vantage("event", *bus, *event)
+    if done.returncode != 0:
+        raise RuntimeError(done.stderr)
+    announced = time.monotonic()  # the command returns once the scene server has announced the revision
+    latest = _wait(lambda: (r := _revisions(out)) and len(r) > len(before) and r[-1], 600)
+    ended = time.monotonic()
+    trace = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines()]
+    return latest, ended - started, ended - announced, trace[before[-1]["messages"]:latest["messages"]]
+
+
 def real(cameras: int) -> None:
     from launch.process import ChildProcess, start_bus, vantage_command
-    from scene.events import MoveEvent
+    from scene.events import MoveEvent, WeightEvent
     from scene.neighbours import neighbour_graph
     from scene.problem import build_problem
     from scene.revision import revise
@@ -186,28 +217,22 @@ def real(cameras: int) -> None:
     cell = middle_cell(cameras)
     move = MoveEvent(kind="move", object=f"Fixture{cell}", **FIXTURE_MOVE)
     revision = revise(problem, move, 1)
+    weighed = revise(revision.problem, WeightEvent(kind="weight", target=f"Target{cell}", weight=WEIGHT), 2)
     bus, endpoint = start_bus()
     out, stderr, session = folder / "living", folder / "living.err", "bench-events"
-    launcher = ChildProcess(vantage_command("run", str(scenario), "--stay", "--connect", endpoint, "--session",
-                                            session, "--out", str(out)), "run", stderr=stderr.open("w"))
+    on_bus = ("--session", session, "--connect", endpoint)
+    launcher = ChildProcess(vantage_command("run", str(scenario), "--stay", *on_bus, "--out", str(out)), "run",
+                            stderr=stderr.open("w"))
     try:
         _wait(lambda: "the session stays" in stderr.read_text(), 1800)
-        first = _revisions(out)[0]
-        started = time.monotonic()
-        moved = _vantage("event", "--session", session, "--connect", endpoint, "move", move.object,
-                         "--translate", ",".join(map(str, move.translate)),
-                         "--rotate-deg", ",".join(map(str, move.rotate_deg)))
-        if moved.returncode != 0:
-            raise RuntimeError(moved.stderr)
-        announced = time.monotonic()  # the command returns once the scene server has announced the revision
-        second = _wait(lambda: (r := _revisions(out)) and len(r) >= 2 and r[-1], 600)
-        event_s, after_s = time.monotonic() - started, time.monotonic() - announced
-        trace = [json.loads(line) for line in (out / "trace.jsonl").read_text().splitlines()]
-        sent = trace[first["messages"]:second["messages"]]
+        second, event_s, after_s, sent = _timed_event(on_bus, out, "move", move.object, "--translate",
+                                                      ",".join(map(str, move.translate)),
+                                                      "--rotate-deg", ",".join(map(str, move.rotate_deg)))
+        third, weight_s, _, weight_sent = _timed_event(on_bus, out, "weight", f"Target{cell}", f"{WEIGHT:g}")
         gone = f"cell{cell}-cam-1"
-        stopped = _vantage("event", "--session", session, "--connect", endpoint, "stop", gone)
-        third = _wait(lambda: (r := _revisions(out)) and len(r) >= 3 and r[-1], 600) if stopped.returncode == 0 else None
-        _vantage("stop", "--session", session, "--connect", endpoint)
+        stopped = _vantage("event", *on_bus, "stop", gone)
+        fourth = _wait(lambda: (r := _revisions(out)) and len(r) >= 4 and r[-1], 600) if stopped.returncode == 0 else None
+        _vantage("stop", *on_bus)
         launcher.popen.wait(120)
     finally:
         launcher.stop()
@@ -221,17 +246,23 @@ def real(cameras: int) -> None:
           f"{fresh_s:.1f} s (goal <= 10%), {after_s:.1f} s of it after the revision was announced; coverage {second['coverage']:.4f} / fresh {fresh['coverage']['all']:.4f} = "
           f"{second['coverage'] / fresh['coverage']['all']:.4f} (goal >= 0.99); invariants {second['invariants']['ok']}",
           flush=True)
-    if third is not None:
+    heavier, heavier_s = _fresh_real(_scenario_of(weighed.problem, folder, "weighed"), folder / "weighed")
+    print(f"  weigh Target{cell} at {WEIGHT:g}: {len(weight_sent)} messages; {weight_s:.1f} s to the new arrangement = "
+          f"{weight_s / heavier_s:.1%} of a fresh run's {heavier_s:.1f} s; weighted coverage "
+          f"{third['weighted_coverage']:.4f} / fresh {heavier['weighted_coverage']:.4f} = "
+          f"{third['weighted_coverage'] / heavier['weighted_coverage']:.4f}; invariants {third['invariants']['ok']}",
+          flush=True)
+    if fourth is not None:
         spec = json.loads(json.dumps(load_scenario(scenario).spec.model_dump(mode="json")))["cameras"]
         entries = {c.entry: c for c in problem.scenario.cameras}
         for index, entry in enumerate(spec):
             if entries[index].id.startswith(f"cell{cell}-cam"):
                 entry["count"] -= 1  # the stopped camera is that entry's first: a fresh run of the others
-        fewer, _ = _fresh_real(_scenario_of(revision.problem, folder, "fewer", spec), folder / "fewer")
-        print(f"  stop {gone}: {third['messages'] - second['messages']} messages; coverage {third['coverage']:.4f} / "
-              f"fresh with one camera less {fewer['coverage']['all']:.4f} = "
-              f"{third['coverage'] / fewer['coverage']['all']:.4f} (goal >= 0.99); invariants {third['invariants']['ok']}",
-              flush=True)
+        fewer, _ = _fresh_real(_scenario_of(weighed.problem, folder, "fewer", spec), folder / "fewer")
+        print(f"  stop {gone}: {fourth['messages'] - third['messages']} messages; weighted coverage "
+              f"{fourth['weighted_coverage']:.4f} / fresh with one camera less {fewer['weighted_coverage']:.4f} = "
+              f"{fourth['weighted_coverage'] / fewer['weighted_coverage']:.4f} (goal >= 0.99); invariants "
+              f"{fourth['invariants']['ok']}", flush=True)
 
 
 def main(sims: list[int], reals: list[int]) -> None:
