@@ -654,6 +654,25 @@ def _triple(text: str) -> tuple[float, float, float]:
     return tuple(_number(part) for part in parts)
 
 
+def _negative_lists_attached(argv: list[str]) -> list[str]:
+    """``argv`` with ``--opt -0.4,0.3,0`` written ``--opt=-0.4,0.3,0``: argparse reads a value that starts
+    with a minus sign as an option unless it is one number, so ``--translate -0.4,0.3,0`` was refused."""
+    attached: list[str] = []
+    for arg in argv:
+        previous = attached[-1] if attached else ""
+        if (previous.startswith("--") and "=" not in previous and len(arg) > 1 and arg[0] == "-"
+                and (arg[1].isdigit() or arg[1] == ".") and "," in arg):
+            attached[-1] = f"{previous}={arg}"
+        else:
+            attached.append(arg)
+    return attached
+
+
+def parse_arguments(argv: list[str] | None) -> argparse.Namespace:
+    """The command line ``argv`` (sys.argv's by default), parsed; SystemExit if argparse refuses it."""
+    return build_parser().parse_args(_negative_lists_attached(sys.argv[1:] if argv is None else argv))
+
+
 def _port(text: str) -> int:
     """A TCP port, 0 for a free one."""
     try:
@@ -930,7 +949,7 @@ def main(argv: list[str] | None = None) -> int:
 
     die_with_launcher()
     try:
-        args = build_parser().parse_args(argv)
+        args = parse_arguments(argv)
     except SystemExit as stop:  # --help, --version, or a refusal already said in one line
         return stop.code if isinstance(stop.code, int) else EXIT_INPUT
     from planning.errors import NoArrangement

@@ -37,6 +37,21 @@ def test_version_is_the_project_version(capsys):
     assert capsys.readouterr().out.strip() == f"vantage {expected}"
 
 
+@pytest.mark.parametrize("translate, expected", [
+    (["--translate", "-0.4,0.3,0"], (-0.4, 0.3, 0.0)), (["--translate=-1,-2,-3"], (-1.0, -2.0, -3.0)),
+    (["--translate", "-.5,0,1e-3"], (-0.5, 0.0, 0.001)), (["--translate", "1,-2,3"], (1.0, -2.0, 3.0))])
+def test_an_event_takes_negative_coordinates(translate, expected):
+    args = launcher.parse_arguments(["event", "--session", "s", "move", "Fixture1", *translate, "--rotate-deg",
+                                     "-10,0,-25"])
+    assert args.translate == expected and args.rotate_deg == (-10.0, 0.0, -25.0)
+
+
+def test_a_negative_list_after_a_flag_is_refused_in_one_line(capsys):
+    """A flag takes no value: the list attached to it is refused, as ``--target=-1,2,3`` would be."""
+    assert launcher.main(["event", "--session", "s", "add", "Box", "--mesh", "m.stl", "--target", "-1,2,3"]) == 2
+    assert "--target: ignored explicit argument '-1,2,3'" in capsys.readouterr().err
+
+
 def test_features_csv_rows(cube_scenario, tmp_path, capsys):
     out = tmp_path / "features.csv"
     assert launcher.main(["features", str(cube_scenario), "--out", str(out)]) == 0
