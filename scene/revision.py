@@ -32,6 +32,10 @@ from scene.target_set import TargetSet
 from scene.types import FloatArray, IntArray
 from scene.units import metres_per_file_unit
 
+REGION_SLACK = 1e-6
+"""Metres an event's region is widened by before sight lines are tested against it: a corner on its face
+counts as crossing it."""
+
 
 @dataclass(frozen=True)
 class Revision:
@@ -84,6 +88,8 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
     revised = Problem(problem.scenario, scene, CollisionWorld.from_scene(scene), {}, {}, frame=frame, revision=number)
     moved_targets = _moved_targets(problem.scene.targets, scene.targets, event)
     renumbered = problem.scene.targets.names != scene.targets.names
+    obstacle = all(event.object not in targets.names for targets in (problem.scene.targets, scene.targets))
+    boxes = _target_boxes(problem.scene.targets) if obstacle else None  # an obstacle leaves the targets as they were
     changed, recomputed, changed_candidates = set(), 0, {}
     for entry, model in problem.models.items():
         candidates = _candidates(problem, revised, model, region)
@@ -94,7 +100,7 @@ def revise(problem: Problem, event: SceneEvent, number: int, field: str = "event
             if known is not None and not renumbered and not len(moved_targets):
                 rows = _known_rows(old, candidates, entry, known)
             if rows is None:
-                rows, count = _revised_rows(problem, revised, entry, region, moved_targets)
+                rows, count = _revised_rows(problem, revised, entry, region, moved_targets, boxes)
             revised._rows[entry] = rows
             recomputed += count
             if renumbered or not _same_rows(old, rows):
@@ -247,6 +253,35 @@ def _reaches(positions: FloatArray, model: CameraModel, region: FloatArray) -> n
     return np.linalg.norm(outside, axis=1) <= reach(model.optics)
 
 
+def _target_boxes(targets: TargetSet) -> FloatArray:
+    """(m, 2, 3) float, metres: each target's bounds (low, high corners), from its facets' corners."""
+    corners = targets.vertices[targets.faces].reshape(-1, 3, 3)
+    boxes = np.empty((len(targets.names), 2, 3))
+    for k in range(len(targets.names)):
+        mine = corners[targets.face_target == k].reshape(-1, 3)
+        boxes[k] = mine.min(axis=0), mine.max(axis=0)
+    return boxes
+
+
+def _sight_lines_cross(positions: FloatArray, boxes: FloatArray, limit: float, region: FloatArray) -> np.ndarray:
+    """(n,) bool: the candidates at ``positions`` (n, 3) some of whose sight lines to a target's corner
+    within ``limit`` metres may pass through the ``region`` box: those whose hull with such a target's box
+    (``boxes``, (m, 2, 3)) meets it. Only for them can an obstacle moved there change what is visible. The
+    hull of p and box [lo, hi] is the union over t in [0, 1] of [p + t (lo - p), p + t (hi - p)]; it meets
+    [a, b] where, on every axis, p + t (lo - p) <= b and p + t (hi - p) >= a: an interval of t."""
+    p, low, high = positions[:, None, :], boxes[None, :, 0, :], boxes[None, :, 1, :]
+    t_min, t_max = np.zeros((len(positions), len(boxes))), np.ones((len(positions), len(boxes)))
+    meets = np.ones_like(t_min, dtype=bool)
+    for slope, room in ((low - p, region[1] - p), (p - high, p - region[0])):  # slope * t <= room, per axis
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = room / slope
+        t_max = np.minimum(t_max, np.where(slope > 0, bound, np.inf).min(axis=2))
+        t_min = np.maximum(t_min, np.where(slope < 0, bound, -np.inf).max(axis=2))
+        meets &= ~((slope == 0) & (room < 0)).any(axis=2)
+    within = np.linalg.norm(np.maximum(np.maximum(low - p, p - high), 0.0), axis=2) <= limit
+    return (meets & (t_min <= t_max) & within).any(axis=1)
+
+
 def _candidates(before: Problem, after: Problem, model: CameraModel, region: FloatArray) -> FloatArray:
     """The entry's feasible candidates in the revised scene: those before, unless its range of motion comes
     within a body radius of the region (only there can feasibility change)."""
@@ -259,15 +294,21 @@ def _candidates(before: Problem, after: Problem, model: CameraModel, region: Flo
 
 
 def _revised_rows(before: Problem, after: Problem, entry: int, region: FloatArray,
-                  moved_targets: IntArray) -> tuple[InspectedRows, int]:
-    """The entry's rows in the revised scene, and how many candidates were computed again whole."""
+                  moved_targets: IntArray, boxes: FloatArray | None) -> tuple[InspectedRows, int]:
+    """The entry's rows in the revised scene, and how many candidates were computed again whole.
+    ``boxes``: the targets' bounds if the event touched an obstacle only (then only the candidates whose
+    sight lines may cross its region are computed again), else None (all those that reach the region)."""
     from scene.coverage_table import compute_inspected  # numba: where rows are computed
 
     old, model = before._rows[entry], after.models[entry]
     positions, targets = model.candidates, after.scene.targets
     was = {tuple(p): k for k, p in enumerate(old.positions)}
     old_id = np.array([was.get(tuple(p), -1) for p in positions], dtype=np.int64)
-    again = np.flatnonzero((old_id < 0) | _reaches(positions, model, region))
+    affected = _reaches(positions, model, region)
+    if boxes is not None:
+        padded = region + np.array([[-REGION_SLACK], [REGION_SLACK]])
+        affected[affected] = _sight_lines_cross(positions[affected], boxes, reach(model.optics), padded)
+    again = np.flatnonzero((old_id < 0) | affected)
     kept = np.setdiff1d(np.arange(len(positions)), again)
     theta = after.scenario.utility.orientation_threshold_deg
     compute = lambda ids, aims=None: compute_inspected(  # noqa: E731

@@ -15,7 +15,7 @@ from scene.candidates import CollisionWorld, candidate_positions
 from scene.errors import InputError
 from scene.events import AddEvent, MoveEvent, RemoveEvent
 from scene.problem import Problem, build_problem
-from scene.revision import Revision, revise
+from scene.revision import Revision, _sight_lines_cross, revise
 from scene.scenario import load_scenario
 from scene.event_feed import RevisionNotice, RevisionWatch, rows_attachment
 
@@ -149,6 +149,49 @@ def test_a_moved_object_is_turned_about_its_centre_then_translated(plant):
     np.testing.assert_allclose(after.bounds.mean(axis=0), before.bounds.mean(axis=0) + [1.0, 0.0, 0.0], atol=1e-9)
     extent_before, extent_after = np.ptp(before.bounds, axis=0), np.ptp(after.bounds, axis=0)
     np.testing.assert_allclose(extent_after[[1, 0, 2]], extent_before, atol=1e-9)  # x and y swapped by 90 deg
+
+
+def test_sight_lines_cross_a_box_between_and_not_one_beside():
+    target = np.array([[[4.0, -0.5, 0.0], [5.0, 0.5, 1.0]]])  # a unit box 4 m along x from the camera
+    camera = np.zeros((1, 3))
+    between = np.array([[2.0, -0.1, 0.4], [2.2, 0.1, 0.6]])
+    beside = np.array([[2.0, 1.5, 0.0], [2.2, 1.7, 1.0]])  # the hull's half-width at x = 2.1 is ~0.26 m
+    behind = np.array([[-2.2, -0.1, 0.4], [-2.0, 0.1, 0.6]])
+    assert _sight_lines_cross(camera, target, 10.0, between)[0]
+    assert not _sight_lines_cross(camera, target, 10.0, beside)[0]
+    assert not _sight_lines_cross(camera, target, 10.0, behind)[0]
+    assert not _sight_lines_cross(camera, target, 3.0, between)[0]  # the target is out of reach
+
+
+def test_sight_lines_cross_wherever_a_sampled_sight_line_does():
+    """Conservative: a segment from the camera to a point of the target box that passes through the
+    region (sampled) means True, on random boxes."""
+    rng, said = np.random.default_rng(7), []
+    for _ in range(300):
+        camera = rng.uniform(-3, 3, (1, 3))
+        low = rng.uniform(-3, 3, (2, 3))
+        boxes = np.stack([low, low + rng.uniform(0.05, 1.5, (2, 3))], axis=1)
+        corner = camera[0] + rng.uniform(0, 1) * (boxes[0].mean(axis=0) - camera[0]) + rng.normal(0, 0.6, 3)
+        region = np.stack([corner, corner + rng.uniform(0.05, 0.6, 3)])  # near the line to the first box
+        ends = np.concatenate([rng.uniform(b[0], b[1], (200, 3)) for b in boxes])
+        t = rng.uniform(0, 1, (len(ends), 50, 1))
+        points = camera[0] + t * (ends[:, None, :] - camera[0])
+        crossed = np.all((points >= region[0]) & (points <= region[1]), axis=2).any()
+        said.append(_sight_lines_cross(camera, boxes, 100.0, region)[0])
+        assert said[-1] or not crossed
+    assert 0.1 < np.mean(said) < 0.9  # both answers are tried
+
+
+def test_a_moved_fixture_computes_again_only_the_candidates_looking_past_it(plant):
+    """Of the candidates whose reach comes to the fixture, only those whose sight lines may cross it."""
+    from scene.revision import _reaches
+
+    revision = revise(plant, MoveEvent(kind="move", object="Fixture1", translate=(0.4, -0.3, 0.0)), 1)
+    box = next(o.mesh.bounds for o in plant.scene.objects if o.name == "Fixture1")
+    region = np.stack([box[0], box[1] + [0.4, 0.0, 0.0]])
+    region[0, 1] -= 0.3
+    reaching = sum(int(_reaches(m.candidates, m, region).sum()) for m in plant.models.values())
+    assert 0 < revision.recomputed < reaching
 
 
 @pytest.mark.parametrize("target", [False, True], ids=["obstacle", "target"])
