@@ -4,7 +4,10 @@ with only the table rows the event can change computed again.
 Which rows can change: a candidate's inspected facets depend on the scene within its *reach* (no target
 point farther is in view and in focus, scene/coverage_table.py), so a candidate whose reach ball misses the
 event's region (the object's bounds before and after) keeps its rows, renumbered if the target set was; an
-action aimed at a moved or new target looks another way, and is computed again for every candidate. The
+action aimed at a moved or new target looks another way, and is computed again for every candidate. Where
+the event touched an obstacle only, what it can change is which target corners are hidden: of the
+candidates that reach the region, only those whose sight lines to a reachable target may cross it are
+computed again (a fixture moved in a 64-camera plant: 236 candidates, not 640). The
 rows are the full computation's, bit for bit (tests/test_revision.py compares them). Candidates are
 recomputed for the camera entries whose range of motion comes within a body radius of the region.
 """
