@@ -126,7 +126,7 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
         free = free_area[k]
         a, b = kb.inspected.rows(mine).astype(np.float64), peer_kbs[peer].inspected.rows(theirs).astype(np.float64)
         together = (a @ free)[:, None] + (b @ free)[None, :] - (a * free) @ b.T
-        apart = np.linalg.norm(kb.positions[mine][:, None] - peer_kbs[peer].positions[theirs][None, :], axis=2)
+        apart = np.linalg.norm(kb.position(mine)[:, None] - peer_kbs[peer].position(theirs)[None, :], axis=2)
         together[apart < conflict_limit(spec.min_separation, radius, radius_of.get(peer, 0.0))] = -np.inf
         i, j = np.unravel_index(int(np.argmax(together)), together.shape)
         gain = scale * (together[i, j] - free[now].sum())

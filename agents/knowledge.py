@@ -22,27 +22,24 @@ counts of eq 4.3. A coverage-mode agent takes the inspected facets only (scene s
 
 @dataclasses.dataclass(frozen=True)
 class KnowledgeBase:
-    """candidates : (C, 3) float, metres, the camera's viewpoints; positions : (A, 3) float, metres, each
-    action's (A = C x T); target : (A,) int; inspected : A rows of F facet bits (agents/bit_rows.py: an
-    action sees a few percent of the facets, so "area each action would add" is a sum over set bits,
-    100x faster than a dense product at 20,000 actions).
+    """candidates : (C, 3) float, metres, the camera's viewpoints; inspected : A rows of F facet bits (A = C x
+    T; agents/bit_rows.py: an action sees a few percent of the facets, so "area each action would add" is a
+    sum over set bits, 100x faster than a dense product at 20,000 actions). An action's position and target
+    are computed from its number (``position``, ``target_of``), not held: as (A, 3) and (A,) arrays they were
+    32 bytes an action, 16 MB a table of a 10,000-camera plant's 2,500 targets.
     Thesis mode only (None in coverage mode, whose decisions and reports need neither): mu : (A,) float,
     eq 4.3 points; visible : A rows of V vertex bits.
     """
 
     targets: TargetSet
     candidates: FloatArray
-    positions: FloatArray
-    target: IntArray
     inspected: BitRows
     mu: FloatArray | None = None
     visible: PackedRows | None = None
 
     @classmethod
     def of_actions(cls, targets: TargetSet, candidates: FloatArray, inspected: BitRows, **thesis) -> "KnowledgeBase":
-        n_targets = len(targets.names)
-        return cls(targets, candidates, np.repeat(candidates, n_targets, axis=0),
-                   np.tile(np.arange(n_targets), len(candidates)), inspected, **thesis)
+        return cls(targets, candidates, inspected, **thesis)
 
     @classmethod
     def from_table(cls, targets: TargetSet, table: FeatureTable, beta: tuple[float, ...]) -> "KnowledgeBase":
@@ -92,8 +89,7 @@ class KnowledgeBase:
         """This coverage-mode knowledge base with the rows of ``candidates`` replaced by ``layout`` (theirs, in
         the scene server's layout: scene/client.py ``inspected``), as a scene revision changed them; None
         if the server's layout of the table is no longer this one (it is then fetched whole)."""
-        n_targets = len(self.targets.names)
-        actions = (np.asarray(candidates, dtype=np.int64)[:, None] * n_targets + np.arange(n_targets)).reshape(-1)
+        actions = (np.asarray(candidates, dtype=np.int64)[:, None] * self.n_targets + np.arange(self.n_targets)).reshape(-1)
         try:
             return dataclasses.replace(self, inspected=self.inspected.replaced(actions, _bit_rows(layout, self.targets)))
         except TypeError:
@@ -104,19 +100,35 @@ class KnowledgeBase:
         return dataclasses.replace(self, targets=targets)
 
     @property
+    def n_targets(self) -> int:
+        return len(self.targets.names)
+
+    @property
     def n_actions(self) -> int:
-        return len(self.positions)
+        return len(self.candidates) * self.n_targets
+
+    def position(self, action) -> FloatArray:
+        """(3,) float, metres, the position of ``action`` (an int); (k, 3) of actions (k,) int."""
+        return self.candidates[np.asarray(action) // self.n_targets]
+
+    def target_of(self, action) -> IntArray:
+        """The target index ``action`` (an int, or (k,) int) looks at."""
+        return np.asarray(action) % self.n_targets
+
+    def aimed_at(self, target: int) -> IntArray:
+        """(C,) int: the actions that look at target index ``target``, one a candidate."""
+        return np.arange(target, self.n_actions, self.n_targets)
 
     def by_action(self, per_candidate: np.ndarray) -> np.ndarray:
         """Rows per candidate (C, ...) as rows per action (A, ...): what depends on the position only is
         computed T times fewer (distances to the others were 60% of a 16-camera thesis run)."""
-        return np.repeat(per_candidate, len(self.targets.names), axis=0)
+        return np.repeat(per_candidate, self.n_targets, axis=0)
 
     def target_name(self, action: int) -> str:
-        return self.targets.names[int(self.target[action])]
+        return self.targets.names[int(self.target_of(action))]
 
     def look_at(self, action: int) -> FloatArray:
-        return self.targets.centroids[int(self.target[action])]
+        return self.targets.centroids[int(self.target_of(action))]
 
     def reported_vertices(self, action: int) -> IntArray:
         """The vertex ids an FVL of ``action`` carries: its visible vertices in thesis mode (they count

@@ -160,7 +160,7 @@ class Effects:
 
 def describe(kb: KnowledgeBase, action: int) -> str:
     """An action as a log line says it: where, looking at which target."""
-    return f"{[round(float(v), 4) for v in kb.positions[action]]} looking at {kb.target_name(action)}"
+    return f"{[round(float(v), 4) for v in kb.position(action)]} looking at {kb.target_name(action)}"
 
 
 class NegotiationCore:
@@ -360,7 +360,7 @@ class NegotiationCore:
         camera of a living session reconsiders where it stands (the cameras whose view did not change find
         nothing to gain, and send nothing); a negotiating one plays on with the new tables."""
         self.now = now
-        held = None if self.action is None else (self.kb.positions[self.action], self.kb.target_name(self.action))
+        held = None if self.action is None else (self.kb.position(self.action), self.kb.target_name(self.action))
         had = None if self.action is None else self.kb.inspected.ids(self.action)
         self.kb, self.tables, self.revision = kb, tables, revision
         if neighbours is not None:
@@ -801,7 +801,7 @@ class NegotiationCore:
         return sorted(self.peers - self.lost - self.model.terminated)
 
     def _position(self) -> tuple[float, float, float]:
-        return tuple(map(float, self.kb.positions[self.action]))
+        return tuple(map(float, self.kb.position(self.action)))
 
     def _position_key(self) -> tuple:
         return tuple(round(v, 9) for v in self._position())
@@ -955,7 +955,7 @@ class NegotiationCore:
         """The neighbours' bids of last round entangled with a move of mine to ``action``."""
         facets = np.zeros(self.kb.targets.n_faces, dtype=bool)
         facets[self.kb.inspected.ids(self.action)] = facets[self.kb.inspected.ids(action)] = True
-        position = self.kb.positions[action]
+        position = self.kb.position(action)
         return [(p, peer) for p, peer in self._neighbour_bids() if self._entangled(p, peer, facets, position)]
 
     @staticmethod
@@ -967,9 +967,9 @@ class NegotiationCore:
         """Whether the peer's bid and mine (``facets`` touched, (F,) bool; ``position`` proposed) may not both
         move: unknown counts as entangled (its proposal, or its entry's table, or its intention is not known)."""
         table = self.tables.get(peer_id)
-        if peer.proposal is None or table is None or peer.intention is None or peer.proposal >= len(table.positions):
+        if peer.proposal is None or table is None or peer.intention is None or peer.proposal >= table.n_actions:
             return True
-        if conflict(table.positions[peer.proposal], position, self.camera.body_radius, self.radius_of.get(peer_id, 0.0),
+        if conflict(table.position(peer.proposal), position, self.camera.body_radius, self.radius_of.get(peer_id, 0.0),
                     self.spec.min_separation):
             return True
         return bool(facets[peer.intention.inspected].any() or facets[table.inspected.ids(peer.proposal)].any())
@@ -1079,7 +1079,7 @@ class NegotiationCore:
                               self.radius_of)
 
     def _conflicts(self) -> set[str]:
-        mine = self.kb.positions[self.action]
+        mine = self.kb.position(self.action)
         found = set()
         for name, intention in self.model.intentions().items():
             if name in self.lost:
@@ -1119,8 +1119,8 @@ class NegotiationCore:
 
     def _move(self, action: int, utility: float, entered: bool = False) -> None:
         self.action = action
-        self.history.record(self.round, action, self.kb.positions[action], utility)
-        self.effects.items.append(Moved(tuple(map(float, self.kb.positions[action])),
+        self.history.record(self.round, action, self.kb.position(action), utility)
+        self.effects.items.append(Moved(tuple(map(float, self.kb.position(action))),
                                         tuple(map(float, self.kb.look_at(action)))))
         self._status(self._intention(utility, entered=entered), Status("FVL"))
 

@@ -65,7 +65,7 @@ def _model_without(name: str, actions: dict[str, int], tables: dict[str, Knowled
     for other, action in sorted(actions.items()):
         if other != name:
             table = tables[other]
-            model.intend(other, table.positions[action], table.target_name(action), table.reported_vertices(action),
+            model.intend(other, table.position(action), table.target_name(action), table.reported_vertices(action),
                          table.inspected.ids(action))
     return model
 
@@ -74,8 +74,8 @@ def snap(table: KnowledgeBase, position: np.ndarray, target: str) -> int | None:
     """The action of ``table`` nearest to ``position`` looking at ``target`` (None: no such target)."""
     if target not in table.targets.names:
         return None
-    same_target = np.flatnonzero(table.target == table.targets.names.index(target))
-    return int(same_target[np.argmin(np.linalg.norm(table.positions[same_target] - position, axis=1))])
+    same_target = table.aimed_at(table.targets.names.index(target))
+    return int(same_target[np.argmin(np.linalg.norm(table.position(same_target) - position, axis=1))])
 
 
 def selfish(tables: dict[str, KnowledgeBase], spec: UtilitySpec, radius_of: dict[str, float]) -> dict[str, int]:

@@ -120,11 +120,12 @@ def thesis_knowledge_bytes(candidates: int, n_targets: int, n_vertices: int, n_f
 def coverage_knowledge_bytes(rows) -> float:
     """What a coverage-mode agent holds of an entry's inspected facets (``rows``: InspectedRows), once its
     pair moves have summed over them: the rows in their smaller layout, their column index (a 16-bit row
-    id a set bit up to 65,536 rows, else 32-bit, agents/bit_rows.py) and each action's position and target."""
+    id a set bit up to 65,536 rows, else 32-bit, agents/bit_rows.py) and the candidates (an action's
+    position and target are computed from its number, agents/knowledge.py)."""
     nnz = len(rows.facets)
     layout = rows.n_actions * math.ceil(rows.n_faces / 8) if rows.packs_smaller else 4 * nnz + rows.offsets.nbytes
     index = nnz * (2 if rows.n_actions <= 1 << 16 else 4) + 8 * (rows.n_faces + 1)
-    return layout + index + 32 * rows.n_actions + rows.positions.nbytes
+    return layout + index + rows.positions.nbytes
 
 
 def voxel_counts(scenario) -> dict[int, int]:

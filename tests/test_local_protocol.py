@@ -150,8 +150,7 @@ def held_bytes(kb: KnowledgeBase) -> int:
     """What a coverage-mode knowledge base holds once its column index is built (its first sum)."""
     kb.inspected.dot(kb.targets.face_areas)
     layout = [kb.inspected.packed] if hasattr(kb.inspected, "packed") else [kb.inspected.offsets, kb.inspected.bits]
-    return sum(a.nbytes for a in [*layout, kb.inspected.column_rows, kb.inspected.column_offsets, kb.positions,
-                                  kb.target, kb.candidates])
+    return sum(a.nbytes for a in [*layout, kb.inspected.column_rows, kb.inspected.column_offsets, kb.candidates])
 
 
 def test_the_memory_check_counts_what_the_agents_of_a_plant_hold(row_plant):
@@ -180,7 +179,7 @@ def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
         model = MentalModel(core.kb.targets.n_vertices, core.kb.targets.n_faces)
         for peer in graph.neighbours[camera.id]:  # where each neighbour ended, from its own table
             kb, action = simulation.agents[peer].core.kb, finals[peer]["action"]
-            model.intend(peer, kb.positions[action], kb.target_name(action), kb.reported_vertices(action),
+            model.intend(peer, kb.position(action), kb.target_name(action), kb.reported_vertices(action),
                          kb.inspected.ids(action))
         evaluation = evaluate_actions(core.kb, model, ActionHistory(), spec, camera.body_radius, radius,
                                       len(graph.neighbours[camera.id]) + 1)

@@ -46,9 +46,9 @@ def test_settled_arrangement_is_a_fixed_point(mode):
 def test_snap_takes_the_nearest_action_on_the_target():
     problem = build_problem(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml"))
     kb = KnowledgeBase.from_table(problem.scene.targets, problem.features(0), problem.scenario.utility.beta)
-    action = snap(kb, kb.positions[10] + 0.01, kb.target_name(10))
+    action = snap(kb, kb.position(10) + 0.01, kb.target_name(10))
     assert action == 10
-    assert snap(kb, kb.positions[10], "Nothing") is None
+    assert snap(kb, kb.position(10), "Nothing") is None
 
 
 @pytest.mark.parametrize("mode", ["thesis", "coverage"])
