@@ -21,12 +21,14 @@ import time
 from collections import deque
 
 from agents.liveness import LivenessMonitor
+from protocol import keys
 from protocol.bus import MessageBus
 from protocol.exits import EXIT_INFRA
 from protocol.faults import LAUNCHER_PID, LinkFaults, cut_own_link, cut_round, kill_round, pause_round
 from protocol.messages import ACK, BROADCAST, PING, TERM, TERM_COPIES, Envelope
 from protocol.transport import ROUTER_GONE, RouterWatch, client_config, exit_on_sigterm, lease_for, open_session
-from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record
+from registry.registry import LaunchedWatcher, PresenceWatcher, Registration, new_record, token_there
+from scene.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -149,6 +151,11 @@ class AgentBase:
         exit_on_sigterm()
         config = client_config(self.connect, self.lease_s, self.config_file)
         with open_session(config, self.connect) as session:
+            if token_there(session, keys.alive(self.session_id, self.agent_id)):
+                # two processes of one id would speak for one camera: the others could not tell their
+                # messages apart, and the arrangement they agree on would place it twice
+                raise InputError("vantage agent", "--id", f"camera {self.agent_id!r} is live in session "
+                                 f"{self.session_id!r} already: stop it first, or start another id")
             self.session = session
             self.bus = MessageBus(session, self.session_id, self.agent_id, self.faults, self.fault_seed,
                                   on_ping=self._pings.put, keep_rounds=self.keep_rounds)

@@ -98,8 +98,9 @@ def request_camera(session: zenoh.Session, session_id: str, like: str, timeout_s
     from protocol import keys
     from protocol.requests import ask, new_request_id
     from protocol.transport import ServiceError
+    from registry.registry import token_there
 
-    if not session_has(session, keys.launcher(session_id)):
+    if not token_there(session, keys.launcher(session_id)):
         raise InputError(COMMAND, "add-camera", f"no launcher in session {session_id!r} to start it: start it by "
                          "hand, vantage agent --id <entry id>-<n> --join, with the session's scenario")
     request_id = new_request_id()
@@ -128,7 +129,3 @@ def _stop_camera(session: zenoh.Session, session_id: str, camera: str, timeout_s
         time.sleep(0.2)
     raise ServiceError(f"{COMMAND}: camera {camera!r} was asked to stop, and is still there after {timeout_s:g} s")
 
-
-def session_has(session: zenoh.Session, key: str) -> bool:
-    """Whether some liveliness token ``key`` (the scene server's, a launcher's) is there."""
-    return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=1.0))

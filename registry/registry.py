@@ -77,6 +77,11 @@ def live_agents(session: zenoh.Session, session_id: str = "*", timeout_s: float 
     return live
 
 
+def token_there(session: zenoh.Session, key: str, timeout_s: float = 1.0) -> bool:
+    """Whether some liveliness token ``key`` (an agent's, the scene server's, a launcher's) is there."""
+    return any(reply.ok is not None for reply in session.liveliness().get(key, timeout=timeout_s))
+
+
 def answers(session: zenoh.Session, key: str, model: type[BaseModel], timeout_s: float = 2.0) -> list:
     """Every answer to a query of ``key`` that is a valid ``model`` (a foreign or broken one is skipped)."""
     valid = []

@@ -44,6 +44,10 @@ def test_a_living_session_answers_for_its_arrangement_takes_a_joiner_and_stops(t
         assert set(agents) == {"cam-1", "cam-2", "cam-3"} and all(a["status"] == "final" for a in agents.values())
         assert latest["invariants"]["ok"], latest["invariants"]["violations"]
         assert agents["cam-3"]["position"] == final["position"]
+        twin = vantage("agent", "--scenario", str(SCENARIO), "--agents", "3", "--id", "cam-3", "--connect", router,
+                       "--session", SESSION, "--mode", "coverage", "--join")  # a second process of a live id
+        assert twin.returncode == 2 and "camera 'cam-3' is live in session" in twin.stderr, twin.stderr
+        assert len(twin.stderr.strip().splitlines()) == 1 and len(revisions(out)) == 2  # the session unharmed
 
         # a camera taken away (its process ends): the arrangement is written without it, still checked
         pid = next(record["pid"] for record in json.loads(
