@@ -9,7 +9,7 @@ import numpy as np
 from agents.bit_rows import BitRows, PackedRows, SparseRows
 from scene.client import SceneClient
 from scene.feature_table import FeatureTable
-from scene.inspected_rows import InspectedRows
+from scene.inspected_rows import InspectedRows, actions_of
 from scene.scenario import UtilitySpec
 from scene.target_set import TargetSet
 from scene.types import FloatArray, IntArray
@@ -89,7 +89,7 @@ class KnowledgeBase:
         """This coverage-mode knowledge base with the rows of ``candidates`` replaced by ``layout`` (theirs, in
         the scene server's layout: scene/client.py ``inspected``), as a scene revision changed them; None
         if the server's layout of the table is no longer this one (it is then fetched whole)."""
-        actions = (np.asarray(candidates, dtype=np.int64)[:, None] * self.n_targets + np.arange(self.n_targets)).reshape(-1)
+        actions = actions_of(candidates, self.n_targets)
         try:
             return dataclasses.replace(self, inspected=self.inspected.replaced(actions, _bit_rows(layout, self.targets)))
         except TypeError:

@@ -45,8 +45,7 @@ class InspectedRows:
     def subset(self, candidates: IntArray) -> "InspectedRows":
         """The rows of some candidates (ids into :attr:`positions`), in their order."""
         candidates = np.asarray(candidates, dtype=np.int64)
-        actions = (candidates[:, None] * self.n_targets + np.arange(self.n_targets)).reshape(-1)
-        entries, lengths = gather(self.offsets, actions)
+        entries, lengths = gather(self.offsets, actions_of(candidates, self.n_targets))
         return InspectedRows(self.positions[candidates], self.n_targets, self.n_faces,
                              np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64), self.facets[entries])
 
@@ -62,8 +61,7 @@ class InspectedRows:
     def with_rows(self, candidates: IntArray, offsets: IntArray, facets: np.ndarray) -> "InspectedRows":
         """These rows with those of ``candidates`` (ids into :attr:`positions`) replaced by ``offsets`` and
         ``facets``: theirs, candidate after candidate, target after target (as :meth:`subset` gives them)."""
-        actions = (np.asarray(candidates, dtype=np.int64)[:, None] * self.n_targets + np.arange(self.n_targets))
-        offsets, facets = replace_rows(self.offsets, self.facets, actions.reshape(-1), offsets,
+        offsets, facets = replace_rows(self.offsets, self.facets, actions_of(candidates, self.n_targets), offsets,
                                        np.asarray(facets, dtype=self.facets.dtype))
         return InspectedRows(self.positions, self.n_targets, self.n_faces, offsets, facets)
 
@@ -107,6 +105,12 @@ class InspectedRows:
         for name in ("n_targets", "n_faces"):
             values[name] = int(values[name])
         return cls(**values)
+
+
+def actions_of(candidates: IntArray, n_targets: int) -> IntArray:
+    """(k T,) int: the actions of ``candidates`` (k,) int, candidate after candidate, target after target
+    (action a is candidate a // T looking at target a % T)."""
+    return (np.asarray(candidates, dtype=np.int64)[:, None] * n_targets + np.arange(n_targets)).reshape(-1)
 
 
 def _set_bits(packed: np.ndarray) -> tuple[IntArray, IntArray]:

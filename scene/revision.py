@@ -258,12 +258,12 @@ def _reaches(positions: FloatArray, model: CameraModel, region: FloatArray) -> n
 
 def _target_boxes(targets: TargetSet) -> FloatArray:
     """(m, 2, 3) float, metres: each target's bounds (low, high corners), from its facets' corners."""
-    corners = targets.vertices[targets.faces].reshape(-1, 3, 3)
-    boxes = np.empty((len(targets.names), 2, 3))
-    for k in range(len(targets.names)):
-        mine = corners[targets.face_target == k].reshape(-1, 3)
-        boxes[k] = mine.min(axis=0), mine.max(axis=0)
-    return boxes
+    corners = targets.vertices[targets.faces].reshape(-1, 3)
+    owner = np.repeat(targets.face_target, 3)  # one pass over the facets, not one a target
+    low, high = np.full((len(targets.names), 3), np.inf), np.full((len(targets.names), 3), -np.inf)
+    np.minimum.at(low, owner, corners)
+    np.maximum.at(high, owner, corners)
+    return np.stack([low, high], axis=1)
 
 
 def _sight_lines_cross(positions: FloatArray, boxes: FloatArray, limit: float, region: FloatArray) -> np.ndarray:
