@@ -252,9 +252,10 @@ class AgentBase:
     def broadcast(self, content) -> Envelope:
         return self.send(BROADCAST, content)
 
-    def broadcast_term(self, position) -> None:
-        """The last message: TERM, sent TERM_COPIES times with what went out just before it."""
-        self.broadcast(TERM(position=tuple(map(float, position))))
+    def broadcast_term(self, position, round_: int | None = None) -> None:
+        """The last message: TERM (of ``round_``, None: this agent's round), sent TERM_COPIES times with
+        what went out just before it."""
+        self.send(BROADCAST, TERM(position=tuple(map(float, position))), round_)
         for _ in range(TERM_COPIES - 1):
             self.bus.resend_recent()
 

@@ -60,7 +60,8 @@ class SearchAgent(AgentBase):
         """(sender, seq) -> a LOOK (this agent's included) whose failure is not applied yet."""
         self.results: dict[tuple[str, int], bool] = {}
         self.seq = 0
-        self.terminated: set[str] = set()
+        self.terminated: dict[str, int] = {}
+        """peer -> how many actions it announced in all (its TERM's round)."""
         self.found_at: float | None = None
         self.looks = 0
         self.path = [list(map(float, self.searcher.position))]
@@ -97,7 +98,7 @@ class SearchAgent(AgentBase):
         elif envelope.type == "RESULT":
             self.results[(envelope.sender, content.seq)] = content.detected
         elif envelope.type == "TERM":
-            self.terminated.add(envelope.sender)
+            self.terminated[envelope.sender] = envelope.round
 
     def _valid_look(self, look: LOOK) -> bool:
         cubes = np.asarray(look.cubes, dtype=np.int64)
@@ -121,12 +122,15 @@ class SearchAgent(AgentBase):
 
     # ---- the order of events -------------------------------------------------------------------
     def _blockers(self) -> set[str]:
-        """Agents this one must hear from before acting: those whose announced clock is earlier, and
-        those whose look ended by now without its RESULT."""
+        """Agents this one must hear from before acting: those whose announced clock is earlier, those
+        that ended (TERM) before all they announced arrived, and those whose look ended by now without its
+        RESULT. Copies are delayed apart: a TERM may come before the last LOOK, and acting on it then was
+        acting without that look (a lossy run's search went 4 looks longer than the clean one's)."""
         clock = self.searcher.clock
         mine = (clock, self.searcher.index)
-        waiting = {p for p in self.ids if p != self.agent_id and p in self.peers and p not in self.terminated
-                   and (self.clocks.get(p, (0, 0.0))[1], self.index_of[p]) < mine}
+        waiting = {p for p in self.ids if p != self.agent_id and p in self.peers and
+                   (self.clocks.get(p, (0, 0.0))[0] < self.terminated[p] if p in self.terminated
+                    else (self.clocks.get(p, (0, 0.0))[1], self.index_of[p]) < mine)}
         waiting |= {sender for (sender, seq), look in self.pending.items()
                     if look.content.end_s <= clock and (sender, seq) not in self.results and sender in self.peers}
         return waiting
@@ -193,7 +197,7 @@ class SearchAgent(AgentBase):
 
     def _finish(self, reason: str) -> None:
         self.phase = "done"
-        self.broadcast_term(self.searcher.position)
+        self.broadcast_term(self.searcher.position, round_=self.seq)
         print("FINAL " + json.dumps({
             "id": self.agent_id, "status": "final", "reason": reason, "clock_s": self.searcher.clock,
             "looks": self.looks, "path": self.path, "position": self.path[-1], "sent": self.bus.sent,

@@ -163,3 +163,24 @@ def test_a_look_naming_cubes_the_search_does_not_have_is_dropped_and_counted():
                  probability=0.1, cubes=[10**9], b=[0.5])
     agent.on_message(Envelope(msg_id=0, sender="searcher-2", receiver="*", session="s", round=0, content=bogus))
     assert agent.invalid == 1 and not agent.announced
+
+
+def test_a_peer_that_ended_is_waited_for_until_all_it_announced_arrived():
+    """Copies are delayed apart: a TERM may overtake the peer's last LOOK. Acting then would be acting
+    without that look; the TERM's round says how many actions the peer announced in all."""
+    from agents.search_agent import SearchAgent
+    from protocol.messages import LOOK, TERM, Envelope
+
+    scenario = load_scenario(ROOT / "scenarios" / "search_office.yaml")
+    agent = SearchAgent(scenario, scenario.cameras[0], "s", "tcp/127.0.0.1:1")
+    agent.peers, agent.phase = {"searcher-2"}, "searching"
+
+    def envelope(msg_id: int, round_: int, content) -> Envelope:
+        return Envelope(msg_id=msg_id, sender="searcher-2", receiver="*", session="s", round=round_, content=content)
+
+    agent.on_message(envelope(5, 1, TERM(position=(1.0, 1.0, 1.5))))  # it announced seq 0 only
+    assert agent._blockers() == {"searcher-2"}
+    look = LOOK(seq=0, position=(1.0, 1.0, 1.5), pan=0.0, tilt=1.0, zoom=0, start_s=0.0, end_s=10**6,
+                probability=0.1, cubes=[0], b=[0.5])
+    agent.on_message(envelope(3, 0, look))
+    assert agent._blockers() == set()  # all it announced is in, and its look ends after my clock
