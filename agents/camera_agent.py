@@ -20,7 +20,7 @@ from agents.action import ActionMechanism, SimulatedMechanism
 from agents.base import AgentBase
 from agents.knowledge import KnowledgeBase
 from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send, Wake, describe
-from agents.settle import settle, snap, worth_recalling
+from agents.settle import starting_action
 from casebase.matching import recall
 from casebase.store import Case, CaseBase
 from protocol import keys
@@ -241,30 +241,23 @@ class CameraAgent(AgentBase):
                     revision=0 if self.core is None else self.core.revision, **where)
 
     def _recall(self) -> int | None:
-        """The case base's initial estimate: the stored arrangement carried into this scene, snapped to the
-        nearest candidates and settled (agents/settle.py); or, if this agent cannot play out the others'
-        moves, its own stored position carried and snapped."""
+        """The case base's initial estimate (agents/settle.py starting_action): the stored arrangement
+        carried into this scene, settled if this agent can play out the whole team's moves; else its own
+        stored position, carried and snapped."""
         if self.case_base is None or self.signature is None:
             return None
         found = recall(self.case_base.cases(), self.signature)
         if found is None:
             return None
         stored = {name: (found.carried(position), target) for name, position, target in found.case.arrangement}
-        snapped = {name: snap(self.tables[name], position, target) for name, (position, target) in stored.items()
-                   if name in self.tables}
-        if self.agent_id in snapped and None not in snapped.values() and len(snapped) == len(stored):
-            settled = settle(snapped, self.tables, self.spec, self.radius_of)
-            weights = {camera.id: camera.weight for camera in self.scenario.cameras}
-            worth, recalled, unaided = worth_recalling(settled, self.tables, self.spec, self.radius_of, weights)
-            if not worth:
-                log.info("RECALL %s case rejected: worth %.4f here, no case %.4f", self.agent_id, recalled, unaided)
-                return None
-            action = settled[self.agent_id]
-        else:
-            action = snap(self.kb, found.position, found.case.target)
-            if action is None:
-                return None
-        log.info("RECALL %s case at %s -> %s", self.agent_id, list(found.case.position), describe(self.kb, action))
+        stored.setdefault(self.agent_id, (found.position, found.case.target))  # a case of old: no arrangement
+        weights = {camera.id: camera.weight for camera in self.scenario.cameras}
+        action, how = starting_action(self.agent_id, stored, self.tables, {c.id for c in self.scenario.cameras},
+                                      found.unmoved(self.signature), self.spec, self.radius_of, weights)
+        if action is None:
+            log.info("RECALL %s case %d not used (%s)", self.agent_id, found.case.case_id, how)
+            return None
+        log.info("RECALL %s case at %s -> %s (%s)", self.agent_id, list(found.case.position), describe(self.kb, action), how)
         self.cases["recalled"] = found.case.case_id
         return action
 

@@ -70,6 +70,36 @@ def _model_without(name: str, actions: dict[str, int], tables: dict[str, Knowled
     return model
 
 
+def starting_action(name: str, stored: dict[str, tuple[np.ndarray, str]], tables: dict[str, KnowledgeBase],
+                    team: set[str], repeat: bool, spec: UtilitySpec, radius_of: dict[str, float],
+                    weights: dict[str, float]) -> tuple[int | None, str]:
+    """Where camera ``name`` starts from a recalled case, and how it got there: (action or None, one of
+    "repeat", "settled", "rejected", "own"). ``stored``: camera id -> (position (3,) float, metres;
+    target name), the case's arrangement carried into this scene, ``name``'s own included; ``team``: every
+    camera's id.
+
+    - A repeat (``repeat``: the case is of this scene, unmoved): its own stored action, where this
+      scene's negotiation ended; settling it again only costs (a second run of a 64-camera plant spent
+      ~4.5 s of CPU an agent on it, every agent playing the whole team's moves).
+    - The case holds the whole team and this agent has every camera's table: the arrangement settled,
+      or None (rejected) if it is worth less than round 0 without a case.
+    - Else its own stored position, snapped. Under the local protocol a camera stores only the cameras
+      it knew, its neighbourhood, and their best moves depend on cameras it does not know: settled as if
+      they were the team, 13 of 36 moved away from the parts the unknown ones covered, and a repeated
+      run ended 0.07 points of coverage below the first.
+    """
+    whole = set(stored) == team and team <= set(tables)
+    snapped = {other: snap(tables[other], position, target) for other, (position, target) in stored.items()
+               if other in tables} if whole and not repeat else {}
+    if not snapped or None in snapped.values():
+        position, target = stored[name]
+        return snap(tables[name], position, target), "repeat" if repeat else "own"
+    settled = settle(snapped, tables, spec, radius_of)
+    if not worth_recalling(settled, tables, spec, radius_of, weights)[0]:
+        return None, "rejected"
+    return settled[name], "settled"
+
+
 def snap(table: KnowledgeBase, position: np.ndarray, target: str) -> int | None:
     """The action of ``table`` nearest to ``position`` looking at ``target`` (None: no such target)."""
     if target not in table.targets.names:

@@ -57,6 +57,13 @@ class Recall:
         """A stored position (3,), carried into the current scene."""
         return self.rotation @ np.asarray(position, dtype=np.float64) + self.translation
 
+    def unmoved(self, current: Signature, tolerance_m: float = 1e-3) -> bool:
+        """Whether the case was stored in the current scene as it stands (every object the same, none
+        moved): a repeated run, whose stored arrangement is where this scene's negotiation ended."""
+        stored = self.case.signature
+        return stored.same_scene(current, tolerance_m) and bool(
+            np.allclose(stored.centroids, current.centroids, atol=tolerance_m, rtol=0.0))
+
 
 def _same_targets(stored: Signature, current: Signature, tolerance: float) -> list[tuple[int, int]] | None:
     """(stored index, current index) of every target, if the targets are the same objects, else None."""

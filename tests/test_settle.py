@@ -8,7 +8,7 @@ import pytest
 from agents.action_history import ActionHistory
 from agents.decision import best_pair_move, evaluate_actions
 from agents.knowledge import KnowledgeBase
-from agents.settle import _model_without, arrangement_value, selfish, settle, snap, worth_recalling
+from agents.settle import _model_without, arrangement_value, selfish, settle, snap, starting_action, worth_recalling
 from conftest import ROOT
 from scene.problem import build_problem
 from scene.scenario import load_scenario
@@ -63,3 +63,23 @@ def test_a_recalled_arrangement_worth_less_than_round_0_is_not_used(mode):
     assert not worth and value < unaided == arrangement_value(round_0, tables, spec, weights)
     good = settle({name: int(a) for name, a in zip(names, np.argsort(-value_of)[::7][:3])}, tables, spec, radius_of)
     assert worth_recalling(good, tables, spec, radius_of, weights)[0]  # a settled spread beats three at one spot
+
+
+def test_where_a_recalled_camera_starts():
+    """A repeat starts at its stored action; a case of the whole team, known whole, is settled; a case of
+    a neighbourhood (the local protocol stores what a camera knew) is not settled as if it were the team."""
+    spec, kb, names, tables, radius_of = three_alike("coverage")
+    weights = {name: 1.0 for name in names}
+    value_of = kb.inspected.dot(kb.targets.face_areas)
+    start = {name: int(a) for name, a in zip(names, np.argsort(-value_of)[:3])}  # three near one spot
+    settled = settle(start, tables, spec, radius_of)
+    moved = [name for name in names if settled[name] != start[name]]
+    assert moved  # else this case tells nothing apart
+    name = moved[0]
+    stored = {other: (kb.position(a), kb.target_name(a)) for other, a in start.items()}
+    team = set(names)
+    assert starting_action(name, stored, tables, team, True, spec, radius_of, weights) == (start[name], "repeat")
+    assert starting_action(name, stored, tables, team, False, spec, radius_of, weights) == (settled[name], "settled")
+    unknown = next(other for other in names if other != name)
+    neighbourhood = {other: where for other, where in stored.items() if other != unknown}
+    assert starting_action(name, neighbourhood, tables, team, False, spec, radius_of, weights) == (start[name], "own")
