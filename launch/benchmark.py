@@ -137,6 +137,30 @@ def learning_rows(mode: str) -> list[dict]:
     return rows
 
 
+def repeat_rows(scenario: Path, runs: int = 2) -> list[dict]:
+    """``scenario`` run ``runs`` times into one output folder, each run recalling the case base of the runs
+    before it: wall seconds (launch to result.json), start and negotiation times, messages, coverage."""
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        for k in range(runs):
+            started = time.perf_counter()
+            code = run(str(scenario), out=folder)
+            wall = time.perf_counter() - started
+            result = json.loads((Path(folder) / "result.json").read_text())
+            rows.append({"run": "fresh" if k == 0 else f"repeat {k}", "exit": code, "wall_s": wall,
+                         "start_s": result["start_time_s"], "negotiation_s": result["negotiation_time_s"],
+                         "rounds": result["rounds"], "messages": result["messages"]["total"],
+                         "coverage": result["coverage"]["all"]})
+    return rows
+
+
+def repeat_markdown(rows: list[dict]) -> str:
+    fresh = rows[0]
+    return table(["run", "exit", "wall s", "of fresh", "start s", "negotiation s", "rounds", "messages", "coverage"],
+                 [[r["run"], r["exit"], f"{r['wall_s']:.1f}", f"{r['wall_s'] / fresh['wall_s']:.2f}", f"{r['start_s']:.1f}",
+                   f"{r['negotiation_s']:.1f}", r["rounds"], r["messages"], f"{r['coverage']:.4f}"] for r in rows])
+
+
 def learning_markdown(mode: str, rows: list[dict]) -> str:
     return table([f"{mode} mode", "messages", "fewer than without", "coverage", "coverage without",
                   "messages per agent"],
