@@ -6,6 +6,7 @@ import json
 import sys
 from collections import defaultdict
 
+import numpy as np
 import pytest
 
 from agents.action_history import ActionHistory
@@ -18,6 +19,7 @@ from conftest import ROOT, with_protocol
 from launch.run import run
 from launch.negotiation import build_result, report_outcome
 from launch.simulation import Latency, Simulation
+from scene.conflict import conflict
 from scene.neighbours import neighbour_graph
 from scene.problem import build_problem
 from scene.resources import estimate_session
@@ -216,3 +218,34 @@ def test_the_same_seed_gives_the_same_trace(row_plant):
     first, _, _ = _negotiate(row_plant, Latency(5.0, 50.0), 0.2, 3)
     second, _, _ = _negotiate(row_plant, Latency(5.0, 50.0), 0.2, 3)
     assert first.messages == second.messages
+
+
+def test_facets_a_still_neighbour_holds_do_not_entangle_two_bids():
+    """My move and a neighbour's that share only facets a third camera inspects and keeps (it sent FP)
+    cannot change each other's gains: both bids may win. Once the third camera bids too, they are
+    entangled again."""
+    scenario = with_protocol(load_scenario(ROOT / "scenarios" / "multi_target_3cams.yaml", mode="coverage"), "local")
+    simulation = Simulation(build_problem(scenario))
+    me, peer_id, still_id = sorted(simulation.agents)
+    core = simulation.agents[me].core
+    kb = core.kb
+    facets = [set(kb.inspected.ids(a).tolist()) for a in range(kb.n_actions)]
+    rng = np.random.default_rng(0)
+    for a, b, c, d in rng.integers(0, kb.n_actions, size=(200_000, 4)):
+        shared = (facets[a] | facets[b]) & (facets[c] | facets[d])
+        if shared and shared <= facets[c] and not (facets[b] | facets[a]) & facets[d] \
+                and not conflict(kb.position(b), kb.position(d), core.camera.body_radius, core.camera.body_radius,
+                                 core.spec.min_separation):
+            break
+    else:
+        pytest.fail("no four actions of the kind in the table")
+    core.peers, core.round, core.action = {peer_id, still_id}, 2, int(a)
+    core.status[1] = Status("ALU", core.spec.phi + 1.0, int(b))
+    for name, action, status in ((peer_id, c, "ALU"), (still_id, c, "FP")):
+        state = core.model.peer(name)
+        core.model.intend(name, kb.position(action), kb.target_name(action), kb.reported_vertices(action),
+                          kb.inspected.ids(action))
+        state.status[1], state.gain, state.proposal = status, core.spec.phi + 2.0, int(d)
+    assert core._entangled_bids(int(b)) == []
+    core.model.peer(still_id).status[1] = "ALU"  # it bids: it may move, and its facets count again
+    assert peer_id in dict(core._entangled_bids(int(b)))
