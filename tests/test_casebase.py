@@ -102,6 +102,18 @@ def test_a_case_base_of_many_scenes_recalls_each_for_its_own_scene_only():
     assert recall(cases, _scene(np.random.default_rng(99), 100)) is None  # an unrelated scene
 
 
+def test_only_the_scene_as_it_stood_is_a_repeat():
+    """Recall.unmoved: the case's own scene is a repeat; the same scene moved, or with an occluder moved
+    or added, is not (its stored arrangement is then carried and settled, not taken as it was)."""
+    rng = np.random.default_rng(7)
+    scene = _scene(rng, 2)
+    case = Case(scene, (0.5, 0.5, 1.0), scene.targets[0], 1.0)
+    assert recall([case], scene).unmoved(scene)
+    for variant in (_moved(scene, 0.3, [0.5, 0.0, 0.0]), _moved(scene, 0.0, [0.2, 0.0, 0.0]), _changed(scene, rng)):
+        found = recall([case], variant)
+        assert found is not None and not found.unmoved(variant)
+
+
 def test_the_case_whose_occluders_agree_wins():
     rng = np.random.default_rng(3)
     scene = _scene(rng, 1)
