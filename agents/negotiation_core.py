@@ -937,8 +937,9 @@ class NegotiationCore:
     def _wins(self) -> bool:
         """Several movers a round: whether my bid of last round beats every neighbour's bid whose move
         would touch a facet mine touches (the facets of its current and proposed actions against mine, but
-        for those a still neighbour holds: :meth:`_held_still`) or come within conflict distance of mine (ties as :meth:`_designated_mover`). Two bids so entangled
-        never both win, and the winners' moves touch disjoint facets: each one's gain is exact."""
+        for those a still neighbour holds: :meth:`_held_still`) or come within conflict distance of mine
+        (ties as :meth:`_designated_mover`). Two bids so entangled never both win, and the winners' moves
+        touch disjoint counted facets: each one's gain is exact."""
         mine = self.status.get(self.round - 1)
         if mine is None or mine.kind != "ALU" or mine.proposal is None or mine.gain <= self.spec.phi:
             return False

@@ -88,12 +88,12 @@ def starting_action(name: str, stored: dict[str, tuple[np.ndarray, str]], tables
       they were the team, 13 of 36 moved away from the parts the unknown ones covered, and a repeated
       run ended 0.07 points of coverage below the first.
     """
-    whole = set(stored) == team and team <= set(tables)
-    snapped = {other: snap(tables[other], position, target) for other, (position, target) in stored.items()
-               if other in tables} if whole and not repeat else {}
-    if not snapped or None in snapped.values():
-        position, target = stored[name]
-        return snap(tables[name], position, target), "repeat" if repeat else "own"
+    own = snap(tables[name], *stored[name]), "repeat" if repeat else "own"
+    if repeat or set(stored) != team or not team <= set(tables):
+        return own
+    snapped = {other: snap(tables[other], position, target) for other, (position, target) in stored.items()}
+    if None in snapped.values():
+        return own
     settled = settle(snapped, tables, spec, radius_of)
     if not worth_recalling(settled, tables, spec, radius_of, weights)[0]:
         return None, "rejected"
