@@ -189,6 +189,11 @@ class SparseRows(BitRows):
     def ids(self, row: int) -> IntArray:
         return self.bits[self.offsets[row]:self.offsets[row + 1]].astype(np.int64)
 
+    @cached_property
+    def any_rows(self) -> BoolArray:
+        """As :attr:`BitRows.any_rows`, without the column index (which only this asks for)."""
+        return np.bincount(self.bits, minlength=self.width) > 0
+
     def dot(self, weights: FloatArray) -> FloatArray:
         """As :meth:`BitRows.dot`, row by row: ``np.bincount`` adds each entry's weight to its row in entry
         order, which is each row's bits in increasing order (zero weights included, which change no sum).

@@ -228,7 +228,7 @@ class CameraAgent(AgentBase):
                                          "cases": self.cases}), flush=True)
             self.pose.update(self._pose(report["status"], report["round"], position=report["position"],
                                         look_at=report["look_at"], target=report["target"],
-                                        inspected=self.kb.inspected.ids(report["action"]).tolist()))
+                                        inspected=self.kb.facets_of(report["action"]).tolist()))
             learn = final.code == EXIT_OK and not final.refresh
             if learn and self.case_base is not None and self.signature is not None:
                 self._learn(report["expected_utility"])

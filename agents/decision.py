@@ -8,11 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.action_history import ActionHistory
-from agents.knowledge import KnowledgeBase
+from agents.knowledge import KnowledgeBase, frame_mask
 from agents.mental_model import MentalModel
 from scene.conflict import conflict_limit, distances, near_box
 from scene.scenario import UtilitySpec
-from scene.types import BoolArray, FloatArray
+from scene.types import BoolArray, FloatArray, IntArray
 from scene.utility import adjusted_utility, conflict_probability
 
 
@@ -54,8 +54,8 @@ def evaluate_actions(kb: KnowledgeBase, model: MentalModel, history: ActionHisto
     distance = distances(kb.candidates, others)  # (C, P): a position's, whatever the target
     feasible = kb.by_action(~conflict_mask(distance, spec, body_radius, np.full(len(others), other_radius)))
     if spec.mode == "coverage":
-        value = kb.targets.face_values
-        utility = 100.0 * (kb.inspected.dot(np.where(model.others_inspected(), 0.0, value))) / kb.targets.total_area
+        taken = kb.in_frame(model.others_inspected())
+        utility = 100.0 * (kb.inspected.dot(np.where(taken, 0.0, kb.frame_values))) / kb.targets.total_area
     else:
         shared = kb.visible.count_common(model.others_visible())
         n_conflicts = history.conflict_counts(kb.candidates, spec.min_separation)
@@ -99,34 +99,32 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
     partners = [p for p in sorted(peer_kbs) if p in intentions]
     if not partners:
         return None
-    area = kb.targets.face_values
     scale = 100.0 / kb.targets.total_area
     positions = np.array([intentions[n].position for n in names])
     radii = np.array([radius_of.get(n, 0.0) for n in names])
-    inspected_by = np.array([model.inspected_bits(intentions[n]) for n in names])
+    held = [intentions[n].inspected for n in names]
     column = {n: k for k, n in enumerate(names)}
-    # free_area[k]: the area nobody but partner k (and this agent) covers, (P, F)
-    counts = inspected_by.sum(axis=0)
-    free_area = np.where((counts[None, :] - inspected_by) > 0, 0.0, area[None, :])
-    tables = _PartnerTables(positions, radii, free_area, spec)
+    tables = _PartnerTables(positions, radii, held, kb.targets.face_values, spec)
     best: PairMove | None = None
     for peer in partners:
-        k = column[peer]
-        now = kb.inspected.row(current) | inspected_by[k]
+        k, peer_kb = column[peer], peer_kbs[peer]
+        # the facets the pair's sums run over: what either table reaches, and what the peer holds now
+        frame = np.union1d(np.union1d(kb.frame, peer_kb.frame), held[k])
+        free = tables.partner_free_area(frame, k)
+        now = _placed(kb, [current], frame)[0] | frame_mask(frame, held[k])
         # the pair together covers at most the free area either can reach: most pairs, most rounds, cannot
         # gain phi, and are passed over before any table of theirs is summed
-        reach = kb.inspected.any_rows | peer_kbs[peer].inspected.any_rows
-        bound = scale * free_area[k][reach & ~now].sum()
+        reach = _reach(kb, frame) | _reach(peer_kb, frame)
+        bound = scale * free[reach & ~now].sum()
         if bound + PAIR_BOUND_SLACK <= (spec.phi if best is None else max(spec.phi, best.gain)):
             continue
         mine = tables.shortlist(kb, radius, k)
-        theirs = tables.shortlist(peer_kbs[peer], radius_of.get(peer, 0.0), k)
+        theirs = tables.shortlist(peer_kb, radius_of.get(peer, 0.0), k)
         if len(mine) == 0 or len(theirs) == 0:
             continue
-        free = free_area[k]
-        a, b = kb.inspected.rows(mine).astype(np.float64), peer_kbs[peer].inspected.rows(theirs).astype(np.float64)
+        a, b = _placed(kb, mine, frame).astype(np.float64), _placed(peer_kb, theirs, frame).astype(np.float64)
         together = (a @ free)[:, None] + (b @ free)[None, :] - (a * free) @ b.T
-        apart = np.linalg.norm(kb.position(mine)[:, None] - peer_kbs[peer].position(theirs)[None, :], axis=2)
+        apart = np.linalg.norm(kb.position(mine)[:, None] - peer_kb.position(theirs)[None, :], axis=2)
         together[apart < conflict_limit(spec.min_separation, radius, radius_of.get(peer, 0.0))] = -np.inf
         i, j = np.unravel_index(int(np.argmax(together)), together.shape)
         gain = scale * (together[i, j] - free[now].sum())
@@ -135,18 +133,50 @@ def best_pair_move(kb: KnowledgeBase, current: int, model: MentalModel, peer_kbs
     return best
 
 
+def _placed(kb: KnowledgeBase, actions, frame: IntArray) -> BoolArray:
+    """(len(actions), len(frame)) bool: each action's inspected facets as columns of ``frame`` (increasing
+    facet ids, ``kb.frame`` among them)."""
+    rows = kb.inspected.rows(np.asarray(actions, dtype=np.int64))
+    if len(frame) == len(kb.frame):
+        return rows
+    placed = np.zeros((len(rows), len(frame)), dtype=bool)
+    placed[:, np.searchsorted(frame, kb.frame)] = rows
+    return placed
+
+
+def _reach(kb: KnowledgeBase, frame: IntArray) -> BoolArray:
+    """(len(frame),) bool: the facets of ``frame`` some action of ``kb`` inspects."""
+    return frame_mask(frame, kb.frame[kb.inspected.any_rows])
+
+
 class _PartnerTables:
     """Per action table: the free area each action adds for every partner, and its conflicts with the
-    others, computed once for all partners (the peers of one camera entry share one table)."""
+    others, computed once for all partners (the peers of one camera entry share one table).
 
-    def __init__(self, positions: FloatArray, radii: FloatArray, free_area: FloatArray, spec: UtilitySpec):
-        self.positions, self.radii, self.free_area, self.spec = positions, radii, free_area, spec
+    held : the facet ids each of the P others' intentions inspects; values : (F,) float, each facet's
+    (weighted) area, square metres."""
+
+    def __init__(self, positions: FloatArray, radii: FloatArray, held: list[IntArray], values: FloatArray,
+                 spec: UtilitySpec):
+        self.positions, self.radii, self.held, self.values, self.spec = positions, radii, held, values, spec
+        self._all_held = np.concatenate(held).astype(np.int64) if held else np.zeros(0, dtype=np.int64)
         self._cache: dict[tuple[int, float], tuple[FloatArray, BoolArray]] = {}
+
+    def partner_free_area(self, frame: IntArray, partner: int) -> FloatArray:
+        """(len(frame),) float: the area of each facet of ``frame`` that no other but ``partner`` inspects."""
+        if not len(frame):
+            return np.zeros(0)
+        at = np.minimum(np.searchsorted(frame, self._all_held), len(frame) - 1)
+        counts = np.bincount(at[frame[at] == self._all_held], minlength=len(frame))
+        return np.where(counts - frame_mask(frame, self.held[partner]) > 0, 0.0, self.values[frame])
 
     def _values(self, kb: KnowledgeBase, radius: float) -> tuple[FloatArray, BoolArray]:
         key = (id(kb), radius)
         if key not in self._cache:
-            added = kb.inspected.dot(self.free_area.T)  # (A, P)
+            inspected_by = np.array([kb.in_frame(ids) for ids in self.held]).reshape(len(self.held), len(kb.frame))
+            counts = inspected_by.sum(axis=0)
+            free_area = np.where((counts[None, :] - inspected_by) > 0, 0.0, self.values[kb.frame][None, :])  # (P, F_l)
+            added = kb.inspected.dot(free_area.T)  # (A, P)
             distance = distances(kb.candidates, self.positions)
             blocked = kb.by_action(distance < conflict_limit(self.spec.min_separation, radius, self.radii[None, :]))
             self._cache[key] = (added, blocked)

@@ -3,6 +3,7 @@ from the scene server, as flat per-action arrays (action a = candidate a // T lo
 from __future__ import annotations
 
 import dataclasses
+from functools import cached_property
 
 import numpy as np
 
@@ -12,7 +13,7 @@ from scene.feature_table import FeatureTable
 from scene.inspected_rows import InspectedRows, actions_of
 from scene.scenario import UtilitySpec
 from scene.target_set import TargetSet
-from scene.types import FloatArray, IntArray
+from scene.types import BoolArray, FloatArray, IntArray
 from scene.utility import local_utility
 
 FETCHED = ("visible", "inspected", "counts")
@@ -29,17 +30,27 @@ class KnowledgeBase:
     32 bytes an action, 16 MB a table of a 10,000-camera plant's 2,500 targets.
     Thesis mode only (None in coverage mode, whose decisions and reports need neither): mu : (A,) float,
     eq 4.3 points; visible : A rows of V vertex bits.
+
+    frame : (F_l,) int, increasing: the facets of the target set the columns of ``inspected`` stand for.
+    Sparse rows (a plant floor) are framed by the facets some action of the table inspects: a
+    10,000-camera plant has ~375,000 facets and a camera's table reaches ~2,000, and every sum, mask and
+    union of the others' facets over the whole target set made a camera's round grow with the floor
+    (4 ms of each round at 4,096 cameras). Packed rows keep the whole target set. Column order is the
+    target set's, so every sum adds the same terms in the same order: placements do not move.
     """
 
     targets: TargetSet
     candidates: FloatArray
     inspected: BitRows
+    frame: IntArray
     mu: FloatArray | None = None
     visible: PackedRows | None = None
 
     @classmethod
     def of_actions(cls, targets: TargetSet, candidates: FloatArray, inspected: BitRows, **thesis) -> "KnowledgeBase":
-        return cls(targets, candidates, inspected, **thesis)
+        """``inspected``'s columns are the whole target set's facets; framed if sparse."""
+        inspected, frame = _framed(inspected)
+        return cls(targets, candidates, inspected, frame, **thesis)
 
     @classmethod
     def from_table(cls, targets: TargetSet, table: FeatureTable, beta: tuple[float, ...]) -> "KnowledgeBase":
@@ -91,13 +102,35 @@ class KnowledgeBase:
         if the server's layout of the table is no longer this one (it is then fetched whole)."""
         actions = actions_of(candidates, self.n_targets)
         try:
-            return dataclasses.replace(self, inspected=self.inspected.replaced(actions, _bit_rows(layout, self.targets)))
+            revised = self._unframed().replaced(actions, _bit_rows(layout, self.targets))
         except TypeError:
             return None
+        inspected, frame = _framed(revised)
+        return dataclasses.replace(self, inspected=inspected, frame=frame)
+
+    def _unframed(self) -> BitRows:
+        if isinstance(self.inspected, SparseRows):
+            return SparseRows(self.inspected.offsets, self.frame[self.inspected.bits], self.targets.n_faces)
+        return self.inspected
 
     def with_targets(self, targets: TargetSet) -> "KnowledgeBase":
         """This table with the same targets otherwise valued (their weights: a weight event)."""
         return dataclasses.replace(self, targets=targets)
+
+    def facets_of(self, action: int) -> IntArray:
+        """The facet ids (of the whole target set, increasing) ``action`` inspects: what an FVL carries."""
+        return self.frame[self.inspected.ids(action)]
+
+    @cached_property
+    def frame_values(self) -> FloatArray:
+        """(F_l,) float: :attr:`TargetSet.face_values` of the frame's facets, square metres."""
+        values = self.targets.face_values
+        return values if len(self.frame) == len(values) else values[self.frame]
+
+    def in_frame(self, facets: IntArray) -> BoolArray:
+        """(F_l,) bool: the frame's facets among ``facets`` (ids of the whole target set, any order, repeats
+        and ids outside the frame allowed)."""
+        return frame_mask(self.frame, facets)
 
     @property
     def n_targets(self) -> int:
@@ -137,6 +170,25 @@ class KnowledgeBase:
         if self.visible is not None:
             return self.visible.ids(action)
         return np.zeros(0, dtype=np.int64)
+
+
+def frame_mask(frame: IntArray, facets: IntArray) -> BoolArray:
+    """(len(frame),) bool: which of ``frame`` (increasing ids) are among ``facets``."""
+    mask = np.zeros(len(frame), dtype=bool)
+    facets = np.asarray(facets, dtype=np.int64).reshape(-1)
+    if len(frame) and len(facets):
+        at = np.minimum(np.searchsorted(frame, facets), len(frame) - 1)
+        mask[at[frame[at] == facets]] = True
+    return mask
+
+
+def _framed(rows: BitRows) -> tuple[BitRows, IntArray]:
+    """Rows over the whole target set as (rows over their frame, the frame): sparse rows keep the facets
+    some row has, renumbered in the same order; packed rows keep all."""
+    if not isinstance(rows, SparseRows):
+        return rows, np.arange(rows.width, dtype=np.int64)
+    frame = np.unique(rows.bits).astype(np.int64)
+    return SparseRows(rows.offsets, np.searchsorted(frame, rows.bits).astype(np.int32), len(frame)), frame
 
 
 def _bit_rows(layout, targets: TargetSet) -> BitRows:

@@ -67,13 +67,11 @@ class MentalModel:
         """(V,) bool: the vertices some peer's intention sees."""
         return self._union(self.n_vertices, [i.visible for i in self.intentions().values()])
 
-    def others_inspected(self) -> BoolArray:
-        """(F,) bool: the facets some peer's intention inspects."""
-        return self._union(self.n_faces, [i.inspected for i in self.intentions().values()])
-
-    def inspected_bits(self, intention: Intention) -> BoolArray:
-        """(F,) bool of one intention's inspected facets."""
-        return self._union(self.n_faces, [intention.inspected])
+    def others_inspected(self) -> IntArray:
+        """The facet ids the peers' intentions inspect, intention after intention (repeats kept): a few
+        thousand, where a mask of the whole target set was as large as the floor."""
+        held = [i.inspected for i in self.intentions().values()]
+        return np.concatenate(held) if held else np.zeros(0, dtype=np.int32)
 
     @staticmethod
     def _union(width: int, ids: list[IntArray]) -> BoolArray:

@@ -38,18 +38,20 @@ import numpy as np
 
 from agents.action_history import ActionHistory
 from agents.decision import Evaluation, PairMove, best_pair_move, confidence, evaluate_actions
+from agents.facet_marks import marked
 from agents.greetings import Greetings
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
 from agents.round_buffer import RoundBuffer
+from agents.roster import Roster
 from agents.scene_change import action_at, reread
 from agents.settle import snap
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
 from protocol.messages import ACK, ALU, BROADCAST, FP, FVL, NAK, RND, RNR, STATUS_TYPES, TERM, TERM_COPIES, Envelope
 from scene.camera_ids import camera_entry
-from scene.conflict import conflict
+from scene.conflict import conflict, conflict_limit
 from scene.scenario import Camera, Scenario
-from scene.types import BoolArray, FloatArray
+from scene.types import BoolArray, FloatArray, IntArray
 
 log = logging.getLogger(__name__)
 
@@ -172,9 +174,10 @@ class NegotiationCore:
     def __init__(self, scenario: Scenario, camera: Camera, kb: KnowledgeBase, tables: dict[str, KnowledgeBase],
                  new_msg_id: Callable[[], int], assembled: Callable[[float, float], bool],
                  initial_action: int | None = None, join: bool = False, lease_s: float = 6.0,
-                 neighbours: frozenset[int] | None = None, diameter: int = 0, stay: bool = False):
+                 neighbours: frozenset[int] | None = None, diameter: int = 0, stay: bool = False,
+                 roster: Roster | None = None):
         negotiation = scenario.spec.negotiation
-        ids = [c.id for c in scenario.cameras]
+        roster = Roster.of(scenario) if roster is None else roster
         self.local = negotiation.protocol == "local"
         self.simultaneous = self.local and scenario.utility.mode == "coverage"
         """Neighbours whose moves touch no common facet move in the same round (coverage points add up
@@ -185,7 +188,14 @@ class NegotiationCore:
         """Local protocol: the camera entries whose cameras this one hears and is heard by (a camera of an
         entry it does not know, started by hand elsewhere, counts as a neighbour), and the hops its
         termination waits for (an upper bound on the neighbour graph's diameter)."""
-        self.entry_of = {c.id: c.entry for c in scenario.cameras}
+        self.entry_of, self.radius_of = roster.entry_of, roster.radius_of
+        """By camera id: its entry, its body radius (metres); the roster's (``roster``: shared by the cores of a
+        simulation) until a camera it does not list is met."""
+        self._met_own = False
+        self._team_near: tuple = (None, False)
+        """(key, whether every entry known is a neighbour's): asked at every FP, cached while the key holds."""
+        self._widest: tuple = (None, 0.0)
+        """(key, the largest body radius known): asked at every evaluation."""
         self.stay = stay
         """A living session: once finished, this camera lingers until it is stopped, not until its
         neighbours have finished."""
@@ -223,8 +233,7 @@ class NegotiationCore:
         self.kb, self.tables = kb, tables
         self.new_msg_id, self.assembled, self.lease_s = new_msg_id, assembled, lease_s
         self.effects = Effects()
-        self.radius_of = {c.id: c.body_radius for c in scenario.cameras}
-        self.rng = np.random.default_rng([scenario.seed, ids.index(camera.id)])
+        self.rng = np.random.default_rng([scenario.seed, roster.index_of[camera.id]])
         self.seniority = float(self.rng.random())
         self.model = MentalModel(kb.targets.n_vertices, kb.targets.n_faces)
         self.initial_action = initial_action
@@ -249,7 +258,8 @@ class NegotiationCore:
         """Started by hand into a running session: waits for the others' intentions, then takes their round."""
         self.welcomes: dict[str, Envelope] = {}
         """peer -> the intention it sent this late joiner, stamped with the peer's round."""
-        self.listed = frozenset(ids)
+        self.listed = roster.index_of.keys()
+        """The cameras the scenario lists."""
         self.unwelcomed: set[str] = set()
         """Cameras the scenario does not list (started by hand with --join) that came while I waited for
         round 0: my first intention is their welcome. A joiner waits for every peer's, else for
@@ -361,7 +371,7 @@ class NegotiationCore:
         nothing to gain, and send nothing); a negotiating one plays on with the new tables."""
         self.now = now
         held = None if self.action is None else (self.kb.position(self.action), self.kb.target_name(self.action))
-        had = None if self.action is None else self.kb.inspected.ids(self.action)
+        had = None if self.action is None else self.kb.facets_of(self.action)
         self.kb, self.tables, self.revision = kb, tables, revision
         if neighbours is not None:
             self.neighbours, self.diameter = neighbours, max(self.diameter, diameter)
@@ -370,7 +380,7 @@ class NegotiationCore:
             self.action = action_at(kb, *held)
             if self.action is None:  # an object stands where I do now, or my target is gone: I must move
                 self.action, self.forced = self._displaced(*held), True
-            if self.action is not None and not np.array_equal(had, kb.inspected.ids(self.action)):
+            if self.action is not None and not np.array_equal(had, kb.facets_of(self.action)):
                 self._tell_changed_view()
         if self.phase == Phase.DONE and self.living:
             self._reconsider(f"scene revision {revision}")
@@ -766,6 +776,8 @@ class NegotiationCore:
     def awaited(self) -> set[str]:
         """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
         current round, seniority number, or ACK of my final position, has not arrived."""
+        if self.rnr_id is None and self.phase == Phase.NEGOTIATING:  # the usual case, asked after every message
+            return self.peers - self._arrived() - self.model.terminated
         awaited = set()
         if self.rnr_id is not None and self.phase in (Phase.NEGOTIATING, Phase.FINISHING):
             awaited |= self.peers - self.rnd_from
@@ -788,6 +800,8 @@ class NegotiationCore:
         entry = camera_entry(self.scenario, peer)
         if entry is None:
             return
+        if not self._met_own:  # the roster is shared: mine from now on
+            self.entry_of, self.radius_of, self._met_own = dict(self.entry_of), dict(self.radius_of), True
         self.entry_of[peer] = entry
         like = next(c for c in self.scenario.cameras if c.entry == entry)
         self.radius_of[peer] = like.body_radius
@@ -817,8 +831,13 @@ class NegotiationCore:
         return arrived
 
     def _round_complete(self) -> bool:
+        arrived = self._arrived()
+        # fewer statuses than the fewest that could be awaited: asked after every message, this spares
+        # building the set of those awaited (as large as the neighbourhood) until the last ones come
+        if len(arrived) < len(self.peers) - len(self.lost) - len(self.model.terminated):
+            return False
         # a peer that ended (TERM) has no status of this round to wait for
-        if not self.peers - self.lost - self.model.terminated <= self._arrived():
+        if not self.peers - self.lost - self.model.terminated <= arrived:
             return False
         return self.rnr_id is None or self.peers - self.lost <= self.rnd_from
 
@@ -895,9 +914,11 @@ class NegotiationCore:
 
     # ---- the coordination algorithm --------------------------------------------------------
     def _evaluate(self) -> Evaluation:
-        radius = max(self.radius_of.values())
-        return evaluate_actions(self.kb, self.model, self.history, self.spec, self.camera.body_radius, radius,
-                                len(self._live()) + 1)
+        # cameras are only ever added to what a core knows: the count says whether the radius can have changed
+        if self._widest[0] != len(self.radius_of):
+            self._widest = (len(self.radius_of), max(self.radius_of.values()))
+        return evaluate_actions(self.kb, self.model, self.history, self.spec, self.camera.body_radius,
+                                self._widest[1], len(self._live()) + 1)
 
     def _round_zero(self, at_round: int = 0) -> None:
         self.phase = Phase.NEGOTIATING
@@ -952,27 +973,23 @@ class NegotiationCore:
         bids = [(p, self.model.peer(p)) for p in self._active()]
         return [(p, peer) for p, peer in bids if peer.status.get(self.round - 1) == "ALU" and peer.gain > self.spec.phi]
 
-    def _held_still(self) -> BoolArray:
-        """(F,) bool: the facets a neighbour inspects that will not move this round (it sent FP last round,
+    def _held_still(self) -> list[IntArray]:
+        """The facets (ids) neighbours inspect that will not move this round (a neighbour sent FP last round,
         or TERM). Such a facet stays covered whoever else moves, so it counts in no bidder's gain and
         cannot make two moves' gains add up wrong: two bids that share only such facets are not
         entangled. (A still camera moves only when a NAK forces it, which no bid accounts for, under this
         rule or without it: gains take the others where they stand.) 1,024-camera plant: 29 -> 27 rounds,
         30.0 -> 28.0 messages a camera, same coverage."""
-        held = np.zeros(self.kb.targets.n_faces, dtype=bool)
-        for p in sorted(self.peers - self.lost):
-            peer = self.model.peer(p)
-            if peer.intention is not None and (p in self.model.terminated or peer.status.get(self.round - 1) == "FP"):
-                held[peer.intention.inspected] = True
-        return held
+        return [peer.intention.inspected for p in sorted(self.peers - self.lost)
+                if (peer := self.model.peer(p)).intention is not None
+                and (p in self.model.terminated or peer.status.get(self.round - 1) == "FP")]
 
     def _entangled_bids(self, action: int) -> list[tuple[str, object]]:
         """The neighbours' bids of last round entangled with a move of mine to ``action``."""
-        facets = np.zeros(self.kb.targets.n_faces, dtype=bool)
-        facets[self.kb.inspected.ids(self.action)] = facets[self.kb.inspected.ids(action)] = True
-        facets[self._held_still()] = False
         position = self.kb.position(action)
-        return [(p, peer) for p, peer in self._neighbour_bids() if self._entangled(p, peer, facets, position)]
+        touched = [self.kb.facets_of(self.action), self.kb.facets_of(action)]
+        with marked(self.kb.targets.n_faces, touched, self._held_still()) as facets:
+            return [(p, peer) for p, peer in self._neighbour_bids() if self._entangled(p, peer, facets, position)]
 
     @staticmethod
     def _bid_rank(gain: float, seniority: float | None, agent_id: str) -> tuple:
@@ -980,7 +997,7 @@ class NegotiationCore:
         return -gain, -(seniority if seniority is not None else -1.0), agent_id
 
     def _entangled(self, peer_id: str, peer, facets: BoolArray, position: FloatArray) -> bool:
-        """Whether the peer's bid and mine (``facets`` touched, (F,) bool; ``position`` proposed) may not both
+        """Whether the peer's bid and mine (``facets`` touched, (>= F,) bool; ``position`` proposed) may not both
         move: unknown counts as entangled (its proposal, or its entry's table, or its intention is not known)."""
         table = self.tables.get(peer_id)
         if peer.proposal is None or table is None or peer.intention is None or peer.proposal >= table.n_actions:
@@ -988,7 +1005,7 @@ class NegotiationCore:
         if conflict(table.position(peer.proposal), position, self.camera.body_radius, self.radius_of.get(peer_id, 0.0),
                     self.spec.min_separation):
             return True
-        return bool(facets[peer.intention.inspected].any() or facets[table.inspected.ids(peer.proposal)].any())
+        return bool(facets[peer.intention.inspected].any() or facets[table.facets_of(peer.proposal)].any())
 
     def _all_final(self) -> bool:
         """Every active agent sent FP last round, and the team has not changed since those FPs were decided."""
@@ -1085,7 +1102,7 @@ class NegotiationCore:
         """Coverage mode, when no move of mine alone gains: a joint move with one peer that would."""
         if self.spec.mode != "coverage" or self.pair_moves >= MAX_PAIR_MOVES:
             return None
-        if self.local and not set(self.entry_of.values()) <= self.neighbours:
+        if self.local and not self._team_is_near():
             # a pair move pays only if the partner answers the dip before anyone else does, which one mover
             # a round guarantees; under local only a neighbourhood that is the whole team has that. Tried
             # on a 64-camera plant anyway, they came one per three rounds for 120 rounds, and ended lower
@@ -1094,16 +1111,24 @@ class NegotiationCore:
         return best_pair_move(self.kb, self.action, self.model, live, self.spec, self.camera.body_radius,
                               self.radius_of)
 
+    def _team_is_near(self) -> bool:
+        """Whether every entry I know of is a neighbour's (the neighbourhood is the whole team)."""
+        key = (len(self.entry_of), self.neighbours)
+        if self._team_near[0] != key:
+            self._team_near = (key, set(self.entry_of.values()) <= self.neighbours)
+        return self._team_near[1]
+
     def _conflicts(self) -> set[str]:
-        mine = self.kb.position(self.action)
-        found = set()
-        for name, intention in self.model.intentions().items():
-            if name in self.lost:
-                continue
-            if conflict(intention.position, mine, self.camera.body_radius, self.radius_of.get(name, 0.0),
-                        self.spec.min_separation):
-                found.add(name)
-        return found
+        """The peers whose intentions conflict with mine (SPEC 3.6), all at once: one call of
+        :func:`conflict` a neighbour a round was a tenth of a 1,024-camera simulation."""
+        names = [name for name in self.model.intentions() if name not in self.lost]
+        if not names:
+            return set()
+        positions = np.array([self.model.peers[name].intention.position for name in names])
+        radii = np.array([self.radius_of.get(name, 0.0) for name in names])
+        apart = np.linalg.norm(positions - self.kb.position(self.action), axis=1)
+        close = apart < conflict_limit(self.spec.min_separation, self.camera.body_radius, radii)
+        return {name for name, near in zip(names, close.tolist()) if near}
 
     def _resolve(self, conflicts: set[str], best: int | None) -> int | None:
         """The action to take because of a conflict, or None to stay (eqs 4.8-4.10, seniority)."""
@@ -1150,7 +1175,7 @@ class NegotiationCore:
         my first status since I (re-)entered the negotiation)."""
         return FVL(position=self._position(), target=self.kb.target_name(self.action),
                    visible=self.kb.reported_vertices(self.action).tolist(),
-                   inspected=self.kb.inspected.ids(self.action).tolist(), utility=utility,
+                   inspected=self.kb.facets_of(self.action).tolist(), utility=utility,
                    seniority=self.seniority if self.local else None, final=True if final else None,
                    reply=True if reply else None, entered=True if entered else None)
 
@@ -1192,7 +1217,7 @@ class NegotiationCore:
                   "action": int(self.action), "expected_utility": utility,
                   "view": self._view(), "ignored": self.ignored}
         if self.stay:
-            report |= {"reopenings": self.reopenings, "inspected": self.kb.inspected.ids(self.action).tolist(),
+            report |= {"reopenings": self.reopenings, "inspected": self.kb.facets_of(self.action).tolist(),
                        "revision": self.revision}
         return report
 

@@ -36,7 +36,7 @@ def reread(model: MentalModel, tables: dict[str, KnowledgeBase], kb: KnowledgeBa
         table = tables[peer]
         action = action_at(table, intention.position, intention.target)
         state.intention = Intention(intention.position, intention.target,
-                                    _ids(table.reported_vertices, action), _ids(table.inspected.ids, action))
+                                    _ids(table.reported_vertices, action), _ids(table.facets_of, action))
     return revised
 
 

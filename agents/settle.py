@@ -66,7 +66,7 @@ def _model_without(name: str, actions: dict[str, int], tables: dict[str, Knowled
         if other != name:
             table = tables[other]
             model.intend(other, table.position(action), table.target_name(action), table.reported_vertices(action),
-                         table.inspected.ids(action))
+                         table.facets_of(action))
     return model
 
 
@@ -139,7 +139,8 @@ def arrangement_value(actions: dict[str, int], tables: dict[str, KnowledgeBase],
         return 0.0
     targets = tables[names[0]].targets
     if spec.mode == "coverage":
-        inspected = np.any([tables[n].inspected.row(actions[n]) for n in names], axis=0)
+        inspected = np.zeros(targets.n_faces, dtype=bool)
+        inspected[np.concatenate([tables[n].facets_of(actions[n]) for n in names])] = True
         return weighted_share(targets, inspected)
     shared = shared_counts(np.array([tables[n].visible.row(actions[n]) for n in names]))
     return float(sum(weights.get(n, 1.0) * adjusted_utility(tables[n].mu[actions[n]], int(k), targets, spec.gamma, 0.0)

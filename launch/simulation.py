@@ -45,6 +45,7 @@ from agents.base import LATE_CAP_TIMEOUTS, LEAVE_GRACE_S, TICK_S
 from agents.knowledge import KnowledgeBase
 from agents.liveness import LivenessMonitor
 from agents.negotiation_core import Final, Leave, Moved, NegotiationCore, NewRound, Resend, Send, Wake
+from agents.roster import Roster
 from protocol.codec import to_wire
 from protocol.faults import LinkFaults, kill_round
 from protocol.messages import ACK, BROADCAST, PING, Envelope
@@ -192,7 +193,11 @@ class Simulation:
         self._recorded: set = set()
         self._last_arrival: dict[tuple[str, str], float] = {}
         """(sender, receiver) -> when the last message on that link arrives: a leaver's token goes after it."""
+        self._roster_of: tuple = (None, None)
+        """(the scenario, its roster): :meth:`_roster`."""
         self.agents = self._agents()
+        self._names_in_order: list[str] = []
+        self._first_running = 0
         self._watched: str | None = None
         self.revision = 0
         """The scene revision (scene/revision.py); every event makes one."""
@@ -210,8 +215,14 @@ class Simulation:
         agent.core = NegotiationCore(self.scenario, camera, self.tables_by_entry[camera.entry], self._tables_of(camera),
                                      lambda a=agent: next(a.ids), self._assembled(agent, camera.id), join=join,
                                      lease_s=lease_for(self.liveness_s), neighbours=neighbours, diameter=diameter,
-                                     stay=self.stay)
+                                     stay=self.stay, roster=self._roster())
         return agent
+
+    def _roster(self) -> Roster:
+        """The scenario's cameras, one look-up for all the cores (made anew when a camera is added)."""
+        if self._roster_of[0] is not self.scenario:
+            self._roster_of = (self.scenario, Roster.of(self.scenario))
+        return self._roster_of[1]
 
     def _neighbourhood(self, camera: Camera) -> tuple[frozenset[int] | None, int]:
         """The local protocol's neighbour entries and diameter of ``camera`` (None, 0: the global protocol)."""
@@ -221,10 +232,11 @@ class Simulation:
 
     def _tables_of(self, camera: Camera) -> dict[str, KnowledgeBase]:
         """As an agent fetches them: its own entry's table, its peers' only in coverage mode (pair moves)."""
-        coverage = self.scenario.utility.mode == "coverage"
-        peers = set(self._peers_of(camera.id))
-        return {c.id: self.tables_by_entry[c.entry] for c in self.scenario.cameras
-                if c.id == camera.id or (coverage and c.id in peers)}
+        roster = self._roster()
+        held = {camera.id, *(self._peers_of(camera.id) if self.scenario.utility.mode == "coverage" else ())}
+        # in the scenario's order, as a pass over the whole team gave them (that pass was N^2 to set up)
+        return {name: self.tables_by_entry[roster.entry_of[name]]
+                for name in sorted(held & roster.index_of.keys(), key=roster.index_of.__getitem__)}
 
     def _peers_of(self, name: str):
         """The cameras ``name`` hears and is heard by: its neighbours (local protocol) or everyone."""
@@ -281,7 +293,7 @@ class Simulation:
 
     def _loop(self, limit: float, progress) -> dict[str, dict | None]:
         events = 0
-        while self.queue and any(a.alive and not a.left for a in self.agents.values()):
+        while self.queue and self._anyone_running():
             item = heapq.heappop(self.queue)
             when, _, kind, name, payload = item
             if when > limit:
@@ -298,6 +310,20 @@ class Simulation:
                 progress(self)
         # a living session's camera that is gone holds no place in it, as its launcher writes it
         return {name: None if self.stay and not agent.alive else agent.final for name, agent in self.agents.items()}
+
+    def _anyone_running(self) -> bool:
+        """Whether some camera is alive and has not left. None comes back once gone, and new ones come last:
+        the scan goes on from the first one running when last asked (a scan of every camera an event was
+        a twentieth of a 1,024-camera simulation)."""
+        names = self._names_in_order
+        if len(names) != len(self.agents):
+            names = self._names_in_order = list(self.agents)
+        while self._first_running < len(names):
+            agent = self.agents[names[self._first_running]]
+            if agent.alive and not agent.left:
+                return True
+            self._first_running += 1
+        return False
 
     def _watch(self) -> str | None:
         """The camera on whose ticks the session is checked for rest: the first one alive (one check a tick
@@ -522,10 +548,12 @@ class Simulation:
         round is PINGed, once a round, for what it sent; a peer it waits for and that stays quiet is
         PINGed as its liveness monitor says (agents/base.py's repairs, on the virtual clock)."""
         round_, since, wait = agent.stall
-        awaited = agent.core.awaited() & agent.core.peers
-        for peer in awaited - agent.awaited:
-            agent.liveness.quiet_is_normal(peer, self.now)
-        progressed = bool(agent.awaited - awaited)
+        awaited = agent.core.awaited()  # of its peers only
+        # asked after every delivery: subset tests first, a set made only when something changed
+        if not awaited <= agent.awaited:
+            for peer in awaited - agent.awaited:
+                agent.liveness.quiet_is_normal(peer, self.now)
+        progressed = not agent.awaited <= awaited
         agent.awaited = awaited
         for peer in agent.liveness.due(self.now, awaited):
             self._ping(name, agent, peer)
@@ -540,6 +568,8 @@ class Simulation:
             for peer in sorted(awaited):
                 self._resend(name, agent, to=peer)
             agent.stall = (round_, self.now, min(2 * wait, LATE_CAP_TIMEOUTS * self.liveness_s))
+        if agent.furthest <= round_ and not agent.ahead_since:
+            return  # nobody heard ahead: nothing to pull
         unpulled = awaited - agent.pulled
         ahead = sorted(p for p in unpulled if agent.latest_round.get(p, -1) > round_) if agent.furthest > round_ else []
         for peer in [p for p in agent.ahead_since if p in unpulled and p not in ahead]:

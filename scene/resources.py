@@ -21,6 +21,8 @@ import math
 import os
 from dataclasses import dataclass
 
+import numpy as np
+
 
 from scene.errors import InputError
 
@@ -118,14 +120,19 @@ def thesis_knowledge_bytes(candidates: int, n_targets: int, n_vertices: int, n_f
 
 
 def coverage_knowledge_bytes(rows) -> float:
-    """What a coverage-mode agent holds of an entry's inspected facets (``rows``: InspectedRows), once its
-    pair moves have summed over them: the rows in their smaller layout, their column index (a 16-bit row
-    id a set bit up to 65,536 rows, else 32-bit, agents/bit_rows.py) and the candidates (an action's
-    position and target are computed from its number, agents/knowledge.py)."""
+    """What a coverage-mode agent holds of an entry's inspected facets (``rows``: InspectedRows) once it has
+    summed over them and asked what they reach (agents/knowledge.py, agents/bit_rows.py): packed, the
+    rows, their column index (a 16-bit row id a set bit up to 65,536 rows, else 32-bit) and the whole
+    target set as their frame; sparse, the rows over their frame (the facets some row has), the frame, its
+    facets' values and which are reached. Plus the candidates (an action's position and target are
+    computed from its number)."""
     nnz = len(rows.facets)
-    layout = rows.n_actions * math.ceil(rows.n_faces / 8) if rows.packs_smaller else 4 * nnz + rows.offsets.nbytes
-    index = nnz * (2 if rows.n_actions <= 1 << 16 else 4) + 8 * (rows.n_faces + 1)
-    return layout + index + rows.positions.nbytes
+    if rows.packs_smaller:
+        index = nnz * (2 if rows.n_actions <= 1 << 16 else 4) + 8 * (rows.n_faces + 1)
+        held = rows.n_actions * math.ceil(rows.n_faces / 8) + index + 9 * rows.n_faces
+    else:
+        held = 4 * nnz + rows.offsets.nbytes + 17 * len(np.unique(rows.facets))
+    return held + rows.positions.nbytes
 
 
 def voxel_counts(scenario) -> dict[int, int]:

@@ -149,10 +149,14 @@ def test_the_access_list_of_a_secure_session_follows_the_neighbour_graph(row_pla
 
 
 def held_bytes(kb: KnowledgeBase) -> int:
-    """What a coverage-mode knowledge base holds once its column index is built (its first sum)."""
-    kb.inspected.dot(kb.targets.face_areas)
-    layout = [kb.inspected.packed] if hasattr(kb.inspected, "packed") else [kb.inspected.offsets, kb.inspected.bits]
-    return sum(a.nbytes for a in [*layout, kb.inspected.column_rows, kb.inspected.column_offsets, kb.candidates])
+    """What a coverage-mode knowledge base holds once it has been summed over and asked what it reaches
+    (a round and a pair move)."""
+    kb.inspected.dot(kb.frame_values)
+    if hasattr(kb.inspected, "packed"):
+        held = [kb.inspected.packed, kb.inspected.column_rows, kb.inspected.column_offsets]
+    else:
+        held = [kb.inspected.offsets, kb.inspected.bits, kb.frame_values]
+    return sum(a.nbytes for a in [*held, kb.frame, kb.inspected.any_rows, kb.candidates])
 
 
 def test_the_memory_check_counts_what_the_agents_of_a_plant_hold(row_plant):
@@ -182,7 +186,7 @@ def test_no_camera_ends_while_one_alone_could_still_gain(row_plant):
         for peer in graph.neighbours[camera.id]:  # where each neighbour ended, from its own table
             kb, action = simulation.agents[peer].core.kb, finals[peer]["action"]
             model.intend(peer, kb.position(action), kb.target_name(action), kb.reported_vertices(action),
-                         kb.inspected.ids(action))
+                         kb.facets_of(action))
         evaluation = evaluate_actions(core.kb, model, ActionHistory(), spec, camera.body_radius, radius,
                                       len(graph.neighbours[camera.id]) + 1)
         best = evaluation.best()
@@ -229,7 +233,7 @@ def test_facets_a_still_neighbour_holds_do_not_entangle_two_bids():
     me, peer_id, still_id = sorted(simulation.agents)
     core = simulation.agents[me].core
     kb = core.kb
-    facets = [set(kb.inspected.ids(a).tolist()) for a in range(kb.n_actions)]
+    facets = [set(kb.facets_of(a).tolist()) for a in range(kb.n_actions)]
     rng = np.random.default_rng(0)
     for a, b, c, d in rng.integers(0, kb.n_actions, size=(200_000, 4)):
         shared = (facets[a] | facets[b]) & (facets[c] | facets[d])
@@ -244,7 +248,7 @@ def test_facets_a_still_neighbour_holds_do_not_entangle_two_bids():
     for name, action, status in ((peer_id, c, "ALU"), (still_id, c, "FP")):
         state = core.model.peer(name)
         core.model.intend(name, kb.position(action), kb.target_name(action), kb.reported_vertices(action),
-                          kb.inspected.ids(action))
+                          kb.facets_of(action))
         state.status[1], state.gain, state.proposal = status, core.spec.phi + 2.0, int(d)
     assert core._entangled_bids(int(b)) == []
     core.model.peer(still_id).status[1] = "ALU"  # it bids: it may move, and its facets count again

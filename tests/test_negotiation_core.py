@@ -13,6 +13,7 @@ from protocol.messages import Envelope
 from protocol.transport import lease_for
 from scene.evaluation import Placement
 from scene.invariants import agreement_violations, arrangement_violations
+from scene.camera_ids import next_camera_id
 from scene.problem import build_problem
 from scene.scenario import PauseFault, load_scenario, scenario_files
 
@@ -179,3 +180,16 @@ def test_an_answer_to_a_welcome_says_so_and_is_not_answered():
     assert [(a.receiver, a.content.type, a.content.reply) for a in answers] == [("cam-1", "FVL", True)]
     reply = intention.model_copy(update={"reply": True})
     assert [e for e in core.message(to_me(reply, 8), 0.3) if isinstance(e, Send)] == []
+
+
+def test_the_cores_of_a_simulation_share_one_roster_and_a_camera_met_changes_one_core_only():
+    """The team's look-ups (entry, body radius) are one roster for every core, not a copy each (N^2); a
+    core that meets a camera the scenario does not list learns it alone."""
+    scenario = load_scenario(ROOT / "scenarios" / "plant_16.yaml")
+    simulation = Simulation(build_problem(scenario))
+    first, *others = [agent.core for agent in simulation.agents.values()]
+    assert all(core.entry_of is first.entry_of and core.radius_of is first.radius_of for core in others)
+    newcomer = next_camera_id(scenario, first.agent_id, set(simulation.agents))
+    assert first.is_neighbour(newcomer)
+    assert first.entry_of[newcomer] == first.camera.entry and first.radius_of[newcomer] == first.camera.body_radius
+    assert all(newcomer not in core.entry_of and newcomer not in core.radius_of for core in others)

@@ -78,9 +78,9 @@ def assert_same_tables(revision: Revision, before: Problem) -> None:
         patched = held.with_rows(candidates.tolist(), watch.changed_rows(1, entry))
         whole = KnowledgeBase.of_entry(revised, entry)
         assert type(patched.inspected) is type(whole.inspected)
-        assert all(np.array_equal(patched.inspected.ids(a), whole.inspected.ids(a)) for a in range(whole.n_actions))
+        assert all(np.array_equal(patched.facets_of(a), whole.facets_of(a)) for a in range(whole.n_actions))
         n_targets = len(whole.targets.names)
-        assert all(any(not np.array_equal(held.inspected.ids(c * n_targets + t), whole.inspected.ids(c * n_targets + t))
+        assert all(any(not np.array_equal(held.facets_of(c * n_targets + t), whole.facets_of(c * n_targets + t))
                        for t in range(n_targets)) for c in candidates)
 
 

@@ -86,9 +86,11 @@ def test_inspected_facets_come_in_the_smaller_layout_batch_by_batch(name, monkey
     assert type(fetched.inspected) is type(built.inspected)
     np.testing.assert_array_equal(fetched.candidates, built.candidates)
     every = np.arange(rows.n_actions)
+    np.testing.assert_array_equal(fetched.frame, built.frame)
     np.testing.assert_array_equal(fetched.inspected.rows(every), built.inspected.rows(every))
-    np.testing.assert_array_equal(fetched.inspected.rows(every), np.unpackbits(
-        rows.packed().reshape(rows.n_actions, -1), axis=1, count=rows.n_faces).astype(bool))
+    whole = np.unpackbits(rows.packed().reshape(rows.n_actions, -1), axis=1, count=rows.n_faces).astype(bool)
+    np.testing.assert_array_equal(fetched.inspected.rows(every), whole[:, fetched.frame])
+    assert whole.sum() == fetched.inspected.rows(every).sum()  # no facet outside the frame
 
 
 def test_collision_and_focus(scene_client, local_problem):

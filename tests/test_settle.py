@@ -57,7 +57,7 @@ def test_a_recalled_arrangement_worth_less_than_round_0_is_not_used(mode):
     weights = {name: 1.0 for name in names}
     round_0 = selfish(tables, spec, radius_of)
     assert len(set(round_0.values())) == 1  # alike cameras: each alone picks the same best action
-    value_of = kb.mu if mode == "thesis" else kb.inspected.dot(kb.targets.face_areas)  # an action alone
+    value_of = kb.mu if mode == "thesis" else kb.inspected.dot(kb.targets.face_areas[kb.frame])  # an action alone
     blind = int(np.argmin(value_of))  # an action that inspects nothing, for every camera: a case gone stale
     worth, value, unaided = worth_recalling({name: blind for name in names}, tables, spec, radius_of, weights)
     assert not worth and value < unaided == arrangement_value(round_0, tables, spec, weights)
@@ -70,7 +70,7 @@ def test_where_a_recalled_camera_starts():
     a neighbourhood (the local protocol stores what a camera knew) is not settled as if it were the team."""
     spec, kb, names, tables, radius_of = three_alike("coverage")
     weights = {name: 1.0 for name in names}
-    value_of = kb.inspected.dot(kb.targets.face_areas)
+    value_of = kb.inspected.dot(kb.targets.face_areas[kb.frame])
     start = {name: int(a) for name, a in zip(names, np.argsort(-value_of)[:3])}  # three near one spot
     settled = settle(start, tables, spec, radius_of)
     moved = [name for name in names if settled[name] != start[name]]
