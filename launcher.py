@@ -343,8 +343,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     code = run_simulation(args.scenario, args.out, args.agents, args.seed, args.mode, args.latency_ms, args.drop,
                           progress=ProgressLine, protocol=args.protocol)
     summary = json.loads((Path(args.out) / "result.json").read_text())
-    print(f"simulated: {'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds, "
-          f"{summary['messages']['total']} messages, {_coverage_words(summary)}; "
+    print(f"simulated: {'converged' if summary['converged'] else 'stopped'} after {summary['rounds']} rounds "
+          f"(the last move in round {summary['last_move_round']}), {summary['messages']['total']} messages, {_coverage_words(summary)}; "
           f"{summary['virtual_negotiation_time_s']:.2f} s of virtual time in {summary['wall_time_s']:.2f} s; "
           f"wrote {Path(args.out) / 'result.json'} and {Path(args.out) / 'trace.jsonl'}")
     return code

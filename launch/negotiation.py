@@ -18,6 +18,7 @@ from launch.revision_follower import RevisionFollower
 from launch.session import InfrastructureError, RunOptions, Session
 from launch.status_line import ProgressLine, StatusLine
 from protocol.exits import EXIT_INFRA, EXIT_OK, EXIT_UNCONVERGED
+from protocol.messages import BROADCAST
 from protocol import keys
 from protocol.trace import between_routers, counts, liveness_messages
 from planning.bound import certify
@@ -286,9 +287,12 @@ def build_result(problem, scenario, pids, finals, messages, converged, elapsed, 
         entry["neighbours"] = len(graph.neighbours.get(camera.id, ()))
         agents.append(entry)
     rounds = max((m["round"] for m in messages), default=0)
+    # the last round a camera moved in (an intention announced to all): the rounds after it are the wait
+    # for the end to be known (docs/protocol.md, "Termination")
+    last_move = max((m["round"] for m in messages if m["type"] == "FVL" and m["receiver"] == BROADCAST), default=0)
     result = {"scenario": scenario.name, "seed": scenario.seed, "utility_mode": scenario.utility.mode,
               "protocol": scenario.spec.negotiation.protocol,
-              "converged": converged, "rounds": rounds, "negotiation_time_s": round(elapsed, 3), "agents": agents,
+              "converged": converged, "rounds": rounds, "last_move_round": last_move, "negotiation_time_s": round(elapsed, 3), "agents": agents,
               "global_utility": report["global_utility"], "coverage": report["coverage"],
               "invariants": invariants(violations), "neighbours": graph.degree(),
               "messages": {"total": len(messages), "by_type": dict(sorted(by_type.items())),

@@ -120,6 +120,10 @@ def test_a_row_of_cells_moves_several_cameras_a_round_and_speaks_to_neighbours_o
             assert m["receiver"] in graph.neighbours[m["sender"]], m
     assert max(len(names) for names in movers.values()) >= 2
     assert "cell4-cam-1" not in graph.neighbours["cell1-cam-1"]  # so it is a floor, not one neighbourhood
+    # the last move, and the wait after it: no camera may end before the quiet has crossed the graph
+    assert result["last_move_round"] == max(movers) and result["rounds"] >= max(movers) + graph.diameter
+    assert all(m["type"] in ("FP", "TERM") for m in simulation.messages
+               if m["receiver"] == "*" and m["round"] > max(movers))
 
 
 def test_over_zenoh_a_camera_hears_its_neighbours_only(row_plant_file, tmp_path, shared_bus):
