@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.action_history import ActionHistory
-from agents.knowledge import KnowledgeBase, frame_mask
+from agents.knowledge import KnowledgeBase, frame_mask, frame_positions
 from agents.mental_model import MentalModel
 from scene.conflict import conflict_limit, distances, near_box
 from scene.scenario import UtilitySpec
@@ -164,10 +164,7 @@ class _PartnerTables:
 
     def partner_free_area(self, frame: IntArray, partner: int) -> FloatArray:
         """(len(frame),) float: the area of each facet of ``frame`` that no other but ``partner`` inspects."""
-        if not len(frame):
-            return np.zeros(0)
-        at = np.minimum(np.searchsorted(frame, self._all_held), len(frame) - 1)
-        counts = np.bincount(at[frame[at] == self._all_held], minlength=len(frame))
+        counts = np.bincount(frame_positions(frame, self._all_held), minlength=len(frame))
         return np.where(counts - frame_mask(frame, self.held[partner]) > 0, 0.0, self.values[frame])
 
     def _values(self, kb: KnowledgeBase, radius: float) -> tuple[FloatArray, BoolArray]:

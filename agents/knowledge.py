@@ -172,13 +172,19 @@ class KnowledgeBase:
         return np.zeros(0, dtype=np.int64)
 
 
+def frame_positions(frame: IntArray, facets: IntArray) -> IntArray:
+    """The places in ``frame`` (increasing ids) of those of ``facets`` it holds, in their order, repeats kept."""
+    facets = np.asarray(facets, dtype=np.int64).reshape(-1)
+    if not len(frame) or not len(facets):
+        return np.zeros(0, dtype=np.int64)
+    at = np.minimum(np.searchsorted(frame, facets), len(frame) - 1)
+    return at[frame[at] == facets]
+
+
 def frame_mask(frame: IntArray, facets: IntArray) -> BoolArray:
     """(len(frame),) bool: which of ``frame`` (increasing ids) are among ``facets``."""
     mask = np.zeros(len(frame), dtype=bool)
-    facets = np.asarray(facets, dtype=np.int64).reshape(-1)
-    if len(frame) and len(facets):
-        at = np.minimum(np.searchsorted(frame, facets), len(frame) - 1)
-        mask[at[frame[at] == facets]] = True
+    mask[frame_positions(frame, facets)] = True
     return mask
 
 

@@ -777,7 +777,8 @@ class NegotiationCore:
         """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
         current round, seniority number, or ACK of my final position, has not arrived."""
         if self.rnr_id is None and self.phase == Phase.NEGOTIATING:  # the usual case, asked after every message
-            return self.peers - self._arrived() - self.model.terminated
+            awaited = self.peers - self._arrived()
+            return awaited - self.model.terminated if self.model.terminated else awaited
         awaited = set()
         if self.rnr_id is not None and self.phase in (Phase.NEGOTIATING, Phase.FINISHING):
             awaited |= self.peers - self.rnd_from

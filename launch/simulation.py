@@ -123,6 +123,20 @@ class _Draws:
         return low + (high - low) * self.random()
 
 
+def _first_copy(seen: dict[str, bytearray], sender: str, msg_id: int) -> bool:
+    """Whether ``msg_id`` of ``sender`` comes for the first time (then it is marked seen)."""
+    bits = seen.get(sender)
+    if bits is None:
+        bits = seen[sender] = bytearray()
+    byte, mask = msg_id >> 3, 1 << (msg_id & 7)
+    if byte >= len(bits):
+        bits.extend(bytes(byte + 1 - len(bits) + len(bits) // 2))  # room for half as many again
+    if bits[byte] & mask:
+        return False
+    bits[byte] |= mask
+    return True
+
+
 @dataclass
 class _Agent:
     """What the simulator keeps for one camera beside its core: the carrier's part of agents/base.py."""
@@ -130,8 +144,9 @@ class _Agent:
     core: NegotiationCore
     ids: itertools.count = field(default_factory=itertools.count)
     seen: dict = field(default_factory=dict)
-    """sender -> the msg_ids received from it: a second copy is a duplicate (sets of the envelopes' own
-    int objects, not (sender, msg_id) tuples: 64 cameras received 0.7 M messages)."""
+    """sender -> the msg_ids received from it, a bit an id (a sender numbers its messages from 0): a
+    second copy is a duplicate. Sets of the ids were a third of what a camera held in a 256-camera
+    simulation (222 of 624 KiB); bytes are ~1/40 of that."""
     recent: list = field(default_factory=list)
     """(epoch, receiver, envelope) it sent in the last KEEP_ROUNDS rounds."""
     sent: int = 0
@@ -447,11 +462,9 @@ class Simulation:
         self._at(self.now, "tick", name)
 
     def _receive(self, name: str, agent: _Agent, envelope: Envelope) -> None:
-        seen = agent.seen.setdefault(envelope.sender, set())
-        if envelope.msg_id in seen:
+        if not _first_copy(agent.seen, envelope.sender, envelope.msg_id):
             agent.duplicates += 1
             return
-        seen.add(envelope.msg_id)
         agent.received += 1
         if envelope.sender in agent.awaited:
             agent.liveness.heard(envelope.sender, self.now)
