@@ -69,21 +69,21 @@ class ReachIndex:
 
 
 def _patch(targets: TargetSet, index: ReachIndex, centre: FloatArray, radius: float) -> _Patch:
-    """The facets whose three corners lie within ``radius`` of ``centre``."""
-    near_ids = np.asarray(index.tree.query_ball_point(centre, radius), dtype=np.int64)
-    near = np.zeros(targets.n_vertices, dtype=bool)
-    near[near_ids] = True
+    """The facets whose three corners lie within ``radius`` of ``centre``. Renumbered by search in the
+    patch's own sorted ids: arrays as long as the target set's vertices and edges, a few of them a
+    group, made a table's time grow with the floor."""
+    near_ids = np.sort(np.asarray(index.tree.query_ball_point(centre, radius), dtype=np.int64))
     starts, lengths = index.face_offsets[near_ids], np.diff(index.face_offsets)[near_ids]
     slots = np.repeat(starts - np.cumsum(lengths) + lengths, lengths) + np.arange(lengths.sum())
     touching = np.unique(index.vertex_faces[slots])
-    face_ids = touching[near[targets.faces[touching]].all(axis=1)]
+    corners = targets.faces[touching]
+    found = np.minimum(np.searchsorted(near_ids, corners), max(len(near_ids) - 1, 0))
+    face_ids = touching[(near_ids[found] == corners).all(axis=1)] if len(near_ids) else touching[:0]
     vertex_ids = np.unique(targets.faces[face_ids])
     edge_ids = np.unique(targets.face_edges[face_ids])
-    vertex_of, edge_of = np.full(targets.n_vertices, -1), np.full(targets.n_edges, -1)
-    vertex_of[vertex_ids], edge_of[edge_ids] = np.arange(len(vertex_ids)), np.arange(len(edge_ids))
-    return _Patch(vertex_ids, face_ids, targets.vertices[vertex_ids], vertex_of[targets.edges[edge_ids]],
-                  vertex_of[targets.faces[face_ids]], edge_of[targets.face_edges[face_ids]],
-                  targets.face_normals[face_ids])
+    return _Patch(vertex_ids, face_ids, targets.vertices[vertex_ids],
+                  np.searchsorted(vertex_ids, targets.edges[edge_ids]), np.searchsorted(vertex_ids, targets.faces[face_ids]),
+                  np.searchsorted(edge_ids, targets.face_edges[face_ids]), targets.face_normals[face_ids])
 
 
 def _aims(targets: TargetSet, patch: _Patch, r0: FloatArray, half_angle: float) -> IntArray:
