@@ -52,23 +52,46 @@ def entry_reach(problem: Problem, entry: int) -> np.ndarray:
 
 
 def neighbour_entries(problem: Problem) -> dict[int, set[int]]:
-    """For each camera entry, the entries whose cameras neighbour its cameras (itself included)."""
+    """For each camera entry, the entries whose cameras neighbour its cameras (itself included). The pairs
+    come from a sparse product of the entries' reaches and one k-d tree of every candidate: a dense
+    (entries x facets) product and a query a pair of entries took 8 GB and grew with the square of the
+    floor (10,000 cameras: 2,500 entries, 375,000 facets)."""
     entries = sorted(problem.models)
-    reach = np.array([entry_reach(problem, e) for e in entries]).astype(np.float64)
-    shared = (reach @ reach.T) > 0  # (E, E): some facet both can inspect
-    trees = {e: cKDTree(problem.models[e].candidates) for e in entries}
-    spec = problem.scenario.utility
     near = {e: {e} for e in entries}
-    for i, first in enumerate(entries):
-        for j in range(i + 1, len(entries)):
-            second = entries[j]
-            limit = float(conflict_limit(spec.min_separation, problem.models[first].body_radius,
-                                         problem.models[second].body_radius))
-            closest, _ = trees[second].query(problem.models[first].candidates, k=1)
-            if shared[i, j] or (len(closest) and float(np.min(closest)) < limit):
-                near[first].add(second)
-                near[second].add(first)
+    for i, j in _sharing(problem, entries) | _within_conflict(problem, entries):
+        near[entries[i]].add(entries[j])
+        near[entries[j]].add(entries[i])
     return near
+
+
+def _sharing(problem: Problem, entries: list[int]) -> set[tuple[int, int]]:
+    """(i, j), i < j, indices into ``entries``: some facet both entries' actions can inspect."""
+    tables = [problem.inspected_rows(e) for e in entries]
+    reached = [np.unique(table.facets) for table in tables]
+    rows = np.repeat(np.arange(len(entries)), [len(facets) for facets in reached])
+    columns = np.concatenate(reached) if reached else np.zeros(0, dtype=np.int64)
+    reach = csr_matrix((np.ones(len(rows), dtype=np.int32), (rows, columns)),
+                       shape=(len(entries), max((table.n_faces for table in tables), default=0)))
+    shared = (reach @ reach.T).tocoo()
+    return {(i, j) for i, j in zip(shared.row.tolist(), shared.col.tolist()) if i < j}
+
+
+def _within_conflict(problem: Problem, entries: list[int]) -> set[tuple[int, int]]:
+    """(i, j), i < j: a candidate of one entry closer to one of the other than the two's conflict
+    distance (SPEC 3.6)."""
+    candidates = [problem.models[e].candidates for e in entries]
+    if not sum(len(c) for c in candidates):
+        return set()
+    owner = np.repeat(np.arange(len(entries)), [len(c) for c in candidates])
+    points = np.concatenate(candidates)
+    radii = np.array([problem.models[e].body_radius for e in entries])
+    spec = problem.scenario.utility
+    widest = float(conflict_limit(spec.min_separation, radii.max(), radii.max()))
+    pairs = cKDTree(points).query_pairs(widest, output_type="ndarray")  # every pair within <= widest
+    first, second = owner[pairs[:, 0]], owner[pairs[:, 1]]
+    apart = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1)
+    close = (first != second) & (apart < conflict_limit(spec.min_separation, radii[first], radii[second]))
+    return {(min(i, j), max(i, j)) for i, j in zip(first[close].tolist(), second[close].tolist())}
 
 
 def neighbour_graph(problem: Problem) -> NeighbourGraph:
