@@ -142,6 +142,6 @@ def arrangement_value(actions: dict[str, int], tables: dict[str, KnowledgeBase],
         inspected = np.zeros(targets.n_faces, dtype=bool)
         inspected[np.concatenate([tables[n].facets_of(actions[n]) for n in names])] = True
         return weighted_share(targets, inspected)
-    shared = shared_counts(np.array([tables[n].visible.row(actions[n]) for n in names]))
+    shared = shared_counts([tables[n].visible.ids(actions[n]) for n in names], targets.n_vertices)
     return float(sum(weights.get(n, 1.0) * adjusted_utility(tables[n].mu[actions[n]], int(k), targets, spec.gamma, 0.0)
                      for n, k in zip(names, shared)))

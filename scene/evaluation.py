@@ -13,7 +13,7 @@ from scene.errors import InputError
 from scene.problem import Problem
 from scene.fields import Point3
 from scene.scenario import Scenario, first_problem
-from scene.types import BoolArray
+from scene.types import BoolArray, IntArray
 from scene.utility import adjusted_utility, coverage, local_utility, shared_counts, weighted_share
 
 
@@ -107,7 +107,7 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
     rows = _rows(problem, placements)
     visible = [row[1] for row in rows]
     inspected = [row[2] for row in rows]
-    shared = shared_counts(np.array(visible)) if visible else np.zeros(0, dtype=int)
+    shared = shared_counts(visible, targets.n_vertices)
     feasible = _feasible(problem, placements)
     agents, global_thesis = [], 0.0
     for (camera, _, _, counts), shared_k, placement, ok in zip(rows, shared, placements, feasible):
@@ -119,7 +119,7 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
             "look_at": targets.centroids[targets.target_index(placement.target)].tolist(), "utility": round(mu, 6), "adjusted_utility": round(mu_adj, 6),
             "feasible": bool(ok),
         })
-    union = np.any(inspected, axis=0) if inspected else np.zeros(targets.n_faces, dtype=bool)
+    union = _marked(inspected, targets.n_faces)
     cover = coverage(targets, union)
     report = {"scenario": problem.scenario.name, "utility_mode": utility_spec.mode, "agents": agents}
     if utility_spec.mode == "thesis":
@@ -140,18 +140,30 @@ def objective(report: dict) -> float:
 
 def inspected_by(problem: Problem, placements: list[Placement]) -> BoolArray:
     """(n, F) bool: the target facets each of the n placements inspects."""
-    rows = [row[2] for row in _rows(problem, placements)]
-    return np.array(rows, dtype=bool).reshape(len(rows), problem.scene.targets.n_faces)
+    rows = _rows(problem, placements)
+    dense = np.zeros((len(rows), problem.scene.targets.n_faces), dtype=bool)
+    for k, row in enumerate(rows):
+        dense[k, row[2]] = True
+    return dense
 
 
 def inspected_union(problem: Problem, placements: list[Placement]) -> BoolArray:
     """(F,) bool: the facets at least one of the placements inspects."""
-    return inspected_by(problem, placements).any(axis=0)
+    return _marked([row[2] for row in _rows(problem, placements)], problem.scene.targets.n_faces)
+
+
+def _marked(ids: list[IntArray], width: int) -> BoolArray:
+    """(width,) bool: True at every id of ``ids``."""
+    union = np.zeros(width, dtype=bool)
+    for chosen in ids:
+        union[chosen] = True
+    return union
 
 
 def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:
-    """(camera, visible (V,) bool, inspected (F,) bool, counts (5,) int) of each placement: its feature row
-    at its position and target. The rows are computed one table per camera entry and target, for all its
+    """(camera, visible vertex ids, inspected facet ids, counts (5,) int) of each placement: its feature row
+    at its position and target, as ids (dense rows of the whole target set were 0.6 MB a camera, 6 GB
+    for a 10,000-camera plant, which the evaluation killed at 24 GB). The rows are computed one table per camera entry and target, for all its
     new places at once and for that aim only (at a 256-camera plant 512 one-row tables of every aim took
     9.8 of the 14 s from the last FINAL to result.json), and kept on the problem (each placement's own
     row: a 1,024-camera plant's whole table is 30 MB a place) for the next evaluation of the same places
@@ -170,7 +182,8 @@ def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:
         positions = sorted(places)
         table = problem.features_at(problem.models[entry], np.asarray(positions, dtype=np.float64), aim=t)
         problem.placed.setdefault(entry, {}).update({
-            (position, t): (table.bits("visible", i, 0), table.bits("inspected", i, 0), table.counts[i, 0].copy())
+            (position, t): (np.flatnonzero(table.bits("visible", i, 0)).astype(np.int32),
+                            np.flatnonzero(table.bits("inspected", i, 0)).astype(np.int32), table.counts[i, 0].copy())
             for i, position in enumerate(positions)})
     return [(camera, *problem.placed[camera.entry][key]) for camera, key in keys]
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from scene.target_set import TargetSet
-from scene.types import BoolArray, FloatArray
+from scene.types import BoolArray, FloatArray, IntArray
 
 
 def points(counts: np.ndarray, n_vertices: int, n_edges: int, n_faces: int, beta: tuple[float, ...]) -> FloatArray:
@@ -37,11 +37,13 @@ def adjusted_utility(mu, shared_visible, targets: TargetSet, gamma: float, p_con
     return (1.0 - p_conflict) * (mu - gamma * 100.0 * np.asarray(shared_visible) / targets.n_vertices)
 
 
-def shared_counts(visible: BoolArray) -> np.ndarray:
-    """(n,) int: for each row of ``visible`` (n, V), vertices some other row also sees."""
-    visible = np.asarray(visible, dtype=bool)
-    seen_by = visible.sum(axis=0)
-    return (visible & ((seen_by[None, :] - visible) > 0)).sum(axis=1)
+def shared_counts(visible: list[IntArray], n_vertices: int) -> np.ndarray:
+    """(n,) int: for each of n cameras' visible vertex ids (increasing, no repeats), how many some other
+    camera also sees. Ids, not (n, V) rows: 10,000 cameras' rows of a 2,500-cell plant's vertices are 2.5 GB."""
+    if not visible:
+        return np.zeros(0, dtype=np.int64)
+    seen_by = np.bincount(np.concatenate(visible).astype(np.int64), minlength=n_vertices)
+    return np.array([int((seen_by[ids] > 1).sum()) for ids in visible], dtype=np.int64)
 
 
 def coverage(targets: TargetSet, inspected: BoolArray) -> dict[str, float]:

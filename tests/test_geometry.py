@@ -17,7 +17,7 @@ from scene.loading import RawObject
 from scene.optics import OpticsModel
 from scene.scenario import Box, Optics
 from scene.conflict import distances
-from scene.utility import conflict_probability, coverage, local_utility
+from scene.utility import conflict_probability, coverage, local_utility, shared_counts
 from scene.visibility import SegmentOccluder
 
 THESIS_OPTICS = OpticsModel.from_spec(Optics(**OPTICS))
@@ -373,3 +373,10 @@ def test_chunks_of_a_fine_mesh_hold_few_candidates_and_of_a_coarse_one_at_most_6
     fine = size(655_362, 1)  # the 1.3M-facet part of bench/visibility.py
     assert 1 <= fine <= CHUNK_PAIRS // 655_362 and (fine <= threads.workers() or fine % threads.workers() == 0)
     assert size(10_000_000, 2) == 1
+
+
+def test_shared_vertices_by_hand():
+    """V_int of eq 4.5: of each camera's visible vertices, those some other camera also sees."""
+    visible = [np.array([0, 1, 2]), np.array([2, 3]), np.array([4]), np.array([1, 2, 5])]
+    np.testing.assert_array_equal(shared_counts(visible, 6), [2, 1, 0, 2])
+    assert len(shared_counts([], 6)) == 0
