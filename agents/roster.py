@@ -1,7 +1,7 @@
 """The cameras a scenario lists, as a camera's negotiation looks them up: each one's entry, body radius
 and place in the list. One roster serves every core of a simulation: a dict of the whole team in each
 core made the team's memory and set-up grow with the square of it (two dicts of 4,096 cameras in each
-of 4,096 cores, ~2 GB)."""
+of 4,096 cores: 33 million entries)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
