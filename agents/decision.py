@@ -159,19 +159,22 @@ class _PartnerTables:
     def __init__(self, positions: FloatArray, radii: FloatArray, held: list[IntArray], values: FloatArray,
                  spec: UtilitySpec):
         self.positions, self.radii, self.held, self.values, self.spec = positions, radii, held, values, spec
-        self._all_held = np.concatenate(held).astype(np.int64) if held else np.zeros(0, dtype=np.int64)
+        self._all_held = np.concatenate(held) if held else np.zeros(0, dtype=np.int64)
         self._cache: dict[tuple[int, float], tuple[FloatArray, BoolArray]] = {}
 
     def partner_free_area(self, frame: IntArray, partner: int) -> FloatArray:
         """(len(frame),) float: the area of each facet of ``frame`` that no other but ``partner`` inspects."""
-        counts = np.bincount(frame_positions(frame, self._all_held), minlength=len(frame))
-        return np.where(counts - frame_mask(frame, self.held[partner]) > 0, 0.0, self.values[frame])
+        return np.where(self._held_counts(frame) - frame_mask(frame, self.held[partner]) > 0, 0.0, self.values[frame])
+
+    def _held_counts(self, frame: IntArray) -> IntArray:
+        """(len(frame),) int: how many of the others' intentions inspect each facet of ``frame``."""
+        return np.bincount(frame_positions(frame, self._all_held), minlength=len(frame))
 
     def _values(self, kb: KnowledgeBase, radius: float) -> tuple[FloatArray, BoolArray]:
         key = (id(kb), radius)
         if key not in self._cache:
             inspected_by = np.array([kb.in_frame(ids) for ids in self.held]).reshape(len(self.held), len(kb.frame))
-            counts = inspected_by.sum(axis=0)
+            counts = self._held_counts(kb.frame)
             free_area = np.where((counts[None, :] - inspected_by) > 0, 0.0, self.values[kb.frame][None, :])  # (P, F_l)
             added = kb.inspected.dot(free_area.T)  # (A, P)
             distance = distances(kb.candidates, self.positions)

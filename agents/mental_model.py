@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from scene.ragged import union_mask
 from scene.types import BoolArray, FloatArray, IntArray
 
 
@@ -65,20 +66,13 @@ class MentalModel:
 
     def others_visible(self) -> BoolArray:
         """(V,) bool: the vertices some peer's intention sees."""
-        return self._union(self.n_vertices, [i.visible for i in self.intentions().values()])
+        return union_mask([i.visible for i in self.intentions().values()], self.n_vertices)
 
     def others_inspected(self) -> IntArray:
         """The facet ids the peers' intentions inspect, intention after intention (repeats kept): a few
         thousand, where a mask of the whole target set was as large as the floor."""
         held = [i.inspected for i in self.intentions().values()]
         return np.concatenate(held) if held else np.zeros(0, dtype=np.int32)
-
-    @staticmethod
-    def _union(width: int, ids: list[IntArray]) -> BoolArray:
-        union = np.zeros(width, dtype=bool)
-        if ids:
-            union[np.concatenate(ids)] = True
-        return union
 
     def intend(self, agent_id: str, position, target: str, visible, inspected) -> None:
         """Record a peer's intention from the ids it announced (those outside the target set dropped)."""

@@ -776,17 +776,16 @@ class NegotiationCore:
     def awaited(self) -> set[str]:
         """Only a peer this agent is waiting for can be suspiciously quiet: one whose status of the
         current round, seniority number, or ACK of my final position, has not arrived."""
-        if self.rnr_id is None and self.phase == Phase.NEGOTIATING:  # the usual case, asked after every message
+        if self.phase == Phase.NEGOTIATING:  # asked after every message: the unheard, in place
             awaited = self.peers - self._arrived()
-            return awaited - self.model.terminated if self.model.terminated else awaited
-        awaited = set()
-        if self.rnr_id is not None and self.phase in (Phase.NEGOTIATING, Phase.FINISHING):
-            awaited |= self.peers - self.rnd_from
-        if self.phase == Phase.NEGOTIATING:
-            awaited |= self.peers - self._arrived() - self.model.terminated
+            awaited -= self.model.terminated
         elif self.phase == Phase.FINISHING:
             key = self._position_key()
-            awaited |= {p for p in self.peers if self.answers.get((p, key)) != "ACK"}
+            awaited = {p for p in self.peers if self.answers.get((p, key)) != "ACK"}
+        else:
+            awaited = set()
+        if self.rnr_id is not None and self.phase in (Phase.NEGOTIATING, Phase.FINISHING):
+            awaited |= self.peers - self.rnd_from
         return awaited
 
     # ---- bookkeeping ---------------------------------------------------------------------

@@ -16,6 +16,7 @@ from agents.decision import best_pair_move, evaluate_actions
 from agents.knowledge import KnowledgeBase
 from agents.mental_model import MentalModel
 from scene.scenario import UtilitySpec
+from scene.ragged import union_mask
 from scene.utility import adjusted_utility, shared_counts, weighted_share
 
 MAX_MOVES = 100
@@ -139,9 +140,7 @@ def arrangement_value(actions: dict[str, int], tables: dict[str, KnowledgeBase],
         return 0.0
     targets = tables[names[0]].targets
     if spec.mode == "coverage":
-        inspected = np.zeros(targets.n_faces, dtype=bool)
-        inspected[np.concatenate([tables[n].facets_of(actions[n]) for n in names])] = True
-        return weighted_share(targets, inspected)
+        return weighted_share(targets, union_mask([tables[n].facets_of(actions[n]) for n in names], targets.n_faces))
     shared = shared_counts([tables[n].visible.ids(actions[n]) for n in names], targets.n_vertices)
     return float(sum(weights.get(n, 1.0) * adjusted_utility(tables[n].mu[actions[n]], int(k), targets, spec.gamma, 0.0)
                      for n, k in zip(names, shared)))

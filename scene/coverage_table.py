@@ -78,7 +78,7 @@ def _patch(targets: TargetSet, index: ReachIndex, centre: FloatArray, radius: fl
     touching = np.unique(index.vertex_faces[slots])
     corners = targets.faces[touching]
     found = np.minimum(np.searchsorted(near_ids, corners), max(len(near_ids) - 1, 0))
-    face_ids = touching[(near_ids[found] == corners).all(axis=1)] if len(near_ids) else touching[:0]
+    face_ids = touching[(near_ids[found] == corners).all(axis=1)]
     vertex_ids = np.unique(targets.faces[face_ids])
     edge_ids = np.unique(targets.face_edges[face_ids])
     return _Patch(vertex_ids, face_ids, targets.vertices[vertex_ids],

@@ -13,7 +13,8 @@ from scene.errors import InputError
 from scene.problem import Problem
 from scene.fields import Point3
 from scene.scenario import Scenario, first_problem
-from scene.types import BoolArray, IntArray
+from scene.ragged import union_mask
+from scene.types import BoolArray
 from scene.utility import adjusted_utility, coverage, local_utility, shared_counts, weighted_share
 
 
@@ -119,7 +120,7 @@ def evaluate(problem: Problem, placements: list[Placement]) -> dict:
             "look_at": targets.centroids[targets.target_index(placement.target)].tolist(), "utility": round(mu, 6), "adjusted_utility": round(mu_adj, 6),
             "feasible": bool(ok),
         })
-    union = _marked(inspected, targets.n_faces)
+    union = union_mask(inspected, targets.n_faces)
     cover = coverage(targets, union)
     report = {"scenario": problem.scenario.name, "utility_mode": utility_spec.mode, "agents": agents}
     if utility_spec.mode == "thesis":
@@ -149,15 +150,7 @@ def inspected_by(problem: Problem, placements: list[Placement]) -> BoolArray:
 
 def inspected_union(problem: Problem, placements: list[Placement]) -> BoolArray:
     """(F,) bool: the facets at least one of the placements inspects."""
-    return _marked([row[2] for row in _rows(problem, placements)], problem.scene.targets.n_faces)
-
-
-def _marked(ids: list[IntArray], width: int) -> BoolArray:
-    """(width,) bool: True at every id of ``ids``."""
-    union = np.zeros(width, dtype=bool)
-    for chosen in ids:
-        union[chosen] = True
-    return union
+    return union_mask([row[2] for row in _rows(problem, placements)], problem.scene.targets.n_faces)
 
 
 def _rows(problem: Problem, placements: list[Placement]) -> list[tuple]:

@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 
 from scene.conflict import conflict_limit
 from scene.problem import Problem
+from scene.ragged import union_mask
 
 
 EXACT_DIAMETER_ENTRIES = 4096
@@ -46,9 +47,7 @@ def entry_reach(problem: Problem, entry: int) -> np.ndarray:
     """(F,) bool: the facets some action of camera entry ``entry`` inspects (its inspected rows: a plant's
     graph needs no full table)."""
     rows = problem.inspected_rows(entry)
-    reach = np.zeros(rows.n_faces, dtype=bool)
-    reach[rows.facets] = True
-    return reach
+    return union_mask([rows.facets], rows.n_faces)
 
 
 def neighbour_entries(problem: Problem) -> dict[int, set[int]]:

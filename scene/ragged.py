@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scene.types import IntArray
+from scene.types import BoolArray, IntArray
 
 
 def gather(offsets: IntArray, rows: IntArray) -> tuple[IntArray, IntArray]:
@@ -44,3 +44,11 @@ def differing_rows(offsets: IntArray, entries: np.ndarray, other_offsets: IntArr
     theirs, _ = gather(other_offsets, same_length)
     unlike = np.repeat(same_length, counts)[entries[mine] != other_entries[theirs]]
     return np.union1d(np.flatnonzero(lengths != other_lengths), unlike).astype(np.int64)
+
+
+def union_mask(rows: list[IntArray], width: int) -> BoolArray:
+    """(width,) bool: True at every id of every row (ids below ``width``)."""
+    mask = np.zeros(width, dtype=bool)
+    if rows:
+        mask[np.concatenate(rows)] = True
+    return mask

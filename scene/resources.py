@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 from scene.errors import InputError
 
 MIB = 2**20
