@@ -73,7 +73,8 @@ def _patch(targets: TargetSet, index: ReachIndex, centre: FloatArray, radius: fl
     patch's own sorted ids: arrays as long as the target set's vertices and edges, a few of them a
     group, made a table's time grow with the floor."""
     near_ids = np.sort(np.asarray(index.tree.query_ball_point(centre, radius), dtype=np.int64))
-    starts, lengths = index.face_offsets[near_ids], np.diff(index.face_offsets)[near_ids]
+    starts = index.face_offsets[near_ids]
+    lengths = index.face_offsets[near_ids + 1] - starts
     slots = np.repeat(starts - np.cumsum(lengths) + lengths, lengths) + np.arange(lengths.sum())
     touching = np.unique(index.vertex_faces[slots])
     corners = targets.faces[touching]
@@ -127,11 +128,11 @@ def _group_rows(targets: TargetSet, optics: OpticsModel, occluder: SegmentOcclud
     cand, vert = np.nonzero(good.any(axis=1))  # only these can be corners of an inspected facet
     blocked = np.zeros(good.shape[::2], dtype=bool)
     blocked[cand, vert] = occluder.occluded(r0, cand, patch.vertex_ids[vert])
-    resolved = facet_kernels.resolved_edges(patch.vertices, patch.edges, r0, look, depth, optics.image_distance,
-                                            optics.min_image_length)
+    good &= ~blocked[:, None, :]
+    resolved = facet_kernels.resolved_edges_between(patch.vertices, patch.edges, r0, look, depth,
+                                                    optics.image_distance, optics.min_image_length, good)
     oriented = facet_kernels.oriented_facets(patch.vertices, patch.faces, patch.face_normals, r0, min_cosine)
-    inspected = facet_kernels.inspected_facets(patch.faces, patch.face_edges, good & ~blocked[:, None, :],
-                                               resolved, oriented)
+    inspected = facet_kernels.inspected_facets(patch.faces, patch.face_edges, good, resolved, oriented)
     c, t, f = np.nonzero(inspected)
     return c, aims[t], patch.face_ids[f]
 

@@ -16,22 +16,25 @@ workers."""
 
 
 @numba.njit(**KERNEL)
-def resolved_edges(vertices: np.ndarray, edges: np.ndarray, r0: np.ndarray, look: np.ndarray, depth: np.ndarray,
-                   image_distance: float, min_image_length: float) -> np.ndarray:
-    """(m, T, E) bool: both end depths positive and the edge's image d l |v x (e x (r0 - A))| / (z_A z_B)
-    at least ``min_image_length`` (metres on the sensor).
-
-    vertices : (V, 3) float64; edges : (E, 2) int64; r0 : (m, 3); look : (m, T, 3) unit viewing
-    directions; depth : (m, T, V) vertex depths along ``look``
-    """
-    m, n_targets, n_edges = len(r0), look.shape[1], len(edges)
+def _edge_units(vertices: np.ndarray, edges: np.ndarray):
+    """Lengths (E,) and unit directions (E, 3) of the edges, once for every candidate."""
+    n_edges = len(edges)
     lengths = np.empty(n_edges)
     units = np.empty((n_edges, 3))
-    for e in range(n_edges):  # once for every candidate
+    for e in range(n_edges):
         a, b = edges[e, 0], edges[e, 1]
         ex, ey, ez = vertices[b, 0] - vertices[a, 0], vertices[b, 1] - vertices[a, 1], vertices[b, 2] - vertices[a, 2]
         lengths[e] = np.sqrt(ex * ex + ey * ey + ez * ez)
         units[e, 0], units[e, 1], units[e, 2] = ex / lengths[e], ey / lengths[e], ez / lengths[e]
+    return lengths, units
+
+
+@numba.njit(**KERNEL)
+def _resolved_rows(vertices, edges, r0, look, depth, image_distance, min_image_length, good, masked):
+    """resolved_edges, for every (candidate, aim, edge), or (``masked``) only where ``good`` holds at both
+    ends (False elsewhere): the same arithmetic wherever it is computed."""
+    m, n_targets, n_edges = len(r0), look.shape[1], len(edges)
+    lengths, units = _edge_units(vertices, edges)
     out = np.zeros((m, n_targets, n_edges), dtype=np.bool_)
     for c in numba.prange(m):
         for e in range(n_edges):
@@ -41,6 +44,8 @@ def resolved_edges(vertices: np.ndarray, edges: np.ndarray, r0: np.ndarray, look
             cx, cy, cz = uy * wz - uz * wy, uz * wx - ux * wz, ux * wy - uy * wx
             squared = (cx * cx + cz * cz) + cy * cy
             for t in range(n_targets):
+                if masked and not (good[c, t, a] and good[c, t, b]):
+                    continue
                 za, zb = depth[c, t, a], depth[c, t, b]
                 if not (za > 0 and zb > 0):
                     continue
@@ -48,6 +53,27 @@ def resolved_edges(vertices: np.ndarray, edges: np.ndarray, r0: np.ndarray, look
                 perpendicular = np.sqrt(max(squared - along ** 2, 0.0))
                 out[c, t, e] = image_distance * lengths[e] * perpendicular / (za * zb) >= min_image_length
     return out
+
+
+def resolved_edges(vertices: np.ndarray, edges: np.ndarray, r0: np.ndarray, look: np.ndarray, depth: np.ndarray,
+                   image_distance: float, min_image_length: float) -> np.ndarray:
+    """(m, T, E) bool: both end depths positive and the edge's image d l |v x (e x (r0 - A))| / (z_A z_B)
+    at least ``min_image_length`` (metres on the sensor).
+
+    vertices : (V, 3) float64; edges : (E, 2) int64; r0 : (m, 3); look : (m, T, 3) unit viewing
+    directions; depth : (m, T, V) vertex depths along ``look``
+    """
+    return _resolved_rows(vertices, edges, r0, look, depth, image_distance, min_image_length,
+                          np.zeros((1, 1, 1), dtype=np.bool_), False)
+
+
+def resolved_edges_between(vertices: np.ndarray, edges: np.ndarray, r0: np.ndarray, look: np.ndarray,
+                           depth: np.ndarray, image_distance: float, min_image_length: float,
+                           good: np.ndarray) -> np.ndarray:
+    """resolved_edges where ``good`` (m, T, V) bool holds at both ends, False elsewhere: all an inspected
+    facet reads (its corners are good), at the cost of the few good pairs (~3% of a plant camera's
+    aims and vertices: the rest of the dense pass was two fifths of a 10,000-camera plant's tables)."""
+    return _resolved_rows(vertices, edges, r0, look, depth, image_distance, min_image_length, good, True)
 
 
 @numba.njit(**KERNEL)

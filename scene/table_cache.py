@@ -11,7 +11,7 @@ never used.
 Where: ``$VANTAGE_CACHE`` if set, else ``$XDG_CACHE_HOME/vantage/tables`` (default
 ``~/.cache/vantage/tables``). ``VANTAGE_NO_CACHE=1`` (``--no-cache`` on the command line) bypasses it.
 The folder is kept under ``VANTAGE_CACHE_MB`` megabytes (default 2048) by removing the least recently
-used entries. A cache that cannot be written is skipped silently: it only ever saves time.
+used entries (down to 7/8 of it). A cache that cannot be written is skipped silently: it only ever saves time.
 """
 from __future__ import annotations
 
@@ -28,6 +28,8 @@ from scene.feature_table import FeatureTable
 
 DIGEST_BYTES = 32
 DEFAULT_LIMIT_MB = 2048
+_believed_bytes: dict[Path, int] = {}
+"""folder -> the bytes in it at this process's last scan, plus what it has written since."""
 _ENGINE = ("numpy", "numba", "embreex", "trimesh")
 TABLE = ".table"
 
@@ -141,12 +143,25 @@ class TableCache:
                 stream.write(hashlib.sha256(payload).digest() + payload)
             os.replace(partial, self._path(key, suffix))
             partial = None
-            self._trim()
+            self._trim_if_full(DIGEST_BYTES + len(payload))
         except OSError:
             if partial is not None:  # a full disk: what was written of it goes
                 _unlink(Path(partial))
 
-    def _trim(self) -> None:
+    def _trim_if_full(self, written: int) -> None:
+        """Trim when the bytes this process believes are in the folder pass the limit (a scan of every
+        entry at every write was 12 M stat calls for a 10,000-camera plant's 2,500 tables); then down to
+        7/8 of it, so a folder at its limit is scanned once an eighth of it written, not at every write.
+        Other processes' writes are seen at the next scan; each trims at its own."""
+        believed = _believed_bytes.get(self.folder)
+        if believed is not None and believed + written <= self.limit_bytes:
+            _believed_bytes[self.folder] = believed + written
+            return
+        _believed_bytes[self.folder] = self._trim()
+
+    def _trim(self) -> int:
+        """Remove the least recently used entries while the folder holds more than the limit, down to
+        7/8 of it; the bytes left."""
         entries = []
         for path in self.folder.glob("[!.]*"):  # not the partial files of writers under way
             try:
@@ -155,11 +170,14 @@ class TableCache:
                 continue
             entries.append((status.st_mtime, status.st_size, path))
         total = sum(size for _, size, _ in entries)
+        if total <= self.limit_bytes:
+            return total
         for _, size, path in sorted(entries, key=lambda entry: entry[0]):
-            if total <= self.limit_bytes:
+            if total <= self.limit_bytes - self.limit_bytes // 8:
                 break
             _unlink(path)
             total -= size
+        return total
 
 
 def _unlink(path: Path) -> None:

@@ -75,6 +75,17 @@ def test_the_folder_stays_within_its_bound(tmp_path):
     assert not list(tmp_path.glob(".*.partial"))
 
 
+def test_a_folder_under_its_bound_is_scanned_once_not_at_every_write(tmp_path, monkeypatch):
+    table = build_problem(load_scenario(SCENARIO)).features(0)
+    scans = []
+    trim = TableCache._trim
+    monkeypatch.setattr(TableCache, "_trim", lambda self: scans.append(1) or trim(self))
+    cache = TableCache(tmp_path, limit_bytes=100 * (len(table.to_bytes()) + 32))
+    for k in range(10):
+        TableCache(tmp_path, cache.limit_bytes).put(f"{k:064x}", table)  # a new handle a write, as in_force() gives
+    assert len(scans) == 1 and len(list(tmp_path.glob("*.table"))) == 10
+
+
 def test_no_cache_turns_it_off(own_cache, monkeypatch):
     monkeypatch.setenv("VANTAGE_NO_CACHE", "1")
     assert cache_folder() is None
