@@ -41,6 +41,16 @@ class PeerState:
     last_status_id: int = 0
     """msg_id of the peer's latest status message: what a NAK disagrees with."""
 
+    def forget_before(self, round_: int) -> None:
+        """Drop the statuses and quiet counts of rounds before ``round_`` but the newest status: the core
+        reads those of its last round, its current one and the newest (where to re-enter). Kept, they
+        were a dict entry a round a peer: 10,000 cameras of ~100 neighbours over ~50 rounds."""
+        if len(self.status) > 2:
+            newest = max(self.status)
+            self.status = {r: kind for r, kind in self.status.items() if r >= round_ or r == newest}
+        if len(self.quiet) > 2:
+            self.quiet = {r: count for r, count in self.quiet.items() if r >= round_}
+
 
 @dataclass
 class MentalModel:
@@ -56,6 +66,11 @@ class MentalModel:
         if known is None:  # not setdefault: a new PeerState per call, thousands a round with 64 agents
             known = self.peers[agent_id] = PeerState()
         return known
+
+    def forget_before(self, round_: int) -> None:
+        """Every peer's :meth:`PeerState.forget_before`."""
+        for peer in self.peers.values():
+            peer.forget_before(round_)
 
     def drop(self, agent_id: str) -> None:
         self.peers.pop(agent_id, None)

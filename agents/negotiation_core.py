@@ -144,6 +144,11 @@ LINGER_LEASES = 10
 stuck process the launcher still reports as living) does not keep it for ever."""
 
 
+FORGET_EVERY = 8
+"""Rounds between two prunings of what the mental model keeps of past rounds (a pass over the
+neighbourhood: every round it would cost more than it frees)."""
+
+
 REENTRY_S = 0.5
 """Seconds: the scale of a deferred re-entry's wait (:meth:`NegotiationCore._defer_reentry`), far above a
 message's way across a cell's network, far below a negotiation's."""
@@ -406,6 +411,8 @@ class NegotiationCore:
 
     def _begin_round(self, round_: int) -> None:
         self.round = round_
+        if round_ % FORGET_EVERY == 0:
+            self.model.forget_before(round_ - 1)
         self.effects.items.append(NewRound(round_))
 
     # ---- events of the negotiation -----------------------------------------------------

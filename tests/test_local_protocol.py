@@ -257,3 +257,13 @@ def test_facets_a_still_neighbour_holds_do_not_entangle_two_bids():
     assert core._entangled_bids(int(b)) == []
     core.model.peer(still_id).status[1] = "ALU"  # it bids: it may move, and its facets count again
     assert peer_id in dict(core._entangled_bids(int(b)))
+
+
+def test_the_mental_model_forgets_past_rounds_but_the_last_and_the_newest():
+    model = MentalModel(n_vertices=1, n_faces=1)
+    ahead, behind = model.peer("ahead"), model.peer("behind")
+    ahead.status, ahead.quiet = {r: "FP" for r in range(10)}, {r: r for r in range(10)}
+    behind.status = {0: "FVL", 1: "ALU", 2: "FP", 3: "FP"}  # quiet since round 3, or lost: where it stands
+    model.forget_before(8)
+    assert ahead.status == {8: "FP", 9: "FP"} and ahead.quiet == {8: 8, 9: 9}
+    assert behind.status == {3: "FP"}
