@@ -93,7 +93,7 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
     """Sequential greedy: camera by camera (entries in order), the clear action of largest marginal area;
     ties go to the lowest action id."""
     T = instance.n_targets
-    covered = np.zeros(len(instance.areas), dtype=bool)
+    free = instance.areas.copy()  # what covering each facet is still worth
     taken, taken_radius, n_taken = np.empty((sum(instance.count), 3)), np.empty(sum(instance.count)), 0
     chosen: list[list[int]] = []
     for e, count in enumerate(instance.count):
@@ -108,9 +108,10 @@ def greedy_actions(instance: Instance) -> list[list[int]]:
                 ok &= np.linalg.norm(candidates - taken[k], axis=1) >= limit[k]
             if not ok.any():
                 break
-            gain = np.where(np.repeat(ok, T), instance.inspected[e] @ np.where(covered, 0.0, instance.areas), -np.inf)
+            # the worth left kept up to date, not made anew from the whole floor's facets for each camera
+            gain = np.where(np.repeat(ok, T), instance.inspected[e] @ free, -np.inf)
             best = int(np.argmax(gain))
-            covered[instance.inspected[e][best].indices] = True
+            free[instance.inspected[e][best].indices] = 0.0
             taken[n_taken], taken_radius[n_taken] = candidates[best // T], instance.radius[e]
             n_taken += 1
             mine.append(best)
