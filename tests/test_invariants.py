@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 import launcher
@@ -39,6 +40,25 @@ def test_cameras_closer_than_the_separation_conflict_and_farther_do_not(cube_pro
     far = [Placement("cam-1", (-2.5, -2.5, 0.5), "Target1"), Placement("cam-2", (-2.5, -2.15, 0.5), "Target1")]
     assert any("conflict: 0.250 m apart" in v for v in arrangement_violations(cube_problem, near))
     assert not any("conflict" in v for v in arrangement_violations(cube_problem, far))
+
+
+def test_every_conflicting_pair_of_a_crowd_is_found_in_pair_order(factory):
+    """Against every pair checked by hand: a pair just inside min_separation (0.3 m) conflicts, one at it
+    does not (SPEC 3.6 is strict), and the report lists pairs as a double loop over the cameras would."""
+    factory.scene({"Target1": (CUBE_VERTICES, CUBE_FACES)})
+    spec = base_scenario()
+    spec["cameras"][0]["count"] = 60
+    problem = build_problem(load_scenario(factory.scenario(spec)))
+    rng = np.random.default_rng(7)
+    positions = rng.uniform(-2.0, 2.0, size=(60, 3)) * [1.0, 1.0, 0.2]
+    positions[1] = positions[0] + [0.3 - 1e-12, 0.0, 0.0]
+    positions[3] = positions[2] + [0.0, 0.3, 0.0]
+    placements = [Placement(f"cam-{k + 1}", tuple(p), "Target1") for k, p in enumerate(positions)]
+    conflicts = [v for v in arrangement_violations(problem, placements) if "conflict" in v]
+    expected = [(a, b) for a in range(60) for b in range(a + 1, 60)
+                if np.linalg.norm(positions[a] - positions[b]) < 0.3]
+    assert [v.split(" conflict")[0] for v in conflicts] == [f"cam-{a + 1} and cam-{b + 1}" for a, b in expected]
+    assert (0, 1) in expected and (2, 3) not in expected and len(expected) > 3
 
 
 def test_a_pose_off_the_candidates_is_named(cube_problem):
