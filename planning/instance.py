@@ -6,6 +6,7 @@ small random instances as well as on bundled scenarios.
 from __future__ import annotations
 
 import json
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,7 +61,7 @@ def rows_matrix(rows: InspectedRows) -> csr_matrix:
 
 def instance_of(problem: Problem) -> Instance:
     entries = sorted(problem.models)
-    counts = {e: sum(1 for c in problem.scenario.cameras if c.entry == e) for e in entries}
+    counts = Counter(c.entry for c in problem.scenario.cameras)  # one pass, not one an entry (25 M at 10,000)
     return Instance(
         positions=[problem.models[e].candidates for e in entries],
         inspected=[rows_matrix(problem.inspected_rows(e)) for e in entries],
@@ -146,11 +147,12 @@ def placements_of(problem: Problem, actions: list[list[int]]) -> list[Placement]
     """Assign the chosen actions of each entry (ids c * T + t) to its cameras, in camera order."""
     targets = problem.scene.targets
     T = len(targets.names)
-    placements = []
+    placements, cameras_of = [], {}
+    for camera in problem.scenario.cameras:
+        cameras_of.setdefault(camera.entry, []).append(camera)
     for e, entry in enumerate(sorted(problem.models)):
-        cameras = [c for c in problem.scenario.cameras if c.entry == entry]
         candidates = problem.models[entry].candidates
-        for camera, action in zip(cameras, actions[e]):
+        for camera, action in zip(cameras_of.get(entry, []), actions[e]):
             c, t = divmod(action, T)
             placements.append(Placement(camera.id, tuple(map(float, candidates[c])), targets.names[t]))
     return placements
@@ -162,7 +164,11 @@ def actions_of(problem: Problem, agents: list[dict]) -> list[list[int]]:
     its entry or looks at no target of the scene (a run of another scenario)."""
     targets = problem.scene.targets
     entries = sorted(problem.models)
-    entry_of = {camera.id: entries.index(camera.entry) for camera in problem.scenario.cameras}
+    index_of = {entry: e for e, entry in enumerate(entries)}
+    target_of = {}  # look-ups, not list searches: 10,000 cameras
+    for t, name in enumerate(targets.names):
+        target_of.setdefault(name, t)
+    entry_of = {camera.id: index_of[camera.entry] for camera in problem.scenario.cameras}
     actions: list[list[int]] = [[] for _ in entries]
     for agent in agents:
         if agent.get("position") is None or agent["id"] not in entry_of:
@@ -171,10 +177,10 @@ def actions_of(problem: Problem, agents: list[dict]) -> list[list[int]]:
         candidates = problem.models[entries[e]].candidates
         distance = np.linalg.norm(candidates - np.asarray(agent["position"], dtype=np.float64), axis=1)
         c = int(np.argmin(distance))
-        if distance[c] > 1e-6 or agent.get("target") not in targets.names:
+        if distance[c] > 1e-6 or agent.get("target") not in target_of:
             raise ValueError(f"camera {agent['id']} at {agent['position']} looking at {agent.get('target')} is no "
                              "action of this scenario")
-        actions[e].append(c * len(targets.names) + targets.names.index(agent["target"]))
+        actions[e].append(c * len(targets.names) + target_of[agent["target"]])
     return [sorted(ids) for ids in actions]
 
 

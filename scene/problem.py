@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -192,6 +193,7 @@ def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | Non
     check_tables(scenario, targets)
     collisions = CollisionWorld.from_scene(scene)
     models: dict[int, CameraModel] = {}
+    cameras_of = Counter(camera.entry for camera in scenario.cameras)
     for camera in scenario.cameras:
         if camera.entry in models:
             continue
@@ -202,7 +204,7 @@ def build_problem(scenario: Scenario, on_entry: Callable[[int, int], None] | Non
                 f"cameras[{camera.entry}].range_of_motion",
                 "no feasible candidate viewpoint: the box holds no voxel centre clear of the scene",
             )
-        check_room(scenario.path, camera.entry, sum(1 for c in scenario.cameras if c.entry == camera.entry),
+        check_room(scenario.path, camera.entry, cameras_of[camera.entry],
                    len(candidates), "feasible candidate viewpoints")
         models[camera.entry] = CameraModel(
             camera.entry, OpticsModel.from_spec(camera.optics), camera.body_radius, camera.weight, candidates
