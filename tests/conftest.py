@@ -21,6 +21,12 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import yaml  # noqa: E402
 
+# a suite started in the background of a script inherits SIGINT ignored, and so would every launcher its
+# tests start (an ignored signal stays ignored across exec): the tests that end a session by SIGINT, as a
+# terminal's Ctrl-C does, timed out so. A handler here is reset to the default in each child.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(1, str(ROOT / "scenarios"))  # the scene generators (generate.py, step_boxes.py)
