@@ -20,7 +20,7 @@ def action_at(kb: KnowledgeBase, position: FloatArray, target: str) -> int | Non
     at = np.flatnonzero(np.linalg.norm(kb.candidates - np.asarray(position), axis=1) <= SAME_PLACE_M)
     if not len(at):
         return None
-    return int(at[0]) * len(kb.targets.names) + kb.targets.names.index(target)
+    return int(at[0]) * len(kb.targets.names) + kb.targets.target_index(target)
 
 
 def reread(model: MentalModel, tables: dict[str, KnowledgeBase], kb: KnowledgeBase) -> MentalModel:

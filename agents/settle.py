@@ -105,7 +105,7 @@ def snap(table: KnowledgeBase, position: np.ndarray, target: str) -> int | None:
     """The action of ``table`` nearest to ``position`` looking at ``target`` (None: no such target)."""
     if target not in table.targets.names:
         return None
-    same_target = table.aimed_at(table.targets.names.index(target))
+    same_target = table.aimed_at(table.targets.target_index(target))
     return int(same_target[np.argmin(np.linalg.norm(table.position(same_target) - position, axis=1))])
 
 

@@ -165,9 +165,6 @@ def actions_of(problem: Problem, agents: list[dict]) -> list[list[int]]:
     targets = problem.scene.targets
     entries = sorted(problem.models)
     index_of = {entry: e for e, entry in enumerate(entries)}
-    target_of = {}  # look-ups, not list searches: 10,000 cameras
-    for t, name in enumerate(targets.names):
-        target_of.setdefault(name, t)
     entry_of = {camera.id: index_of[camera.entry] for camera in problem.scenario.cameras}
     actions: list[list[int]] = [[] for _ in entries]
     for agent in agents:
@@ -177,10 +174,10 @@ def actions_of(problem: Problem, agents: list[dict]) -> list[list[int]]:
         candidates = problem.models[entries[e]].candidates
         distance = np.linalg.norm(candidates - np.asarray(agent["position"], dtype=np.float64), axis=1)
         c = int(np.argmin(distance))
-        if distance[c] > 1e-6 or agent.get("target") not in target_of:
+        if distance[c] > 1e-6 or agent.get("target") not in targets.index_of:
             raise ValueError(f"camera {agent['id']} at {agent['position']} looking at {agent.get('target')} is no "
                              "action of this scenario")
-        actions[e].append(c * len(targets.names) + target_of[agent["target"]])
+        actions[e].append(c * len(targets.names) + targets.target_index(agent["target"]))
     return [sorted(ids) for ids in actions]
 
 

@@ -348,7 +348,7 @@ def _renumbered(old: InspectedRows, old_ids: IntArray, new_ids: IntArray, before
     """(action, facet) pairs of the kept candidates' old rows in the revised numbering: candidate
     ``old_ids[k]`` is ``new_ids[k]`` now; rows of removed targets, facets of removed targets and actions
     aimed at ``moved_targets`` (computed again) dropped."""
-    target_of = np.array([after.names.index(n) if n in after.names else -1 for n in before.names], dtype=np.int64)
+    target_of = np.array([after.index_of.get(n, -1) for n in before.names], dtype=np.int64)
     facet_of = np.full(before.n_faces, -1, dtype=np.int64)
     for k, name in enumerate(before.names):
         if target_of[k] >= 0:

@@ -82,8 +82,21 @@ class TargetSet:
     def n_faces(self) -> int:
         return len(self.faces)
 
+    @cached_property
+    def index_of(self) -> dict[str, int]:
+        """name -> its index in ``names`` (the first, as ``names.index`` gives it): a look-up, where a
+        search of 2,500 names for each of 10,000 cameras was a pass over the floor for each."""
+        index: dict[str, int] = {}
+        for t, name in enumerate(self.names):
+            index.setdefault(name, t)
+        return index
+
     def target_index(self, name: str) -> int:
-        return self.names.index(name)
+        """ValueError for a name that is no target, as ``names.index`` says it."""
+        try:
+            return self.index_of[name]
+        except KeyError:
+            raise ValueError(f"{name!r} is not in the target set") from None
 
     def to_bytes(self, geometry_only: bool = False) -> bytes:
         """As npz; ``geometry_only``: without the weights (what the feature tables depend on: the table
