@@ -80,9 +80,9 @@ def test_a_folder_under_its_bound_is_scanned_once_not_at_every_write(tmp_path, m
     scans = []
     trim = TableCache._trim
     monkeypatch.setattr(TableCache, "_trim", lambda self: scans.append(1) or trim(self))
-    cache = TableCache(tmp_path, limit_bytes=100 * (len(table.to_bytes()) + 32))
+    limit = 100 * (len(table.to_bytes()) + 32)
     for k in range(10):
-        TableCache(tmp_path, cache.limit_bytes).put(f"{k:064x}", table)  # a new handle a write, as in_force() gives
+        TableCache(tmp_path, limit).put(f"{k:064x}", table)  # a new handle a write, as in_force() gives
     assert len(scans) == 1 and len(list(tmp_path.glob("*.table"))) == 10
 
 
